@@ -1,0 +1,89 @@
+"""Clamped cubic B-splines with five control points, evaluated from a precomputed basis.
+
+The section curve of the seed (its Fig. 2b) is a clamped cubic B-spline from the outer contour
+point P_o to the mouth-interior point P_b with three interior control points.  Five control
+points and degree 3 give the knot vector ``(0, 0, 0, 0, 0.5, 1, 1, 1, 1)``: two polynomial spans.
+
+Instead of running de Boor's recursion per point, the basis functions are expanded once into
+monomial coefficients per span (a (2, 4, K) table): ``N(t) = [1, t, t², t³] @ COEF[span]``.
+Evaluation is then a gather and two small matmuls, batched over any leading dims and
+differentiable in both the control points and t.  :func:`de_boor` is the textbook recursion,
+kept as the reference the tests compare against (and against ``scipy.interpolate.BSpline``).
+"""
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+import torch
+
+DEGREE = 3
+N_CTRL = 5
+KNOTS = (0.0, 0.0, 0.0, 0.0, 0.5, 1.0, 1.0, 1.0, 1.0)
+
+
+def _cox_de_boor(i: int, p: int, t: float, knots=KNOTS) -> float:
+    if p == 0:
+        last = knots[i + 1] == knots[-1] and knots[i] < knots[i + 1]
+        return 1.0 if (knots[i] <= t < knots[i + 1]) or (last and t == knots[-1]) else 0.0
+    out = 0.0
+    if knots[i + p] > knots[i]:
+        out += (t - knots[i]) / (knots[i + p] - knots[i]) * _cox_de_boor(i, p - 1, t, knots)
+    if knots[i + p + 1] > knots[i + 1]:
+        out += (knots[i + p + 1] - t) / (knots[i + p + 1] - knots[i + 1]) * _cox_de_boor(i + 1, p - 1, t, knots)
+    return out
+
+
+@functools.lru_cache(maxsize=1)
+def _coef_table() -> np.ndarray:
+    """(2, 4, K) monomial coefficients of the K basis functions on the spans [0, .5) and [.5, 1]."""
+    table = np.zeros((2, 4, N_CTRL))
+    for span, (lo, hi) in enumerate(((0.0, 0.5), (0.5, 1.0))):
+        ts = np.linspace(lo, hi, 6)[1:-1]  # interior points: no knot ambiguity
+        vander = np.vander(ts, 4, increasing=True)  # (4, 4)
+        vals = np.array([[_cox_de_boor(k, DEGREE, t) for k in range(N_CTRL)] for t in ts])
+        table[span] = np.linalg.solve(vander, vals)
+    return table
+
+
+def basis(t: torch.Tensor, derivative: int = 0) -> torch.Tensor:
+    """Basis functions (or their derivatives) at parameters t.
+
+    t: (...,) float in [0, 1] → (..., K) with K = 5.  Differentiable in t.
+    """
+    coef = torch.as_tensor(_coef_table(), dtype=t.dtype, device=t.device)  # (2, 4, K)
+    span = (t >= 0.5).long()
+    c = coef[span]  # (..., 4, K)
+    if derivative == 0:
+        mono = torch.stack([torch.ones_like(t), t, t * t, t * t * t], -1)
+    elif derivative == 1:
+        mono = torch.stack([torch.zeros_like(t), torch.ones_like(t), 2 * t, 3 * t * t], -1)
+    elif derivative == 2:
+        z = torch.zeros_like(t)
+        mono = torch.stack([z, z, 2 * torch.ones_like(t), 6 * t], -1)
+    else:
+        raise ValueError(f"derivative: expected 0, 1 or 2, got {derivative}")
+    return (mono.unsqueeze(-2) @ c).squeeze(-2)
+
+
+def evaluate(ctrl: torch.Tensor, t: torch.Tensor, derivative: int = 0) -> torch.Tensor:
+    """Curve points.
+
+    ctrl: (..., K, D) control points; t: (..., M) parameters (broadcast against ctrl's leading
+    dims) → (..., M, D).
+    """
+    return basis(t, derivative) @ ctrl
+
+
+def de_boor(ctrl: np.ndarray, t: float, knots=KNOTS, p: int = DEGREE) -> np.ndarray:
+    """Reference: de Boor's algorithm for one parameter.  ctrl: (K, D) → (D,)."""
+    knots = np.asarray(knots, dtype=float)
+    k = int(np.searchsorted(knots, t, side="right") - 1)
+    k = min(max(k, p), len(knots) - p - 2)
+    d = [np.asarray(ctrl[j + k - p], dtype=float).copy() for j in range(p + 1)]
+    for r in range(1, p + 1):
+        for j in range(p, r - 1, -1):
+            denom = knots[j + 1 + k - r] - knots[j + k - p]
+            alpha = 0.0 if denom == 0 else (t - knots[j + k - p]) / denom
+            d[j] = (1.0 - alpha) * d[j - 1] + alpha * d[j]
+    return d[p]

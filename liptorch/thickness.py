@@ -1,0 +1,95 @@
+"""Section direction and thickness correction (seed 2.2 (1)).
+
+For every outer division point P_o the corresponding point P_i is the nearest point of the inner
+contour in the (θ, z) plane (nearest point on the polyline, not just its vertices, so that a
+coarse inner contour does not make P_i jump between sections); the corners take the inner
+contour's corners.  The inner contour is noisy mostly in r, so only P_i's (θ, z) is used.
+
+Smoothing (documented window): the P_i are smoothed along each lip with the window
+[1/4, 1/2, 1/4] over neighbouring sections, ``smooth_passes`` times (default 1), corners fixed,
+and each smoothed point is kept within ``max_shift`` (default 0.15 mm) of its raw P_i.
+Smoothing the correspondence points smooths everything derived from them — the plane turn and the
+middle control point's height — so neighbouring sections never change abruptly; the cap keeps the
+lips on the measured inner contour (the inner contour's (θ, z) noise is about 0.1 mm, so the cap
+removes it while a real bend of the contour, e.g. at the corners, is kept).
+
+Then each section plane turns about its radial line (it keeps P_o and P_b) until it contains the
+direction toward P_i; the lip height h becomes the in-plane height of P_i; and b2, the middle
+control point's height, is solved so the curve's extreme point is at height h.  Because the radial
+line at P_o is not radial at P_i's θ, the extreme point's depth moves P_i's image slightly in θ;
+a few fixed-point iterations (target radius ← the extreme point's radius) make the extreme point
+land on P_i in (θ, z) to far better than 0.01 mm.
+"""
+from __future__ import annotations
+
+from dataclasses import replace
+
+import torch
+
+from . import curves
+from .sections import CORNER, LOWER, SectionGeometry, SectionLayout, q_coords
+
+
+def nearest_on_polyline(q: torch.Tensor, poly: torch.Tensor) -> torch.Tensor:
+    """Nearest point of a 2-D polyline.  q: (B, S, 2), poly: (B, N, 2) → (B, S, 2)."""
+    a, b = poly[:, :-1], poly[:, 1:]  # (B, N-1, 2)
+    ab = b - a
+    rel = q.unsqueeze(2) - a.unsqueeze(1)  # (B, S, N-1, 2)
+    t = ((rel * ab.unsqueeze(1)).sum(-1) / (ab * ab).sum(-1).clamp_min(1e-18).unsqueeze(1)).clamp(0, 1)
+    proj = a.unsqueeze(1) + t.unsqueeze(-1) * ab.unsqueeze(1)  # (B, S, N-1, 2)
+    dist = ((proj - q.unsqueeze(2)) ** 2).sum(-1)
+    idx = dist.argmin(-1)  # (B, S)
+    return torch.gather(proj, 2, idx[..., None, None].expand(*idx.shape, 1, 2)).squeeze(2)
+
+
+def correspondences(geo: SectionGeometry, iu: torch.Tensor, il: torch.Tensor, layout: SectionLayout,
+                    smooth_passes: int, max_shift: float = 0.15) -> torch.Tensor:
+    """P_i in (θ, z) plane coordinates.  iu, il: (B, Ri, 3) inner contours → (B, S, 2) mm."""
+    kind = layout.kind().to(geo.p_o.device)
+    q_o = q_coords(geo.frame.to_cyl(geo.p_o), geo.r_ref)
+    q_iu = q_coords(geo.frame.to_cyl(iu), geo.r_ref)
+    q_il = q_coords(geo.frame.to_cyl(il), geo.r_ref)
+    near_u = nearest_on_polyline(q_o, q_iu)
+    near_l = nearest_on_polyline(q_o, q_il)
+    q_i = torch.where((kind == LOWER)[None, :, None], near_l, near_u)
+    q_i = q_i.clone()
+    q_i[:, 0] = 0.5 * (q_iu[:, 0] + q_il[:, 0])
+    q_i[:, layout.corner_b] = 0.5 * (q_iu[:, -1] + q_il[:, -1])
+    shift = smooth_sections(q_i, layout, smooth_passes) - q_i
+    norm = torch.sqrt((shift * shift).sum(-1, keepdim=True) + 1e-30)
+    return q_i + shift * (max_shift / norm).clamp(max=1.0)
+
+
+def smooth_sections(v: torch.Tensor, layout: SectionLayout, passes: int) -> torch.Tensor:
+    """[1/4, 1/2, 1/4] smoothing along each lip, corners fixed.  v: (B, S, D) → (B, S, D)."""
+    prev, nxt = (i.to(v.device) for i in layout.neighbours())
+    for _ in range(passes):
+        v = 0.25 * v[:, prev] + 0.5 * v + 0.25 * v[:, nxt]  # corners: prev = next = self
+    return v
+
+
+def turn_toward(geo: SectionGeometry, q_i: torch.Tensor, params: torch.Tensor, iters: int = 3,
+                solve: bool = True) -> tuple[SectionGeometry, torch.Tensor]:
+    """Turn each section plane toward its P_i and (optionally) solve b2 to reach it.
+
+    q_i: (B, S, 2) target (θ, z) plane coordinates; params: (B, S, 6) → (geometry with turned
+    e_h and height, params (B, S, 6) with b2 solved when ``solve``).
+    """
+    frame = geo.frame
+    n_r = -geo.e_d
+    theta = q_i[..., 0] / geo.r_ref[:, None]
+    z = q_i[..., 1]
+    r_t = frame.to_cyl(geo.p_o)[..., 0]
+    for _ in range(iters):
+        target = frame.from_cyl(torch.stack([r_t, theta, z], -1))  # (B, S, 3)
+        v = target - geo.p_o
+        perp = v - (v * n_r).sum(-1, keepdim=True) * n_r
+        h = torch.sqrt((perp * perp).sum(-1) + 1e-30)
+        e_h = perp / h.unsqueeze(-1)
+        if solve:
+            params = curves.solve_middle_height(params)
+        t_star = curves.extreme_t(params)
+        ab = curves.curve_points(params, t_star.unsqueeze(-1)).squeeze(-2)  # (B, S, 2)
+        extreme = geo.p_o + (ab[..., 0] * geo.depth).unsqueeze(-1) * geo.e_d + (ab[..., 1] * h).unsqueeze(-1) * e_h
+        r_t = frame.to_cyl(extreme)[..., 0]
+    return replace(geo, e_h=e_h, height=h), params

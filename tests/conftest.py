@@ -1,0 +1,47 @@
+"""Shared fixtures: an analytic mouth on a cylinder, and the ICT data path."""
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+ICT_NPZ = (ROOT / ".." / "shared" / "data" / "ict" / "ict_face_dev.npz").resolve()
+
+
+def require_ict() -> Path:
+    if not ICT_NPZ.exists():
+        if os.environ.get("CI") == "true":
+            pytest.fail(f"ICT data missing at {ICT_NPZ}")
+        pytest.skip("ICT data not available")
+    return ICT_NPZ
+
+
+def analytic_contours_doc(radius=80.0, half_width=25.0, upper=9.0, lower=11.0, bow=1.5, gap=1.5, n=41,
+                          bulge=3.0) -> dict:
+    """A mouth on a cylinder of the given radius about the y axis, face toward +z (mm)."""
+    W = half_width / radius
+    Wi = (half_width - 3.0) / radius
+
+    def pt(th, z, r):
+        return [r * math.sin(th), z, r * math.cos(th)]
+
+    ths = [-W + 2 * W * i / (n - 1) for i in range(n)]
+    thi = [-Wi + 2 * Wi * i / (n - 1) for i in range(n)]
+    xu = lambda th: th / W  # noqa: E731
+    r_o = lambda th: radius + bulge * (1 - xu(th) ** 2)  # noqa: E731
+    return {
+        "format": "liptorch-contours/1", "units": "mm",
+        "axis": {"origin": [0.0, 0.0, 0.0], "direction": [0.0, 1.0, 0.0]},
+        "outer_upper": [pt(t, upper * (1 - xu(t) ** 2) ** 0.8 - bow * math.exp(-(xu(t) / 0.12) ** 2), r_o(t)) for t in ths],
+        "outer_lower": [pt(t, -lower * (1 - xu(t) ** 2) ** 0.9, r_o(t)) for t in ths],
+        "inner_upper": [pt(t, gap * (1 - (t / Wi) ** 2), radius + bulge + 1) for t in thi],
+        "inner_lower": [pt(t, -gap * (1 - (t / Wi) ** 2), radius + bulge + 1) for t in thi],
+    }
+
+
+@pytest.fixture
+def contours_doc():
+    return analytic_contours_doc()

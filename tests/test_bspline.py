@@ -1,0 +1,83 @@
+import numpy as np
+import pytest
+import torch
+from scipy.interpolate import BSpline
+
+from liptorch import bspline, curves
+
+
+def test_basis_matches_de_boor_and_scipy():
+    rng = np.random.default_rng(0)
+    ctrl = rng.normal(size=(5, 3))
+    t = np.linspace(0, 1, 101)
+    ours = bspline.evaluate(torch.tensor(ctrl), torch.tensor(t)).numpy()
+    ref = np.array([bspline.de_boor(ctrl, x) for x in t])
+    sp = BSpline(np.array(bspline.KNOTS), ctrl, 3)(t)
+    np.testing.assert_allclose(ours, ref, atol=1e-12)
+    np.testing.assert_allclose(ours, sp, atol=1e-12)
+
+
+def test_derivatives_match_scipy():
+    ctrl = np.random.default_rng(1).normal(size=(5, 2))
+    t = np.linspace(0.01, 0.99, 37)
+    sp = BSpline(np.array(bspline.KNOTS), ctrl, 3)
+    for d in (1, 2):
+        ours = bspline.evaluate(torch.tensor(ctrl), torch.tensor(t), derivative=d).numpy()
+        np.testing.assert_allclose(ours, sp(t, nu=d), atol=1e-10)
+
+
+def test_clamped_ends_and_partition_of_unity():
+    t = torch.linspace(0, 1, 50, dtype=torch.float64)
+    b = bspline.basis(t)
+    torch.testing.assert_close(b.sum(-1), torch.ones_like(t))
+    assert b[0, 0] == pytest.approx(1.0) and b[-1, -1] == pytest.approx(1.0)
+
+
+def test_batched_leading_dims():
+    ctrl = torch.randn(4, 3, 5, 2, dtype=torch.float64)
+    t = torch.rand(4, 3, 7, dtype=torch.float64)
+    out = bspline.evaluate(ctrl, t)
+    loop = torch.stack([torch.stack([bspline.evaluate(ctrl[i, j], t[i, j]) for j in range(3)]) for i in range(4)])
+    torch.testing.assert_close(out, loop)
+
+
+def test_gradcheck_spline():
+    ctrl = torch.randn(2, 5, 2, dtype=torch.float64, requires_grad=True)
+    t = torch.tensor([[0.1, 0.3, 0.7], [0.2, 0.6, 0.9]], dtype=torch.float64, requires_grad=True)
+    assert torch.autograd.gradcheck(bspline.evaluate, (ctrl, t))
+
+
+def test_default_profiles_reach_lip_height_and_do_not_self_intersect():
+    for p in (curves.DEFAULT_UPPER, curves.DEFAULT_LOWER):
+        params = torch.tensor(p, dtype=torch.float64)
+        t = curves.extreme_t(params)
+        b = curves.curve_points(params, t[None])[0, 1]
+        assert abs(b.item() - 1.0) < 2e-3
+        pts = curves.curve_points(params, torch.linspace(0, 1, 200, dtype=torch.float64)).numpy()
+        assert not _self_intersects(pts)
+
+
+def test_solve_middle_height_hits_target():
+    params = torch.tensor([curves.DEFAULT_UPPER] * 3, dtype=torch.float64)
+    params[1, 0] = -0.5
+    params[2, 4] = 0.6
+    out = curves.solve_middle_height(params, 1.0)
+    t = curves.extreme_t(out)
+    b = (bspline.basis(t) * curves.control_polygon(out)[..., 1]).sum(-1)
+    torch.testing.assert_close(b, torch.ones(3, dtype=torch.float64), atol=1e-9, rtol=0)
+
+
+def _self_intersects(pts: np.ndarray) -> bool:
+    segs = np.stack([pts[:-1], pts[1:]], 1)
+    for i in range(len(segs)):
+        for j in range(i + 2, len(segs)):
+            if _cross(segs[i], segs[j]):
+                return True
+    return False
+
+
+def _cross(s1, s2) -> bool:
+    def orient(a, b, c):
+        return np.sign((b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]))
+    return (orient(s1[0], s1[1], s2[0]) != orient(s1[0], s1[1], s2[1])
+            and orient(s2[0], s2[1], s1[0]) != orient(s2[0], s2[1], s1[1]))
