@@ -151,8 +151,13 @@ def section_planes(contours: Contours, config: LipConfig, params: torch.Tensor, 
     params = params.expand(B, S, 6) if params.dim() == 2 else params.reshape(B, S, 6)
     q_i = None
     if stage != "basic":
+        # The turned planes depend on the contours only: they are found with the default control
+        # points (b2 solved), so every parameter set — fitted, or a new frame's — shares them.
         q_i = correspondences(geo, iu, il, layout, config.smooth_passes, config.smooth_max_shift_mm)
-        geo, params = turn_toward(geo, q_i, params, config.turn_iters, solve=(stage == "thickness"))
+        base = default_params(config).to(params).expand(B, S, 6)
+        geo, solved = turn_toward(geo, q_i, base, config.turn_iters, solve=True)
+        if stage == "thickness":
+            params = curves.solve_middle_height(params)
     return lead, geo, params, q_i
 
 

@@ -1,0 +1,146 @@
+"""Speaker adaptation on a real ICT face (virtually scanned) and its failure modes."""
+import json
+
+import numpy as np
+import pytest
+import torch
+import trimesh
+
+from liptorch.cli import main
+from liptorch.contours import contours_from_dict
+from liptorch.errors import ScanError, SpeakerFileError
+from liptorch.fit import FitSettings, build_problem, fit_speaker, optimize_autograd, optimize_nelder_mead, seed_residual
+from liptorch.model import LipModel
+from liptorch.scanner import ScanSettings, scan_mesh
+from liptorch.speaker import Speaker, load_speaker, save_speaker
+
+from conftest import require_ict
+
+
+@pytest.fixture(scope="module")
+def ict_case():
+    from liptorch.ict import ICTModel, face_mesh, ict_contours
+
+    model = ICTModel.from_npz(require_ict())
+    verts = model.face(model.identity_weights(3), {"jawOpen": 0.15})
+    doc = ict_contours(model, verts)
+    settings = ScanSettings(axis_origin=tuple(doc["axis"]["origin"]), noise_mm=0.1, seed=1,
+                            theta_range_deg=(-60, 60), z_range_mm=(-40, 40))
+    scan = scan_mesh(face_mesh(model, verts), settings)
+    return {"contours": contours_from_dict(doc), "doc": doc, "scan": scan, "true": face_mesh(model, verts, regions="all")}
+
+
+@pytest.fixture(scope="module")
+def ict_fit(ict_case):
+    return fit_speaker(ict_case["scan"], ict_case["contours"])
+
+
+def _distances(mesh_true, verts, mask):
+    _, d, _ = trimesh.proximity.closest_point(mesh_true, verts[mask])
+    return d
+
+
+def test_adapted_ict_face_accuracy(ict_case, ict_fit):
+    m = LipModel()
+    with torch.no_grad():
+        m.params.copy_(ict_fit.params)
+    res = {}
+    for stage in ("thickness", "adapted"):
+        out = m(ict_case["contours"], stage)
+        v = out.verts.detach().numpy()
+        vis = out.region.numpy() == 0
+        res[stage] = (_distances(ict_case["true"], v, vis).mean(), _distances(ict_case["scan"], v, vis),
+                      _distances(ict_case["true"], v, ~vis).mean())
+    assert res["adapted"][0] < 0.2  # visible surface, mean distance to the true face (mm)
+    assert np.sqrt((res["adapted"][1] ** 2).mean()) < 0.25  # RMS to the scan
+    assert res["adapted"][2] < 1.5  # inside of the mouth, mean to the true face
+    assert res["thickness"][0] > 3 * res["adapted"][0]
+    assert ict_fit.report["uncovered_sections"] == []
+
+
+def test_autograd_never_worse_than_nelder_mead(ict_case, ict_fit):
+    t = ict_fit.targets
+    g = {k: torch.as_tensor(v) for k, v in ict_fit.geometry.items()}
+    sel = np.zeros_like(t.valid)
+    sel[[1, 9, 20, 30, 41, 45, 51, 58]] = True
+    sub = type(t)(t.points, t.valid & sel, t.curves)
+    from liptorch.model import LipConfig
+
+    prob, _ = build_problem(sub, g["p_o"], g["e_d"], g["e_h"], g["depth"], g["height"], ict_fit.start, LipConfig().layout)
+    ours = optimize_autograd(prob, FitSettings(w_smooth=0.0, w_prior=0.0))
+    nm = optimize_nelder_mead(prob)
+    rms = lambda p: torch.sqrt((seed_residual(p, prob) ** 2).sum(-1).mean(-1))  # noqa: E731
+    assert (rms(ours) <= rms(nm) + 1e-3).all(), (rms(ours), rms(nm))
+
+
+def test_holes_are_reported_and_the_rest_fits(ict_case):
+    scan = ict_case["scan"].copy()
+    centers = scan.triangles_center
+    keep = ~((centers[:, 0] > 4) & (centers[:, 0] < 9))  # a vertical band through the lips
+    holed = trimesh.Trimesh(scan.vertices, scan.faces[keep], process=False)
+    res = fit_speaker(holed, ict_case["contours"])
+    unc = res.report["uncovered_sections"]
+    assert 2 <= len(unc) <= 20
+    p_o = res.geometry["p_o"]
+    assert all(3 < p_o[s, 0] < 10 for s in unc)
+    torch.testing.assert_close(res.params[unc], res.start[unc])
+    assert np.nanmedian(res.residual_rms_mm) < 0.2
+
+
+def test_scan_errors(ict_case):
+    c = ict_case["contours"]
+    far = ict_case["scan"].copy()
+    far.apply_translation([0, 300, 0])
+    with pytest.raises(ScanError, match="does not cover the mouth"):
+        fit_speaker(far, c)
+    with pytest.raises(ScanError, match="expected a mesh with triangles"):
+        fit_speaker(trimesh.Trimesh(), c)
+    bad = ict_case["scan"].copy()
+    v = bad.vertices.copy()
+    v[5] = np.nan
+    with pytest.raises(ScanError, match="NaN"):
+        fit_speaker(trimesh.Trimesh(v, bad.faces, process=False), c)
+
+
+def test_speaker_file_roundtrip_and_versions(tmp_path, ict_case, ict_fit):
+    from liptorch.model import LipConfig
+
+    path = tmp_path / "s.pt"
+    save_speaker(path, Speaker(ict_case["contours"], LipConfig(), ict_fit.params, ict_fit.start, ict_fit.report))
+    sp = load_speaker(path)
+    torch.testing.assert_close(sp.params, ict_fit.params.double())
+    doc = torch.load(path, weights_only=True)
+    for version, needle in ((2, "newer"), (0, "version 1")):
+        doc["version"] = version
+        torch.save(doc, tmp_path / "v.pt")
+        with pytest.raises(SpeakerFileError, match=needle):
+            load_speaker(tmp_path / "v.pt")
+    (tmp_path / "junk.pt").write_bytes(b"not a speaker")
+    with pytest.raises(SpeakerFileError):
+        load_speaker(tmp_path / "junk.pt")
+
+
+def test_cli_fit_export_end_to_end(tmp_path, ict_case, capsys):
+    ict_case["scan"].export(tmp_path / "scan.ply")
+    (tmp_path / "c.json").write_text(json.dumps(ict_case["doc"]))
+    rc = main(["fit", "--scan", str(tmp_path / "scan.ply"), "--contours", str(tmp_path / "c.json"),
+               "-o", str(tmp_path / "speaker.pt"), "--report", str(tmp_path / "fit.json"), "--plot", str(tmp_path / "fit.png")])
+    assert rc == 0
+    rep = json.loads((tmp_path / "fit.json").read_text())
+    assert {"optimizer", "targets_s", "optimize_s", "residual_rms_mm", "uncovered_sections"} <= set(rep)
+    assert len(rep["residual_rms_mm"]) == 62
+    assert (tmp_path / "fit.png").stat().st_size > 10_000
+    for stage in ("basic", "thickness", "adapted"):
+        assert main(["export", str(tmp_path / "speaker.pt"), "--stage", stage, "-o", str(tmp_path / f"{stage}.ply")]) == 0
+    from liptorch.meshio import read_lip_ply
+
+    a = read_lip_ply(tmp_path / "adapted.ply")
+    assert set(np.unique(a["region"])) == {0, 1} and a["section"].max() == 61
+    capsys.readouterr()
+    doc = torch.load(tmp_path / "speaker.pt", weights_only=True)
+    doc["version"] = 7
+    torch.save(doc, tmp_path / "future.pt")
+    assert main(["export", str(tmp_path / "future.pt"), "-o", str(tmp_path / "x.ply")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and err.count("\n") == 1 and "version" in err
+    assert not (tmp_path / "x.ply").exists()
