@@ -26,7 +26,7 @@ from .cylinder import CylinderFrame
 from .errors import ConfigError, ContourError
 from .sections import LOWER, SectionGeometry, SectionLayout, section_geometry
 from .surface import build_faces, uvs, vertex_labels, vertices
-from .thickness import correspondences, turn_toward
+from .thickness import correspondences, extreme_point, turn_toward
 
 STAGES = ("basic", "thickness", "adapted")
 
@@ -109,6 +109,11 @@ def default_params(config: LipConfig) -> torch.Tensor:
     return torch.where((kind == LOWER)[:, None], lo, up)
 
 
+def plane_extreme(config: LipConfig) -> torch.Tensor:
+    """(S, 2) normalised extreme point of the default curves with b2 solved (defines the planes)."""
+    return extreme_point(curves.solve_middle_height(default_params(config)))
+
+
 def _flatten(contours: Contours) -> tuple[tuple, list[torch.Tensor], CylinderFrame]:
     polys = list(contours.tensors())
     lead = polys[0].shape[:-2]
@@ -154,8 +159,7 @@ def section_planes(contours: Contours, config: LipConfig, params: torch.Tensor, 
         # The turned planes depend on the contours only: they are found with the default control
         # points (b2 solved), so every parameter set — fitted, or a new frame's — shares them.
         q_i = correspondences(geo, iu, il, layout, config.smooth_passes, config.smooth_max_shift_mm)
-        base = default_params(config).to(params).expand(B, S, 6)
-        geo, solved = turn_toward(geo, q_i, base, config.turn_iters, solve=True)
+        geo = turn_toward(geo, q_i, plane_extreme(config).to(ou), config.turn_iters)
         if stage == "thickness":
             params = curves.solve_middle_height(params)
     return lead, geo, params, q_i

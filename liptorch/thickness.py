@@ -68,28 +68,33 @@ def smooth_sections(v: torch.Tensor, layout: SectionLayout, passes: int) -> torc
     return v
 
 
-def turn_toward(geo: SectionGeometry, q_i: torch.Tensor, params: torch.Tensor, iters: int = 3,
-                solve: bool = True) -> tuple[SectionGeometry, torch.Tensor]:
-    """Turn each section plane toward its P_i and (optionally) solve b2 to reach it.
+def extreme_point(params: torch.Tensor) -> torch.Tensor:
+    """Normalised (a, b) of the curve's extreme point.  params: (..., 6) → (..., 2)."""
+    t_star = curves.extreme_t(params)
+    return curves.curve_points(params, t_star.unsqueeze(-1)).squeeze(-2)
 
-    q_i: (B, S, 2) target (θ, z) plane coordinates; params: (B, S, 6) → (geometry with turned
-    e_h and height, params (B, S, 6) with b2 solved when ``solve``).
+
+def turn_toward(geo: SectionGeometry, q_i: torch.Tensor, ab_star: torch.Tensor, iters: int = 3) -> SectionGeometry:
+    """Turn each section plane toward its P_i.
+
+    q_i: (B, S, 2) target (θ, z) plane coordinates; ab_star: (S, 2) or (B, S, 2) the normalised
+    extreme point of the curves that define the planes (with b* = 1 the extreme point reaches P_i:
+    exactly in z — e_d is horizontal — and, after the iterations, in θ).  → geometry with turned
+    e_h and the lip height h = the in-plane height of P_i.
     """
     frame = geo.frame
     n_r = -geo.e_d
     theta = q_i[..., 0] / geo.r_ref[:, None]
     z = q_i[..., 1]
     r_t = frame.to_cyl(geo.p_o)[..., 0]
-    for _ in range(iters):
+    a_star, b_star = ab_star[..., 0], ab_star[..., 1]
+    for it in range(iters):
         target = frame.from_cyl(torch.stack([r_t, theta, z], -1))  # (B, S, 3)
         v = target - geo.p_o
         perp = v - (v * n_r).sum(-1, keepdim=True) * n_r
         h = torch.sqrt((perp * perp).sum(-1) + 1e-30)
         e_h = perp / h.unsqueeze(-1)
-        if solve:
-            params = curves.solve_middle_height(params)
-        t_star = curves.extreme_t(params)
-        ab = curves.curve_points(params, t_star.unsqueeze(-1)).squeeze(-2)  # (B, S, 2)
-        extreme = geo.p_o + (ab[..., 0] * geo.depth).unsqueeze(-1) * geo.e_d + (ab[..., 1] * h).unsqueeze(-1) * e_h
-        r_t = frame.to_cyl(extreme)[..., 0]
-    return replace(geo, e_h=e_h, height=h), params
+        if it + 1 < iters:
+            extreme = geo.p_o + (a_star * geo.depth).unsqueeze(-1) * geo.e_d + (b_star * h).unsqueeze(-1) * e_h
+            r_t = frame.to_cyl(extreme)[..., 0]
+    return replace(geo, e_h=e_h, height=h)

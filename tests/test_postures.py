@@ -1,0 +1,238 @@
+"""Tests of liptorch.postures: ICT posture sets and the liptorch-postures/1 file."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from conftest import require_ict
+from liptorch.cli import main
+from liptorch.errors import ConfigError, FrameInputError
+from liptorch.postures import (
+    MOUTH_EXPRESSIONS, PATH_KEYS, POSTURES_FORMAT, PostureSet, ict_postures, load_postures,
+    save_postures,
+)
+
+COUNT = 24
+SEED = 3
+
+
+@pytest.fixture(scope="module")
+def model():
+    from liptorch.ict import ICTModel
+
+    return ICTModel.from_npz(require_ict())
+
+
+@pytest.fixture(scope="module")
+def ict_set(model) -> PostureSet:
+    return ict_postures(model, SEED, COUNT)
+
+
+def toy_postures(n=10, n_v=60, rank=None, seed=0, extras=True) -> PostureSet:
+    """A small random posture set: a strip mesh, ``rank`` random modes (default n - 1)."""
+    rng = np.random.default_rng(seed)
+    rank = n - 1 if rank is None else rank
+    base = rng.normal(size=(n_v, 3)) * 20
+    modes = rng.normal(size=(rank, n_v, 3))
+    w = rng.uniform(0, 1, size=(n, rank))
+    w[0] = 0
+    verts = base + np.einsum("pr,rvc->pvc", w, modes)
+    faces = np.array([[i, i + 1, i + 2] for i in range(n_v - 2)], dtype=np.int32)
+    kw = {}
+    if extras:
+        kw = dict(neutral=base.astype(np.float32), expression_modes=modes.astype(np.float32),
+                  expression_names=[f"e{i}" for i in range(rank)])
+    return PostureSet(
+        verts=verts.astype(np.float32), faces=faces, axis=np.eye(3),
+        outer_upper=np.array([0, 1, 2, 3, 4]), outer_lower=np.array([0, 5, 6, 4]),
+        inner_upper=np.array([10, 11, 12]), inner_lower=np.array([10, 13, 12]),
+        expr_weights=w.astype(np.float32) if extras else np.zeros((n, 0), np.float32),
+        face_region=(0, n_v // 2), regions={"face": (0, n_v // 2), "rest": (n_v // 2, n_v)}, **kw)
+
+
+def one_line_error(exc_info, *words):
+    msg = str(exc_info.value)
+    assert "\n" not in msg
+    for w in words:
+        assert w in msg, (w, msg)
+    return msg
+
+
+# ------------------------------------------------------------------------------ ICT postures
+
+def test_mouth_expression_names_exist(model):
+    names = set(model.expression_names)
+    assert set(MOUTH_EXPRESSIONS) <= names and "mouthClose" in names
+    assert {"mouthShrugUpper", "mouthShrugLower"} <= names
+
+
+def test_ict_postures_shapes_and_identity(model, ict_set):
+    ps = ict_set
+    v = model.n_vertices
+    assert ps.verts.shape == (COUNT, v, 3) and ps.verts.dtype == np.float32
+    assert ps.faces.shape == model.faces.shape and ps.faces.dtype == np.int32
+    assert ps.axis.shape == (3, 3) and ps.axis.dtype == np.float64
+    assert ps.expr_weights.shape == (COUNT, model.n_expressions)
+    assert ps.expression_modes.shape == (model.n_expressions, v, 3)
+    assert ps.expression_names == list(model.expression_names)
+    assert ps.face_region == model.regions["face"] and ps.regions == model.regions
+    paths = model.lip_paths()
+    for k in PATH_KEYS:
+        np.testing.assert_array_equal(getattr(ps, k), paths[k])
+    # posture 0: the neutral face of the `liptorch ict --seed SEED` identity
+    neutral = model.face(model.identity_weights(SEED))
+    np.testing.assert_allclose(ps.verts[0], neutral, atol=1e-3)
+    np.testing.assert_allclose(ps.neutral, neutral, atol=1e-3)
+    assert not np.any(ps.expr_weights[0])
+    # every posture is the ICT face of its weights
+    faces = model.faces_from_weights(ps.expr_weights.astype(np.float64),
+                                     model.identity_weights(SEED))
+    np.testing.assert_allclose(ps.verts, faces, atol=2e-3)
+    np.testing.assert_allclose(ps.neutral + np.einsum("e,evc->vc", ps.expr_weights[5],
+                                                      ps.expression_modes), ps.verts[5], atol=2e-3)
+    np.testing.assert_allclose(ps.axis[1:], [[0, 1, 0], [0, 0, 1]])
+
+
+def test_ict_posture_weights_rules(model, ict_set):
+    names = model.expression_names
+    w = ict_set.expr_weights
+    j_open, j_close = names.index("jawOpen"), names.index("mouthClose")
+    allowed = {names.index(n) for n in (*MOUTH_EXPRESSIONS, "mouthClose")}
+    for p in range(1, COUNT):
+        active = set(np.flatnonzero(w[p]))
+        assert 2 <= len(active) <= 4 and active <= allowed
+        assert not {names.index("mouthLeft"), names.index("mouthRight")} <= active
+        if w[p, j_close] > 0:
+            assert w[p, j_open] > 0 and w[p, j_close] <= w[p, j_open]
+    assert w.min() >= 0 and w.max() <= 1 and w[:, j_open].max() <= 0.6
+
+
+def test_ict_postures_deterministic(model):
+    a = ict_postures(model, SEED, 6)
+    b = ict_postures(model, SEED, 6)
+    c = ict_postures(model, SEED, 6, rng_seed=99)
+    np.testing.assert_array_equal(a.expr_weights, b.expr_weights)
+    np.testing.assert_array_equal(a.verts, b.verts)
+    assert not np.array_equal(a.expr_weights, c.expr_weights)
+    np.testing.assert_array_equal(a.verts[0], c.verts[0])  # same identity, neutral
+
+
+@pytest.mark.parametrize("count", [0, -3, 2.5])
+def test_ict_postures_bad_count(model, count):
+    with pytest.raises(ConfigError) as e:
+        ict_postures(model, SEED, count)
+    one_line_error(e, "count")
+
+
+# ------------------------------------------------------------------------------ files
+
+def test_round_trip_ict(tmp_path, ict_set):
+    path = save_postures(ict_set, tmp_path / "postures.npz")
+    assert path.is_file() and not list(tmp_path.glob(".*tmp*"))
+    back = load_postures(path)
+    for k in ("verts", "faces", "axis", *PATH_KEYS, "expr_weights", "neutral", "expression_modes"):
+        np.testing.assert_array_equal(getattr(back, k), getattr(ict_set, k))
+    assert back.expression_names == ict_set.expression_names
+    assert back.regions == ict_set.regions and back.face_region == ict_set.face_region
+    with np.load(path) as data:
+        assert str(data["format"]) == POSTURES_FORMAT
+        assert data["verts"].dtype == np.float32 and data["faces"].dtype == np.int32
+
+
+def test_round_trip_without_extras(tmp_path):
+    ps = toy_postures(extras=False)
+    back = load_postures(save_postures(ps, tmp_path / "p.npz"))
+    assert back.neutral is None and back.expression_modes is None and back.expression_names == []
+    assert back.expr_weights.shape == (ps.n_postures, 0)
+    np.testing.assert_array_equal(back.verts, ps.verts)
+
+
+def _write(tmp_path, **changes):
+    """Save a toy set, then rewrite its npz with ``changes`` (None deletes a key)."""
+    src = save_postures(toy_postures(), tmp_path / "good.npz")
+    with np.load(src) as d:
+        arrays = {k: d[k] for k in d.files}
+    for k, v in changes.items():
+        if v is None:
+            arrays.pop(k)
+        else:
+            arrays[k] = v
+    path = tmp_path / "bad.npz"
+    np.savez(path, **arrays)
+    return path
+
+
+def _nan_verts():
+    v = toy_postures().verts.copy()
+    v[3, 7, 1] = np.nan
+    return v
+
+
+@pytest.mark.parametrize("changes, words", [
+    ({"format": np.array("liptorch-postures/2")}, ["format", "liptorch-postures/1", "/2"]),
+    ({"format": np.array("something-else/1")}, ["format", "something-else/1"]),
+    ({"format": None}, ["format"]),
+    ({"verts": None}, ["missing keys", "verts"]),
+    ({"outer_lower": None}, ["missing keys", "outer_lower"]),
+    ({"verts": _nan_verts()}, ["verts", "finite", "(3, 7, 1)"]),
+    ({"verts": np.zeros((10, 60, 2), np.float32)}, ["verts", "shape"]),
+    ({"expr_weights": np.zeros((9, 9), np.float32)}, ["expr_weights", "shape", "(10, *)"]),
+    ({"neutral": np.zeros((59, 3), np.float32)}, ["neutral", "(60, 3)"]),
+    ({"inner_upper": np.array([10, 11, 60])}, ["inner_upper", "0..59", "60"]),
+    ({"faces": np.array([[0, 1, 99]])}, ["faces", "0..59"]),
+    ({"outer_lower": np.array([1, 5, 6, 4])}, ["outer_upper", "outer_lower", "share"]),
+    ({"face_region": np.array([0, 99])}, ["face_region", "99"]),
+    ({"expression_names": None}, ["neutral", "expression_modes", "expression_names", "together"]),
+    ({"verts": np.array(["a", "b"])}, ["verts"]),
+])
+def test_malformed_files(tmp_path, changes, words):
+    path = _write(tmp_path, **changes)
+    with pytest.raises(FrameInputError) as e:
+        load_postures(path)
+    one_line_error(e, str(path), *words)
+
+
+def test_not_found_and_not_npz(tmp_path):
+    with pytest.raises(FrameInputError) as e:
+        load_postures(tmp_path / "missing.npz")
+    one_line_error(e, "not found")
+    bad = tmp_path / "junk.npz"
+    bad.write_text("not a zip\n")
+    with pytest.raises(FrameInputError) as e:
+        load_postures(bad)
+    one_line_error(e, "npz")
+
+
+def test_save_validates(tmp_path):
+    ps = toy_postures()
+    ps.verts[0, 0, 0] = np.inf
+    with pytest.raises(FrameInputError) as e:
+        save_postures(ps, tmp_path / "x.npz")
+    one_line_error(e, "verts", "finite")
+    assert not (tmp_path / "x.npz").exists()
+
+
+# ------------------------------------------------------------------------------ CLI
+
+def test_cli_postures(tmp_path, capsys):
+    npz = require_ict()
+    out = tmp_path / "postures.npz"
+    assert main(["postures", "--ict-npz", str(npz), "--seed", str(SEED), "--count", "5",
+                 "-o", str(out)]) == 0
+    assert "5 postures" in capsys.readouterr().out
+    ps = load_postures(out)
+    assert ps.n_postures == 5 and ps.has_expression_modes
+
+
+def test_cli_postures_bad_input(tmp_path, capsys):
+    bad = tmp_path / "nope.npz"
+    bad.write_text("junk")
+    assert main(["postures", "--ict-npz", str(bad), "--count", "5",
+                 "-o", str(tmp_path / "p.npz")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: ") and "\n" not in err and str(bad) in err
+    npz = require_ict()
+    assert main(["postures", "--ict-npz", str(npz), "--count", "0",
+                 "-o", str(tmp_path / "p.npz")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: count") and "\n" not in err
