@@ -1,0 +1,374 @@
+"""liptorch.render: golden images per camera, determinism, in-place vertex updates, errors.
+
+Golden images live in tests/golden/render_<camera>.png (160x120).  Regenerate them only with
+``LIPTORCH_UPDATE_GOLDEN=1``; a missing golden file fails the test.  Without a working EGL/OSMesa
+backend the GL tests are skipped, except under ``CI=true`` where they fail.
+"""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from liptorch.errors import ConfigError, RenderError
+from liptorch.render import (FaceRenderer, RenderPart, RenderSettings, select_backend,
+                             vertex_normals)
+
+GOLDEN = Path(__file__).resolve().parent / "golden"
+ROOT = Path(__file__).resolve().parents[1]
+W, H = 160, 120
+UPDATE = os.environ.get("LIPTORCH_UPDATE_GOLDEN") == "1"
+
+
+@pytest.fixture(scope="module")
+def gl():
+    try:
+        return select_backend()
+    except RenderError as exc:
+        if os.environ.get("CI") == "true":
+            pytest.fail(f"no OpenGL backend under CI: {exc}")
+        pytest.skip(f"no offscreen OpenGL backend: {exc}")
+
+
+# ---- a small deterministic scene: a vertex-coloured icosphere and a textured box -------------
+
+def _look_at(eye, target, up=(0.0, 1.0, 0.0)):
+    eye, target = np.asarray(eye, float), np.asarray(target, float)
+    z = (eye - target) / np.linalg.norm(eye - target)
+    x = np.cross(up, z)
+    x /= np.linalg.norm(x)
+    pose = np.eye(4)
+    pose[:3, 0], pose[:3, 1], pose[:3, 2], pose[:3, 3] = x, np.cross(z, x), z, eye
+    return pose
+
+
+def _texture() -> np.ndarray:
+    """(16, 16, 3) uint8: 4x4-pixel checker, a red mark in the top-left corner (orientation)."""
+    yy, xx = np.mgrid[0:16, 0:16]
+    checker = ((yy // 4 + xx // 4) % 2).astype(bool)
+    tex = np.where(checker[..., None], np.array([235, 205, 60]), np.array([40, 90, 200]))
+    tex[0:4, 0:4] = (220, 30, 30)
+    return tex.astype(np.uint8)
+
+
+def make_scene():
+    """parts and their rest vertices: [sphere (162 verts), box (36 verts)]."""
+    import trimesh
+
+    sphere = trimesh.creation.icosphere(subdivisions=2, radius=28.0)
+    sv = np.asarray(sphere.vertices, dtype=np.float64)
+    scol = np.clip(0.5 + 0.4 * sv / 28.0, 0.0, 1.0)          # per-vertex colours, float
+    sv = sv + np.array([-26.0, 0.0, 0.0])
+
+    box = trimesh.creation.box(extents=(36.0, 36.0, 36.0))
+    box.unmerge_vertices()                                    # 36 verts: per-face UVs
+    bv = np.asarray(box.vertices, dtype=np.float64)
+    fn = np.asarray(box.face_normals)
+    uv = np.zeros((len(bv), 2))
+    for f, tri in enumerate(np.asarray(box.faces)):
+        axis = int(np.argmax(np.abs(fn[f])))
+        a, b = [i for i in range(3) if i != axis]
+        uv[tri] = bv[tri][:, [a, b]] / 36.0 + 0.5
+    ang = np.radians(30.0)
+    rot = np.array([[np.cos(ang), 0, np.sin(ang)], [0, 1, 0], [-np.sin(ang), 0, np.cos(ang)]])
+    bv = bv @ rot.T + np.array([34.0, 0.0, 0.0])
+    parts = [
+        RenderPart(faces=np.asarray(sphere.faces), colors=scol, name="sphere"),
+        RenderPart(faces=np.asarray(box.faces), colors=(255, 255, 255), uvs=uv,
+                   texture=_texture(), n_verts=len(bv), name="box"),
+    ]
+    return parts, [sv, bv]
+
+
+CAMERAS = {
+    "front": "front",
+    "three-quarter": "three-quarter",
+    "profile": "profile",
+    "custom": _look_at((90.0, 110.0, 160.0), (4.0, 0.0, 0.0)),
+}
+
+
+def settings(camera="front", **kw) -> RenderSettings:
+    base = dict(width=W, height=H, camera=camera, target_center=(4.0, 0.0, 0.0),
+                target_radius=62.0, background=(0.2, 0.2, 0.25))
+    base.update(kw)
+    return RenderSettings(**base)
+
+
+def compare_golden(name: str, img: np.ndarray) -> None:
+    from PIL import Image
+
+    from liptorch.fileio import atomic_path
+
+    path = GOLDEN / f"{name}.png"
+    if UPDATE:
+        with atomic_path(path) as tmp:
+            Image.fromarray(img).save(tmp, format="PNG")
+        return
+    if not path.exists():
+        pytest.fail(f"golden image {path} is missing; create it with LIPTORCH_UPDATE_GOLDEN=1")
+    ref = np.asarray(Image.open(path).convert("RGB"))
+    assert ref.shape == img.shape
+    diff = np.abs(ref.astype(np.int16) - img.astype(np.int16))
+    mean, p99 = float(diff.mean()), float(np.percentile(diff, 99))
+    assert mean < 2.0 and p99 < 30.0, f"{name}: mean abs diff {mean:.2f}, p99 {p99:.1f}"
+
+
+# ---- tests -------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("cam", list(CAMERAS))
+def test_golden_cameras(gl, cam):
+    parts, verts = make_scene()
+    with FaceRenderer(parts, settings(CAMERAS[cam])) as r:
+        img = r.render(verts, frame=0)
+    assert img.shape == (H, W, 3) and img.dtype == np.uint8
+    compare_golden(f"render_{cam}", img)
+
+
+def test_image_is_shaded_and_textured(gl):
+    parts, verts = make_scene()
+    s = settings("front")
+    with FaceRenderer(parts[:1], s) as r:
+        lit = r.render(verts[:1]).astype(float)
+    with FaceRenderer(parts[:1], settings("front", shading="unlit")) as r:
+        flat = r.render(verts[:1]).astype(float)
+    mask = np.any(lit != s.background_u8, axis=2)
+    ys, xs = np.nonzero(mask)
+    cy, cx = int(ys.mean()), int(xs.mean())
+    q = max(3, (xs.max() - xs.min()) // 5)
+    # The key light comes from the upper right (camera space (0.35, 0.45, 1)): that side of the
+    # sphere is brighter than the lower left; the unlit render has no such gradient.
+    upper_right = lit[cy - 2 * q:cy - q, cx + q:cx + 2 * q].mean()
+    lower_left = lit[cy + q:cy + 2 * q, cx - 2 * q:cx - q].mean()
+    assert upper_right > lower_left + 25
+    assert not np.array_equal(lit, flat)
+    # The textured box shows both checker colours.
+    with FaceRenderer(parts[1:], s) as r:
+        box = r.render(verts[1:]).astype(float)
+    fg = np.any(box != s.background_u8, axis=2)
+    blue = fg & (box[..., 2] > box[..., 0] + 40)
+    yellow = fg & (box[..., 0] > box[..., 2] + 60)
+    assert blue.sum() > 30 and yellow.sum() > 30
+
+
+def test_determinism(gl):
+    parts, verts = make_scene()
+    with FaceRenderer(parts, settings("three-quarter")) as r:
+        a = r.render(verts)
+        moved = [verts[0] + np.array([0.0, 5.0, 0.0]), verts[1]]
+        r.render(moved)
+        b = r.render(verts)
+    with FaceRenderer(parts, settings("three-quarter")) as r2:
+        c = r2.render(verts)
+    assert np.array_equal(a, b)
+    assert np.array_equal(a, c)
+
+
+def test_vertex_update_in_place(gl, monkeypatch):
+    import pyrender
+
+    parts, verts = make_scene()
+    with FaceRenderer(parts, settings("front")) as r:
+        first = r.render(verts, frame=0)
+        nodes = set(r._scene.nodes)
+        prims = list(r.mesh.primitives)
+        vbos = [p._buffers[0] for p in prims]
+
+        counts = {"mesh": 0, "prim": 0, "ctx": 0}
+        orig_mesh, orig_prim = pyrender.Mesh.__init__, pyrender.Primitive.__init__
+        orig_ctx = pyrender.Primitive._add_to_context
+
+        def count(key, fn):
+            def wrapped(*a, **k):
+                counts[key] += 1
+                return fn(*a, **k)
+            return wrapped
+
+        monkeypatch.setattr(pyrender.Mesh, "__init__", count("mesh", orig_mesh))
+        monkeypatch.setattr(pyrender.Primitive, "__init__", count("prim", orig_prim))
+        monkeypatch.setattr(pyrender.Primitive, "_add_to_context", count("ctx", orig_ctx))
+
+        frames = []
+        for k in range(1, 4):
+            jaw = verts[0].copy()
+            jaw[jaw[:, 1] < 0, 1] -= 4.0 * k          # open the "mouth": lower half moves down
+            frames.append(r.render([jaw, verts[1]], frame=k))
+        assert counts == {"mesh": 0, "prim": 0, "ctx": 0}
+        assert set(r._scene.nodes) == nodes and len(nodes) == 2      # mesh node + camera node
+        assert list(r.mesh.primitives) == prims
+        assert [p._buffers[0] for p in prims] == vbos
+        assert all(st.uploads == 3 for st in r._states)
+        for a, b in zip([first] + frames, frames):
+            assert not np.array_equal(a, b)
+
+        # The GPU buffer holds exactly our interleaved [x y z (u v) r g b a] rows.
+        from OpenGL import GL
+
+        r._renderer._platform.make_current()
+        for st in r._states:
+            GL.glBindBuffer(GL.GL_ARRAY_BUFFER, st.primitive._buffers[0])
+            raw = GL.glGetBufferSubData(GL.GL_ARRAY_BUFFER, 0, st.buf.nbytes)
+            GL.glBindBuffer(GL.GL_ARRAY_BUFFER, 0)
+            gpu = np.frombuffer(bytes(raw), dtype=np.float32).reshape(st.buf.shape)
+            assert np.array_equal(gpu, st.buf)
+        np.testing.assert_array_equal(r._states[0].buf[:, :3], jaw.astype(np.float32))
+
+        back = r.render(verts, frame=9)
+    assert np.array_equal(back, first)
+
+
+def test_background_only_frame_raises(gl):
+    parts, verts = make_scene()
+    with FaceRenderer(parts, settings("front")) as r:
+        r.render(verts, frame=0)
+        away = [v + np.array([0.0, 0.0, 5000.0]) for v in verts]   # behind the camera
+        with pytest.raises(RenderError, match=r"frame 7.*background only"):
+            r.render(away, frame=7)
+        r.render(verts, frame=8)  # still usable
+
+
+def test_gl_error_names_the_frame(gl):
+    from OpenGL import GL
+
+    parts, verts = make_scene()
+    with FaceRenderer(parts, settings("front")) as r:
+        r.render(verts, frame=0)
+        r._renderer._platform.make_current()
+        GL.glDeleteBuffers(1, [r._states[0].primitive._buffers[0]])  # sabotage the VBO
+        with pytest.raises(RenderError, match=r"render \(frame 5\): OpenGL error"):
+            r.render(verts, frame=5)
+
+
+def test_bad_vertices_raise(gl):
+    parts, verts = make_scene()
+    with FaceRenderer(parts, settings("front")) as r:
+        bad = verts[0].copy()
+        bad[3, 1] = np.nan
+        with pytest.raises(RenderError, match=r"part_verts\[0\] \(frame 4\).*NaN"):
+            r.render([bad, verts[1]], frame=4)
+        with pytest.raises(RenderError, match=r"shape \(162, 3\)"):
+            r.render([verts[0][:10], verts[1]])
+        with pytest.raises(RenderError, match="2"):
+            r.render([verts[0]])
+    with pytest.raises(RenderError, match="closed"):
+        r.render(verts)
+
+
+def test_torch_input_and_auto_framing(gl):
+    import torch
+
+    parts, verts = make_scene()
+    s = RenderSettings(width=W, height=H)
+    with FaceRenderer(parts, s) as r:
+        img = r.render([torch.from_numpy(v).float() for v in verts])
+        center = r.target_center
+    allv = np.vstack(verts)
+    np.testing.assert_allclose(center, 0.5 * (allv.min(0) + allv.max(0)), atol=1e-4)
+    fg = np.any(img != s.background_u8, axis=2)
+    ys, xs = np.nonzero(fg)
+    # the scene fills a good part of the frame and is centred
+    assert xs.max() - xs.min() > 0.6 * W
+    assert abs((xs.max() + xs.min()) / 2 - W / 2) < 8
+
+
+def test_antialias_off_and_odd_size(gl):
+    parts, verts = make_scene()
+    with FaceRenderer(parts, settings("front", antialias=False)) as r:
+        hard = r.render(verts)
+    with FaceRenderer(parts, settings("front")) as r:
+        soft = r.render(verts)
+    diff = np.abs(hard.astype(int) - soft.astype(int))
+    assert 0 < diff.mean() < 3
+    with FaceRenderer(parts, settings("front", width=161, height=121)) as r:
+        odd = r.render(verts)
+    assert odd.shape == (121, 161, 3)
+
+
+def test_vertex_normals_area_weighted():
+    v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], dtype=float)
+    faces = np.array([[0, 1, 2], [0, 3, 1]])  # xy-plane (+z) and xz-plane (+y) triangles
+    n = vertex_normals(v, faces)
+    np.testing.assert_allclose(n[2], [0, 0, 1], atol=1e-6)
+    np.testing.assert_allclose(n[0], np.array([0, 1, 1]) / np.sqrt(2), atol=1e-6)
+
+
+def test_settings_validation():
+    with pytest.raises(ConfigError, match="camera"):
+        RenderSettings(camera="top")
+    with pytest.raises(ConfigError, match="camera"):
+        RenderSettings(camera=np.eye(3))
+    with pytest.raises(ConfigError, match="rigid"):
+        RenderSettings(camera=np.diag([2.0, 1.0, 1.0, 1.0]))
+    with pytest.raises(ConfigError, match="background"):
+        RenderSettings(background=(255, 0, 0))
+    with pytest.raises(ConfigError, match="width"):
+        RenderSettings(width=0)
+    with pytest.raises(ConfigError, match="shading"):
+        RenderSettings(shading="pbr")
+    with pytest.raises(ConfigError, match="backend"):
+        select_backend("glx")
+
+
+def test_part_validation(gl):
+    parts, _ = make_scene()
+    with pytest.raises(ConfigError, match=r"parts\[0\].faces"):
+        FaceRenderer([RenderPart(faces=np.zeros((4, 2), int))], settings())
+    with pytest.raises(ConfigError, match=r"parts\[0\].colors"):
+        FaceRenderer([RenderPart(faces=parts[0].faces, colors=(2.0, 0, 0))], settings())
+    with pytest.raises(ConfigError, match="uvs and texture together"):
+        FaceRenderer([RenderPart(faces=parts[1].faces, texture=_texture())], settings())
+
+
+def _run_py(code: str, env_extra: dict) -> subprocess.CompletedProcess:
+    env = dict(os.environ)
+    env.update(env_extra)
+    return subprocess.run([sys.executable, "-c", textwrap.dedent(code)], cwd=ROOT, env=env,
+                          capture_output=True, text=True, timeout=60)
+
+
+def test_backend_already_imported_with_other_platform():
+    res = _run_py("""
+        import OpenGL.GL  # picks PYOPENGL_PLATFORM=glx
+        from liptorch.errors import RenderError
+        from liptorch.render import select_backend
+        try:
+            select_backend("egl")
+        except RenderError as e:
+            print("ERR", e)
+    """, {"PYOPENGL_PLATFORM": "glx"})
+    assert "ERR backend: OpenGL was already imported with platform 'glx'" in res.stdout, res.stderr
+
+
+def test_backend_missing_gives_install_hint():
+    res = _run_py("""
+        import sys
+        sys.modules["OpenGL"] = None  # as if PyOpenGL / the GL libraries were absent
+        from liptorch.errors import RenderError
+        from liptorch.render import select_backend
+        try:
+            select_backend()
+        except RenderError as e:
+            print("ERR", e)
+    """, {"PYOPENGL_PLATFORM": ""})
+    out = res.stdout.strip()
+    assert out.startswith("ERR backend: no working offscreen OpenGL backend"), res.stderr
+    assert "tried egl" in out and "osmesa" in out
+    assert "apt-get install libegl1 libgl1-mesa-dri" in out and "libosmesa6" in out
+    assert "\n" not in out
+
+
+def test_render_to_video(gl, tmp_path):
+    from liptorch.video import VideoWriter, probe
+
+    parts, verts = make_scene()
+    with FaceRenderer(parts, settings("three-quarter")) as r, \
+            VideoWriter(tmp_path / "clip.mp4", fps=25) as w:
+        for k in range(10):
+            w.write(r.render([verts[0] + np.array([0.0, k, 0.0]), verts[1]], frame=k))
+    info = probe(tmp_path / "clip.mp4")
+    assert info["frames"] == 10 and (info["width"], info["height"]) == (W, H)
