@@ -54,11 +54,9 @@ class CylinderFrame:
 
     def to_cyl(self, p: torch.Tensor) -> torch.Tensor:
         """p: (..., N, 3) world → (..., N, 3) as (r, θ, z); frame tensors broadcast as (..., 1, 3)."""
-        o, up, fr, sd = (t.unsqueeze(-2) for t in (self.origin, self.up, self.front, self.side))
-        d = p - o
-        z = (d * up).sum(-1)
-        x = (d * fr).sum(-1)
-        y = (d * sd).sum(-1)
+        basis = torch.stack([self.front, self.side, self.up], -1)  # (..., 3, 3) columns
+        local = torch.matmul(p - self.origin.unsqueeze(-2), basis)  # (..., N, 3) = (x, y, z)
+        x, y, z = local.unbind(-1)
         r = torch.sqrt(x * x + y * y + 1e-30)
         return torch.stack([r, torch.atan2(y, x), z], -1)
 

@@ -14,8 +14,9 @@ Stages (the seed's Figures 6, 7, 8):
 """
 from __future__ import annotations
 
+import functools
 import math
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 
 import torch
 from torch import nn
@@ -43,7 +44,7 @@ class LipConfig:
     lower_density: float = 0.0
     samples: int = 16  # M, samples per section curve
     visible_samples: int = 8  # samples on [P_o, extreme point]
-    resample: int = 128  # arc-length resampling of every contour
+    resample: int = 64  # arc-length resampling of every contour (0.8 mm spacing on a 50 mm mouth)
     blend_x: float = 0.12  # corner blend width, in normalised x
     lip_height_upper: tuple[float, float] = (0.70, 0.45)  # basic height: min(κ·d, φ·gap)
     lip_height_lower: tuple[float, float] = (0.85, 0.55)
@@ -109,9 +110,15 @@ def default_params(config: LipConfig) -> torch.Tensor:
     return torch.where((kind == LOWER)[:, None], lo, up)
 
 
+@functools.lru_cache(maxsize=8)
+def _plane_extreme(config_key: tuple) -> torch.Tensor:
+    config = LipConfig(**dict(config_key))
+    return extreme_point(curves.solve_middle_height(default_params(config)))
+
+
 def plane_extreme(config: LipConfig) -> torch.Tensor:
     """(S, 2) normalised extreme point of the default curves with b2 solved (defines the planes)."""
-    return extreme_point(curves.solve_middle_height(default_params(config)))
+    return _plane_extreme(tuple(sorted(asdict(config).items())))
 
 
 def _flatten(contours: Contours) -> tuple[tuple, list[torch.Tensor], CylinderFrame]:
@@ -131,7 +138,7 @@ def _flatten(contours: Contours) -> tuple[tuple, list[torch.Tensor], CylinderFra
 
     def expand(v: torch.Tensor) -> torch.Tensor:
         v = v.to(dtype=ref.dtype, device=ref.device)
-        return v.expand(*lead, 3).reshape(B, 3) if v.dim() == 1 else v.reshape(B, 3)
+        return v.reshape(1, 3) if v.dim() == 1 else v.reshape(B, 3)  # a shared frame stays (1, 3)
 
     return lead, flat, CylinderFrame(expand(fr.origin), expand(fr.up), expand(fr.front))
 

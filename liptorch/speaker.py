@@ -7,7 +7,8 @@ Contents (tensors and plain metadata only)::
      "axis": {"origin": (3,), "direction": (3,), "front": (3,)},
      "contours": {"outer_upper": (N, 3), ...}, "texture": {"theta_range": [lo, hi], "z_range": [lo, hi]},
      "params": (S, 6) fitted, "start_params": (S, 6) thickness-corrected,
-     "config": {LipConfig fields}, "report": {fit report}}
+     "config": {LipConfig fields}, "report": {fit report},
+     "texture_image": (H, W, 3) uint8 (optional: the scan's cylindrical texture)}
 """
 from __future__ import annotations
 
@@ -16,6 +17,7 @@ import pickle
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from .contours import KEYS, Contours, TextureMap
@@ -37,6 +39,7 @@ class Speaker:
     params: torch.Tensor
     start_params: torch.Tensor
     report: dict
+    texture: "np.ndarray | None" = None  # (H, W, 3) uint8 cylindrical scan texture, if known
 
     def model(self) -> LipModel:
         m = LipModel(self.config)
@@ -67,6 +70,8 @@ def save_speaker(path: str | os.PathLike, speaker: Speaker) -> None:
         "config": _plain(asdict(speaker.config)),
         "report": _plain(speaker.report),
     }
+    if speaker.texture is not None:
+        doc["texture_image"] = torch.from_numpy(np.ascontiguousarray(speaker.texture, dtype=np.uint8))
     with atomic_path(path) as tmp:
         torch.save(doc, tmp)
 
@@ -102,4 +107,6 @@ def load_speaker(path: str | os.PathLike) -> Speaker:
     S = config.layout.n_sections
     if tuple(params.shape) != (S, 6):
         raise SpeakerFileError(f"speaker.params: expected shape ({S}, 6), got {tuple(params.shape)}")
-    return Speaker(contours, config, params, start, doc.get("report", {}))
+    image = doc.get("texture_image")
+    return Speaker(contours, config, params, start, doc.get("report", {}),
+                   None if image is None else image.numpy())

@@ -52,10 +52,11 @@ def vertex_labels(layout: SectionLayout, n_samples: int, n_visible: int) -> dict
 
 def vertices(p_o: torch.Tensor, e_d: torch.Tensor, e_h: torch.Tensor, depth: torch.Tensor,
              height: torch.Tensor, ab: torch.Tensor) -> torch.Tensor:
-    """3-D curve samples.  p_o, e_d, e_h: (B, S, 3); depth, height: (B, S); ab: (B, S, M, 2)
-    normalised curve points → (B, S·M, 3)."""
-    pts = (p_o.unsqueeze(2) + (ab[..., 0] * depth.unsqueeze(-1)).unsqueeze(-1) * e_d.unsqueeze(2)
-           + (ab[..., 1] * height.unsqueeze(-1)).unsqueeze(-1) * e_h.unsqueeze(2))
+    """3-D curve samples P_o + a·d·e_d + b·h·e_h.  p_o, e_d, e_h: (B, S, 3); depth, height: (B, S);
+    ab: (B, S, M, 2) or (S, M, 2) normalised curve points → (B, S·M, 3)."""
+    a_axis = (e_d * depth.unsqueeze(-1)).unsqueeze(2)  # (B, S, 1, 3)
+    b_axis = (e_h * height.unsqueeze(-1)).unsqueeze(2)
+    pts = torch.addcmul(torch.addcmul(p_o.unsqueeze(2), ab[..., :1], a_axis), ab[..., 1:], b_axis)  # (B, S, M, 3)
     return pts.reshape(pts.shape[0], -1, 3)
 
 

@@ -27,34 +27,49 @@ from dataclasses import replace
 import torch
 
 from . import curves
-from .sections import CORNER, LOWER, SectionGeometry, SectionLayout, q_coords
+from .sections import SectionGeometry, SectionLayout, q_coords
 
 
-def nearest_on_polyline(q: torch.Tensor, poly: torch.Tensor) -> torch.Tensor:
-    """Nearest point of a 2-D polyline.  q: (B, S, 2), poly: (B, N, 2) → (B, S, 2)."""
+def nearest_on_polyline(q: torch.Tensor, poly: torch.Tensor, window: int | None = 12) -> torch.Tensor:
+    """Nearest point of a 2-D polyline.  q: (B, S, 2), poly: (B, N, 2) → (B, S, 2).
+
+    With ``window``, only the 2·window segments around each query's first coordinate (θ) are
+    searched (the polyline runs along θ; its θ is made monotone for the lookup), which keeps the
+    cost per section constant instead of proportional to N.
+    """
     a, b = poly[:, :-1], poly[:, 1:]  # (B, N-1, 2)
+    n_seg = a.shape[1]
+    if window is not None and 2 * window < n_seg:
+        th = torch.cummax(poly[..., 0].detach(), 1).values.contiguous()
+        centre = torch.searchsorted(th, q[..., 0].detach().contiguous()) - 1  # (B, S)
+        first = (centre - window + 1).clamp(0, n_seg - 2 * window)
+        idx = first.unsqueeze(-1) + torch.arange(2 * window, device=q.device)  # (B, S, W2)
+        gi = idx.reshape(idx.shape[0], -1, 1).expand(-1, -1, 2)
+        a = torch.gather(a, 1, gi).reshape(*idx.shape, 2)
+        b = torch.gather(b, 1, gi).reshape(*idx.shape, 2)
+    else:
+        a, b = a.unsqueeze(1), b.unsqueeze(1)  # (B, 1, N-1, 2)
     ab = b - a
-    rel = q.unsqueeze(2) - a.unsqueeze(1)  # (B, S, N-1, 2)
-    t = ((rel * ab.unsqueeze(1)).sum(-1) / (ab * ab).sum(-1).clamp_min(1e-18).unsqueeze(1)).clamp(0, 1)
-    proj = a.unsqueeze(1) + t.unsqueeze(-1) * ab.unsqueeze(1)  # (B, S, N-1, 2)
-    dist = ((proj - q.unsqueeze(2)) ** 2).sum(-1)
-    idx = dist.argmin(-1)  # (B, S)
-    return torch.gather(proj, 2, idx[..., None, None].expand(*idx.shape, 1, 2)).squeeze(2)
+    rel = q.unsqueeze(2) - a  # (B, S, W, 2)
+    t = ((rel * ab).sum(-1) / (ab * ab).sum(-1).clamp_min(1e-18)).clamp(0, 1)
+    d = rel - t.unsqueeze(-1) * ab
+    best = (d * d).sum(-1).argmin(-1, keepdim=True)  # (B, S, 1)
+    tb = torch.gather(t, 2, best).unsqueeze(-1)
+    pa = torch.gather(a.expand(*rel.shape), 2, best.unsqueeze(-1).expand(*best.shape, 2))
+    pb = torch.gather(ab.expand(*rel.shape), 2, best.unsqueeze(-1).expand(*best.shape, 2))
+    return (pa + tb * pb).squeeze(2)
 
 
 def correspondences(geo: SectionGeometry, iu: torch.Tensor, il: torch.Tensor, layout: SectionLayout,
                     smooth_passes: int, max_shift: float = 0.15) -> torch.Tensor:
     """P_i in (θ, z) plane coordinates.  iu, il: (B, Ri, 3) inner contours → (B, S, 2) mm."""
-    kind = layout.kind().to(geo.p_o.device)
     q_o = q_coords(geo.frame.to_cyl(geo.p_o), geo.r_ref)
     q_iu = q_coords(geo.frame.to_cyl(iu), geo.r_ref)
     q_il = q_coords(geo.frame.to_cyl(il), geo.r_ref)
-    near_u = nearest_on_polyline(q_o, q_iu)
-    near_l = nearest_on_polyline(q_o, q_il)
-    q_i = torch.where((kind == LOWER)[None, :, None], near_l, near_u)
-    q_i = q_i.clone()
-    q_i[:, 0] = 0.5 * (q_iu[:, 0] + q_il[:, 0])
-    q_i[:, layout.corner_b] = 0.5 * (q_iu[:, -1] + q_il[:, -1])
+    up = slice(1, layout.n_upper + 1)
+    lo = slice(layout.n_upper + 2, layout.n_sections)
+    q_i = torch.cat([0.5 * (q_iu[:, :1] + q_il[:, :1]), nearest_on_polyline(q_o[:, up], q_iu),
+                     0.5 * (q_iu[:, -1:] + q_il[:, -1:]), nearest_on_polyline(q_o[:, lo], q_il)], 1)
     shift = smooth_sections(q_i, layout, smooth_passes) - q_i
     norm = torch.sqrt((shift * shift).sum(-1, keepdim=True) + 1e-30)
     return q_i + shift * (max_shift / norm).clamp(max=1.0)

@@ -14,6 +14,7 @@ def add_parser(sub) -> None:
     p.add_argument("-o", "--output", required=True, help="speaker file (.pt)")
     p.add_argument("--optimizer", choices=("autograd", "nelder-mead"), default="autograd")
     p.add_argument("--depth-mm", type=float, default=12.0)
+    p.add_argument("--texture", help="the scan's cylindrical texture image (PNG), kept in the speaker file")
     p.add_argument("--report", help="write the fit report (JSON)")
     p.add_argument("--plot", help="write a figure of the fit (PNG)")
     p.set_defaults(func=run)
@@ -32,7 +33,18 @@ def run(a) -> None:
     if a.optimizer == "nelder-mead":
         print("fitting with Nelder–Mead, one section at a time (tens of seconds) ...")
     result = fit_speaker(scan, contours, config, FitSettings(optimizer=a.optimizer))
-    save_speaker(a.output, Speaker(contours, config, result.params, result.start, result.report))
+    texture = None
+    if a.texture:
+        import numpy as np
+        from PIL import Image, UnidentifiedImageError
+
+        from ..errors import ConfigError
+
+        try:
+            texture = np.asarray(Image.open(a.texture).convert("RGB"))
+        except (OSError, UnidentifiedImageError) as exc:
+            raise ConfigError(f"texture: expected an image file, got {a.texture} ({exc})") from None
+    save_speaker(a.output, Speaker(contours, config, result.params, result.start, result.report, texture))
     rep = result.report
     if a.report:
         write_text_atomic(a.report, json.dumps(rep, indent=1))

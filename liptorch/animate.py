@@ -1,0 +1,313 @@
+"""Batched animation (seed 2.2 (2) and 3): lips regenerated per frame, with lip contact.
+
+A speaker is fitted once; per frame the PCA coefficients give the four lip contours, and the
+lips are rebuilt from them with the speaker's section-local control parameters.  Per frame:
+
+1. contours from the motion PCA (only the contour vertices are computed);
+2. arc-length resampling, sections, thickness-correction planes (as :func:`liptorch.model.generate`
+   with stage ``adapted``); the curve samples are fixed per section (the parameters are), so a
+   frame costs a few broadcast multiply-adds per vertex;
+3. contact detection: each lip is split across the mouth into four groups; per frame and group
+   pair a bounding box (θ range × z range of the lip margins, padded by one neighbouring section)
+   tests for vertical overlap of the upper lip below the lower lip, batched over all frames.  Only
+   frames with a flagged group pair get the per-section test;
+4. contact correction: where the upper lip's margin lies below the lower lip's at the same θ, a
+   pseudo inner contour is set at the middle height of the overlap,
+   z_m(θ) = (Z_upper(θ) + Z_lower(θ)) / 2, and both lips get the thickness correction toward it
+   (planes turned to it; b2 solved so the curve's extreme point has exactly its height), so they
+   meet there.  Lips that were apart are untouched.
+
+The lip margin of a section is its extreme point (vertex ``visible_samples − 1``); Z_upper,
+Z_lower are the piecewise-linear interpolants of the margins' z over their θ.  The
+bounding-box test never misses an overlap that the per-section test finds: an upper margin at
+θ_s below Z_lower(θ_s) lies in a group whose box reaches down to it, and Z_lower(θ_s) is at most
+the higher of the two lower margins bracketing θ_s, which the padded lower group's box contains.
+"""
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+from . import curves
+from .contours import Contours, interp_monotone
+from .cylinder import CylinderFrame
+from .errors import ConfigError
+from .model import LipConfig, section_planes
+from .sections import q_coords
+from .surface import build_faces, vertex_labels, vertices
+from .thickness import extreme_point, turn_toward
+
+log = logging.getLogger(__name__)
+N_GROUPS = 4
+
+
+@dataclass
+class AnimationResult:
+    """verts: (T, V, 3) mm; flagged: (T, G, G) bool group pairs (upper g, lower g') whose boxes
+    overlap; corrected: (T, S) bool sections rebuilt; penetration_before/after: (T,) mm, the most
+    the upper lip's margin lies below the lower lip's at any θ (0 where the lips do not overlap)."""
+
+    verts: torch.Tensor
+    flagged: torch.Tensor
+    corrected: torch.Tensor
+    penetration_before: torch.Tensor
+    penetration_after: torch.Tensor
+
+
+class LipAnimator(nn.Module):
+    """Per-frame lips of one speaker driven by motion-PCA coefficients.
+
+    Buffers only (batched inference is parameter-free): the contour rows of the motion model,
+    the speaker's curve samples, the cylinder frame, triangles and labels.
+    ``forward(coeffs: (T, P))`` → :class:`AnimationResult`; T is processed in chunks of ``chunk``.
+    """
+
+    def __init__(self, params: torch.Tensor, config: LipConfig, frame: CylinderFrame, motion,
+                 chunk: int = 2048, contact: bool = True, texture=None, contact_passes: int = 4,
+                 contact_tol_mm: float = 0.005):
+        super().__init__()
+        if chunk < 1:
+            raise ConfigError(f"chunk: expected ≥ 1 frames, got {chunk}")
+        self.config, self.chunk, self.contact, self.texture = config, chunk, contact, texture
+        self.contact_passes, self.contact_tol_mm = contact_passes, contact_tol_mm
+        S, M, mv = config.layout.n_sections, config.samples, config.visible_samples
+        if tuple(params.shape) != (S, 6):
+            raise ConfigError(f"params: expected ({S}, 6), got {tuple(params.shape)}")
+        p = params.detach().double()
+        meet = curves.solve_middle_height(p)
+        for name, q in (("ab_fit", p), ("ab_meet", meet)):
+            t = curves.sample_t(curves.extreme_t(q), M, mv)
+            self.register_buffer(name, curves.curve_points(q, t))  # (S, M, 2)
+        self.register_buffer("params", p)
+        self.register_buffer("meet_extreme", extreme_point(meet))  # (S, 2), b* = 1
+        self.register_buffer("origin", frame.origin.double())
+        self.register_buffer("up", frame.up.double())
+        self.register_buffer("front", frame.front.double())
+        keys = ("outer_upper", "outer_lower", "inner_upper", "inner_lower")
+        self.sizes = [int(motion.paths[k].numel()) for k in keys]
+        idx = torch.cat([motion.paths[k].long() for k in keys])
+        self.register_buffer("contour_mean", motion.mean[idx].double().reshape(-1))
+        self.register_buffer("contour_components", motion.components[:, idx].double().reshape(motion.n_components, -1))
+        self.register_buffer("faces", build_faces(config.layout, M))
+        for k, v in vertex_labels(config.layout, M, mv).items():
+            self.register_buffer(k, v)
+        up, lo = config.layout.strips()
+        self.register_buffer("strip_upper", torch.tensor(up))
+        self.register_buffer("strip_lower", torch.tensor(lo))
+        self.register_buffer("group_upper", _groups(config.layout.x()[up]))
+        self.register_buffer("group_lower", _groups(config.layout.x()[lo]))
+
+    @classmethod
+    def from_speaker(cls, speaker, motion, **kw) -> "LipAnimator":
+        return cls(speaker.params, speaker.config, speaker.contours.frame, motion, texture=speaker.contours.texture, **kw)
+
+    @property
+    def n_components(self) -> int:
+        return int(self.contour_components.shape[0])
+
+    # ------------------------------------------------------------------ pipeline
+    def contours(self, coeffs: torch.Tensor) -> Contours:
+        """coeffs: (B, P) → batched :class:`Contours` (B, N_k, 3)."""
+        pts = torch.addmm(self.contour_mean.to(coeffs.dtype), coeffs, self.contour_components.to(coeffs.dtype))
+        parts = pts.reshape(coeffs.shape[0], -1, 3).split(self.sizes, 1)
+        frame = CylinderFrame(*(t.to(coeffs.dtype) for t in (self.origin, self.up, self.front)))
+        return Contours(*parts, frame=frame)
+
+    def _chunk(self, coeffs: torch.Tensor) -> AnimationResult:
+        dt = coeffs.dtype
+        _, geo, _, _ = section_planes(self.contours(coeffs), self.config, self.params.to(dt), "adapted")
+        B = coeffs.shape[0]
+        ab = self.ab_fit.to(dt).expand(B, -1, -1, -1)
+        verts = vertices(geo.p_o, geo.e_d, geo.e_h, geo.depth, geo.height, ab)
+        G = N_GROUPS
+        none = torch.zeros(B, dtype=torch.bool, device=coeffs.device)
+        if not self.contact:
+            z = torch.zeros(B, dtype=dt, device=coeffs.device)
+            return AnimationResult(verts, none[:, None, None].expand(B, G, G), none[:, None].expand(B, geo.p_o.shape[1]), z, z)
+        q = self._margins(verts, geo)
+        flagged = self._boxes(q)  # (B, G, G)
+        pen_before = torch.zeros(B, dtype=dt, device=coeffs.device)
+        pen_after = torch.zeros(B, dtype=dt, device=coeffs.device)
+        corrected = torch.zeros(B, geo.p_o.shape[1], dtype=torch.bool, device=coeffs.device)
+        frames = flagged.flatten(1).any(1).nonzero().squeeze(1)
+        if len(frames):
+            sub = _select(geo, frames)
+            fixed, mask, pen_b, pen_a = self._correct(verts[frames], sub)
+            pen_before[frames], pen_after[frames] = pen_b, pen_a
+            verts = verts.index_copy(0, frames, fixed)
+            corrected = corrected.index_copy(0, frames, mask)
+        return AnimationResult(verts, flagged, corrected, pen_before, pen_after)
+
+    def _correct(self, verts: torch.Tensor, geo):
+        """Contact correction of flagged frames.  verts: (F, V, 3) → (verts, corrected (F, S),
+        penetration before (F,), after (F,)).
+
+        Each pass sets, in every section where the upper lip's margin is below the lower lip's,
+        the pseudo inner contour z_m(θ) and rebuilds those sections toward it.  Both lips then lie
+        on the same z_m, up to the difference between interpolating it on the upper and on the
+        lower lip's sections; further passes (``contact_passes`` in all) move corrected sections
+        that still overlap or gap by more than ``contact_tol_mm`` to the middle again, so the
+        remainder shrinks geometrically and the lips meet.
+        """
+        M = self.config.samples
+        su, sl = self.strip_upper, self.strip_lower
+        mask = torch.zeros(verts.shape[0], geo.p_o.shape[1], dtype=torch.bool, device=verts.device)
+        q = self._margins(verts, geo)
+        pen_u, pen_l, z_u, z_l = self._overlap(q)
+        before = torch.maximum(pen_u.max(1).values, pen_l.max(1).values)
+        ab_m = self.ab_meet.to(verts.dtype).expand(verts.shape[0], -1, -1, -1)
+        tol = self.contact_tol_mm
+        for _ in range(self.contact_passes):
+            # overlapping sections, and corrected ones that the last pass left not quite touching
+            fix_u = (pen_u > tol) | (mask[:, su] & (pen_u.abs() > tol))
+            fix_l = (pen_l > tol) | (mask[:, sl] & (pen_l.abs() > tol))
+            if not bool(fix_u.any() or fix_l.any()):
+                break
+            target = q.clone()
+            target[:, su, 1] = torch.where(fix_u, z_u, q[:, su, 1])
+            target[:, sl, 1] = torch.where(fix_l, z_l, q[:, sl, 1])
+            fix = torch.zeros_like(mask)
+            fix[:, su] |= fix_u
+            fix[:, sl] |= fix_l
+            turned = turn_toward(geo, target, self.meet_extreme.to(verts.dtype), self.config.turn_iters)
+            new = vertices(turned.p_o, turned.e_d, turned.e_h, turned.depth, turned.height, ab_m)
+            verts = torch.where(fix.repeat_interleave(M, 1).unsqueeze(-1), new, verts)
+            mask |= fix
+            q = self._margins(verts, geo)
+            pen_u, pen_l, z_u, z_l = self._overlap(q)
+        after = torch.maximum(pen_u.max(1).values, pen_l.max(1).values)
+        return verts, mask, before.clamp_min(0), after.clamp_min(0)
+
+    def _margins(self, verts: torch.Tensor, geo) -> torch.Tensor:
+        """(B, V, 3) → (B, S, 2) lip margins (extreme points) in (θ, z) mm."""
+        M, mv = self.config.samples, self.config.visible_samples
+        ext = verts.reshape(verts.shape[0], -1, M, 3)[:, :, mv - 1]
+        return q_coords(geo.frame.to_cyl(ext), geo.r_ref)
+
+    def _boxes(self, q: torch.Tensor) -> torch.Tensor:
+        """Group bounding boxes → (B, G, G) upper group g overlaps lower group g' vertically."""
+        qu, ql = q[:, self.strip_upper], q[:, self.strip_lower]  # (B, Nu+2, 2)
+
+        def boxes(qs, groups):
+            lo = torch.stack([qs[:, groups[g]].min(1).values for g in range(N_GROUPS)], 1)  # (B, G, 2)
+            hi = torch.stack([qs[:, groups[g]].max(1).values for g in range(N_GROUPS)], 1)
+            return lo, hi
+
+        ulo, uhi = boxes(qu, self.group_upper_index)
+        llo, lhi = boxes(ql, self.group_lower_index)
+        theta_meet = (ulo[:, :, None, 0] <= lhi[:, None, :, 0]) & (llo[:, None, :, 0] <= uhi[:, :, None, 0])
+        return theta_meet & (ulo[:, :, None, 1] < lhi[:, None, :, 1])
+
+    @property
+    def group_upper_index(self) -> list[torch.Tensor]:
+        return [torch.nonzero(self.group_upper[:, g]).squeeze(1) for g in range(N_GROUPS)]
+
+    @property
+    def group_lower_index(self) -> list[torch.Tensor]:
+        return [torch.nonzero(self.group_lower[:, g]).squeeze(1) for g in range(N_GROUPS)]
+
+    def _overlap(self, q: torch.Tensor):
+        """Per-section test.  q: (B, S, 2) margins → penetration of each upper / lower strip
+        section (B, Nu+2), (B, Nl+2) mm (> 0: the upper lip is below the lower one there) and the
+        middle heights z_m at those sections."""
+        qu, ql = q[:, self.strip_upper], q[:, self.strip_lower]
+        tu = torch.cummax(qu[..., 0], 1).values
+        tl = torch.cummax(ql[..., 0], 1).values
+        zl_at_u = interp_monotone(tu, tl, ql[..., 1:]).squeeze(-1)
+        zu_at_l = interp_monotone(tl, tu, qu[..., 1:]).squeeze(-1)
+        pen_u = zl_at_u - qu[..., 1]
+        pen_l = ql[..., 1] - zu_at_l
+        return pen_u, pen_l, 0.5 * (qu[..., 1] + zl_at_u), 0.5 * (ql[..., 1] + zu_at_l)
+
+    # ------------------------------------------------------------------ public
+    def stream(self, coeffs: torch.Tensor):
+        """Yield :class:`AnimationResult` chunk by chunk (memory flat in T)."""
+        if coeffs.dim() != 2 or coeffs.shape[1] != self.n_components:
+            raise ConfigError(f"coeffs: expected (T, {self.n_components}), got {tuple(coeffs.shape)}")
+        for start in range(0, coeffs.shape[0], self.chunk):
+            yield self._chunk(coeffs[start:start + self.chunk])
+
+    def forward(self, coeffs: torch.Tensor) -> AnimationResult:
+        """coeffs: (T, P) float (dtype/device of the result) → :class:`AnimationResult`."""
+        parts = list(self.stream(coeffs))
+        if not parts:
+            raise ConfigError("coeffs: expected at least one frame, got T = 0")
+        return AnimationResult(*(torch.cat([getattr(p, f) for p in parts]) for f in
+                                 ("verts", "flagged", "corrected", "penetration_before", "penetration_after")))
+
+
+def _groups(x: torch.Tensor) -> torch.Tensor:
+    """(N,) section x along a strip → (N, G) bool membership, each group padded by one section."""
+    g = (x * N_GROUPS).floor().clamp(0, N_GROUPS - 1).long()
+    mem = torch.nn.functional.one_hot(g, N_GROUPS).bool()
+    pad = mem.clone()
+    pad[1:] |= mem[:-1]
+    pad[:-1] |= mem[1:]
+    return pad
+
+
+def _select(geo, frames: torch.Tensor):
+    from dataclasses import replace
+
+    f = geo.frame
+    pick = (lambda t: t) if f.origin.shape[0] == 1 else (lambda t: t[frames])  # noqa: E731
+    return replace(geo, p_o=geo.p_o[frames], e_d=geo.e_d[frames], e_h=geo.e_h[frames], depth=geo.depth[frames],
+                   height=geo.height[frames], r_ref=geo.r_ref[frames],
+                   frame=CylinderFrame(pick(f.origin), pick(f.up), pick(f.front)))
+
+
+def run_animation(animator: LipAnimator, coeffs: torch.Tensor, progress=None) -> tuple:
+    """Animate a whole sequence chunk by chunk.
+
+    coeffs: (T, P) float → (lips (T, V, 3) float32 numpy, corrected (T,) bool numpy, report dict
+    with the ``contact.json`` keys: frames, contact_frames, flagged (box-flagged frames per upper
+    and lower group), max_penetration_before_mm, max_penetration_after_mm, frames_per_s — the
+    module's own throughput, without file I/O).
+    """
+    import numpy as np
+
+    T = int(coeffs.shape[0])
+    lips = np.empty((T, animator.faces.max().item() + 1, 3), np.float32)
+    corrected = np.zeros(T, bool)
+    flag_u = torch.zeros(N_GROUPS, dtype=torch.long)
+    flag_l = torch.zeros(N_GROUPS, dtype=torch.long)
+    contact = flagged_frames = 0
+    pen_b = pen_a = 0.0
+    busy = 0.0
+    start = 0
+    with torch.no_grad():
+        chunks = animator.stream(coeffs)
+        while True:
+            t0 = time.perf_counter()
+            res = next(chunks, None)
+            busy += time.perf_counter() - t0
+            if res is None:
+                break
+            n = res.verts.shape[0]
+            lips[start:start + n] = res.verts.to(torch.float32).cpu().numpy()
+            corrected[start:start + n] = res.corrected.any(1).cpu().numpy()
+            fl = res.flagged.cpu()
+            flag_u += fl.any(2).sum(0)
+            flag_l += fl.any(1).sum(0)
+            flagged_frames += int(fl.flatten(1).any(1).sum())
+            contact += int((res.penetration_before > 0).sum())
+            pen_b = max(pen_b, float(res.penetration_before.max()))
+            pen_a = max(pen_a, float(res.penetration_after.max()))
+            start += n
+            if progress is not None:
+                progress(n)
+    report = {
+        "frames": T,
+        "contact_frames": contact,
+        "flagged": {"upper_groups": flag_u.tolist(), "lower_groups": flag_l.tolist(), "frames": flagged_frames},
+        "max_penetration_before_mm": pen_b,
+        "max_penetration_after_mm": pen_a,
+        "frames_per_s": T / busy if busy > 0 else None,
+        "corrected_frames": int(corrected.sum()),
+        "groups": N_GROUPS,
+    }
+    return lips, corrected, report

@@ -1,0 +1,46 @@
+"""``liptorch animate``: per-frame lips of a fitted speaker from PCA-predicted contours."""
+from __future__ import annotations
+
+import json
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("animate", help="regenerate the lips for every frame of a sequence")
+    p.add_argument("speaker", help="speaker file from `liptorch fit`")
+    p.add_argument("motion", help="motion model from `liptorch motion`")
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--coeffs", help="coefficient sequence (.npz with coeffs and fps, or CSV time,c0..)")
+    src.add_argument("--arkit", help="ARKit / Live Link Face CSV (ICT-based speakers)")
+    p.add_argument("--arkit-fps", default="60", help="timecode frame rate of the ARKit CSV")
+    p.add_argument("-o", "--output", required=True, help="frames.npz")
+    p.add_argument("--report", help="contact.json")
+    p.add_argument("--no-contact", action="store_true", help="skip contact detection and correction")
+    p.add_argument("--chunk", type=int, default=2048, help="frames per batch")
+    p.set_defaults(func=run)
+
+
+def run(a) -> None:
+    import torch
+    from tqdm import tqdm
+
+    from ..animate import LipAnimator, run_animation
+    from ..fileio import write_text_atomic
+    from ..frames import arkit_sequence, load_coeffs
+    from ..framesfile import pack_frames, save_frames
+    from ..motion import load_motion
+    from ..speaker import load_speaker
+
+    speaker = load_speaker(a.speaker)
+    motion = load_motion(a.motion)
+    seq = load_coeffs(a.coeffs, motion.n_components) if a.coeffs else arkit_sequence(motion, a.arkit, fps=a.arkit_fps)
+    animator = LipAnimator.from_speaker(speaker, motion, chunk=a.chunk, contact=not a.no_contact)
+    coeffs = torch.as_tensor(seq.coeffs, dtype=torch.float32)
+    with tqdm(total=len(coeffs), unit="frame", desc="animate", disable=None) as bar:
+        lips, corrected, report = run_animation(animator, coeffs, progress=bar.update)
+    ff = pack_frames(speaker, motion, lips, seq.coeffs, seq.fps, seq.time, corrected, texture=speaker.texture)
+    save_frames(ff, a.output)
+    if a.report:
+        write_text_atomic(a.report, json.dumps(report, indent=1))
+    print(f"wrote {a.output}: {report['frames']} frames at {seq.fps} fps, {report['contact_frames']} with lip contact "
+          f"(max penetration {report['max_penetration_before_mm']:.2f} mm → {report['max_penetration_after_mm']:.2f} mm), "
+          f"{report['frames_per_s']:.0f} frames/s")
