@@ -63,7 +63,8 @@ def cmd_synth(a) -> None:
     speaker = make_speaker(SpeakerParams.from_seed(a.seed))
     paths = write_speaker(speaker, a.output, noise_mm=a.noise_mm)
     if a.postures:
-        from .postures import synth_postures, save_postures
+        from .postures import save_postures
+        from .synth import synth_postures
         save_postures(synth_postures(a.seed, a.postures), Path(a.output) / "postures.npz")
         paths = {**paths, "postures": Path(a.output) / "postures.npz"}
     for k, p in paths.items():

@@ -33,16 +33,35 @@ Mouth shape along the mouth (normalised position x = 0 at the speaker's right co
 g = opening·sin(πx')^0.7 between the inner corners (x' = (x − inset)/(1 − 2·inset)); margins
 h0 ± g/2; upper border = upper margin + sin(πx)^0.8·(upper height + Cupid's bow), bow =
 bow_depth·(1 − exp(−((x − ½)/0.075)²)); lower border = lower margin − sin(πx)^0.7·lower height.
+
+Articulation (:class:`Articulation`; the speaker's own posture is :meth:`Articulation.from_params`):
+with τ = sin(πx')^0.7 as above, the lower margin is h0 − (jaw − press/2)·τ and the upper margin
+h0 − (jaw − press/2)·τ + opening·τ, press = max(−opening, 0): a negative opening makes the margins
+cross (pressed lips interpenetrate by |opening|, both lips pushed |opening|/2 past the line at
+jaw 0).  ``spread`` scales the mouth width by (1 + spread), lifts the corners by 8·spread mm and
+thins the lips (heights × (1 − 0.6·spread)); ``protrusion_mm`` pushes the lip borders (and with
+them the margins and the outer lip) forward by protrusion·exp(−½(θ/0.9α)²) (α: the corner
+angle; flat over the height of the lips at the middle, the skin above and below following with a
+7 mm Gaussian), makes the lips 4 %/mm taller and their tips 0.3 mm/mm more prominent, while the
+back wall and the deepest inner lip points stay; ``jaw_mm`` beyond the speaker's own
+(opening_mm / 2) moves the chin (the face below the mouth line, fading out toward the neck and
+the ears) down.  The mesh topology (vertex count, triangles, contour vertex paths) is the same for
+every articulation of a speaker: :func:`synth_face` gives the face of any articulation,
+:func:`synth_postures` a posture set, :func:`syllable_track` a b/m/p syllable sequence.
 """
 from __future__ import annotations
 
+import functools
 import json
 import logging
 import math
+import numbers
 import os
 import time
 from dataclasses import dataclass, field, fields, replace
+from fractions import Fraction
 from pathlib import Path
+from typing import Sequence
 
 import numpy as np
 import trimesh
@@ -53,7 +72,9 @@ from .scanner import ScanSettings, virtual_scan
 
 log = logging.getLogger(__name__)
 
-__all__ = ["SpeakerParams", "SynthSpeaker", "default_scan_settings", "make_speaker", "write_speaker"]
+__all__ = ["SpeakerParams", "Articulation", "ARTICULATION_NAMES", "SynthSpeaker", "default_scan_settings",
+           "make_speaker", "write_speaker", "synth_face", "articulation_faces", "synth_postures",
+           "syllable_track"]
 
 CONTOUR_FORMAT = "liptorch-contours/1"
 AXIS_ORIGIN = (0.0, 0.0, 0.0)
@@ -63,7 +84,9 @@ FRONT = (0.0, 0.0, 1.0)
 # ground-truth mesh extent and resolution
 THETA_MAX_DEG = 120.0  #: the face mesh spans θ ∈ [−120°, 120°]
 H_RANGE_MM = (-80.0, 100.0)  #: and heights (y) −80 … 100 mm
-FACE_DTHETA_DEG = 0.8  #: column spacing away from the mouth
+#: face columns on each side of the mouth, evenly from ±120° to the corner (a fixed count: the
+#: topology never depends on the mouth width)
+N_SIDE = 128
 MOUTH_STEPS = 180  #: mouth columns at x = k / 180 (plus a few refined ones at the corners)
 N_FACE_BELOW, N_FACE_ABOVE = 80, 110  #: face vertices per column below / above the lips
 LIP_SEGMENTS = (8, 14, 10, 8)  #: O→front, front→M, M→back, back→E (vertices per segment)
@@ -77,6 +100,17 @@ KAPPA = 0.45  #: share of the visible lip height between the most protruding poi
 DESCENT = 0.7  #: height of the inner quarter ellipse, in visible lip heights
 BACK_WALL_EXTRA_MM = 20.0
 BOW_WIDTH = 0.075
+
+# articulation constants (see the module docstring)
+SMILE_LIFT_MM = 8.0  #: corner lift per unit of spread
+LIP_THINNING = 0.6  #: relative lip height loss per unit of spread
+LIP_EVERSION = 0.04  #: relative lip height gain per mm of protrusion
+PUSH_TIP = 0.3  #: extra forward lip tip per mm of protrusion
+PUCKER_DECAY_MM = 7.0  #: Gaussian width (mm) of the protrusion push over the skin away from the borders
+PUCKER_WIDTH = 0.9  #: lateral Gaussian width of the protrusion push, in corner half-angles
+JAW_THETA = 0.7  #: angular (rad) Gaussian width of the chin motion
+JAW_BAND_MM = 6.0  #: half width of the transition from the still upper face to the moving chin
+NECK_MM, NECK_BAND_MM = -62.0, 6.0  #: the chin motion fades out below NECK_MM
 
 # texture
 TEXTURE_SIZE = (900, 1440)  #: (H, W) pixels: 5 px/mm in z, 6 px/degree in θ
@@ -168,6 +202,65 @@ class SpeakerParams:
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
 
+#: Field order of :meth:`Articulation.as_array` (and of the synthetic posture sets' expr_weights).
+ARTICULATION_NAMES = ("opening_mm", "spread", "protrusion_mm", "jaw_mm")
+_ART_RANGES = {"opening_mm": (-5.0, 25.0), "spread": (-0.3, 0.3), "protrusion_mm": (0.0, 6.0),
+               "jaw_mm": (0.0, 25.0)}
+
+
+@dataclass(frozen=True)
+class Articulation:
+    """One lip / jaw posture of a synthetic speaker (see the module docstring for the geometry).
+
+    opening_mm: vertical gap between the lip margins at the middle (mm, −5 … 25); 0 = lips just
+    touching; negative = the raw geometry pushes the lips into each other by that much (pressed
+    lips interpenetrate, like ICT's mouthPress; the lip model's contact correction must fix it).
+    spread: relative mouth width change (−0.3 … 0.3; about −0.15 pucker … +0.15 smile).
+    protrusion_mm: forward push of the lips (rounding / pucker, 0 … 6 mm).
+    jaw_mm: how far the lower lip margin drops below the mouth line at the middle (0 … 25 mm),
+    the jaw and chin going with it; the upper margin lies opening_mm above the lower one.
+    """
+
+    opening_mm: float = 0.0
+    spread: float = 0.0
+    protrusion_mm: float = 0.0
+    jaw_mm: float = 0.0
+
+    def __post_init__(self):
+        for name, (lo, hi) in _ART_RANGES.items():
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, numbers.Real):
+                raise ConfigError(f"{name}: expected a number in [{lo:g}, {hi:g}], got {value!r}")
+            v = float(value)
+            if not (math.isfinite(v) and lo <= v <= hi):
+                raise ConfigError(f"{name}: expected a number in [{lo:g}, {hi:g}], got {value!r}")
+            object.__setattr__(self, name, v)
+
+    @classmethod
+    def from_params(cls, params: SpeakerParams) -> "Articulation":
+        """The speaker's own (scanned) posture: its opening, jaw = opening / 2, no spread or push."""
+        if not isinstance(params, SpeakerParams):
+            raise ConfigError(f"params: expected a SpeakerParams, got {type(params).__name__}")
+        return cls(opening_mm=params.opening_mm, jaw_mm=0.5 * params.opening_mm)
+
+    @classmethod
+    def from_array(cls, values) -> "Articulation":
+        """From ``(4,)`` values in :data:`ARTICULATION_NAMES` order."""
+        try:
+            a = np.asarray(values, dtype=np.float64).reshape(-1)
+        except (TypeError, ValueError):
+            raise ConfigError(f"values: expected {len(ARTICULATION_NAMES)} numbers {ARTICULATION_NAMES}, "
+                              f"got {values!r}") from None
+        if a.shape != (len(ARTICULATION_NAMES),):
+            raise ConfigError(f"values: expected {len(ARTICULATION_NAMES)} numbers {ARTICULATION_NAMES}, "
+                              f"got shape {np.shape(values)}")
+        return cls(*(float(v) for v in a))
+
+    def as_array(self) -> np.ndarray:
+        """``(4,) float64`` in :data:`ARTICULATION_NAMES` order."""
+        return np.array([getattr(self, n) for n in ARTICULATION_NAMES], dtype=np.float64)
+
+
 # --------------------------------------------------------------------------- analytic model
 def _g(v, s):
     return np.exp(-0.5 * (v / s) ** 2)
@@ -194,18 +287,36 @@ def _taper(x, e):
 
 
 class _Mouth:
-    """Closed-form mouth of one :class:`SpeakerParams` (all functions vectorised over x or θ)."""
+    """Closed-form mouth of one :class:`SpeakerParams` in one :class:`Articulation` (default: its
+    own, :meth:`Articulation.from_params`); all functions vectorised over x or θ."""
 
-    def __init__(self, p: SpeakerParams):
-        self.p = p
+    def __init__(self, p: SpeakerParams, art: Articulation | None = None):
+        art = Articulation.from_params(p) if art is None else art
+        self.p, self.art = p, art
         self.k_inset = max(1, int(round(p.inner_corner_inset * MOUTH_STEPS)))
         self.x_inset = self.k_inset / MOUTH_STEPS
-        hc = p.corner_lift_mm
-        alpha = p.mouth_width_mm / (2 * p.head_radius_mm)
+        # effective shape of this articulation (all exactly the speaker's own for from_params)
+        self.width = p.mouth_width_mm * (1.0 + art.spread)
+        self.corner_lift = p.corner_lift_mm + SMILE_LIFT_MM * art.spread
+        shape = (1.0 - LIP_THINNING * art.spread) * (1.0 + LIP_EVERSION * art.protrusion_mm)
+        self.upper_height = p.upper_lip_height_mm * shape
+        self.lower_height = p.lower_lip_height_mm * shape
+        self.opening = art.opening_mm
+        self.lower_drop = art.jaw_mm - 0.5 * max(-art.opening_mm, 0.0)
+        self.push = art.protrusion_mm
+        self.jaw_delta = art.jaw_mm - 0.5 * p.opening_mm  # chin motion relative to the speaker's own
+        hc = self.corner_lift
+        mid = self.heights(np.array(0.5))  # the protrusion's flat top: the lip band at the middle
+        self.push_centre = 0.5 * (float(mid["outer_upper"]) + float(mid["outer_lower"]))
+        self.push_half = 0.5 * (float(mid["outer_upper"]) - float(mid["outer_lower"]))
+        alpha = self.width / (2 * p.head_radius_mm)
+        push_c = self.push * math.exp(-0.5 / PUCKER_WIDTH ** 2) * float(  # the corners' forward push
+            _g(max(abs(hc - self.push_centre) - self.push_half, 0.0), PUCKER_DECAY_MM))
         for _ in range(30):
-            ratio = p.mouth_width_mm / (2 * float(_face_base(alpha, hc, p.head_radius_mm)))
+            ratio = self.width / (2 * (float(self.bare_r(alpha, hc)) + push_c))
             if ratio >= 1:
-                raise ConfigError(f"mouth_width_mm: expected less than the face's diameter, got {p.mouth_width_mm}")
+                raise ConfigError(f"mouth_width_mm: expected less than the face's diameter (with spread "
+                                  f"{art.spread:g}), got {p.mouth_width_mm}")
             alpha = math.asin(ratio)
         self.alpha = alpha  # corner half-angle (rad)
         self.delta_m = 1.0 + 0.125 * (p.upper_lip_protrusion_mm + p.lower_lip_protrusion_mm)
@@ -221,13 +332,14 @@ class _Mouth:
         """Heights (mm) of the borders and margins at mouth positions x: each shaped like x."""
         p = self.p
         x = np.asarray(x, dtype=np.float64)
-        h0 = p.corner_lift_mm * (2 * x - 1) ** 2
+        h0 = self.corner_lift * (2 * x - 1) ** 2
         xp = (x - self.x_inset) / (1 - 2 * self.x_inset)
-        gap = p.opening_mm * _taper(xp, 0.7)
-        h_mu, h_ml = h0 + 0.5 * gap, h0 - 0.5 * gap
+        tau = _taper(xp, 0.7)
+        h_ml = h0 - self.lower_drop * tau
+        h_mu = h_ml + self.opening * tau
         bow = p.bow_depth_mm * (1 - np.exp(-((x - 0.5) / BOW_WIDTH) ** 2))
-        h_ou = h_mu + _taper(x, 0.8) * (p.upper_lip_height_mm + bow)
-        h_ol = h_ml - _taper(x, 0.7) * p.lower_lip_height_mm
+        h_ou = h_mu + _taper(x, 0.8) * (self.upper_height + bow)
+        h_ol = h_ml - _taper(x, 0.7) * self.lower_height
         return {"outer_upper": h_ou, "outer_lower": h_ol, "inner_upper": h_mu, "inner_lower": h_ml}
 
     def t_size(self, x):
@@ -237,10 +349,21 @@ class _Mouth:
         return _taper(x, 0.35)
 
     # --- the face
+    def bare_r(self, theta, h):
+        """Bare face radius at (θ, h) with the chin moved by the jaw; shapes broadcast."""
+        if self.jaw_delta == 0.0:
+            return _face_base(theta, h, self.p.head_radius_mm)
+        u = (self.jaw_delta * _g(theta, JAW_THETA) * 0.25 * (1 - np.tanh((h - self.p.corner_lift_mm) / JAW_BAND_MM))
+             * (1 + np.tanh((h - NECK_MM) / NECK_BAND_MM)))
+        return _face_base(theta, h + u, self.p.head_radius_mm)
+
     def face_r(self, theta, h):
-        """Face radius (with the skin roll toward the lip borders) at (θ, h); same shapes broadcast."""
-        theta, h = np.broadcast_arrays(np.asarray(theta, dtype=np.float64), np.asarray(h, dtype=np.float64))
-        r = _face_base(theta, h, self.p.head_radius_mm)
+        """Face radius (with the skin roll toward the lip borders) at (θ, h); shapes broadcast.
+
+        Per-column quantities are computed on theta's own shape (pass theta as (N, 1) for a grid).
+        """
+        theta, h = np.asarray(theta, dtype=np.float64), np.asarray(h, dtype=np.float64)
+        r = self.bare_r(theta, h)
         x = self.x_of(theta)
         hs = self.heights(x)
         ts = self.t_size(x)
@@ -250,7 +373,19 @@ class _Mouth:
         up = h >= 0.5 * (hs["outer_upper"] + hs["outer_lower"])
         roll_u = SKIN_ROLL * self.p.upper_lip_protrusion_mm * ts * np.exp(-above / SKIN_ROLL_DECAY_MM)
         roll_l = SKIN_ROLL * self.p.lower_lip_protrusion_mm * ts * np.exp(-below / SKIN_ROLL_DECAY_MM)
+        if self.push:
+            r = r + self.push_r(theta, h)
         return r + np.where(up, roll_u, roll_l)
+
+    def push_r(self, theta, h):
+        """Forward push (mm) of the protrusion at (θ, h), smooth across the corners: a lateral
+        Gaussian in θ times a flat top over the lip band of the middle with Gaussian flanks."""
+        theta, h = np.asarray(theta, dtype=np.float64), np.asarray(h, dtype=np.float64)
+        if not self.push:
+            return np.zeros(np.broadcast_shapes(theta.shape, h.shape))
+        lateral = np.exp(-0.5 * (theta / (PUCKER_WIDTH * self.alpha)) ** 2)
+        return self.push * lateral * _g(np.clip(np.abs(h - self.push_centre) - self.push_half, 0.0, None),
+                                        PUCKER_DECAY_MM)
 
     # --- sections
     def section_frame(self, x) -> dict:
@@ -263,13 +398,17 @@ class _Mouth:
         rho_ou = self.face_r(th, hs["outer_upper"])
         rho_ol = self.face_r(th, hs["outer_lower"])
         front = np.minimum(rho_ou, rho_ol)
+        # the borders' forward push: the back wall and the deepest points E stay
+        front_still = np.minimum(rho_ou - self.push_r(th, hs["outer_upper"]),
+                                 rho_ol - self.push_r(th, hs["outer_lower"]))
+        pushed = front - front_still
         return {
             "theta": th, **hs, "rho_ou": rho_ou, "rho_ol": rho_ol,
             "rho_m": front - self.delta_m * ts,
-            "depth": p.inner_depth_mm * td,
-            "rho_back": front - (p.inner_depth_mm + BACK_WALL_EXTRA_MM) * td,
-            "t_u": (1 - SKIN_ROLL) * p.upper_lip_protrusion_mm * ts,
-            "t_l": (1 - SKIN_ROLL) * p.lower_lip_protrusion_mm * ts,
+            "depth": p.inner_depth_mm * td + pushed,
+            "rho_back": front_still - (p.inner_depth_mm + BACK_WALL_EXTRA_MM) * td,
+            "t_u": (1 - SKIN_ROLL) * p.upper_lip_protrusion_mm * ts + PUSH_TIP * self.push * ts,
+            "t_l": (1 - SKIN_ROLL) * p.lower_lip_protrusion_mm * ts + PUSH_TIP * self.push * ts,
         }
 
     def lip_section(self, fr: dict, lip: str, segments=LIP_SEGMENTS) -> tuple[np.ndarray, np.ndarray]:
@@ -502,55 +641,164 @@ def _texture(m: _Mouth, p: SpeakerParams) -> tuple[np.ndarray, dict]:
     return texture, {"theta_range_deg": [lo, hi], "z_range_mm": [zlo, zhi]}
 
 
-def make_speaker(params: SpeakerParams | None = None) -> SynthSpeaker:
-    """Build the synthetic speaker of ``params`` (default: seed 0).  Deterministic."""
-    params = SpeakerParams() if params is None else params
-    if not isinstance(params, SpeakerParams):
-        raise ConfigError(f"params: expected a SpeakerParams, got {type(params).__name__}")
-    t0 = time.perf_counter()
-    m = _Mouth(params)
-    hlo, hhi = H_RANGE_MM
+# --------------------------------------------------------------------------- the fixed mesh topology
+@dataclass(frozen=True, eq=False)
+class _Topology:
+    """The structured grid shared by every synthetic face (all speakers, all articulations).
 
-    # --- columns: face | mouth (x in [0, 1]) | face
+    nt columns (N_SIDE face columns | the mouth columns x ∈ [0, 1] | N_SIDE face columns) × ns
+    rows (face below, lower lip O→E, cavity, upper lip E→O, face above).  Outside the open mouth
+    (x ∉ (0, 1)) the lip and cavity rows collapse onto row ``j_lip_l``.  Grid index g = column ·
+    ns + row; ``used`` (V,) are the grid indices of the mesh vertices (sorted), ``mesh_of_grid``
+    (nt·ns,) the mesh index of each grid index (−1: collapsed away), ``remap`` (nt, ns) the grid
+    index each grid point is merged into.
+    """
+
+    x_all: np.ndarray
+    km: np.ndarray
+    interior: np.ndarray
+    mouth_cols: np.ndarray
+    nt: int
+    ns: int
+    j_lip_l: int
+    j_cav: int
+    j_lip_u: int
+    j_top: int
+    remap: np.ndarray
+    used: np.ndarray
+    mesh_of_grid: np.ndarray
+    faces: np.ndarray
+    lip_mask: np.ndarray
+    lip_inside_mask: np.ndarray
+    cavity_mask: np.ndarray
+
+
+def _readonly(*arrays):
+    for a in arrays:
+        a.flags.writeable = False
+
+
+@functools.lru_cache(maxsize=1)
+def _topology() -> _Topology:
     xm, km = _mouth_columns()
-    th_max = math.radians(THETA_MAX_DEG)
-    n_side = int(math.ceil((th_max - m.alpha) / math.radians(FACE_DTHETA_DEG)))
-    th_right = np.linspace(-th_max, -m.alpha, n_side + 1)[:-1]
-    th_left = np.linspace(m.alpha, th_max, n_side + 1)[1:]
-    theta = np.concatenate([th_right, m.theta(xm), th_left])
-    x_all = np.concatenate([np.full(n_side, -1.0), xm, np.full(n_side, 2.0)])
-    nt = len(theta)
+    x_all = np.concatenate([np.full(N_SIDE, -1.0), xm, np.full(N_SIDE, 2.0)])
+    nt = len(x_all)
     interior = (x_all > 0) & (x_all < 1)
     mouth_cols = (x_all >= 0) & (x_all <= 1)
-
     n_lip = sum(LIP_SEGMENTS) + 1
-    n_cav = sum(CAVITY_SEGMENTS)
-    nf_b, nf_a = N_FACE_BELOW, N_FACE_ABOVE
-    j_lip_l = nf_b
+    j_lip_l = N_FACE_BELOW
     j_cav = j_lip_l + n_lip
-    j_lip_u = j_cav + n_cav
+    j_lip_u = j_cav + sum(CAVITY_SEGMENTS)
     j_top = j_lip_u + n_lip
-    ns = j_top + nf_a
+    ns = j_top + N_FACE_ABOVE
+    # labels per (column, row)
+    m_idx = LIP_SEGMENTS[0] + LIP_SEGMENTS[1]
+    lab_lip = np.zeros((nt, ns), bool)
+    lab_in = np.zeros((nt, ns), bool)
+    lab_cav = np.zeros((nt, ns), bool)
+    lab_lip[mouth_cols, j_lip_l:j_cav] = True
+    lab_lip[mouth_cols, j_lip_u:j_top] = True
+    lab_in[interior, j_lip_l + m_idx + 1:j_cav] = True
+    lab_in[interior, j_lip_u:j_top - m_idx - 1] = True
+    lab_cav[interior, j_cav:j_lip_u] = True
+    # triangles of the structured grid; collapsed blocks map onto one vertex
+    idx = np.arange(nt * ns).reshape(nt, ns)
+    remap = idx.copy()
+    remap[~interior, j_lip_l:j_top] = idx[~interior, j_lip_l][:, None]
+    a, b = remap[:-1, :-1].ravel(), remap[1:, :-1].ravel()
+    c, d = remap[1:, 1:].ravel(), remap[:-1, 1:].ravel()
+    tris = np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])
+    good = (tris[:, 0] != tris[:, 1]) & (tris[:, 1] != tris[:, 2]) & (tris[:, 0] != tris[:, 2])
+    tris = tris[good]
+    used, inverse = np.unique(tris, return_inverse=True)
+    mesh_of_grid = np.full(nt * ns, -1, dtype=np.int64)
+    mesh_of_grid[used] = np.arange(len(used))
+    topo = _Topology(x_all=x_all, km=km, interior=interior, mouth_cols=mouth_cols, nt=nt, ns=ns,
+                     j_lip_l=j_lip_l, j_cav=j_cav, j_lip_u=j_lip_u, j_top=j_top, remap=remap, used=used,
+                     mesh_of_grid=mesh_of_grid, faces=inverse.reshape(-1, 3).astype(np.int64),
+                     lip_mask=lab_lip.ravel()[used], lip_inside_mask=lab_in.ravel()[used],
+                     cavity_mask=lab_cav.ravel()[used])
+    _readonly(topo.x_all, topo.km, topo.interior, topo.mouth_cols, topo.remap, topo.used, topo.mesh_of_grid,
+              topo.faces, topo.lip_mask, topo.lip_inside_mask, topo.cavity_mask)
+    return topo
 
-    # --- border heights per column (collapsed columns: the corner height)
-    h_ou = np.full(nt, params.corner_lift_mm)
-    h_ol = np.full(nt, params.corner_lift_mm)
+
+@functools.lru_cache(maxsize=64)
+def _contour_columns(k_inset: int) -> tuple[np.ndarray, np.ndarray]:
+    """Grid columns of the outer contour points (every CONTOUR_STRIDE-th mouth step, 0 … 180) and
+    of the inner ones (k_inset … 180 − k_inset, symmetric about the middle step 90)."""
+    topo = _topology()
+    col_of_k = {int(k): N_SIDE + i for i, k in enumerate(topo.km) if k >= 0}
+    ks_outer = np.arange(0, MOUTH_STEPS + 1, CONTOUR_STRIDE)
+    if ks_outer[-1] != MOUTH_STEPS:
+        ks_outer = np.append(ks_outer, MOUTH_STEPS)
+    half = MOUTH_STEPS // 2
+    ks_inner = np.unique(np.concatenate([[k_inset], np.arange(half, k_inset, -CONTOUR_STRIDE),
+                                         np.arange(half, MOUTH_STEPS - k_inset, CONTOUR_STRIDE),
+                                         [MOUTH_STEPS - k_inset]]))
+    cols = (np.array([col_of_k[int(k)] for k in ks_outer]), np.array([col_of_k[int(k)] for k in ks_inner]))
+    _readonly(*cols)
+    return cols
+
+
+def _contour_rows(topo: _Topology) -> dict[str, int]:
+    m_idx = LIP_SEGMENTS[0] + LIP_SEGMENTS[1]
+    return {"outer_upper": topo.j_top - 1, "outer_lower": topo.j_lip_l,
+            "inner_upper": topo.j_top - 1 - m_idx, "inner_lower": topo.j_lip_l + m_idx}
+
+
+def _paths(k_inset: int) -> dict[str, np.ndarray]:
+    """The four contour vertex paths ``{key: (n,) int64}`` (mesh indices) for this inner inset.
+
+    Outer paths: the vermilion border vertices, right corner (−x) → left corner, the corner
+    vertices shared.  Inner paths: the lip margin vertices between the inner corners; at the
+    inner corners the margins coincide and both paths use the upper margin's vertex.
+    """
+    topo = _topology()
+    cols_outer, cols_inner = _contour_columns(k_inset)
+    rows = _contour_rows(topo)
+    out = {}
+    for key, row in rows.items():
+        cols = cols_outer if key.startswith("outer") else cols_inner
+        out[key] = topo.mesh_of_grid[topo.remap[cols, row]]
+    out["inner_lower"][[0, -1]] = out["inner_upper"][[0, -1]]
+    if any((p < 0).any() for p in out.values()):  # cannot happen: every contour vertex is in a triangle
+        raise RuntimeError("synthetic face: a contour vertex is not a mesh vertex")
+    return out
+
+
+def _grid_vertices(m: _Mouth) -> np.ndarray:
+    """(nt, ns, 3) float64 grid points of the face of ``m`` (its speaker and articulation), mm."""
+    topo = _topology()
+    p = m.p
+    hlo, hhi = H_RANGE_MM
+    nt, ns = topo.nt, topo.ns
+    j_lip_l, j_cav, j_lip_u, j_top = topo.j_lip_l, topo.j_cav, topo.j_lip_u, topo.j_top
+    interior, mouth_cols, x_all = topo.interior, topo.mouth_cols, topo.x_all
+    th_max = math.radians(THETA_MAX_DEG)
+    xm = x_all[N_SIDE:nt - N_SIDE]
+    theta = np.concatenate([np.linspace(-th_max, -m.alpha, N_SIDE + 1)[:-1], m.theta(xm),
+                            np.linspace(m.alpha, th_max, N_SIDE + 1)[1:]])
+    # border heights per column (collapsed columns: the corner height)
+    hc = m.corner_lift
+    h_ou = np.full(nt, hc)
+    h_ol = np.full(nt, hc)
     hs = m.heights(xm)
     h_ou[mouth_cols], h_ol[mouth_cols] = hs["outer_upper"], hs["outer_lower"]
-    h_ou[~interior] = h_ol[~interior] = params.corner_lift_mm  # exact at the corners
+    h_ou[~interior] = h_ol[~interior] = hc  # exact at the corners
     rho = np.empty((nt, ns))
     h = np.empty((nt, ns))
     # face below / above
-    fb = np.arange(nf_b) / nf_b
+    fb = np.arange(N_FACE_BELOW) / N_FACE_BELOW
     h[:, :j_lip_l] = hlo + (h_ol[:, None] - hlo) * fb[None]
-    fa = np.arange(1, nf_a + 1) / nf_a
+    fa = np.arange(1, N_FACE_ABOVE + 1) / N_FACE_ABOVE
     h[:, j_top:] = h_ou[:, None] + (hhi - h_ou[:, None]) * fa[None]
     for sl in (slice(0, j_lip_l), slice(j_top, ns)):
         rho[:, sl] = m.face_r(theta[:, None], h[:, sl])
     # collapsed columns: every lip / cavity vertex at the corner line
-    rho_c = m.face_r(theta[~interior], params.corner_lift_mm)
+    rho_c = m.face_r(theta[~interior], hc)
     rho[~interior, j_lip_l:j_top] = rho_c[:, None]
-    h[~interior, j_lip_l:j_top] = params.corner_lift_mm
+    h[~interior, j_lip_l:j_top] = hc
     # mouth columns
     fr = m.section_frame(x_all[interior])
     m.check(fr)
@@ -568,49 +816,53 @@ def make_speaker(params: SpeakerParams | None = None) -> SynthSpeaker:
     rho[interior, j_lip_l:j_cav], h[interior, j_lip_l:j_cav] = rl, hl
     rho[interior, j_cav:j_lip_u], h[interior, j_cav:j_lip_u] = r_cav, h_cav
     rho[interior, j_lip_u:j_top], h[interior, j_lip_u:j_top] = ru[:, ::-1], hu[:, ::-1]
-    verts = _cyl_to_world(rho, theta[:, None], h).reshape(-1, 3)
+    out = np.empty((nt, ns, 3))
+    out[..., 0] = rho * np.sin(theta)[:, None]
+    out[..., 1] = h
+    out[..., 2] = rho * np.cos(theta)[:, None]
+    return out
 
-    # --- labels per (column, row)
-    lab_lip = np.zeros((nt, ns), bool)
-    lab_in = np.zeros((nt, ns), bool)
-    lab_cav = np.zeros((nt, ns), bool)
-    m_idx = LIP_SEGMENTS[0] + LIP_SEGMENTS[1]
-    lab_lip[mouth_cols, j_lip_l:j_cav] = True
-    lab_lip[mouth_cols, j_lip_u:j_top] = True
-    lab_in[interior, j_lip_l + m_idx + 1:j_cav] = True
-    lab_in[interior, j_lip_u:j_top - m_idx - 1] = True
-    lab_cav[interior, j_cav:j_lip_u] = True
 
-    # --- triangles of the structured grid; collapsed blocks map onto one vertex
-    idx = np.arange(nt * ns).reshape(nt, ns)
-    remap = idx.copy()
-    remap[~interior, j_lip_l:j_top] = idx[~interior, j_lip_l][:, None]
-    a, b = remap[:-1, :-1].ravel(), remap[1:, :-1].ravel()
-    c, d = remap[1:, 1:].ravel(), remap[:-1, 1:].ravel()
-    tris = np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])
-    good = (tris[:, 0] != tris[:, 1]) & (tris[:, 1] != tris[:, 2]) & (tris[:, 0] != tris[:, 2])
-    tris = tris[good]
-    used, inverse = np.unique(tris, return_inverse=True)
-    gt = trimesh.Trimesh(verts[used], inverse.reshape(-1, 3), process=False)
-    lip_mask = lab_lip.ravel()[used]
-    lip_inside = lab_in.ravel()[used]
-    cavity = lab_cav.ravel()[used]
+def _check_params(params) -> SpeakerParams:
+    params = SpeakerParams() if params is None else params
+    if not isinstance(params, SpeakerParams):
+        raise ConfigError(f"params: expected a SpeakerParams, got {type(params).__name__}")
+    return params
+
+
+def _check_articulation(art, name: str = "articulation") -> Articulation:
+    if not isinstance(art, Articulation):
+        raise ConfigError(f"{name}: expected an Articulation, got {type(art).__name__}")
+    return art
+
+
+def _axis_array() -> np.ndarray:
+    return np.array([AXIS_ORIGIN, AXIS_DIRECTION, FRONT], dtype=np.float64)
+
+
+def make_speaker(params: SpeakerParams | None = None, articulation: Articulation | None = None) -> SynthSpeaker:
+    """Build the synthetic speaker of ``params`` (default: seed 0).  Deterministic.
+
+    ``articulation`` (default :meth:`Articulation.from_params`, the speaker's own posture) poses
+    the whole speaker (mesh, contours, texture, truth); ``gt`` always has the vertices and
+    triangles of :func:`synth_face` for the same speaker and articulation.
+    """
+    params = _check_params(params)
+    art = Articulation.from_params(params) if articulation is None else _check_articulation(articulation)
+    t0 = time.perf_counter()
+    m = _Mouth(params, art)
+    topo = _topology()
+    vgrid = _grid_vertices(m)
+    gt = trimesh.Trimesh(vgrid.reshape(-1, 3)[topo.used], topo.faces.copy(), process=False)
+    lip_mask, lip_inside, cavity = (topo.lip_mask.copy(), topo.lip_inside_mask.copy(), topo.cavity_mask.copy())
 
     # --- contours
-    col_of_k = {int(k): i for i, k in enumerate(km) if k >= 0}
-    mouth_start = n_side  # column index of x = 0
-    ks_outer = np.arange(0, MOUTH_STEPS + 1, CONTOUR_STRIDE)
-    if ks_outer[-1] != MOUTH_STEPS:
-        ks_outer = np.append(ks_outer, MOUTH_STEPS)
-    k_i = m.k_inset
-    ks_inner = np.unique(np.append(np.arange(k_i, MOUTH_STEPS - k_i, CONTOUR_STRIDE), MOUTH_STEPS - k_i))
-    cols_outer = np.array([mouth_start + col_of_k[int(k)] for k in ks_outer])
-    cols_inner = np.array([mouth_start + col_of_k[int(k)] for k in ks_inner])
-    vgrid = verts.reshape(nt, ns, 3)
-    outer_upper = vgrid[cols_outer, j_top - 1]
-    outer_lower = vgrid[cols_outer, j_lip_l]
-    true_iu = vgrid[cols_inner, j_top - 1 - m_idx]
-    true_il = vgrid[cols_inner, j_lip_l + m_idx]
+    cols_outer, cols_inner = _contour_columns(m.k_inset)
+    rows = _contour_rows(topo)
+    outer_upper = vgrid[cols_outer, rows["outer_upper"]]
+    outer_lower = vgrid[cols_outer, rows["outer_lower"]]
+    true_iu = vgrid[cols_inner, rows["inner_upper"]]
+    true_il = vgrid[cols_inner, rows["inner_lower"]]
 
     rng = np.random.default_rng([params.seed, 0xC047])
     noisy = []
@@ -685,3 +937,190 @@ def write_speaker(speaker: SynthSpeaker, out_dir: str | os.PathLike, scan_settin
         Image.fromarray(speaker.texture, "RGB").save(tmp, format="PNG", compress_level=3)
     log.info("synthetic speaker seed %d written to %s (%.2f s)", speaker.params.seed, out, time.perf_counter() - t0)
     return paths
+
+
+# --------------------------------------------------------------------------- articulated faces
+def synth_face(params: SpeakerParams,
+               art: Articulation) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray], np.ndarray]:
+    """The face of speaker ``params`` in articulation ``art``: ``(verts, faces, paths, axis)``.
+
+    * ``verts: (V, 3) float64`` mm (the whole mesh: face, both lips with their inside, the cavity);
+    * ``faces: (F, 3) int64`` triangles (normals toward the air);
+    * ``paths: {outer_upper, outer_lower, inner_upper, inner_lower: (n,) int64}`` vertex paths:
+      outer = vermilion border, inner = lip margin, each from the speaker's right corner (−x) to
+      the left one, the outer pair sharing the mouth corners, the inner pair the inner corners;
+    * ``axis: (3, 3) float64`` rows origin, direction, front of the scanner axis.
+
+    ``faces`` and ``paths`` are the same for every articulation of a speaker (the same V, F and
+    indices), and ``faces`` for every speaker; ``verts`` equals ``make_speaker(params, art).gt``'s.
+    """
+    params = _check_params(params)
+    art = _check_articulation(art, "art")
+    topo = _topology()
+    m = _Mouth(params, art)
+    verts = _grid_vertices(m).reshape(-1, 3)[topo.used]
+    return verts, topo.faces.copy(), _paths(m.k_inset), _axis_array()
+
+
+def articulation_faces(params: SpeakerParams, articulations: Sequence[Articulation]) -> np.ndarray:
+    """``(T, V, 3) float32`` mm: :func:`synth_face` vertices of each of the T articulations."""
+    params = _check_params(params)
+    arts = list(articulations) if not isinstance(articulations, Articulation) else None
+    if arts is None:
+        raise ConfigError("articulations: expected a sequence of Articulation, got a single Articulation")
+    for i, a in enumerate(arts):
+        _check_articulation(a, f"articulations[{i}]")
+    topo = _topology()
+    out = np.empty((len(arts), len(topo.used), 3), dtype=np.float32)
+    for i, a in enumerate(arts):
+        out[i] = _grid_vertices(_Mouth(params, a)).reshape(-1, 3)[topo.used]
+    return out
+
+
+#: Sampling of :func:`synth_postures` (besides posture 0, the speaker's own articulation).
+POSTURE_PRESSED_SHARE = 0.25  #: share of the postures with pressed / touching lips, opening −2 … 0 mm
+POSTURE_OPENING_MM = (-2.0, 15.0)
+POSTURE_SPREAD = (-0.15, 0.15)
+POSTURE_PROTRUSION_MM = (0.0, 4.0)
+POSTURE_JAW_SHARE = (0.25, 0.75)  #: jaw = share · max(opening, 0) + uniform(0, 1) mm
+
+
+def _random_articulation(rng: np.random.Generator) -> Articulation:
+    lo, hi = POSTURE_OPENING_MM
+    opening = float(rng.uniform(lo, 0.0)) if rng.random() < POSTURE_PRESSED_SHARE else float(rng.uniform(0.0, hi))
+    spread = float(rng.uniform(*POSTURE_SPREAD))
+    protrusion = float(rng.uniform(*POSTURE_PROTRUSION_MM))
+    jaw = max(opening, 0.0) * float(rng.uniform(*POSTURE_JAW_SHARE)) + float(rng.uniform(0.0, 1.0))
+    return Articulation(opening_mm=opening, spread=spread, protrusion_mm=protrusion, jaw_mm=jaw)
+
+
+def synth_postures(seed: int, count: int, rng_seed: int | None = None):
+    """``count`` postures of the synthetic speaker ``seed``, a :class:`~liptorch.postures.PostureSet`.
+
+    Posture 0 is the speaker's own articulation (:meth:`Articulation.from_params`, the face of
+    :func:`make_speaker`); the others are random, deterministic from ``rng_seed`` (default:
+    ``seed``): with probability 0.25 pressed / touching lips (opening uniform in −2 … 0 mm), else
+    open (0 … 15 mm); spread uniform ±0.15, protrusion 0 … 4 mm, jaw = U(0.25, 0.75)·max(opening,
+    0) + U(0, 1) mm.  ``expr_weights`` (P, 4) float32 holds each posture's articulation in
+    :data:`ARTICULATION_NAMES` order (opening_mm, spread, protrusion_mm, jaw_mm); synthetic
+    speakers have no ``neutral`` / ``expression_modes``.  ``verts`` (P, V, 3) float32 is the whole
+    synthetic mesh (lips, their inside and the mouth cavity are interleaved with the face in the
+    grid order), so ``face_region`` and ``regions["face"]`` are all vertices.
+    """
+    from .postures import PATH_KEYS, PostureSet, validate_postures
+
+    params = SpeakerParams.from_seed(seed)
+    if isinstance(count, bool) or not isinstance(count, numbers.Integral) or count < 1:
+        raise ConfigError(f"count: expected an integer >= 1, got {count!r}")
+    base = params.seed if rng_seed is None else rng_seed
+    if isinstance(base, bool) or not isinstance(base, numbers.Integral) or base < 0:
+        raise ConfigError(f"rng_seed: expected None or an integer >= 0, got {rng_seed!r}")
+    rng = np.random.default_rng([int(base), 0x5A27])
+    t0 = time.perf_counter()
+    arts = [Articulation.from_params(params)] + [_random_articulation(rng) for _ in range(int(count) - 1)]
+    verts = articulation_faces(params, arts)
+    _, faces, paths, axis = synth_face(params, arts[0])
+    n_v = verts.shape[1]
+    ps = PostureSet(verts=verts, faces=faces.astype(np.int32), axis=axis,
+                    **{k: paths[k].astype(np.int32) for k in PATH_KEYS},
+                    expr_weights=np.stack([a.as_array() for a in arts]).astype(np.float32),
+                    face_region=(0, n_v), regions={"face": (0, n_v)})
+    log.info("synthetic postures: speaker seed %d, %d postures of %d vertices, %.2f s", params.seed, len(arts),
+             n_v, time.perf_counter() - t0)
+    return validate_postures(ps, "synthetic postures")
+
+
+# --------------------------------------------------------------------------- syllables
+#: Bilabial closures: consonant → (closure opening mm (negative: pressed), closure hold s).
+CONSONANTS: dict[str, tuple[float, float]] = {"p": (-1.5, 0.11), "b": (-1.2, 0.10), "m": (-0.6, 0.09)}
+#: Vowel targets: vowel → Articulation.
+VOWELS: dict[str, Articulation] = {
+    "a": Articulation(opening_mm=11.0, spread=0.0, protrusion_mm=0.0, jaw_mm=5.5),
+    "e": Articulation(opening_mm=7.0, spread=0.06, protrusion_mm=0.0, jaw_mm=3.5),
+    "i": Articulation(opening_mm=4.0, spread=0.12, protrusion_mm=0.0, jaw_mm=1.5),
+    "o": Articulation(opening_mm=8.0, spread=-0.08, protrusion_mm=2.5, jaw_mm=4.0),
+    "u": Articulation(opening_mm=3.0, spread=-0.12, protrusion_mm=3.5, jaw_mm=1.0),
+}
+CLOSE_S = 0.05  #: rest → closure
+RELEASE_S = 0.04  #: closure → vowel
+VOWEL_S = 0.07  #: vowel hold
+OFFSET_S = 0.07  #: vowel → rest
+LEAD_S = 0.3  #: silence at the start and at the end
+
+
+def _parse_syllables(text) -> list[tuple[str, str]]:
+    if not isinstance(text, str):
+        raise ConfigError(f"text: expected a string of syllables such as 'ba ma pa', got {type(text).__name__}")
+    out = []
+    for tok in text.lower().split():
+        if len(tok) != 2 or tok[0] not in CONSONANTS or tok[1] not in VOWELS:
+            raise ConfigError(f"text: expected space-separated syllables of a consonant in "
+                              f"{''.join(CONSONANTS)} and a vowel in {''.join(VOWELS)}, got {tok!r} in {text!r}")
+        out.append((tok[0], tok[1]))
+    if not out:
+        raise ConfigError(f"text: expected at least one syllable such as 'ba', got {text!r}")
+    return out
+
+
+def syllable_track(text: str = "ba ma pa", fps=Fraction(30), params: SpeakerParams | None = None,
+                   syllable_s: float = 0.4) -> tuple[list[Articulation], np.ndarray, list[tuple[float, float]]]:
+    """A built-in bilabial syllable sequence: ``(articulations, times, burst_times)``.
+
+    ``text``: space-separated syllables, consonant b / m / p + vowel a / e / i / o / u.  The
+    speaker (``params``, default seed 0) rests in its own articulation (:meth:`Articulation.from_params`)
+    for :data:`LEAD_S` = 0.3 s at the start and at the end and between syllables.  Each syllable
+    takes ``syllable_s`` s: the lips close in 0.05 s to the consonant's :data:`CONSONANTS` opening
+    (pressed: p −1.5, b −1.2, m −0.6 mm, jaw 0, half the vowel's spread and protrusion anticipated),
+    hold it (p 0.11, b 0.10, m 0.09 s), release in 0.04 s into the vowel (:data:`VOWELS`: a 11 mm
+    open, i 4 mm spread, u 3 mm protruded, ...), hold it 0.07 s, return to rest in 0.07 s and
+    pause for the rest of the slot.  All transitions are cosine ramps of every articulation value.
+
+    ``times``: ``(T,) float64`` s, frame k at k / fps (T = ceil(duration · fps), duration =
+    2 · 0.3 + n · syllable_s); ``articulations``: T :class:`Articulation`; ``burst_times``: per
+    syllable ``(start, stop)`` s of the release burst + vowel: from the instant the lips part
+    (the opening crosses 0 during the release) to halfway back to rest.
+    """
+    from .video import parse_fps
+
+    sylls = _parse_syllables(text)
+    fps = parse_fps(fps)
+    if fps <= 0:
+        raise ConfigError(f"fps: expected a positive rate, got {fps}")
+    params = _check_params(params)
+    gesture = CLOSE_S + max(h for _, h in CONSONANTS.values()) + RELEASE_S + VOWEL_S + OFFSET_S
+    if isinstance(syllable_s, bool) or not isinstance(syllable_s, numbers.Real) or not (
+            math.isfinite(syllable_s) and gesture <= syllable_s <= 5.0):
+        raise ConfigError(f"syllable_s: expected seconds in [{gesture:g}, 5], got {syllable_s!r}")
+    rest = Articulation.from_params(params).as_array()
+    key_t, key_v = [0.0], [rest]
+    bursts = []
+    for i, (c, v) in enumerate(sylls):
+        c_open, hold = CONSONANTS[c]
+        vow = VOWELS[v]
+        closure = Articulation(opening_mm=c_open, spread=0.5 * vow.spread, protrusion_mm=0.5 * vow.protrusion_mm,
+                               jaw_mm=0.0).as_array()
+        t = LEAD_S + i * float(syllable_s)
+        t_close, t_rel = t + CLOSE_S, t + CLOSE_S + hold
+        t_vow = t_rel + RELEASE_S
+        t_off = t_vow + VOWEL_S
+        key_t += [t, t_close, t_rel, t_vow, t_off, t_off + OFFSET_S]
+        key_v += [rest, closure, closure, vow.as_array(), vow.as_array(), rest]
+        # the lips part where the cosine ramp of the opening crosses 0
+        q = -c_open / (vow.opening_mm - c_open)
+        t_part = t_rel + RELEASE_S * math.acos(1.0 - 2.0 * q) / math.pi
+        bursts.append((t_part, t_off + 0.5 * OFFSET_S))
+    duration = 2 * LEAD_S + len(sylls) * float(syllable_s)
+    key_t.append(duration)
+    key_v.append(rest)
+    key_t, key_v = np.asarray(key_t), np.stack(key_v)
+    n_frames = int(math.ceil(Fraction(duration).limit_denominator(10 ** 6) * fps))
+    times = np.array([float(Fraction(k) / fps) for k in range(n_frames)])
+    seg = np.clip(np.searchsorted(key_t, times, side="right") - 1, 0, len(key_t) - 2)
+    t0, t1 = key_t[seg], key_t[seg + 1]
+    s = np.where(t1 > t0, (times - t0) / np.where(t1 > t0, t1 - t0, 1.0), 1.0)
+    w = (0.5 * (1.0 - np.cos(np.pi * np.clip(s, 0.0, 1.0))))[:, None]
+    vals = key_v[seg] * (1.0 - w) + key_v[seg + 1] * w
+    lo = np.array([_ART_RANGES[n][0] for n in ARTICULATION_NAMES])
+    hi = np.array([_ART_RANGES[n][1] for n in ARTICULATION_NAMES])
+    arts = [Articulation.from_array(np.clip(v, lo, hi)) for v in vals]
+    return arts, times, bursts
