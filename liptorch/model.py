@@ -155,7 +155,8 @@ def section_planes(contours: Contours, config: LipConfig, params: torch.Tensor, 
     ou, ol, iu, il = (resample_polyline(p, R) for p in (ou, ol, iu, il))
     layout = config.layout
     geo = section_geometry(ou, ol, frame, layout, config.depth_mm, config.blend_x,
-                           (config.lip_height_upper, config.lip_height_lower), config.min_height_mm)
+                           (config.lip_height_upper, config.lip_height_lower), config.min_height_mm,
+                           basic_height=(stage == "basic"))
     B, S = ou.shape[0], layout.n_sections
     params = params.to(dtype=ou.dtype, device=ou.device)
     if params.shape[-2:] != (S, 6):

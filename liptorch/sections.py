@@ -120,12 +120,13 @@ def q_coords(cyl: torch.Tensor, r_ref: torch.Tensor) -> torch.Tensor:
 
 def section_geometry(ou: torch.Tensor, ol: torch.Tensor, frame: CylinderFrame, layout: SectionLayout,
                      depth_c: float, blend_x: float, lip_height: tuple[tuple[float, float], tuple[float, float]],
-                     min_height: float) -> SectionGeometry:
+                     min_height: float, basic_height: bool = True) -> SectionGeometry:
     """Basic (outer-contour-only) section planes.
 
-    ou, ol: (B, R, 3) outer contours resampled, canonical orientation; frame tensors (B, 3).
-    lip_height: ((κ, φ) upper, (κ, φ) lower): basic lip height h = min(κ·d(x), φ·gap(x)),
+    ou, ol: (B, R, 3) outer contours resampled, canonical orientation; frame tensors (B, 3) or
+    (1, 3).  lip_height: ((κ, φ) upper, (κ, φ) lower): basic lip height h = min(κ·d(x), φ·gap(x)),
     gap(x) the (θ, z) distance between the two outer contours, floored at ``min_height`` mm.
+    ``basic_height=False`` skips it (height = d(x)) when the thickness correction replaces it.
     """
     dt = ou.dtype
     x_all = layout.x().to(device=ou.device, dtype=dt)
@@ -172,6 +173,8 @@ def section_geometry(ou: torch.Tensor, ol: torch.Tensor, frame: CylinderFrame, l
     e_h = _unit(e_h - (e_h * n_r).sum(-1, keepdim=True) * n_r)
 
     depth = depth_profile(x_all, depth_c).expand(B, S)
+    if not basic_height:
+        return SectionGeometry(p_o, e_d, e_h, depth, depth, x_all, r_ref, frame)
     # basic lip height from the outer contours only
     other = torch.empty_like(p_o)
     other[:, iu] = interp_monotone(xq_u, xl, ol)

@@ -71,7 +71,7 @@ def save_speaker(path: str | os.PathLike, speaker: Speaker) -> None:
         "report": _plain(speaker.report),
     }
     if speaker.texture is not None:
-        doc["texture_image"] = torch.from_numpy(np.ascontiguousarray(speaker.texture, dtype=np.uint8))
+        doc["texture_image"] = torch.from_numpy(np.array(speaker.texture, dtype=np.uint8, copy=True))
     with atomic_path(path) as tmp:
         torch.save(doc, tmp)
 

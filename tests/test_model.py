@@ -19,6 +19,33 @@ def contours(contours_doc):
     return contours_from_dict(contours_doc)
 
 
+def _real_contours(source: str):
+    if source.startswith("synth"):
+        from liptorch.synth import SpeakerParams, make_speaker
+
+        return contours_from_dict(make_speaker(SpeakerParams.from_seed(int(source[5:]))).contours)
+    from conftest import require_ict
+    from liptorch.ict import ICTModel, ict_contours
+
+    model = _ict_model(require_ict())
+    seed, expr = {"ict0": (0, {}), "ict7": (7, {"jawOpen": 0.25}), "ict4": (4, {"mouthSmile": 0.5})}[source]
+    return contours_from_dict(ict_contours(model, model.face(model.identity_weights(seed), expr)))
+
+
+_ICT = {}
+
+
+def _ict_model(path):
+    from liptorch.ict import ICTModel
+
+    if path not in _ICT:
+        _ICT[path] = ICTModel.from_npz(path)
+    return _ICT[path]
+
+
+REAL = ["synth0", "synth3", "synth5", "ict0", "ict7", "ict4"]
+
+
 def _seg_dist(p, poly):
     """Distance of points p (N, 3) to a polyline (R, 3)."""
     a, b = poly[:-1], poly[1:]
@@ -52,6 +79,16 @@ def test_end_points_on_outer_contour_and_at_depth(contours, stage):
     x = cfg.layout.x()
     torch.testing.assert_close(cyl0[:, 0] - cyl1[:, 0], depth_profile(x, 12.0), atol=1e-4, rtol=0)
     torch.testing.assert_close(cyl0[:, 1:], cyl1[:, 1:], atol=1e-6, rtol=0)
+
+
+@pytest.mark.parametrize("source", REAL)
+def test_thickness_reaches_inner_contour_real(source):
+    test_thickness_reaches_inner_contour(_real_contours(source))
+
+
+@pytest.mark.parametrize("source", REAL)
+def test_end_points_real(source):
+    test_end_points_on_outer_contour_and_at_depth(_real_contours(source), "thickness")
 
 
 def test_thickness_reaches_inner_contour(contours):
