@@ -228,6 +228,11 @@ class LipAnimator(nn.Module):
         """Yield :class:`AnimationResult` chunk by chunk (memory flat in T)."""
         if coeffs.dim() != 2 or coeffs.shape[1] != self.n_components:
             raise ConfigError(f"coeffs: expected (T, {self.n_components}), got {tuple(coeffs.shape)}")
+        if not coeffs.is_floating_point():
+            raise ConfigError(f"coeffs: expected a float tensor, got {coeffs.dtype}")
+        if coeffs.device != self.contour_mean.device:  # the device follows the input
+            log.info("moving the animator to %s", coeffs.device)
+            self.to(coeffs.device)
         for start in range(0, coeffs.shape[0], self.chunk):
             yield self._chunk(coeffs[start:start + self.chunk])
 
