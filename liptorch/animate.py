@@ -121,8 +121,7 @@ class LipAnimator(nn.Module):
         dt = coeffs.dtype
         _, geo, _, _ = section_planes(self.contours(coeffs), self.config, self.params.to(dt), "adapted")
         B = coeffs.shape[0]
-        ab = self.ab_fit.to(dt).expand(B, -1, -1, -1)
-        verts = vertices(geo.p_o, geo.e_d, geo.e_h, geo.depth, geo.height, ab)
+        verts = vertices(geo.p_o, geo.e_d, geo.e_h, geo.depth, geo.height, self.ab_fit.to(dt))
         G = N_GROUPS
         none = torch.zeros(B, dtype=torch.bool, device=coeffs.device)
         if not self.contact:
@@ -153,13 +152,14 @@ class LipAnimator(nn.Module):
         that still overlap or gap by more than ``contact_tol_mm`` to the middle again, so the
         remainder shrinks geometrically and the lips meet.
         """
-        M = self.config.samples
         su, sl = self.strip_upper, self.strip_lower
+        dt = verts.dtype
         mask = torch.zeros(verts.shape[0], geo.p_o.shape[1], dtype=torch.bool, device=verts.device)
         q = self._margins(verts, geo)
         pen_u, pen_l, z_u, z_l = self._overlap(q)
         before = torch.maximum(pen_u.max(1).values, pen_l.max(1).values)
-        ab_m = self.ab_meet.to(verts.dtype).expand(verts.shape[0], -1, -1, -1)
+        ext = self.meet_extreme.to(dt)  # (S, 2), b* = 1: the margin is exactly at the target's z
+        e_h, height = geo.e_h, geo.height
         tol = self.contact_tol_mm
         for _ in range(self.contact_passes):
             # overlapping sections, and corrected ones that the last pass left not quite touching
@@ -173,13 +173,19 @@ class LipAnimator(nn.Module):
             fix = torch.zeros_like(mask)
             fix[:, su] |= fix_u
             fix[:, sl] |= fix_l
-            turned = turn_toward(geo, target, self.meet_extreme.to(verts.dtype), self.config.turn_iters)
-            new = vertices(turned.p_o, turned.e_d, turned.e_h, turned.depth, turned.height, ab_m)
-            verts = torch.where(fix.repeat_interleave(M, 1).unsqueeze(-1), new, verts)
-            mask |= fix
-            q = self._margins(verts, geo)
+            turned = turn_toward(geo, target, ext, self.config.turn_iters)
+            e_h = torch.where(fix.unsqueeze(-1), turned.e_h, e_h)
+            height = torch.where(fix, turned.height, height)
+            mask = mask | fix
+            # only the margins are needed between passes: P_o + a*·d·e_d + h·e_h
+            margin = geo.p_o + (ext[:, 0] * geo.depth).unsqueeze(-1) * geo.e_d + (ext[:, 1] * height).unsqueeze(-1) * e_h
+            q = torch.where(mask.unsqueeze(-1), q_coords(geo.frame.to_cyl(margin), geo.r_ref), q)
             pen_u, pen_l, z_u, z_l = self._overlap(q)
         after = torch.maximum(pen_u.max(1).values, pen_l.max(1).values)
+        if bool(mask.any()):
+            ab = torch.where(mask[..., None, None], self.ab_meet.to(dt), self.ab_fit.to(dt))  # (F, S, M, 2)
+            new = vertices(geo.p_o, geo.e_d, e_h, geo.depth, height, ab)
+            verts = torch.where(mask.repeat_interleave(self.config.samples, 1).unsqueeze(-1), new, verts)
         return verts, mask, before.clamp_min(0), after.clamp_min(0)
 
     def _margins(self, verts: torch.Tensor, geo) -> torch.Tensor:

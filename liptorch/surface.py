@@ -53,11 +53,19 @@ def vertex_labels(layout: SectionLayout, n_samples: int, n_visible: int) -> dict
 def vertices(p_o: torch.Tensor, e_d: torch.Tensor, e_h: torch.Tensor, depth: torch.Tensor,
              height: torch.Tensor, ab: torch.Tensor) -> torch.Tensor:
     """3-D curve samples P_o + a·d·e_d + b·h·e_h.  p_o, e_d, e_h: (B, S, 3); depth, height: (B, S);
-    ab: (B, S, M, 2) or (S, M, 2) normalised curve points → (B, S·M, 3)."""
-    a_axis = (e_d * depth.unsqueeze(-1)).unsqueeze(2)  # (B, S, 1, 3)
-    b_axis = (e_h * height.unsqueeze(-1)).unsqueeze(2)
-    pts = torch.addcmul(torch.addcmul(p_o.unsqueeze(2), ab[..., :1], a_axis), ab[..., 1:], b_axis)  # (B, S, M, 3)
-    return pts.reshape(pts.shape[0], -1, 3)
+    ab: (B, S, M, 2), or (S, M, 2) shared by the batch, normalised curve points → (B, S·M, 3)."""
+    a_axis = e_d * depth.unsqueeze(-1)  # (B, S, 3)
+    b_axis = e_h * height.unsqueeze(-1)
+    B, S = p_o.shape[:2]
+    if ab.dim() == 3:  # shared samples: one (M, 3) @ (3, B·3) product per section
+        M = ab.shape[1]
+        w = torch.cat([torch.ones_like(ab[..., :1]), ab], -1)  # (S, M, 3)
+        x = torch.stack([p_o, a_axis, b_axis], 2).permute(1, 2, 0, 3).reshape(S, 3, B * 3)  # (S, 3, B·3)
+        pts = torch.bmm(w, x).reshape(S, M, B, 3).permute(2, 0, 1, 3)  # (B, S, M, 3)
+        return pts.reshape(B, S * M, 3)
+    pts = torch.addcmul(torch.addcmul(p_o.unsqueeze(2), ab[..., :1], a_axis.unsqueeze(2)), ab[..., 1:],
+                        b_axis.unsqueeze(2))
+    return pts.reshape(B, -1, 3)
 
 
 def uvs(verts: torch.Tensor, frame: CylinderFrame, texture: TextureMap, n_samples: int, n_visible: int,

@@ -30,34 +30,34 @@ from . import curves
 from .sections import SectionGeometry, SectionLayout, q_coords
 
 
-def nearest_on_polyline(q: torch.Tensor, poly: torch.Tensor, window: int | None = 12) -> torch.Tensor:
+def nearest_on_polyline(q: torch.Tensor, poly: torch.Tensor, window: int | None = 6) -> torch.Tensor:
     """Nearest point of a 2-D polyline.  q: (B, S, 2), poly: (B, N, 2) → (B, S, 2).
 
     With ``window``, only the 2·window segments around each query's first coordinate (θ) are
     searched (the polyline runs along θ; its θ is made monotone for the lookup), which keeps the
-    cost per section constant instead of proportional to N.
+    cost per section constant instead of proportional to N.  Works on x/y components explicitly:
+    reductions over a trailing dim of 2 are slow in PyTorch.
     """
-    a, b = poly[:, :-1], poly[:, 1:]  # (B, N-1, 2)
-    n_seg = a.shape[1]
+    a, d = poly[:, :-1], poly[:, 1:] - poly[:, :-1]  # (B, N-1, 2)
+    inv = 1.0 / (d * d).sum(-1).clamp_min(1e-18)
+    seg = torch.cat([a, d, inv.unsqueeze(-1)], -1)  # (B, N-1, 5): ax, ay, dx, dy, 1/|d|²
+    n_seg = seg.shape[1]
     if window is not None and 2 * window < n_seg:
         th = torch.cummax(poly[..., 0].detach(), 1).values.contiguous()
         centre = torch.searchsorted(th, q[..., 0].detach().contiguous()) - 1  # (B, S)
         first = (centre - window + 1).clamp(0, n_seg - 2 * window)
-        idx = first.unsqueeze(-1) + torch.arange(2 * window, device=q.device)  # (B, S, W2)
-        gi = idx.reshape(idx.shape[0], -1, 1).expand(-1, -1, 2)
-        a = torch.gather(a, 1, gi).reshape(*idx.shape, 2)
-        b = torch.gather(b, 1, gi).reshape(*idx.shape, 2)
+        idx = first.unsqueeze(-1) + torch.arange(2 * window, device=q.device)  # (B, S, W)
+        seg = torch.gather(seg, 1, idx.reshape(idx.shape[0], -1, 1).expand(-1, -1, 5)).reshape(*idx.shape, 5)
     else:
-        a, b = a.unsqueeze(1), b.unsqueeze(1)  # (B, 1, N-1, 2)
-    ab = b - a
-    rel = q.unsqueeze(2) - a  # (B, S, W, 2)
-    t = ((rel * ab).sum(-1) / (ab * ab).sum(-1).clamp_min(1e-18)).clamp(0, 1)
-    d = rel - t.unsqueeze(-1) * ab
-    best = (d * d).sum(-1).argmin(-1, keepdim=True)  # (B, S, 1)
-    tb = torch.gather(t, 2, best).unsqueeze(-1)
-    pa = torch.gather(a.expand(*rel.shape), 2, best.unsqueeze(-1).expand(*best.shape, 2))
-    pb = torch.gather(ab.expand(*rel.shape), 2, best.unsqueeze(-1).expand(*best.shape, 2))
-    return (pa + tb * pb).squeeze(2)
+        seg = seg.unsqueeze(1)  # (B, 1, N-1, 5)
+    ax, ay, dx, dy, iv = seg.unbind(-1)
+    rx, ry = q[..., :1] - ax, q[..., 1:] - ay  # (B, S, W)
+    t = ((rx * dx + ry * dy) * iv).clamp(0, 1)
+    ex, ey = rx - t * dx, ry - t * dy
+    best = (ex * ex + ey * ey).argmin(-1, keepdim=True)  # (B, S, 1)
+    pick = lambda v: torch.gather(v.expand(*t.shape), 2, best).squeeze(2)  # noqa: E731
+    tb = pick(t)
+    return torch.stack([pick(ax) + tb * pick(dx), pick(ay) + tb * pick(dy)], -1)
 
 
 def correspondences(geo: SectionGeometry, iu: torch.Tensor, il: torch.Tensor, layout: SectionLayout,
