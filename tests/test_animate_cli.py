@@ -1,0 +1,108 @@
+"""`liptorch postures / motion / animate` end to end on an ICT speaker, with coefficient and
+ARKit inputs, and a synthetic speaker fitted within the scan noise."""
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from liptorch.cli import main
+from liptorch.frames import ARKIT_NAMES
+from liptorch.framesfile import load_frames
+
+from conftest import require_ict
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory):
+    npz = require_ict()
+    d = tmp_path_factory.mktemp("anim")
+    assert main(["ict", "--npz", str(npz), "--seed", "3", "-o", str(d / "ict")]) == 0
+    assert main(["scan", str(d / "ict" / "face.ply"), "-o", str(d / "scan.ply"),
+                 "--axis-origin", "0,{},0".format(json.loads((d / "ict" / "contours.json").read_text())["axis"]["origin"][1])]) == 0
+    assert main(["fit", "--scan", str(d / "scan.ply"), "--contours", str(d / "ict" / "contours.json"),
+                 "-o", str(d / "speaker.pt")]) == 0
+    assert main(["postures", "--ict-npz", str(npz), "--seed", "3", "--count", "30", "-o", str(d / "postures.npz")]) == 0
+    assert main(["motion", str(d / "postures.npz"), "-o", str(d / "motion.npz"), "--components", "10"]) == 0
+    return d
+
+
+def test_animate_coeffs(files, capsys):
+    from liptorch.motion import load_motion
+
+    motion = load_motion(files / "motion.npz")
+    rng = np.random.default_rng(0)
+    sd = motion.explained_variance.double().sqrt().numpy()
+    coeffs = (rng.normal(size=(40, 10)) * sd).astype(np.float32)
+    np.savez(files / "seq.npz", coeffs=coeffs, fps=np.array(25.0))
+    out, rep = files / "frames.npz", files / "contact.json"
+    assert main(["animate", str(files / "speaker.pt"), str(files / "motion.npz"), "--coeffs", str(files / "seq.npz"),
+                 "-o", str(out), "--report", str(rep)]) == 0
+    ff = load_frames(out)
+    assert ff.lips.shape == (40, 992, 3) and ff.coeffs.shape == (40, 10) and ff.n_frames == 40
+    assert ff.face_components.shape[0] == 10
+    r = json.loads(rep.read_text())
+    assert {"frames", "contact_frames", "flagged", "max_penetration_before_mm", "max_penetration_after_mm",
+            "frames_per_s"} <= set(r)
+    assert r["frames"] == 40 and r["max_penetration_after_mm"] <= 0.1
+    assert "frames/s" in capsys.readouterr().out
+
+
+def test_animate_arkit(files):
+    T = 12
+    rows = []
+    for k in range(T):
+        w = np.zeros(len(ARKIT_NAMES))
+        w[ARKIT_NAMES.index("JawOpen")] = 0.3 * k / T
+        w[ARKIT_NAMES.index("MouthPressLeft")] = w[ARKIT_NAMES.index("MouthPressRight")] = 0.5
+        rows.append(f"00:00:01:{k:02d}.000,52," + ",".join(f"{v:.3f}" for v in w))
+    csv = files / "take.csv"
+    csv.write_text("Timecode,BlendShapeCount," + ",".join(ARKIT_NAMES) + "\n" + "\n".join(rows) + "\n")
+    assert main(["animate", str(files / "speaker.pt"), str(files / "motion.npz"), "--arkit", str(csv),
+                 "-o", str(files / "ark.npz")]) == 0
+    ff = load_frames(files / "ark.npz")
+    assert ff.n_frames == T and ff.fps == 60
+    np.testing.assert_allclose(ff.time[1] - ff.time[0], 1 / 60, atol=1e-9)
+
+
+def test_animate_bad_inputs(files, capsys):
+    np.savez(files / "bad.npz", coeffs=np.zeros((5, 7), np.float32), fps=np.array(30.0))
+    assert main(["animate", str(files / "speaker.pt"), str(files / "motion.npz"), "--coeffs", str(files / "bad.npz"),
+                 "-o", str(files / "x.npz")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and err.count("\n") == 1 and "10" in err
+    c = np.zeros((5, 10), np.float32)
+    c[2, 3] = np.nan
+    np.savez(files / "nan.npz", coeffs=c, fps=np.array(30.0))
+    assert main(["animate", str(files / "speaker.pt"), str(files / "motion.npz"), "--coeffs", str(files / "nan.npz"),
+                 "-o", str(files / "x.npz")]) == 2
+    assert "frame 2 column c3 must be finite" in capsys.readouterr().err
+    assert not (files / "x.npz").exists()
+
+
+def test_synthetic_speaker_recovered_within_noise():
+    """On a synthetic speaker the adapted visible lip surface lies on the true one within the
+    scan noise (0.1 mm), and the fit beats thickness correction alone by far."""
+    import trimesh
+
+    from liptorch.contours import contours_from_dict
+    from liptorch.fit import fit_speaker
+    from liptorch.model import LipModel
+    from liptorch.scanner import scan_mesh
+    from liptorch.synth import SpeakerParams, default_scan_settings, make_speaker
+
+    spk = make_speaker(SpeakerParams.from_seed(4))
+    scan = scan_mesh(spk.gt, default_scan_settings(spk, noise_mm=0.1))
+    contours = contours_from_dict(spk.contours)
+    fit = fit_speaker(scan, contours)
+    m = LipModel()
+    with torch.no_grad():
+        m.params.copy_(fit.params)
+    dist = {}
+    for stage in ("thickness", "adapted"):
+        out = m(contours, stage)
+        vis = out.region.numpy() == 0
+        _, d, _ = trimesh.proximity.closest_point(spk.gt, out.verts.detach().numpy()[vis])
+        dist[stage] = d
+    assert dist["adapted"].mean() < 0.1 and np.sqrt((dist["adapted"] ** 2).mean()) < 0.15
+    assert dist["thickness"].mean() > 3 * dist["adapted"].mean()
