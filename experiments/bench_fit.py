@@ -138,8 +138,8 @@ def main(argv=None) -> int:
         return 1
 
     w = max(len(lb) for lb in labels)
-    print(f"\n=== per face (s, mm; AG = autograd, NM = Nelder–Mead; residual = residual_rms_mm over covered "
-          f"sections) ===")
+    print("\n=== per face (s, mm; AG = autograd, NM = Nelder–Mead; residual = residual_rms_mm over covered "
+          "sections) ===")
     print(f"{'face':<{w}} | {'sect':>5} | {'targets s':^13} | {'optimise s':^15} | {'res median mm':^15} | "
           f"{'res mean mm':^15} | {'NM/AG':^13} | {'AG/NM res':^9} | {'AG≤NM':>6} | {'whole AG':>8}")
     print(f"{'':<{w}} | {'':>5} | {'AG':>6} {'NM':>6} | {'AG':>6} {'NM':>8} | {'AG':>7} {'NM':>7} | "
@@ -175,7 +175,7 @@ def main(argv=None) -> int:
     ex = np.concatenate([r["excess"] for r in rows])
     bex = np.concatenate([r["bare_excess"] for r in rows])
     worse = ex[ex > 1e-3]
-    print(f"  AG≤NM sect in the median row: totals over faces.  Sections where autograd's residual is above")
+    print("  AG≤NM sect in the median row: totals over faces.  Sections where autograd's residual is above")
     print(f"  Nelder–Mead's: {len(worse)}/{len(ex)}, by median {np.median(worse) if len(worse) else 0:.4f} mm, "
           f"max {ex.max():.4f} mm (autograd minimises the seed objective + smoothness + prior terms).")
     print(f"  autograd with w_smooth = w_prior = 0 (bare seed objective, like Nelder–Mead): residual median over "

@@ -224,8 +224,8 @@ def print_aggregate(title: str, results: list[dict]) -> dict:
 
 
 def print_faces(results: list[dict], labels: list[str]) -> None:
-    print(f"\n  per face (mean / rms / p95, mm; 'unc' = uncovered sections, 'res' = median fit residual, "
-          f"'t' = fit wall time)")
+    print("\n  per face (mean / rms / p95, mm; 'unc' = uncovered sections, 'res' = median fit residual, "
+          "'t' = fit wall time)")
     w = max(len(lb) for lb in labels)
     print(f"  {'face':<{w}} {'stage':<9} | {'vis→scan':^20} | {'vis→true':^20} | {'vis→true~':^20} | "
           f"{'in→true':^20} | {'in→lip':^20}")
@@ -261,14 +261,14 @@ def summarise(title: str, results: list[dict], labels: list[str], verbose: bool)
           f"(surface samples: median {np.median(ratios_s):.2f}x, min {min(ratios_s):.2f}x)")
     unc = [(lb, r["fit"].report["uncovered_sections"]) for lb, r in zip(labels, results)
            if r["fit"].report["uncovered_sections"]]
-    print(f"  uncovered sections: " + ("none" if not unc else "; ".join(f"{lb}: {u}" for lb, u in unc)))
+    print("  uncovered sections: " + ("none" if not unc else "; ".join(f"{lb}: {u}" for lb, u in unc)))
     worse = []
     for lb, r in zip(labels, results):
         for meas in MEASURES:
             a, t = r["adapted"][meas]["mean"], r["thickness"][meas]["mean"]
             if a > t:
                 worse.append(f"{lb} {meas} (adapted {a:.3f} > thickness {t:.3f})")
-    print(f"  adapted worse than thickness (mean): " + ("never" if not worse else "\n    " + "\n    ".join(worse)))
+    print("  adapted worse than thickness (mean): " + ("never" if not worse else "\n    " + "\n    ".join(worse)))
     print(f"  fit wall time: median {np.median([r['t_fit'] for r in results]):.3f} s, "
           f"median fit residual {np.median([r['fit'].report['residual_rms_mm_median'] for r in results]):.3f} mm")
     print("  targets (adapted stage):")

@@ -7,7 +7,6 @@ one line (``error: ...``) without a traceback and the exit status is 2.
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import sys
 import time

@@ -72,7 +72,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from .errors import ConfigError, FrameInputError, LiptorchError, RenderError
+from .errors import ConfigError, LiptorchError, RenderError
 from .fileio import atomic_path, write_text_atomic
 from .framesfile import FramesFile, build_frames, load_frames
 

@@ -770,7 +770,6 @@ def _paths(k_inset: int) -> dict[str, np.ndarray]:
 def _grid_vertices(m: _Mouth) -> np.ndarray:
     """(nt, ns, 3) float64 grid points of the face of ``m`` (its speaker and articulation), mm."""
     topo = _topology()
-    p = m.p
     hlo, hhi = H_RANGE_MM
     nt, ns = topo.nt, topo.ns
     j_lip_l, j_cav, j_lip_u, j_top = topo.j_lip_l, topo.j_cav, topo.j_lip_u, topo.j_top

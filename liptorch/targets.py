@@ -65,7 +65,7 @@ def extract_targets(scan: trimesh.Trimesh, p_o: np.ndarray, e_d: np.ndarray, e_h
     center = p_o.mean(0)
     radius = 0.5 * float(np.linalg.norm(p_o.max(0) - p_o.min(0))) + settings.crop_margin_mm
     crop = _crop(scan, center, radius)
-    V, F = np.asarray(crop.vertices), np.asarray(crop.faces)
+    V = np.asarray(crop.vertices)
     edges = np.asarray(crop.edges_unique)  # (E, 2)
     fe = np.asarray(crop.faces_unique_edges)  # (F, 3) edges v0v1, v1v2, v2v0
     normal = np.cross(e_d, e_h)

@@ -273,7 +273,6 @@ class VideoWriter:
     # ---- streams -------------------------------------------------------------------------------
 
     def _open_streams(self, height: int, width: int) -> None:
-        av = self._av
         from av.video.reformatter import ColorRange, Colorspace
 
         if height % 2 or width % 2:

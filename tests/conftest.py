@@ -45,3 +45,17 @@ def analytic_contours_doc(radius=80.0, half_width=25.0, upper=9.0, lower=11.0, b
 @pytest.fixture
 def contours_doc():
     return analytic_contours_doc()
+
+
+@pytest.fixture(scope="session")
+def gl():
+    """The offscreen OpenGL backend; skipped where there is none, but a failure under CI=true."""
+    from liptorch.errors import RenderError
+    from liptorch.render import select_backend
+
+    try:
+        return select_backend()
+    except RenderError as exc:
+        if os.environ.get("CI") == "true":
+            pytest.fail(f"no OpenGL backend under CI: {exc}")
+        pytest.skip(f"no offscreen OpenGL backend: {exc}")

@@ -4,7 +4,6 @@ import pytest
 import torch
 
 from liptorch.animate import N_GROUPS, LipAnimator, run_animation
-from liptorch.contours import Contours
 from liptorch.errors import ConfigError
 from liptorch.model import LipConfig, generate
 

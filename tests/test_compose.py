@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
 
 import numpy as np
 import pytest
@@ -52,19 +51,6 @@ def build_ict_frames(jaw=JAW, fps=25, identity=3, postures=30, components=8):
 @pytest.fixture(scope="module")
 def ict():
     return build_ict_frames()
-
-
-@pytest.fixture(scope="module")
-def gl():
-    from liptorch.errors import RenderError
-    from liptorch.render import select_backend
-
-    try:
-        return select_backend()
-    except RenderError as exc:
-        if os.environ.get("CI") == "true":
-            pytest.fail(f"no OpenGL backend under CI: {exc}")
-        pytest.skip(f"no offscreen OpenGL backend: {exc}")
 
 
 def _textured_face_only(ff):

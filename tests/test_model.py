@@ -1,10 +1,9 @@
-import math
 
 import numpy as np
 import pytest
 import torch
 
-from liptorch.contours import Contours, contours_from_dict, resample_polyline
+from liptorch.contours import contours_from_dict, resample_polyline
 from liptorch.errors import ConfigError
 from liptorch.model import LipConfig, LipModel, default_params, generate
 from liptorch.sections import depth_profile, q_coords
@@ -25,7 +24,7 @@ def _real_contours(source: str):
 
         return contours_from_dict(make_speaker(SpeakerParams.from_seed(int(source[5:]))).contours)
     from conftest import require_ict
-    from liptorch.ict import ICTModel, ict_contours
+    from liptorch.ict import ict_contours
 
     model = _ict_model(require_ict())
     seed, expr = {"ict0": (0, {}), "ict7": (7, {"jawOpen": 0.25}), "ict4": (4, {"mouthSmile": 0.5})}[source]
@@ -117,7 +116,6 @@ def test_corners_shared_no_gap(contours):
     out = m(contours, "thickness")
     faces = out.faces.numpy()
     sec = out.section.numpy()
-    lip_of_face_sections = {}
     for s in (0, m.config.layout.corner_b):
         tri = np.flatnonzero(np.isin(faces, np.flatnonzero(sec == s)).any(1))
         other = sec[faces[tri]].ravel()

@@ -25,16 +25,6 @@ W, H = 160, 120
 UPDATE = os.environ.get("LIPTORCH_UPDATE_GOLDEN") == "1"
 
 
-@pytest.fixture(scope="module")
-def gl():
-    try:
-        return select_backend()
-    except RenderError as exc:
-        if os.environ.get("CI") == "true":
-            pytest.fail(f"no OpenGL backend under CI: {exc}")
-        pytest.skip(f"no offscreen OpenGL backend: {exc}")
-
-
 # ---- a small deterministic scene: a vertex-coloured icosphere and a textured box -------------
 
 def _look_at(eye, target, up=(0.0, 1.0, 0.0)):

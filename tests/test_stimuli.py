@@ -8,7 +8,6 @@ from __future__ import annotations
 import csv
 import dataclasses
 import hashlib
-import os
 from fractions import Fraction
 
 import numpy as np
@@ -22,18 +21,6 @@ from test_compose import JAW, OPEN, build_ict_frames
 FPS = 25
 N = len(JAW)
 RATE = 16000
-
-
-@pytest.fixture(scope="module")
-def gl():
-    from liptorch.render import select_backend
-
-    try:
-        return select_backend()
-    except RenderError as exc:
-        if os.environ.get("CI") == "true":
-            pytest.fail(f"no OpenGL backend under CI: {exc}")
-        pytest.skip(f"no offscreen OpenGL backend: {exc}")
 
 
 @pytest.fixture(scope="module")
