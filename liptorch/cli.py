@@ -161,23 +161,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, default=0)
     s.set_defaults(func=cmd_demo)
 
-    for name in ("fit", "export", "motion", "postures", "animate", "render", "stimuli"):
-        mod = _optional_command(name)
-        if mod is not None:
-            mod.add_parser(sub)
+    from .commands import animate, export, fit, motion, postures, render, stimuli
+
+    for mod in (fit, export, postures, motion, animate, render, stimuli):  # later pipeline stages
+        mod.add_parser(sub)
     return p
-
-
-def _optional_command(name: str):
-    """Commands of later pipeline stages register themselves from ``liptorch.commands``."""
-    import importlib
-
-    try:
-        return importlib.import_module(f"liptorch.commands.{name}")
-    except ModuleNotFoundError as exc:
-        if exc.name != f"liptorch.commands.{name}":
-            raise
-        return None
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -269,8 +269,10 @@ def _lbfgs_polish(prob: SectionProblem, x: torch.Tensor, s: FitSettings) -> torc
     return x.detach()
 
 
-def optimize_nelder_mead(prob: SectionProblem) -> torch.Tensor:
-    """Per-section Nelder–Mead on the seed objective (fminsearch defaults), from the same start."""
+def optimize_nelder_mead(prob: SectionProblem, progress=None) -> torch.Tensor:
+    """Per-section Nelder–Mead on the seed objective (fminsearch defaults), from the same start.
+
+    ``progress(1)`` is called after each section (it takes tens of seconds in all)."""
     from scipy.optimize import minimize
 
     out = prob.start.clone()
@@ -285,6 +287,8 @@ def optimize_nelder_mead(prob: SectionProblem) -> torch.Tensor:
         res = minimize(f, prob.start[c].numpy(), method="Nelder-Mead",
                        options={"xatol": 1e-4, "fatol": 1e-4, "maxiter": 1200, "maxfev": 1200})
         out[c] = torch.as_tensor(res.x, dtype=out.dtype)
+        if progress is not None:
+            progress(1)
     return out
 
 
@@ -294,12 +298,15 @@ def _rms(r: torch.Tensor) -> np.ndarray:
 
 
 def fit_speaker(scan: trimesh.Trimesh, contours: Contours, config: LipConfig | None = None,
-                settings: FitSettings | None = None) -> FitResult:
-    """Fit the lip model of one face (contours with no leading dims) to its scan."""
+                settings: FitSettings | None = None, progress=None) -> FitResult:
+    """Fit the lip model of one face (contours with no leading dims) to its scan.
+
+    ``progress(n)``: called as Nelder–Mead finishes sections (the autograd fit takes well under
+    a second and does not report)."""
     config = config or LipConfig()
     settings = settings or FitSettings()
     with _torch_threads(1):  # hundreds of tiny kernels: intra-op threads only add overhead
-        return _fit(scan, contours, config, settings)
+        return _fit(scan, contours, config, settings, progress)
 
 
 @contextlib.contextmanager
@@ -312,7 +319,8 @@ def _torch_threads(n: int):
         torch.set_num_threads(old)
 
 
-def _fit(scan: trimesh.Trimesh, contours: Contours, config: LipConfig, settings: FitSettings) -> FitResult:
+def _fit(scan: trimesh.Trimesh, contours: Contours, config: LipConfig, settings: FitSettings,
+         progress=None) -> FitResult:
     check_scan(scan)
     c64 = contours.to(dtype=torch.float64)
     t0 = time.perf_counter()
@@ -332,7 +340,10 @@ def _fit(scan: trimesh.Trimesh, contours: Contours, config: LipConfig, settings:
     residual = np.full(len(start), np.nan)
     t1 = time.perf_counter()
     prob, idx = build_problem(targets, g["p_o"], g["e_d"], g["e_h"], g["depth"], g["height"], start, config.layout)
-    fitted = optimize_autograd(prob, settings) if settings.optimizer == "autograd" else optimize_nelder_mead(prob)
+    if settings.optimizer == "autograd":
+        fitted = optimize_autograd(prob, settings)
+    else:
+        fitted = optimize_nelder_mead(prob, progress)
     optimize_s = time.perf_counter() - t1
     params[idx] = fitted
     with torch.no_grad():

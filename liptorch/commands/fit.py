@@ -30,9 +30,12 @@ def run(a) -> None:
     contours = load_contours(a.contours)
     scan = load_scan(a.scan, a.scan_units)
     config = LipConfig(depth_mm=a.depth_mm)
-    if a.optimizer == "nelder-mead":
-        print("fitting with Nelder–Mead, one section at a time (tens of seconds) ...")
-    result = fit_speaker(scan, contours, config, FitSettings(optimizer=a.optimizer))
+    from tqdm import tqdm
+
+    slow = a.optimizer == "nelder-mead"  # the autograd fit takes well under a second
+    with tqdm(total=config.layout.n_sections, unit="section", desc="Nelder–Mead", disable=None if slow else True,
+              leave=False) as bar:
+        result = fit_speaker(scan, contours, config, FitSettings(optimizer=a.optimizer), progress=bar.update)
     texture = None
     if a.texture:
         import numpy as np
@@ -57,3 +60,4 @@ def run(a) -> None:
           f"(thickness only {rep['residual_rms_mm_thickness_median']:.3f} mm); targets {rep['targets_s']:.2f} s, "
           f"optimisation {rep['optimize_s']:.2f} s"
           + (f"; uncovered sections {rep['uncovered_sections']}" if rep["uncovered_sections"] else ""))
+
