@@ -135,15 +135,23 @@ class LipAnimator(nn.Module):
         frames = flagged.flatten(1).any(1).nonzero().squeeze(1)
         if len(frames):
             sub = _select(geo, frames)
-            fixed, mask, pen_b, pen_a = self._correct(verts[frames], sub)
+            e_h, height, mask, pen_b, pen_a = self._correct(q[frames], sub)
             pen_before[frames], pen_after[frames] = pen_b, pen_a
-            verts = verts.index_copy(0, frames, fixed)
             corrected = corrected.index_copy(0, frames, mask)
+            f, sec = mask.nonzero(as_tuple=True)  # rebuild only the corrected sections
+            if len(f):
+                a_axis = (sub.e_d[f, sec] * sub.depth[f, sec, None]).unsqueeze(1)  # (N, 1, 3)
+                b_axis = (e_h[f, sec] * height[f, sec, None]).unsqueeze(1)
+                ab = self.ab_meet.to(dt)[sec]  # (N, M, 2)
+                pts = sub.p_o[f, sec].unsqueeze(1) + ab[..., :1] * a_axis + ab[..., 1:] * b_axis
+                M = self.config.samples
+                verts = verts.reshape(B, -1, M, 3).index_put((frames[f], sec), pts).reshape(B, -1, 3)
         return AnimationResult(verts, flagged, corrected, pen_before, pen_after)
 
-    def _correct(self, verts: torch.Tensor, geo):
-        """Contact correction of flagged frames.  verts: (F, V, 3) → (verts, corrected (F, S),
-        penetration before (F,), after (F,)).
+    def _correct(self, q: torch.Tensor, geo):
+        """Contact correction of flagged frames.  q: (F, S, 2) lip margins in (θ, z) → (e_h
+        (F, S, 3), height (F, S) of the rebuilt planes, corrected (F, S), penetration before (F,),
+        after (F,)); the corrected sections use the b2-solved curve samples ``ab_meet``.
 
         Each pass sets, in every section where the upper lip's margin is below the lower lip's,
         the pseudo inner contour z_m(θ) and rebuilds those sections toward it.  Both lips then lie
@@ -153,9 +161,8 @@ class LipAnimator(nn.Module):
         remainder shrinks geometrically and the lips meet.
         """
         su, sl = self.strip_upper, self.strip_lower
-        dt = verts.dtype
-        mask = torch.zeros(verts.shape[0], geo.p_o.shape[1], dtype=torch.bool, device=verts.device)
-        q = self._margins(verts, geo)
+        dt = q.dtype
+        mask = torch.zeros(q.shape[0], geo.p_o.shape[1], dtype=torch.bool, device=q.device)
         pen_u, pen_l, z_u, z_l = self._overlap(q)
         before = torch.maximum(pen_u.max(1).values, pen_l.max(1).values)
         ext = self.meet_extreme.to(dt)  # (S, 2), b* = 1: the margin is exactly at the target's z
@@ -182,11 +189,7 @@ class LipAnimator(nn.Module):
             q = torch.where(mask.unsqueeze(-1), q_coords(geo.frame.to_cyl(margin), geo.r_ref), q)
             pen_u, pen_l, z_u, z_l = self._overlap(q)
         after = torch.maximum(pen_u.max(1).values, pen_l.max(1).values)
-        if bool(mask.any()):
-            ab = torch.where(mask[..., None, None], self.ab_meet.to(dt), self.ab_fit.to(dt))  # (F, S, M, 2)
-            new = vertices(geo.p_o, geo.e_d, e_h, geo.depth, height, ab)
-            verts = torch.where(mask.repeat_interleave(self.config.samples, 1).unsqueeze(-1), new, verts)
-        return verts, mask, before.clamp_min(0), after.clamp_min(0)
+        return e_h, height, mask, before.clamp_min(0), after.clamp_min(0)
 
     def _margins(self, verts: torch.Tensor, geo) -> torch.Tensor:
         """(B, V, 3) → (B, S, 2) lip margins (extreme points) in (θ, z) mm."""
