@@ -174,19 +174,24 @@ class LipAnimator(nn.Module):
             fix_l = (pen_l > tol) | (mask[:, sl] & (pen_l.abs() > tol))
             if not bool(fix_u.any() or fix_l.any()):
                 break
-            target = q.clone()
-            target[:, su, 1] = torch.where(fix_u, z_u, q[:, su, 1])
-            target[:, sl, 1] = torch.where(fix_l, z_l, q[:, sl, 1])
+            z_mid = q[..., 1].clone()
+            z_mid[:, su] = torch.where(fix_u, z_u, z_mid[:, su])
+            z_mid[:, sl] = torch.where(fix_l, z_l, z_mid[:, sl])
             fix = torch.zeros_like(mask)
             fix[:, su] |= fix_u
             fix[:, sl] |= fix_l
-            turned = turn_toward(geo, target, ext, self.config.turn_iters)
-            e_h = torch.where(fix.unsqueeze(-1), turned.e_h, e_h)
-            height = torch.where(fix, turned.height, height)
+            # turn only the (frame, section) pairs being fixed: each pair is a one-section "frame"
+            f, sec = fix.nonzero(as_tuple=True)
+            pair = _pairs(geo, f, sec)
+            target = torch.stack([q[f, sec, 0], z_mid[f, sec]], -1).unsqueeze(1)  # (N, 1, 2)
+            turned = turn_toward(pair, target, ext[sec].unsqueeze(1), self.config.turn_iters)
+            e_h = e_h.index_put((f, sec), turned.e_h[:, 0])
+            height = height.index_put((f, sec), turned.height[:, 0])
             mask = mask | fix
             # only the margins are needed between passes: P_o + a*·d·e_d + h·e_h
-            margin = geo.p_o + (ext[:, 0] * geo.depth).unsqueeze(-1) * geo.e_d + (ext[:, 1] * height).unsqueeze(-1) * e_h
-            q = torch.where(mask.unsqueeze(-1), q_coords(geo.frame.to_cyl(margin), geo.r_ref), q)
+            margin = pair.p_o + (ext[sec, 0, None] * pair.depth).unsqueeze(-1) * pair.e_d \
+                + (ext[sec, 1, None] * turned.height).unsqueeze(-1) * turned.e_h  # (N, 1, 3)
+            q = q.index_put((f, sec), q_coords(pair.frame.to_cyl(margin), pair.r_ref)[:, 0])
             pen_u, pen_l, z_u, z_l = self._overlap(q)
         after = torch.maximum(pen_u.max(1).values, pen_l.max(1).values)
         return e_h, height, mask, before.clamp_min(0), after.clamp_min(0)
@@ -198,7 +203,15 @@ class LipAnimator(nn.Module):
         return q_coords(geo.frame.to_cyl(ext), geo.r_ref)
 
     def _boxes(self, q: torch.Tensor) -> torch.Tensor:
-        """Group bounding boxes → (B, G, G) upper group g overlaps lower group g' vertically."""
+        """Group bounding boxes → (B, G, G) upper group g overlaps lower group g' vertically.
+
+        Heights are taken relative to the chord between the mouth corners (a vertical shear, which
+        keeps "the upper margin below the lower one at the same θ" and piecewise-linear
+        interpolation intact), so a smiling or tilted mouth does not flag its corner groups.
+        """
+        a, b = q[:, :1], q[:, self.config.layout.corner_b:self.config.layout.corner_b + 1]  # (B, 1, 2)
+        slope = (b[..., 1] - a[..., 1]) / (b[..., 0] - a[..., 0]).clamp_min(1e-9)
+        q = torch.stack([q[..., 0], q[..., 1] - a[..., 1] - slope * (q[..., 0] - a[..., 0])], -1)
         qu, ql = q[:, self.strip_upper], q[:, self.strip_lower]  # (B, Nu+2, 2)
 
         def boxes(qs, groups):
@@ -262,6 +275,17 @@ def _groups(x: torch.Tensor) -> torch.Tensor:
     pad[1:] |= mem[:-1]
     pad[:-1] |= mem[1:]
     return pad
+
+
+def _pairs(geo, f: torch.Tensor, sec: torch.Tensor):
+    """The sections (f, sec) of a geometry as N one-section frames (B = N, S = 1)."""
+    from dataclasses import replace
+
+    fr = geo.frame
+    pick = (lambda t: t) if fr.origin.shape[0] == 1 else (lambda t: t[f])  # noqa: E731
+    return replace(geo, p_o=geo.p_o[f, sec, None], e_d=geo.e_d[f, sec, None], e_h=geo.e_h[f, sec, None],
+                   depth=geo.depth[f, sec, None], height=geo.height[f, sec, None], r_ref=geo.r_ref[f],
+                   frame=CylinderFrame(pick(fr.origin), pick(fr.up), pick(fr.front)))
 
 
 def _select(geo, frames: torch.Tensor):
