@@ -51,7 +51,7 @@ class LipConfig:
     min_height_mm: float = 0.5
     smooth_passes: int = 1
     smooth_max_shift_mm: float = 0.15
-    turn_iters: int = 3
+    turn_iters: int = 2  # fixed-point iterations of the plane turn (θ error 5e-5 mm after 2)
     texture_fold: float = 0.5
     upper_params: tuple = curves.DEFAULT_UPPER
     lower_params: tuple = curves.DEFAULT_LOWER
