@@ -30,28 +30,16 @@ from . import curves
 from .sections import SectionGeometry, SectionLayout, q_coords
 
 
-def nearest_on_polyline(q: torch.Tensor, poly: torch.Tensor, window: int | None = 6) -> torch.Tensor:
-    """Nearest point of a 2-D polyline.  q: (B, S, 2), poly: (B, N, 2) → (B, S, 2).
+def nearest_on_polyline(q: torch.Tensor, poly: torch.Tensor) -> torch.Tensor:
+    """Nearest point of a 2-D polyline (every segment searched: exact, folds included).
 
-    With ``window``, only the 2·window segments around each query's first coordinate (θ) are
-    searched (the polyline runs along θ; its θ is made monotone for the lookup), which keeps the
-    cost per section constant instead of proportional to N.  Works on x/y components explicitly:
-    reductions over a trailing dim of 2 are slow in PyTorch.
+    q: (B, S, 2), poly: (B, N, 2) → (B, S, 2).  Works on x/y components explicitly: reductions
+    over a trailing dim of 2 are slow in PyTorch.
     """
-    a, d = poly[:, :-1], poly[:, 1:] - poly[:, :-1]  # (B, N-1, 2)
-    inv = 1.0 / (d * d).sum(-1).clamp_min(1e-18)
-    seg = torch.cat([a, d, inv.unsqueeze(-1)], -1)  # (B, N-1, 5): ax, ay, dx, dy, 1/|d|²
-    n_seg = seg.shape[1]
-    if window is not None and 2 * window < n_seg:
-        th = torch.cummax(poly[..., 0].detach(), 1).values.contiguous()
-        centre = torch.searchsorted(th, q[..., 0].detach().contiguous()) - 1  # (B, S)
-        first = (centre - window + 1).clamp(0, n_seg - 2 * window)
-        idx = first.unsqueeze(-1) + torch.arange(2 * window, device=q.device)  # (B, S, W)
-        seg = torch.gather(seg, 1, idx.reshape(idx.shape[0], -1, 1).expand(-1, -1, 5)).reshape(*idx.shape, 5)
-    else:
-        seg = seg.unsqueeze(1)  # (B, 1, N-1, 5)
-    ax, ay, dx, dy, iv = seg.unbind(-1)
-    rx, ry = q[..., :1] - ax, q[..., 1:] - ay  # (B, S, W)
+    ax, ay = poly[:, None, :-1, 0], poly[:, None, :-1, 1]  # (B, 1, N-1)
+    dx, dy = poly[:, None, 1:, 0] - ax, poly[:, None, 1:, 1] - ay
+    iv = 1.0 / (dx * dx + dy * dy).clamp_min(1e-18)
+    rx, ry = q[..., :1] - ax, q[..., 1:] - ay  # (B, S, N-1)
     t = ((rx * dx + ry * dy) * iv).clamp(0, 1)
     ex, ey = rx - t * dx, ry - t * dy
     best = (ex * ex + ey * ey).argmin(-1, keepdim=True)  # (B, S, 1)
