@@ -44,7 +44,7 @@ class LipConfig:
     lower_density: float = 0.0
     samples: int = 16  # M, samples per section curve
     visible_samples: int = 8  # samples on [P_o, extreme point]
-    resample: int = 64  # arc-length resampling of every contour (0.8 mm spacing on a 50 mm mouth)
+    resample: int = 64  # arc-length resampling of the outer contours (0.8 mm spacing on a 50 mm mouth)
     blend_x: float = 0.12  # corner blend width, in normalised x
     lip_height_upper: tuple[float, float] = (0.70, 0.45)  # basic height: min(κ·d, φ·gap)
     lip_height_lower: tuple[float, float] = (0.85, 0.55)
@@ -151,8 +151,10 @@ def section_planes(contours: Contours, config: LipConfig, params: torch.Tensor, 
     if stage not in STAGES:
         raise ConfigError(f"stage: expected one of {', '.join(STAGES)}, got {stage!r}")
     lead, (ou, ol, iu, il), frame = _flatten(contours)
-    R = config.resample
-    ou, ol, iu, il = (resample_polyline(p, R) for p in (ou, ol, iu, il))
+    # The outer contours are resampled by arc length; the inner ones are searched as given: the
+    # nearest point on a polyline does not depend on its density, and resampling a contour whose
+    # noise is mostly in r (seed 2.2 (1)) by 3-D arc length would move it in (θ, z).
+    ou, ol = (resample_polyline(p, config.resample) for p in (ou, ol))
     layout = config.layout
     geo = section_geometry(ou, ol, frame, layout, config.depth_mm, config.blend_x,
                            (config.lip_height_upper, config.lip_height_lower), config.min_height_mm,

@@ -98,8 +98,8 @@ def test_thickness_reaches_inner_contour(contours):
     q_ext = q_coords(geo.frame.to_cyl(V[None, :, cfg.visible_samples - 1]), geo.r_ref)[0]
     assert (q_ext - out.q_inner[0]).norm(dim=-1).max() < 1e-3  # exact on the smoothed P_i
     # and within 0.2 mm of the raw nearest inner-contour point
-    iu = resample_polyline(contours.inner_upper, cfg.resample)
-    il = resample_polyline(contours.inner_lower, cfg.resample)
+    iu = contours.inner_upper  # the raw inner contour, as the file gives it
+    il = contours.inner_lower
     q_o = q_coords(geo.frame.to_cyl(V[None, :, 0]), geo.r_ref)
     qiu = q_coords(geo.frame.to_cyl(iu[None]), geo.r_ref)
     qil = q_coords(geo.frame.to_cyl(il[None]), geo.r_ref)
