@@ -110,7 +110,7 @@ def main() -> None:
     with torch.no_grad():
         n = a.loop_frames
         loop = rate(lambda: [animator(co_all[k:k + 1]) for k in range(n)], n, 1)
-    print(f"threads: {torch.get_num_threads()}; lips: {animator.faces.max().item() + 1} vertices, "
+    print(f"threads: {torch.get_num_threads()}; lips: {animator.region.numel()} vertices, "
           f"{animator.config.layout.n_sections} sections; baseline loop: {loop:.0f} frames/s")
     print(f"{'T':>8} {'lips only':>12} {'+ contact':>12} {'contact frames':>15} {'ratio vs loop':>14}")
     for T in Ts:

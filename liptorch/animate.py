@@ -309,7 +309,7 @@ def run_animation(animator: LipAnimator, coeffs: torch.Tensor, progress=None) ->
     import numpy as np
 
     T = int(coeffs.shape[0])
-    lips = np.empty((T, animator.faces.max().item() + 1, 3), np.float32)
+    lips = np.empty((T, animator.region.numel(), 3), np.float32)
     corrected = np.zeros(T, bool)
     flag_u = torch.zeros(N_GROUPS, dtype=torch.long)
     flag_l = torch.zeros(N_GROUPS, dtype=torch.long)

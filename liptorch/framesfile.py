@@ -406,12 +406,12 @@ def build_frames(speaker, motion, coeffs, fps, time=None, texture: np.ndarray | 
     """Animate ``speaker``'s lips with ``motion`` and pack everything (:func:`pack_frames`).
 
     ``coeffs: (T, P)`` float (numpy or torch); the lips of every frame come from
-    ``LipAnimator.from_speaker(speaker, motion)(coeffs)``, ``chunk`` frames at a time, calling
-    ``progress(n)`` after each; ``fps``, ``time``, ``texture`` as for :func:`pack_frames`.
+    :func:`liptorch.animate.run_animation` (``chunk`` frames at a time, calling ``progress(n)``
+    after each); ``fps``, ``time``, ``texture`` as for :func:`pack_frames`.
     """
     import torch
 
-    from .animate import LipAnimator
+    from .animate import LipAnimator, run_animation
 
     if hasattr(coeffs, "detach"):
         c = coeffs.detach().cpu().to(torch.float32)
@@ -424,19 +424,9 @@ def build_frames(speaker, motion, coeffs, fps, time=None, texture: np.ndarray | 
         raise FrameInputError("coeffs: expected finite numbers, got NaN/inf")
     if isinstance(chunk, bool) or not isinstance(chunk, numbers.Integral) or chunk < 1:
         raise FrameInputError(f"chunk: expected an integer >= 1, got {chunk!r}")
-    n = int(c.shape[0])
-    animator = LipAnimator.from_speaker(speaker, motion)
-    corrected = np.zeros(n, dtype=bool)
-    parts = []
-    with torch.no_grad():
-        for start in range(0, n, int(chunk)):
-            res = animator(c[start:start + int(chunk)])
-            parts.append(res.verts.detach().cpu().numpy().astype(np.float32))
-            corrected[start:start + len(parts[-1])] = res.corrected.any(1).cpu().numpy()
-            if progress is not None:
-                progress(len(parts[-1]))
-    return pack_frames(speaker, motion, np.concatenate(parts), c.numpy(), fps, time, corrected,
-                       texture=texture)
+    animator = LipAnimator.from_speaker(speaker, motion, chunk=int(chunk))
+    lips, corrected, _ = run_animation(animator, c, progress=progress)
+    return pack_frames(speaker, motion, lips, c.numpy(), fps, time, corrected, texture=texture)
 
 
 def subset_frames(ff: FramesFile, frames) -> FramesFile:
