@@ -64,15 +64,20 @@ class LipAnimator(nn.Module):
     Buffers only (batched inference is parameter-free): the contour rows of the motion model,
     the speaker's curve samples, the cylinder frame, triangles and labels.
     ``forward(coeffs: (T, P))`` → :class:`AnimationResult`; T is processed in chunks of ``chunk``.
+
+    params: (S, 6) the speaker's section-local control parameters; config: its
+    :class:`~liptorch.model.LipConfig`; frame: its scanner cylinder frame; motion: a
+    :class:`~liptorch.motion.MotionModel` (only its contour rows are kept); contact: detect and
+    correct lip contact; contact_passes, contact_tol_mm: see :meth:`_correct`.
     """
 
     def __init__(self, params: torch.Tensor, config: LipConfig, frame: CylinderFrame, motion,
-                 chunk: int = 2048, contact: bool = True, texture=None, contact_passes: int = 4,
+                 chunk: int = 2048, contact: bool = True, contact_passes: int = 4,
                  contact_tol_mm: float = 0.005):
         super().__init__()
         if chunk < 1:
             raise ConfigError(f"chunk: expected ≥ 1 frames, got {chunk}")
-        self.config, self.chunk, self.contact, self.texture = config, chunk, contact, texture
+        self.config, self.chunk, self.contact = config, chunk, contact
         self.contact_passes, self.contact_tol_mm = contact_passes, contact_tol_mm
         S, M, mv = config.layout.n_sections, config.samples, config.visible_samples
         if tuple(params.shape) != (S, 6):
@@ -103,7 +108,7 @@ class LipAnimator(nn.Module):
 
     @classmethod
     def from_speaker(cls, speaker, motion, **kw) -> "LipAnimator":
-        return cls(speaker.params, speaker.config, speaker.contours.frame, motion, texture=speaker.contours.texture, **kw)
+        return cls(speaker.params, speaker.config, speaker.contours.frame, motion, **kw)
 
     @property
     def n_components(self) -> int:
