@@ -32,19 +32,18 @@ def build_rig(dtype=torch.float32, chunk=2048):
     from liptorch.animate import LipAnimator
     from liptorch.contours import contours_from_dict
     from liptorch.fit import fit_speaker
-    from liptorch.ict import ICTModel, face_mesh, ict_contours
+    from liptorch.ict import ICTModel, face_mesh, ict_contours, mouth_scan_settings
     from liptorch.model import LipConfig
     from liptorch.motion import fit_motion
     from liptorch.postures import ict_postures
-    from liptorch.scanner import ScanSettings, scan_mesh
+    from liptorch.scanner import scan_mesh
 
     model = ICTModel.from_npz(ICT)
     w = model.identity_weights(3)
     verts = model.face(w, {})
     doc = ict_contours(model, verts)
     contours = contours_from_dict(doc)
-    scan = scan_mesh(face_mesh(model, verts), ScanSettings(axis_origin=tuple(doc["axis"]["origin"]),
-                                                           theta_range_deg=(-60, 60), z_range_mm=(-40, 40)))
+    scan = scan_mesh(face_mesh(model, verts), mouth_scan_settings(doc))
     fit = fit_speaker(scan, contours)
     motion = fit_motion(ict_postures(model, 3, 40), 12)
     animator = LipAnimator(fit.params, LipConfig(), contours.frame, motion, chunk=chunk)

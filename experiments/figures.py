@@ -104,10 +104,10 @@ def main() -> None:
 
     from liptorch.contours import contours_from_dict
     from liptorch.fit import fit_speaker
-    from liptorch.ict import ICTModel, face_mesh, ict_contours, lip_region_mask
+    from liptorch.ict import ICTModel, face_mesh, ict_contours, lip_region_mask, mouth_scan_settings
     from liptorch.model import LipConfig, LipModel
     from liptorch.postures import PATH_KEYS
-    from liptorch.scanner import ScanSettings, scan_mesh
+    from liptorch.scanner import scan_mesh
 
     if not DATA.is_file():
         sys.exit(f"error: ICT data not found at {DATA}")
@@ -115,8 +115,7 @@ def main() -> None:
     verts = model.face(model.identity_weights(IDENTITY), EXPRESSIONS)   # (Vf, 3) mm
     doc = ict_contours(model, verts)
     contours = contours_from_dict(doc)
-    scan_settings = ScanSettings(axis_origin=tuple(doc["axis"]["origin"]), noise_mm=0.1, seed=1,
-                                 theta_range_deg=(-60, 60), z_range_mm=(-40, 40))
+    scan_settings = mouth_scan_settings(doc, noise_mm=0.1, seed=1)
     scan = scan_mesh(face_mesh(model, verts), scan_settings)
     fit = fit_speaker(scan, contours)
     print(f"scan {len(scan.vertices)} vertices; fit median residual "

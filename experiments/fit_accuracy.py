@@ -49,7 +49,7 @@ from liptorch.contours import contours_from_dict  # noqa: E402
 from liptorch.errors import ContourError, ScanError  # noqa: E402
 from liptorch.fit import FitSettings, fit_speaker  # noqa: E402
 from liptorch.model import STAGES, LipConfig, LipModel  # noqa: E402
-from liptorch.scanner import ScanSettings, scan_mesh  # noqa: E402
+from liptorch.scanner import scan_mesh  # noqa: E402
 
 DATA = ROOT / ".." / "shared" / "data" / "ict" / "ict_face_dev.npz"
 
@@ -119,7 +119,7 @@ def _submesh(mesh: trimesh.Trimesh, vmask: np.ndarray) -> trimesh.Trimesh:
 
 def ict_faces(n: int, seed: int, scan_seed0: int = 0):
     """Yield n ICT faces (or (label, error) for faces that cannot be built)."""
-    from liptorch.ict import ICTModel, face_mesh, ict_contours, lip_region_mask
+    from liptorch.ict import ICTModel, face_mesh, ict_contours, lip_region_mask, mouth_scan_settings
 
     model = ICTModel.from_npz(DATA.resolve())
     lips = lip_region_mask(model)
@@ -129,8 +129,7 @@ def ict_faces(n: int, seed: int, scan_seed0: int = 0):
         label = f"ict id{ident} " + (",".join(f"{k}={v:g}" for k, v in expr.items()) or "neutral")
         verts = model.face(model.identity_weights(int(ident)), expr)
         doc = ict_contours(model, verts)
-        settings = ScanSettings(axis_origin=tuple(doc["axis"]["origin"]), noise_mm=0.1, seed=scan_seed0 + i,
-                                theta_range_deg=(-60, 60), z_range_mm=(-40, 40))
+        settings = mouth_scan_settings(doc, noise_mm=0.1, seed=scan_seed0 + i)
         scan = scan_mesh(face_mesh(model, verts), settings)
         true = face_mesh(model, verts, regions="all")  # mesh vertex i = model vertex i
         yield Face("ict", label, scan, doc, true, _submesh(true, lips), {"identity": int(ident), "expr": expr})

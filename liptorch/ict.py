@@ -662,6 +662,16 @@ def scanner_axis(model: ICTModel, verts_mm) -> dict:
             "front": [0.0, 0.0, 1.0]}
 
 
+def mouth_scan_settings(contours_doc: dict, noise_mm: float = 0.1, seed: int = 0):
+    """Virtual-scan settings for the mouth of an ICT face: the contour file's scanner axis,
+    θ ±60° and z ±40 mm about it (the lips with margin), 0.7° × 0.6 mm, ``noise_mm`` range noise.
+    ``contours_doc``: the dict of :func:`ict_contours`."""
+    from .scanner import ScanSettings
+
+    return ScanSettings(axis_origin=tuple(contours_doc["axis"]["origin"]), noise_mm=noise_mm, seed=seed,
+                        theta_range_deg=(-60, 60), z_range_mm=(-40, 40))
+
+
 def ict_contours(model: ICTModel, verts_mm) -> dict:
     """The lip contours of a posed face in the contour-file format (``liptorch-contours/1``).
 

@@ -19,6 +19,22 @@ def require_ict() -> Path:
     return ICT_NPZ
 
 
+def rewrite_npz(src, dst, **changes):
+    """Copy an .npz with ``changes``: None deletes a key, a callable maps the old array, anything
+    else replaces it.  For the file-validation tests."""
+    import numpy as np
+
+    with np.load(src) as d:
+        arrays = {k: d[k] for k in d.files}
+    for k, v in changes.items():
+        if v is None:
+            arrays.pop(k)
+        else:
+            arrays[k] = v(arrays[k]) if callable(v) else v
+    np.savez(dst, **arrays)
+    return dst
+
+
 def analytic_contours_doc(radius=80.0, half_width=25.0, upper=9.0, lower=11.0, bow=1.5, gap=1.5, n=41,
                           bulge=3.0) -> dict:
     """A mouth on a cylinder of the given radius about the y axis, face toward +z (mm)."""

@@ -14,7 +14,7 @@ import math
 import numpy as np
 import pytest
 
-from conftest import require_ict
+from conftest import require_ict, rewrite_npz
 from liptorch.errors import FrameInputError
 
 W, H = 160, 120
@@ -114,18 +114,6 @@ def test_frames_file_roundtrip(tmp_path, ict):
     assert back.regions == {}
 
 
-def _rewrite(src, dst, **changes):
-    with np.load(src) as d:
-        arrays = {k: d[k] for k in d.files}
-    for k, v in changes.items():
-        if v is None:
-            arrays.pop(k)
-        else:
-            arrays[k] = v
-    np.savez(dst, **arrays)
-    return dst
-
-
 def test_frames_file_validation_errors(tmp_path, ict):
     from liptorch.framesfile import load_frames, save_frames
 
@@ -150,7 +138,7 @@ def test_frames_file_validation_errors(tmp_path, ict):
                   r"lip_faces must index vertices 0\.\.991"),
     }
     for name, (change, pattern) in cases.items():
-        path = _rewrite(good, tmp_path / f"{name}.npz", **change)
+        path = rewrite_npz(good, tmp_path / f"{name}.npz", **change)
         with pytest.raises(FrameInputError, match=pattern) as info:
             load_frames(path)
         msg = str(info.value)

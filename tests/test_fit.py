@@ -11,7 +11,7 @@ from liptorch.contours import contours_from_dict
 from liptorch.errors import ScanError, SpeakerFileError
 from liptorch.fit import FitSettings, build_problem, fit_speaker, optimize_autograd, optimize_nelder_mead, seed_residual
 from liptorch.model import LipModel
-from liptorch.scanner import ScanSettings, scan_mesh
+from liptorch.scanner import scan_mesh
 from liptorch.speaker import Speaker, load_speaker, save_speaker
 
 from conftest import require_ict
@@ -19,13 +19,12 @@ from conftest import require_ict
 
 @pytest.fixture(scope="module")
 def ict_case():
-    from liptorch.ict import ICTModel, face_mesh, ict_contours
+    from liptorch.ict import ICTModel, face_mesh, ict_contours, mouth_scan_settings
 
     model = ICTModel.from_npz(require_ict())
     verts = model.face(model.identity_weights(3), {"jawOpen": 0.15})
     doc = ict_contours(model, verts)
-    settings = ScanSettings(axis_origin=tuple(doc["axis"]["origin"]), noise_mm=0.1, seed=1,
-                            theta_range_deg=(-60, 60), z_range_mm=(-40, 40))
+    settings = mouth_scan_settings(doc, noise_mm=0.1, seed=1)
     scan = scan_mesh(face_mesh(model, verts), settings)
     return {"contours": contours_from_dict(doc), "doc": doc, "scan": scan, "true": face_mesh(model, verts, regions="all")}
 

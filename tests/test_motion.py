@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from conftest import require_ict
+from conftest import require_ict, rewrite_npz
 from liptorch.cli import main
 from liptorch.errors import ConfigError, FrameInputError
 from liptorch.motion import MOTION_FORMAT, MotionModel, fit_motion, load_motion, save_motion
@@ -201,16 +201,7 @@ def test_round_trip_without_extras(tmp_path):
 
 def _bad_file(tmp_path, model, **changes):
     src = save_motion(model, tmp_path / "good.npz")
-    with np.load(src) as d:
-        arrays = {k: d[k] for k in d.files}
-    for k, v in changes.items():
-        if v is None:
-            arrays.pop(k)
-        else:
-            arrays[k] = v(arrays[k]) if callable(v) else v
-    path = tmp_path / "bad.npz"
-    np.savez(path, **arrays)
-    return path
+    return rewrite_npz(src, tmp_path / "bad.npz", **changes)
 
 
 def _with_nan(a):

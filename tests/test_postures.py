@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from conftest import require_ict
+from conftest import require_ict, rewrite_npz
 from liptorch.cli import main
 from liptorch.errors import ConfigError, FrameInputError
 from liptorch.postures import (
@@ -150,16 +150,7 @@ def test_round_trip_without_extras(tmp_path):
 def _write(tmp_path, **changes):
     """Save a toy set, then rewrite its npz with ``changes`` (None deletes a key)."""
     src = save_postures(toy_postures(), tmp_path / "good.npz")
-    with np.load(src) as d:
-        arrays = {k: d[k] for k in d.files}
-    for k, v in changes.items():
-        if v is None:
-            arrays.pop(k)
-        else:
-            arrays[k] = v
-    path = tmp_path / "bad.npz"
-    np.savez(path, **arrays)
-    return path
+    return rewrite_npz(src, tmp_path / "bad.npz", **changes)
 
 
 def _nan_verts():
