@@ -14,6 +14,7 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet "$(TORCH_SPEC)"
 	$(PY) -m pip install --quiet -e ".[test]"
+	-$(PY) -m liptorch.native  # builds the native animation kernel; without a C compiler PyTorch is used
 	touch $(STAMP)
 
 install: $(STAMP)

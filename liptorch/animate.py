@@ -36,7 +36,7 @@ from . import curves
 from .contours import Contours, interp_monotone
 from .cylinder import CylinderFrame
 from .errors import ConfigError
-from .model import LipConfig, section_planes
+from .model import LipConfig, plane_extreme, section_planes
 from .sections import q_coords
 from .surface import build_faces, vertex_labels, vertices
 from .thickness import extreme_point, turn_toward
@@ -68,16 +68,24 @@ class LipAnimator(nn.Module):
     params: (S, 6) the speaker's section-local control parameters; config: its
     :class:`~liptorch.model.LipConfig`; frame: its scanner cylinder frame; motion: a
     :class:`~liptorch.motion.MotionModel` (only its contour rows are kept); contact: detect and
-    correct lip contact; contact_passes, contact_tol_mm: see :meth:`_correct`.
+    correct lip contact; contact_passes, contact_tol_mm: see :meth:`_correct`; backend: where
+    the no-grad forward runs — ``"auto"`` (the native C kernel of :mod:`liptorch.native` for
+    float32/float64 CPU input that needs no gradient, else PyTorch), ``"native"`` (that kernel or
+    an error) or ``"torch"`` (always the PyTorch reference).
     """
+
+    BACKENDS = ("auto", "native", "torch")
 
     def __init__(self, params: torch.Tensor, config: LipConfig, frame: CylinderFrame, motion,
                  chunk: int = 2048, contact: bool = True, contact_passes: int = 4,
-                 contact_tol_mm: float = 0.005):
+                 contact_tol_mm: float = 0.005, backend: str = "auto"):
         super().__init__()
         if chunk < 1:
             raise ConfigError(f"chunk: expected ≥ 1 frames, got {chunk}")
-        self.config, self.chunk, self.contact = config, chunk, contact
+        if backend not in self.BACKENDS:
+            raise ConfigError(f"backend: expected one of {', '.join(self.BACKENDS)}, got {backend!r}")
+        self.config, self.chunk, self.contact, self.backend = config, chunk, contact, backend
+        self._native_rig = None
         self.contact_passes, self.contact_tol_mm = contact_passes, contact_tol_mm
         S, M, mv = config.layout.n_sections, config.samples, config.visible_samples
         if tuple(params.shape) != (S, 6):
@@ -89,6 +97,7 @@ class LipAnimator(nn.Module):
             self.register_buffer(name, curves.curve_points(q, t))  # (S, M, 2)
         self.register_buffer("params", p)
         self.register_buffer("meet_extreme", extreme_point(meet))  # (S, 2), b* = 1
+        self.register_buffer("plane_ext", plane_extreme(config).double())  # (S, 2), defines the planes
         self.register_buffer("origin", frame.origin.double())
         self.register_buffer("up", frame.up.double())
         self.register_buffer("front", frame.front.double())
@@ -251,17 +260,52 @@ class LipAnimator(nn.Module):
         return pen_u, pen_l, 0.5 * (qu[..., 1] + zl_at_u), 0.5 * (ql[..., 1] + zu_at_l)
 
     # ------------------------------------------------------------------ public
+    def native_reason(self, coeffs: torch.Tensor) -> str | None:
+        """Why ``coeffs`` cannot go to the native kernel (None: it can)."""
+        from . import native
+
+        if coeffs.device.type != "cpu":
+            return f"input on {coeffs.device}, the kernel runs on the CPU"
+        if coeffs.dtype not in (torch.float32, torch.float64):
+            return f"dtype {coeffs.dtype}, the kernel takes float32 or float64"
+        if torch.is_grad_enabled() and coeffs.requires_grad:
+            return "coeffs require grad (autograd runs on the PyTorch path)"
+        if native.load() is None:
+            return native.unavailable_reason()
+        return None
+
+    def _use_native(self, coeffs: torch.Tensor) -> bool:
+        if self.backend == "torch":
+            return False
+        why = self.native_reason(coeffs)
+        if why is not None and self.backend == "native":
+            raise ConfigError(f"backend: expected the native kernel to apply, got: {why}")
+        return why is None
+
+    def _chunk_native(self, coeffs: torch.Tensor) -> AnimationResult:
+        from . import native
+
+        key = (self.contour_mean.data_ptr(), self.ab_fit.data_ptr(), self.contact_passes, self.contact_tol_mm)
+        if self._native_rig is None or self._native_rig[0] != key:
+            self._native_rig = (key, native.NativeRig(self))
+        out = self._native_rig[1].run(native.load(), coeffs, self.contact, torch.get_num_threads())
+        return AnimationResult(*out)
+
     def stream(self, coeffs: torch.Tensor):
         """Yield :class:`AnimationResult` chunk by chunk (memory flat in T)."""
         if coeffs.dim() != 2 or coeffs.shape[1] != self.n_components:
             raise ConfigError(f"coeffs: expected (T, {self.n_components}), got {tuple(coeffs.shape)}")
         if not coeffs.is_floating_point():
             raise ConfigError(f"coeffs: expected a float tensor, got {coeffs.dtype}")
+        if not bool(torch.isfinite(coeffs).all()):
+            bad = int((~torch.isfinite(coeffs)).any(1).nonzero()[0])
+            raise ConfigError(f"coeffs: expected finite values, got NaN/inf in frame {bad}")
         if coeffs.device != self.contour_mean.device:  # the device follows the input
             log.info("moving the animator to %s", coeffs.device)
             self.to(coeffs.device)
+        step = self._chunk_native if self._use_native(coeffs) else self._chunk
         for start in range(0, coeffs.shape[0], self.chunk):
-            yield self._chunk(coeffs[start:start + self.chunk])
+            yield step(coeffs[start:start + self.chunk])
 
     def forward(self, coeffs: torch.Tensor) -> AnimationResult:
         """coeffs: (T, P) float (dtype/device of the result) → :class:`AnimationResult`."""

@@ -1,4 +1,4 @@
-"""Shared fixtures: an analytic mouth on a cylinder, and the ICT data path."""
+"""Shared fixtures: an analytic mouth on a cylinder, the ICT data path, the native kernel."""
 from __future__ import annotations
 
 import math
@@ -17,6 +17,20 @@ def require_ict() -> Path:
             pytest.fail(f"ICT data missing at {ICT_NPZ}")
         pytest.skip("ICT data not available")
     return ICT_NPZ
+
+
+def require_native():
+    """The native animation kernel; skipped only where there is no C compiler (a failure under
+    CI=true, and wherever a compiler is found but the build fails)."""
+    from liptorch import native
+
+    k = native.load()
+    if k is None:
+        why = native.unavailable_reason() or ""
+        if "no C compiler" in why and os.environ.get("CI") != "true":
+            pytest.skip(f"native kernel: {why}")
+        pytest.fail(f"native kernel unavailable: {why}")
+    return k
 
 
 def rewrite_npz(src, dst, **changes):

@@ -7,7 +7,7 @@ from liptorch.animate import N_GROUPS, LipAnimator, run_animation
 from liptorch.errors import ConfigError
 from liptorch.model import LipConfig, generate
 
-from conftest import require_ict
+from conftest import require_ict, require_native
 
 
 @pytest.fixture(scope="module")
@@ -35,7 +35,18 @@ def rig():
     return {"animator": animator, "coeffs": coeffs, "motion": motion, "params": fit.params, "frame": contours.frame}
 
 
-def test_contact_found_and_corrected(rig):
+@pytest.fixture(params=["torch", "native"])
+def backend(request, rig):
+    """Run the test on the PyTorch reference and on the native kernel."""
+    if request.param == "native":
+        require_native()
+    an = rig["animator"]
+    old, an.backend = an.backend, request.param
+    yield request.param
+    an.backend = old
+
+
+def test_contact_found_and_corrected(rig, backend):
     an, co = rig["animator"], rig["coeffs"]
     res = an(co)
     pressed = [1, 2, 3, 6]
@@ -51,7 +62,7 @@ def test_contact_found_and_corrected(rig):
         torch.testing.assert_close(res.verts[k], plain.verts[k])
 
 
-def test_lips_meet_where_corrected(rig):
+def test_lips_meet_where_corrected(rig, backend):
     """Corrected sections are closed, not opened: the lips touch (gap ≤ 0.1 mm) there."""
     an, co = rig["animator"], rig["coeffs"]
     res = an(co[[1]])
@@ -66,7 +77,7 @@ def test_lips_meet_where_corrected(rig):
     assert (pen_u[0, fix_u].abs() <= 0.1).all()
 
 
-def test_animator_equals_generate_adapted(rig):
+def test_animator_equals_generate_adapted(rig, backend):
     an, co = rig["animator"], rig["coeffs"]
     an.contact = False
     res = an(co)
@@ -76,12 +87,12 @@ def test_animator_equals_generate_adapted(rig):
     torch.testing.assert_close(res.verts, ref, atol=1e-8, rtol=0)
 
 
-def test_batched_equals_frame_by_frame_and_chunked(rig):
+def test_batched_equals_frame_by_frame_and_chunked(rig, backend):
     an, co = rig["animator"], rig["coeffs"]
     batch = an(co)
     loop = torch.cat([an(co[k:k + 1]).verts for k in range(len(co))])
     torch.testing.assert_close(batch.verts, loop, atol=1e-9, rtol=0)
-    small = LipAnimator(rig["params"], LipConfig(), rig["frame"], rig["motion"], chunk=3)
+    small = LipAnimator(rig["params"], LipConfig(), rig["frame"], rig["motion"], chunk=3, backend=backend)
     torch.testing.assert_close(small(co).verts, batch.verts, atol=1e-9, rtol=0)
     torch.testing.assert_close(small(co).corrected, batch.corrected)
 
@@ -129,7 +140,7 @@ def test_bad_input(rig):
         an(torch.zeros(0, 12, dtype=torch.float64))
 
 
-def test_run_animation_report(rig):
+def test_run_animation_report(rig, backend):
     lips, corrected, rep = run_animation(rig["animator"], rig["coeffs"].float())
     assert lips.shape == (7, 992, 3) and lips.dtype == np.float32
     assert rep["frames"] == 7 and rep["contact_frames"] >= 4
