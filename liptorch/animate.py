@@ -274,13 +274,15 @@ class LipAnimator(nn.Module):
             return native.unavailable_reason()
         return None
 
-    def _use_native(self, coeffs: torch.Tensor) -> bool:
+    def resolved_backend(self, coeffs: torch.Tensor) -> str:
+        """``"native"`` or ``"torch"``: where :meth:`stream` runs ``coeffs`` (an error if
+        ``backend="native"`` and the kernel does not apply)."""
         if self.backend == "torch":
-            return False
+            return "torch"
         why = self.native_reason(coeffs)
         if why is not None and self.backend == "native":
             raise ConfigError(f"backend: expected the native kernel to apply, got: {why}")
-        return why is None
+        return "torch" if why else "native"
 
     def _chunk_native(self, coeffs: torch.Tensor) -> AnimationResult:
         from . import native
@@ -303,7 +305,7 @@ class LipAnimator(nn.Module):
         if coeffs.device != self.contour_mean.device:  # the device follows the input
             log.info("moving the animator to %s", coeffs.device)
             self.to(coeffs.device)
-        step = self._chunk_native if self._use_native(coeffs) else self._chunk
+        step = self._chunk_native if self.resolved_backend(coeffs) == "native" else self._chunk
         for start in range(0, coeffs.shape[0], self.chunk):
             yield step(coeffs[start:start + self.chunk])
 
@@ -353,7 +355,7 @@ def run_animation(animator: LipAnimator, coeffs: torch.Tensor, progress=None) ->
     coeffs: (T, P) float → (lips (T, V, 3) float32 numpy, corrected (T,) bool numpy, report dict
     with the ``contact.json`` keys: frames, contact_frames, flagged (box-flagged frames per upper
     and lower group), max_penetration_before_mm, max_penetration_after_mm, frames_per_s — the
-    module's own throughput, without file I/O).
+    module's own throughput, without file I/O —, and backend, native or torch).
     """
     import numpy as np
 
@@ -367,6 +369,7 @@ def run_animation(animator: LipAnimator, coeffs: torch.Tensor, progress=None) ->
     busy = 0.0
     start = 0
     with torch.no_grad():
+        backend = animator.resolved_backend(coeffs)
         chunks = animator.stream(coeffs)
         while True:
             t0 = time.perf_counter()
@@ -396,5 +399,6 @@ def run_animation(animator: LipAnimator, coeffs: torch.Tensor, progress=None) ->
         "frames_per_s": T / busy if busy > 0 else None,
         "corrected_frames": int(corrected.sum()),
         "groups": N_GROUPS,
+        "backend": backend,
     }
     return lips, corrected, report

@@ -46,6 +46,12 @@ def test_animate_coeffs(files, capsys):
             "frames_per_s"} <= set(r)
     assert r["frames"] == 40 and r["max_penetration_after_mm"] <= 0.1
     assert "frames/s" in capsys.readouterr().out
+    # the PyTorch reference gives the same frames (float32: within its rounding)
+    ref_out, ref_rep = files / "frames_torch.npz", files / "contact_torch.json"
+    assert main(["animate", str(files / "speaker.pt"), str(files / "motion.npz"), "--coeffs", str(files / "seq.npz"),
+                 "-o", str(ref_out), "--report", str(ref_rep), "--backend", "torch"]) == 0
+    assert json.loads(ref_rep.read_text())["backend"] == "torch" and r["backend"] in ("native", "torch")
+    np.testing.assert_allclose(load_frames(ref_out).lips, ff.lips, atol=0.01)
 
 
 def test_animate_arkit(files):

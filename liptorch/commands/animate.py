@@ -16,6 +16,8 @@ def add_parser(sub) -> None:
     p.add_argument("--report", help="contact.json")
     p.add_argument("--no-contact", action="store_true", help="skip contact detection and correction")
     p.add_argument("--chunk", type=int, default=2048, help="frames per batch")
+    p.add_argument("--backend", choices=("auto", "native", "torch"), default="auto",
+                   help="auto: the native C kernel where it applies (CPU), else PyTorch")
     p.set_defaults(func=run)
 
 
@@ -33,7 +35,8 @@ def run(a) -> None:
     speaker = load_speaker(a.speaker)
     motion = load_motion(a.motion)
     seq = load_coeffs(a.coeffs, motion.n_components) if a.coeffs else arkit_sequence(motion, a.arkit, fps=a.arkit_fps)
-    animator = LipAnimator.from_speaker(speaker, motion, chunk=a.chunk, contact=not a.no_contact)
+    animator = LipAnimator.from_speaker(speaker, motion, chunk=a.chunk, contact=not a.no_contact,
+                                       backend=a.backend)
     coeffs = torch.as_tensor(seq.coeffs, dtype=torch.float32)
     with tqdm(total=len(coeffs), unit="frame", desc="animate", disable=None) as bar:
         lips, corrected, report = run_animation(animator, coeffs, progress=bar.update)
@@ -43,4 +46,4 @@ def run(a) -> None:
         write_text_atomic(a.report, json.dumps(report, indent=1))
     print(f"wrote {a.output}: {report['frames']} frames at {seq.fps} fps, {report['contact_frames']} with lip contact "
           f"(max penetration {report['max_penetration_before_mm']:.2f} mm → {report['max_penetration_after_mm']:.2f} mm), "
-          f"{report['frames_per_s']:.0f} frames/s")
+          f"{report['frames_per_s']:.0f} frames/s ({report['backend']})")
