@@ -50,7 +50,6 @@ typedef struct { double x, y, z; } V3;
 
 static inline V3 v3(const double *p) { V3 r = {p[0], p[1], p[2]}; return r; }
 static inline V3 add(V3 a, V3 b) { V3 r = {a.x + b.x, a.y + b.y, a.z + b.z}; return r; }
-static inline V3 sub(V3 a, V3 b) { V3 r = {a.x - b.x, a.y - b.y, a.z - b.z}; return r; }
 static inline V3 scale(V3 a, double s) { V3 r = {a.x * s, a.y * s, a.z * s}; return r; }
 static inline V3 neg(V3 a) { V3 r = {-a.x, -a.y, -a.z}; return r; }
 static inline double dot(V3 a, V3 b) { return a.x * b.x + a.y * b.y + a.z * b.z; }
@@ -59,7 +58,6 @@ static inline V3 cross(V3 a, V3 b) {
     return r;
 }
 static inline V3 unit(V3 v) { return scale(v, 1.0 / sqrt(dot(v, v) + 1e-30)); }
-static inline V3 lerp(V3 a, V3 b, double w) { return add(scale(a, 1 - w), scale(b, w)); }
 static inline double clamp(double v, double lo, double hi) { return v < lo ? lo : (v > hi ? hi : v); }
 
 /* atan2 to double precision, about 4x faster than glibc's: t = min/max of |x|, |y| in [0, 1] is
@@ -72,22 +70,25 @@ static void atan_init(void) {
     for (int k = 0; k <= ATAN_K; k++) atan_tab[k] = atan((double)k / ATAN_K);
 }
 
-static inline double fast_atan2(double y, double x) {
+static inline double fast_atan2(double y, double x) { /* branch-free: vectorises */
     double ax = fabs(x), ay = fabs(y);
     int swap = ay > ax;
-    double t = swap ? ax / ay : (ax > 0 ? ay / ax : 0.0);
-    if (!(t >= 0.0 && t <= 1.0)) return atan2(y, x); /* NaN, inf */
+    double num = swap ? ax : ay, den = swap ? ay : ax;
+    double t = num / (den > 0.0 ? den : 1.0); /* in [0, 1]; 0 at the origin */
+    t = t <= 1.0 ? t : 1.0;                   /* NaN: keeps the table index valid (result: NaN below) */
     int k = (int)(t * ATAN_K + 0.5);
-    double c = (double)k / ATAN_K;
+    double c = (double)k * (1.0 / ATAN_K);
     double u = (t - c) / (1.0 + t * c), u2 = u * u;
     double a = atan_tab[k] + u * (1.0 - u2 * (1.0 / 3 - u2 * (1.0 / 5 - u2 * (1.0 / 7 - u2 * (1.0 / 9)))));
-    if (swap) a = M_PI_2 - a;
-    if (signbit(x)) a = M_PI - a;
-    return signbit(y) ? -a : a;
+    a = swap ? M_PI_2 - a : a;
+    a = x < 0.0 ? M_PI - a : a;
+    a = y < 0.0 ? -a : a;
+    return ((x == x) & (y == y)) ? a : x + y;
 }
 
 /* sin and cos to double precision: θ = c + δ with c = k/64 from a table, |δ| ≤ 1/128, and the
- * Taylor series of sin δ to δ⁷ and cos δ to δ⁸ (exact to 1e-24); libm outside |θ| < 4. */
+ * Taylor series of sin δ to δ⁷ and cos δ to δ⁸ (exact to 1e-24).  The angles here are about the
+ * cylinder axis, |θ| ≤ π. */
 #define TRIG_K 64
 #define TRIG_N (8 * TRIG_K + 1) /* c ∈ [−4, 4] */
 static double trig_sin[TRIG_N], trig_cos[TRIG_N];
@@ -100,10 +101,10 @@ static void trig_init(void) {
     }
 }
 
-static inline void fast_sincos(double th, double *sn, double *cs) {
-    if (!(th > -3.99 && th < 3.99)) { *sn = sin(th); *cs = cos(th); return; }
-    int k = (int)floor(th * TRIG_K + 0.5);
-    double d = th - (double)k / TRIG_K, d2 = d * d;
+static inline void fast_sincos(double th, double *sn, double *cs) { /* |θ| ≤ 4; branch-free */
+    double tc = th > -4.0 ? (th < 4.0 ? th : 4.0) : -4.0; /* NaN → −4: index valid, result NaN below */
+    int k = (int)floor(tc * TRIG_K + 0.5);
+    double d = th - (double)k * (1.0 / TRIG_K), d2 = d * d;
     double sd = d * (1.0 - d2 * (1.0 / 6 - d2 * (1.0 / 120 - d2 * (1.0 / 5040))));
     double cd = 1.0 - d2 * (0.5 - d2 * (1.0 / 24 - d2 * (1.0 / 720 - d2 * (1.0 / 40320))));
     double sc = trig_sin[k + 4 * TRIG_K], cc = trig_cos[k + 4 * TRIG_K];
@@ -113,19 +114,73 @@ static inline void fast_sincos(double th, double *sn, double *cs) {
 
 typedef struct { V3 o, front, side, up; } Frame;
 
-/* (r, θ, z) about the axis, as CylinderFrame.to_cyl */
-static inline void to_cyl(const Frame *f, V3 p, double *r, double *th, double *z) {
-    V3 d = sub(p, f->o);
-    double x = dot(d, f->front), y = dot(d, f->side);
-    if (r) *r = sqrt(x * x + y * y + 1e-30);
-    if (th) *th = fast_atan2(y, x);
-    if (z) *z = dot(d, f->up);
+
+/* (r, θ, z) of n points spaced `stride` doubles apart (vectorised over the points) */
+static void cyl_batch(const Frame *f, const double *restrict p, int stride, int n, double *restrict r,
+                      double *restrict th, double *restrict z) {
+    const double ox = f->o.x, oy = f->o.y, oz = f->o.z;
+    const double fx = f->front.x, fy = f->front.y, fz = f->front.z;
+    const double sx = f->side.x, sy = f->side.y, sz = f->side.z;
+    const double ux = f->up.x, uy = f->up.y, uz = f->up.z;
+#pragma omp simd
+    for (int i = 0; i < n; i++) {
+        const double *q = p + (size_t)stride * i;
+        double dx = q[0] - ox, dy = q[1] - oy, dz = q[2] - oz;
+        double x = dx * fx + dy * fy + dz * fz, y = dx * sx + dy * sy + dz * sz;
+        r[i] = sqrt(x * x + y * y + 1e-30);
+        th[i] = fast_atan2(y, x);
+        z[i] = dx * ux + dy * uy + dz * uz;
+    }
 }
 
-static inline double radius(const Frame *f, V3 p) {
-    V3 d = sub(p, f->o);
-    double x = dot(d, f->front), y = dot(d, f->side);
-    return sqrt(x * x + y * y + 1e-30);
+/* Turn n section planes toward their (θ, z) targets (thickness.turn_toward), vectorised over the
+ * sections.  p_o, e_d, e_h: (n, 3); depth, target θ·r_ref (tq_th), z (tq_z), the normalised
+ * extreme point (ab_star, (n, 2)), h: (n); r_t, sn, cs: (n) scratch. */
+static void turn_batch(const Frame *f, double r_ref, int iters, int n, const double *restrict p_o,
+                       const double *restrict e_d, const double *restrict depth, const double *restrict tq_th,
+                       const double *restrict tq_z, const double *restrict ab_star, double *restrict e_h,
+                       double *restrict h, double *restrict r_t, double *restrict sn, double *restrict cs) {
+    const double ox = f->o.x, oy = f->o.y, oz = f->o.z;
+    const double fx = f->front.x, fy = f->front.y, fz = f->front.z;
+    const double sx = f->side.x, sy = f->side.y, sz = f->side.z;
+    const double ux = f->up.x, uy = f->up.y, uz = f->up.z;
+#pragma omp simd
+    for (int i = 0; i < n; i++) {
+        double dx = p_o[3 * i] - ox, dy = p_o[3 * i + 1] - oy, dz = p_o[3 * i + 2] - oz;
+        double x = dx * fx + dy * fy + dz * fz, y = dx * sx + dy * sy + dz * sz;
+        r_t[i] = sqrt(x * x + y * y + 1e-30);
+        double s_, c_;
+        fast_sincos(tq_th[i] / r_ref, &s_, &c_);
+        sn[i] = s_;
+        cs[i] = c_;
+    }
+    for (int it = 0; it < iters; it++) {
+#pragma omp simd
+        for (int i = 0; i < n; i++) {
+            const double nx = -e_d[3 * i], ny = -e_d[3 * i + 1], nz = -e_d[3 * i + 2];
+            const double px = p_o[3 * i], py = p_o[3 * i + 1], pz = p_o[3 * i + 2];
+            double rt = r_t[i], z = tq_z[i];
+            double tx = ox + rt * (cs[i] * fx + sn[i] * sx) + z * ux;
+            double ty = oy + rt * (cs[i] * fy + sn[i] * sy) + z * uy;
+            double tz = oz + rt * (cs[i] * fz + sn[i] * sz) + z * uz;
+            double vx = tx - px, vy = ty - py, vz = tz - pz;
+            double vn = vx * nx + vy * ny + vz * nz;
+            double qx = vx - vn * nx, qy = vy - vn * ny, qz = vz - vn * nz;
+            double hh = sqrt(qx * qx + qy * qy + qz * qz + 1e-30);
+            double ex = qx / hh, ey = qy / hh, ez = qz / hh;
+            e_h[3 * i] = ex;
+            e_h[3 * i + 1] = ey;
+            e_h[3 * i + 2] = ez;
+            h[i] = hh;
+            /* the extreme point's radius is the next iteration's target radius */
+            double ad = ab_star[2 * i] * depth[i], bh = ab_star[2 * i + 1] * hh;
+            double gx = px + ad * e_d[3 * i] + bh * ex - ox;
+            double gy = py + ad * e_d[3 * i + 1] + bh * ey - oy;
+            double gz = pz + ad * e_d[3 * i + 2] + bh * ez - oz;
+            double lx = gx * fx + gy * fy + gz * fz, ly = gx * sx + gy * sy + gz * sz;
+            r_t[i] = sqrt(lx * lx + ly * ly + 1e-30);
+        }
+    }
 }
 
 /* index of the segment for xq in increasing xs: searchsorted(right) − 1, clamped to [0, n−2] */
@@ -156,39 +211,57 @@ typedef struct {
     double *c, *pts;                   /* coeffs (P), contour points (3N) */
     double *ou, *ol;                   /* resampled (R, 3) */
     double *s;                         /* arc length (max N) */
-    double *xu, *xl;                   /* (R) normalised θ, cummax */
+    double *xu, *xl, *ru, *rl, *zz;    /* (R) normalised θ (cummax), radii; (max(R, 3S)) scratch */
+    double *tgu, *tgl;                 /* (R, 3) unit tangents of the resampled contours */
     double *p_o, *e_d, *e_h, *depth, *height; /* (S, 3) / (S) */
     double *qi, *qs;                   /* (S, 2) correspondences, smoothed */
+    double *qth, *qz, *qr;             /* (max(S, Ni)) scratch cylindrical coordinates */
     double *seg;                       /* (9, max Ni): ax, ay, dx, dy, 1/|d|², θ and z ranges */
     double *qin;                       /* (max Ni, 2) inner contour in (θ, z) mm */
     double *q;                         /* (S, 2) margins */
     double *eh_c, *h_c;                /* corrected planes (S, 3) / (S) */
     double *zmid;                      /* (S) */
+    double *tt, *tz, *r_t, *sn, *cs;   /* (S) turn targets and scratch */
+    double *cp, *cd, *cdep, *cab, *ceh, *ch; /* compacted sections of a correction pass */
     double *tu, *tl, *pu, *pl, *zu, *zl; /* overlap per strip position */
     uint8_t *mask, *fix, *fixu, *fixl;
+    int *list;                         /* (S) sections being corrected */
 } Work;
 
-static Work *work_new(const Rig *g) {
-    int S = g->n_upper + g->n_lower + 2;
-    int N = g->n_ou + g->n_ol + g->n_iu + g->n_il;
-    int nmax = g->n_ou > g->n_ol ? g->n_ou : g->n_ol;
-    int nimax = g->n_iu > g->n_il ? g->n_iu : g->n_il;
-    int nstrip = (g->n_upper > g->n_lower ? g->n_upper : g->n_lower) + 2;
-    size_t nd = (size_t)g->P + 3 * N + 6 * g->R + nmax + 2 * g->R + 11 * S + 4 * S + 9 * nimax
-                + 2 * nimax + 2 * S + 4 * S + S + 6 * nstrip;
-    Work *w = (Work *)calloc(1, sizeof(Work));
-    double *d = (double *)calloc(nd, sizeof(double));
-    uint8_t *b = (uint8_t *)calloc(2 * S + 2 * nstrip, 1);
-    if (!w || !d || !b) { free(w); free(d); free(b); return NULL; }
-#define TAKE(ptr, n) (w->ptr = d, d += (n))
-    TAKE(c, g->P); TAKE(pts, 3 * N); TAKE(ou, 3 * g->R); TAKE(ol, 3 * g->R); TAKE(s, nmax);
-    TAKE(xu, g->R); TAKE(xl, g->R); TAKE(p_o, 3 * S); TAKE(e_d, 3 * S); TAKE(e_h, 3 * S);
-    TAKE(depth, S); TAKE(height, S); TAKE(qi, 2 * S); TAKE(qs, 2 * S); TAKE(seg, 9 * nimax);
-    TAKE(qin, 2 * nimax); TAKE(q, 2 * S); TAKE(eh_c, 3 * S); TAKE(h_c, S);
-    TAKE(zmid, S); TAKE(tu, nstrip); TAKE(tl, nstrip); TAKE(pu, nstrip); TAKE(pl, nstrip);
-    TAKE(zu, nstrip); TAKE(zl, nstrip);
+/* Lay the workspace arrays out from base (NULL: only count); returns the doubles needed. */
+static size_t work_layout(const Rig *g, Work *w, double *base) {
+    const int S = g->n_upper + g->n_lower + 2, R = g->R;
+    const int N = g->n_ou + g->n_ol + g->n_iu + g->n_il;
+    const int nmax = g->n_ou > g->n_ol ? g->n_ou : g->n_ol;
+    const int nimax = g->n_iu > g->n_il ? g->n_iu : g->n_il;
+    const int nq = S > nimax ? S : nimax, nz = R > 3 * S ? R : 3 * S;
+    const int nstrip = (g->n_upper > g->n_lower ? g->n_upper : g->n_lower) + 2;
+    size_t used = 0;
+#define TAKE(ptr, n) (w->ptr = base ? base + used : NULL, used += (size_t)(n))
+    TAKE(c, g->P); TAKE(pts, 3 * N); TAKE(ou, 3 * R); TAKE(ol, 3 * R); TAKE(s, nmax);
+    TAKE(xu, R); TAKE(xl, R); TAKE(ru, R); TAKE(rl, R); TAKE(zz, nz); TAKE(tgu, 3 * R); TAKE(tgl, 3 * R);
+    TAKE(p_o, 3 * S); TAKE(e_d, 3 * S); TAKE(e_h, 3 * S); TAKE(depth, S); TAKE(height, S);
+    TAKE(qi, 2 * S); TAKE(qs, 2 * S); TAKE(qth, nq); TAKE(qz, nq); TAKE(qr, nq); TAKE(seg, 9 * nimax);
+    TAKE(qin, 2 * nimax); TAKE(q, 2 * S); TAKE(eh_c, 3 * S); TAKE(h_c, S); TAKE(zmid, S);
+    TAKE(tt, S); TAKE(tz, S); TAKE(r_t, S); TAKE(sn, S); TAKE(cs, S);
+    TAKE(cp, 3 * S); TAKE(cd, 3 * S); TAKE(cdep, S); TAKE(cab, 2 * S); TAKE(ceh, 3 * S); TAKE(ch, S);
+    TAKE(tu, nstrip); TAKE(tl, nstrip); TAKE(pu, nstrip); TAKE(pl, nstrip); TAKE(zu, nstrip); TAKE(zl, nstrip);
 #undef TAKE
+    return used;
+}
+
+static Work *work_new(const Rig *g) {
+    const int S = g->n_upper + g->n_lower + 2;
+    const int nstrip = (g->n_upper > g->n_lower ? g->n_upper : g->n_lower) + 2;
+    Work *w = (Work *)calloc(1, sizeof(Work));
+    if (!w) return NULL;
+    double *d = (double *)calloc(work_layout(g, w, NULL), sizeof(double));
+    uint8_t *b = (uint8_t *)calloc(2 * S + 2 * nstrip, 1);
+    int *li = (int *)calloc(S, sizeof(int));
+    if (!d || !b || !li) { free(w); free(d); free(b); free(li); return NULL; }
+    work_layout(g, w, d);
     w->mask = b; w->fix = b + S; w->fixu = b + 2 * S; w->fixl = b + 2 * S + nstrip;
+    w->list = li;
     return w;
 }
 
@@ -196,6 +269,7 @@ static void work_free(Work *w) {
     if (!w) return;
     free(w->c);  /* the first block pointer */
     free(w->mask);
+    free(w->list);
     free(w);
 }
 
@@ -218,13 +292,6 @@ static void resample(const double *p, int n, int R, double *s, double *out) {
         double w = clamp((u - s[i]) / (d > 1e-12 ? d : 1e-12), 0.0, 1.0);
         for (int c = 0; c < 3; c++) out[3 * k + c] = p[3 * i + c] * (1 - w) + p[3 * i + 3 + c] * w;
     }
-}
-
-/* central-difference unit tangent of a (R, 3) polyline at i (one-sided at the ends) */
-static inline V3 tangent(const double *p, int R, int i) {
-    int a = i == 0 ? 0 : (i == R - 1 ? R - 2 : i - 1);
-    int b = i == 0 ? 1 : (i == R - 1 ? R - 1 : i + 1);
-    return unit(sub(v3(p + 3 * b), v3(p + 3 * a)));
 }
 
 /* distance² from (qx, qy) to segment j and its clamped parameter */
@@ -280,12 +347,13 @@ static inline void nearest(const double *seg, int ns, int nseg, double qx, doubl
     out[1] = ay[best] + tb * dy[best];
 }
 
-static void prepare_inner(const Frame *f, const double *pts, int n, int ns, double r_ref, double *qin, double *seg) {
+static void prepare_inner(const Frame *f, const double *pts, int n, int ns, double r_ref, Work *w, double *qin,
+                          double *seg) {
+    cyl_batch(f, pts, 3, n, w->qr, w->qth, w->qz);
+#pragma omp simd
     for (int i = 0; i < n; i++) {
-        double th, z;
-        to_cyl(f, v3(pts + 3 * i), NULL, &th, &z);
-        qin[2 * i] = th * r_ref;
-        qin[2 * i + 1] = z;
+        qin[2 * i] = w->qth[i] * r_ref;
+        qin[2 * i + 1] = w->qz[i];
     }
     for (int j = 0; j < n - 1; j++) {
         double dx = qin[2 * j + 2] - qin[2 * j], dy = qin[2 * j + 3] - qin[2 * j + 1];
@@ -300,38 +368,6 @@ static void prepare_inner(const Frame *f, const double *pts, int n, int ns, doub
         seg[7 * ns + j] = dy > 0 ? qin[2 * j + 1] : qin[2 * j + 3];
         seg[8 * ns + j] = dy > 0 ? qin[2 * j + 3] : qin[2 * j + 1];
     }
-}
-
-/* turn one plane toward the (θ, z) target (thickness.turn_toward); returns e_h and h */
-static inline void turn(const Frame *f, V3 p_o, V3 e_d, double depth, double r_ref, double tq_th, double tq_z,
-                        double a_star, double b_star, int iters, V3 *e_h_out, double *h_out) {
-    V3 n_r = neg(e_d);
-    double theta = tq_th / r_ref, z = tq_z;
-    double r_t = radius(f, p_o);
-    double ct, st;
-    fast_sincos(theta, &st, &ct);
-    V3 e_h = {0, 0, 0};
-    double h = 0;
-    for (int it = 0; it < iters; it++) {
-        V3 target = add(add(f->o, scale(add(scale(f->front, ct), scale(f->side, st)), r_t)), scale(f->up, z));
-        V3 v = sub(target, p_o);
-        V3 perp = sub(v, scale(n_r, dot(v, n_r)));
-        h = sqrt(dot(perp, perp) + 1e-30);
-        e_h = scale(perp, 1.0 / h);
-        if (it + 1 < iters) {
-            V3 ext = add(add(p_o, scale(e_d, a_star * depth)), scale(e_h, b_star * h));
-            r_t = radius(f, ext);
-        }
-    }
-    *e_h_out = e_h;
-    *h_out = h;
-}
-
-/* interp_monotone of ys over xs (both n) at xq */
-static inline double interp1(const double *xs, const double *ys, int n, double xq) {
-    int i = segment(xs, n, xq);
-    double w = interp_w(xs, i, xq);
-    return ys[i] * (1 - w) + ys[i + 1] * w;
 }
 
 /* interp_monotone of ys over non-decreasing xs (n) at non-decreasing xq (m) into out: one merge
@@ -396,25 +432,14 @@ static void frame(const Rig *g, const Layout *L, Work *w, double *verts, uint8_t
     resample(ou_raw, g->n_ou, R, w->s, w->ou);
     resample(ol_raw, g->n_ol, R, w->s, w->ol);
     /* 3. section planes (sections.section_geometry, basic_height=False) */
-    double th0, th1, r_sum_u = 0, r_sum_l = 0;
-    {
-        double thu0 = 0, thl0 = 0, thu1 = 0, thl1 = 0;
-        for (int i = 0; i < R; i++) {
-            double r, th;
-            to_cyl(f, v3(w->ou + 3 * i), &r, &th, NULL);
-            r_sum_u += r;
-            w->xu[i] = th;
-            if (i == 0) thu0 = th;
-            if (i == R - 1) thu1 = th;
-            to_cyl(f, v3(w->ol + 3 * i), &r, &th, NULL);
-            r_sum_l += r;
-            w->xl[i] = th;
-            if (i == 0) thl0 = th;
-            if (i == R - 1) thl1 = th;
-        }
-        th0 = 0.5 * (thu0 + thl0);
-        th1 = 0.5 * (thu1 + thl1);
+    cyl_batch(f, w->ou, 3, R, w->ru, w->xu, w->zz);
+    cyl_batch(f, w->ol, 3, R, w->rl, w->xl, w->zz);
+    double r_sum_u = 0, r_sum_l = 0;
+    for (int i = 0; i < R; i++) {
+        r_sum_u += w->ru[i];
+        r_sum_l += w->rl[i];
     }
+    const double th0 = 0.5 * (w->xu[0] + w->xl[0]), th1 = 0.5 * (w->xu[R - 1] + w->xl[R - 1]);
     const double span = th1 - th0;
     double mu = -INFINITY, ml = -INFINITY;
     for (int i = 0; i < R; i++) {
@@ -425,67 +450,110 @@ static void frame(const Rig *g, const Layout *L, Work *w, double *verts, uint8_t
         w->xl[i] = ml;
     }
     const double r_ref = 0.5 * (r_sum_u / R + r_sum_l / R);
-    V3 n_r[S];
-    V3 corner_a = scale(add(v3(w->ou), v3(w->ol)), 0.5);
-    V3 corner_b = scale(add(v3(w->ou + 3 * (R - 1)), v3(w->ol + 3 * (R - 1))), 0.5);
-    V3 tan_s[S];
-    for (int s = 0; s < S; s++) {
-        V3 p;
-        if (s == 0) p = corner_a;
-        else if (s == cb) p = corner_b;
-        else {
-            const double *poly = s < cb ? w->ou : w->ol, *xs = s < cb ? w->xu : w->xl;
-            int i = segment(xs, R, g->x[s]);
-            double wt = interp_w(xs, i, g->x[s]);
-            p = lerp(v3(poly + 3 * i), v3(poly + 3 * i + 3), wt);
-            tan_s[s] = lerp(tangent(poly, R, i), tangent(poly, R, i + 1), wt);
+    /* unit tangents of the resampled contours (central differences, one-sided at the ends) */
+    for (int side = 0; side < 2; side++) {
+        const double *poly = side ? w->ol : w->ou;
+        double *tg = side ? w->tgl : w->tgu;
+#pragma omp simd
+        for (int i = 0; i < R; i++) {
+            int ia = i == 0 ? 0 : (i == R - 1 ? R - 2 : i - 1), ib = i == 0 ? 1 : (i == R - 1 ? R - 1 : i + 1);
+            double dx = poly[3 * ib] - poly[3 * ia], dy = poly[3 * ib + 1] - poly[3 * ia + 1];
+            double dz = poly[3 * ib + 2] - poly[3 * ia + 2];
+            double n = sqrt(dx * dx + dy * dy + dz * dz + 1e-30);
+            tg[3 * i] = dx / n;
+            tg[3 * i + 1] = dy / n;
+            tg[3 * i + 2] = dz / n;
         }
-        memcpy(w->p_o + 3 * s, &p, sizeof p);
-        V3 d = sub(p, f->o);
-        d = sub(d, scale(f->up, dot(d, f->up)));
-        n_r[s] = scale(d, 1.0 / sqrt(dot(d, d) + 1e-30));
     }
-    V3 ca = unit(add(neg(cross(n_r[0], tangent(w->ou, R, 0))), cross(n_r[0], tangent(w->ol, R, 0))));
-    V3 cbd = unit(add(neg(cross(n_r[cb], tangent(w->ou, R, R - 1))), cross(n_r[cb], tangent(w->ol, R, R - 1))));
+    /* P_o and the contour tangent there, interpolated at each section's x */
+    double *tan_s = w->cd; /* (S, 3) scratch until the correction */
     for (int s = 0; s < S; s++) {
-        V3 eh;
-        if (s == 0) eh = ca;
-        else if (s == cb) eh = cbd;
-        else if (s < cb) eh = unit(neg(cross(n_r[s], tan_s[s])));
-        else eh = unit(cross(n_r[s], tan_s[s]));
-        double x = g->x[s];
-        V3 cdir = x <= 0.5 ? ca : cbd;
-        double sb = clamp((x < 1 - x ? x : 1 - x) / g->blend_x, 0.0, 1.0);
-        double wb = sb * sb * (3 - 2 * sb);
-        eh = add(scale(eh, wb), scale(cdir, 1 - wb));
-        eh = unit(sub(eh, scale(n_r[s], dot(eh, n_r[s]))));
-        V3 ed = neg(n_r[s]);
-        memcpy(w->e_d + 3 * s, &ed, sizeof ed);
-        memcpy(w->e_h + 3 * s, &eh, sizeof eh);
-        w->depth[s] = g->depth_c - 20.0 * (x - 0.5) * (x - 0.5);
+        if (s == 0 || s == cb) { /* corners: P_o between the two contours' ends (tangent unused) */
+            const int i = s == 0 ? 0 : R - 1;
+            for (int c = 0; c < 3; c++) {
+                w->p_o[3 * s + c] = 0.5 * (w->ou[3 * i + c] + w->ol[3 * i + c]);
+                tan_s[3 * s + c] = w->tgu[3 * i + c];
+            }
+            continue;
+        }
+        const double *poly = s < cb ? w->ou : w->ol, *xs = s < cb ? w->xu : w->xl, *tg = s < cb ? w->tgu : w->tgl;
+        int i = segment(xs, R, g->x[s]);
+        double wt = interp_w(xs, i, g->x[s]);
+        for (int c = 0; c < 3; c++) {
+            w->p_o[3 * s + c] = poly[3 * i + c] * (1 - wt) + poly[3 * i + 3 + c] * wt;
+            tan_s[3 * s + c] = tg[3 * i + c] * (1 - wt) + tg[3 * i + 3 + c] * wt;
+        }
+    }
+    /* radial unit vectors n_r (e_d = −n_r) */
+    {
+        const double ox = f->o.x, oy = f->o.y, oz = f->o.z, ux = f->up.x, uy = f->up.y, uz = f->up.z;
+#pragma omp simd
+        for (int s = 0; s < S; s++) {
+            double dx = w->p_o[3 * s] - ox, dy = w->p_o[3 * s + 1] - oy, dz = w->p_o[3 * s + 2] - oz;
+            double du = dx * ux + dy * uy + dz * uz;
+            dx -= du * ux;
+            dy -= du * uy;
+            dz -= du * uz;
+            double n = sqrt(dx * dx + dy * dy + dz * dz + 1e-30);
+            w->e_d[3 * s] = -(dx / n);
+            w->e_d[3 * s + 1] = -(dy / n);
+            w->e_d[3 * s + 2] = -(dz / n);
+        }
+    }
+    /* corner planes: halfway between the two lips' planes */
+    V3 nr0 = neg(v3(w->e_d)), nrb = neg(v3(w->e_d + 3 * cb));
+    V3 ca = unit(add(neg(cross(nr0, v3(w->tgu))), cross(nr0, v3(w->tgl))));
+    V3 cbd = unit(add(neg(cross(nrb, v3(w->tgu + 3 * (R - 1)))), cross(nrb, v3(w->tgl + 3 * (R - 1)))));
+    {
+        const double blend = g->blend_x, dc = g->depth_c;
+#pragma omp simd
+        for (int s = 0; s < S; s++) {
+            const double nx = -w->e_d[3 * s], ny = -w->e_d[3 * s + 1], nz = -w->e_d[3 * s + 2];
+            const double tx = tan_s[3 * s], ty = tan_s[3 * s + 1], tz = tan_s[3 * s + 2];
+            const double sg = s < cb ? -1.0 : 1.0; /* toward the opening: −(r̂ × t) upper, +(r̂ × t) lower */
+            double hx = sg * (ny * tz - nz * ty), hy = sg * (nz * tx - nx * tz), hz = sg * (nx * ty - ny * tx);
+            double hn = sqrt(hx * hx + hy * hy + hz * hz + 1e-30);
+            hx /= hn;
+            hy /= hn;
+            hz /= hn;
+            const double x = g->x[s];
+            const int near_a = x <= 0.5;
+            const double cx = near_a ? ca.x : cbd.x, cy = near_a ? ca.y : cbd.y, cz = near_a ? ca.z : cbd.z;
+            double sb = (x < 1 - x ? x : 1 - x) / blend;
+            sb = sb < 0.0 ? 0.0 : (sb > 1.0 ? 1.0 : sb);
+            const double wb = sb * sb * (3 - 2 * sb); /* 0 at the corners: e_h is the corner plane's */
+            hx = wb * hx + (1 - wb) * cx;
+            hy = wb * hy + (1 - wb) * cy;
+            hz = wb * hz + (1 - wb) * cz;
+            const double hr = hx * nx + hy * ny + hz * nz;
+            hx -= hr * nx;
+            hy -= hr * ny;
+            hz -= hr * nz;
+            hn = sqrt(hx * hx + hy * hy + hz * hz + 1e-30);
+            w->e_h[3 * s] = hx / hn;
+            w->e_h[3 * s + 1] = hy / hn;
+            w->e_h[3 * s + 2] = hz / hn;
+            w->depth[s] = dc - 20.0 * (x - 0.5) * (x - 0.5);
+        }
     }
     /* 4. correspondences (thickness.correspondences) */
     {
         double *qi = w->qi;
         const int ns = g->n_iu > g->n_il ? g->n_iu : g->n_il;
-        prepare_inner(f, iu, g->n_iu, ns, r_ref, w->qin, w->seg);
+        prepare_inner(f, iu, g->n_iu, ns, r_ref, w, w->qin, w->seg);
         double cu0x = w->qin[0], cu0y = w->qin[1];
         double cu1x = w->qin[2 * (g->n_iu - 1)], cu1y = w->qin[2 * (g->n_iu - 1) + 1];
+        double *qo_th = w->tt, *qo_z = w->tz; /* q_o of every section, θ·r_ref and z */
+        cyl_batch(f, w->p_o, 3, S, w->r_t, qo_th, qo_z);
         int hint = 0;
-        for (int s = 1; s < cb; s++) {
-            double th, z;
-            to_cyl(f, v3(w->p_o + 3 * s), NULL, &th, &z);
-            nearest(w->seg, ns, g->n_iu - 1, th * r_ref, z, &hint, qi + 2 * s);
-        }
-        prepare_inner(f, il, g->n_il, ns, r_ref, w->qin, w->seg);
+        for (int s = 1; s < cb; s++)
+            nearest(w->seg, ns, g->n_iu - 1, qo_th[s] * r_ref, qo_z[s], &hint, qi + 2 * s);
+        prepare_inner(f, il, g->n_il, ns, r_ref, w, w->qin, w->seg);
         double cl0x = w->qin[0], cl0y = w->qin[1];
         double cl1x = w->qin[2 * (g->n_il - 1)], cl1y = w->qin[2 * (g->n_il - 1) + 1];
         hint = 0;
-        for (int s = cb + 1; s < S; s++) {
-            double th, z;
-            to_cyl(f, v3(w->p_o + 3 * s), NULL, &th, &z);
-            nearest(w->seg, ns, g->n_il - 1, th * r_ref, z, &hint, qi + 2 * s);
-        }
+        for (int s = cb + 1; s < S; s++)
+            nearest(w->seg, ns, g->n_il - 1, qo_th[s] * r_ref, qo_z[s], &hint, qi + 2 * s);
         qi[0] = 0.5 * (cu0x + cl0x);
         qi[1] = 0.5 * (cu0y + cl0y);
         qi[2 * cb] = 0.5 * (cu1x + cl1x);
@@ -509,13 +577,11 @@ static void frame(const Rig *g, const Layout *L, Work *w, double *verts, uint8_t
     }
     /* 5. turn toward P_i (thickness.turn_toward) */
     for (int s = 0; s < S; s++) {
-        V3 eh;
-        double h;
-        turn(f, v3(w->p_o + 3 * s), v3(w->e_d + 3 * s), w->depth[s], r_ref, w->qi[2 * s], w->qi[2 * s + 1],
-             g->plane_ext[2 * s], g->plane_ext[2 * s + 1], g->turn_iters, &eh, &h);
-        memcpy(w->e_h + 3 * s, &eh, sizeof eh);
-        w->height[s] = h;
+        w->tt[s] = w->qi[2 * s];
+        w->tz[s] = w->qi[2 * s + 1];
     }
+    turn_batch(f, r_ref, g->turn_iters, S, w->p_o, w->e_d, w->depth, w->tt, w->tz, g->plane_ext, w->e_h, w->height,
+               w->r_t, w->sn, w->cs);
     /* 6. curve samples: P_o + a·(d·e_d) + b·(h·e_h) */
     for (int s = 0; s < S; s++) {
         V3 po = v3(w->p_o + 3 * s), aa = scale(v3(w->e_d + 3 * s), w->depth[s]), bb = scale(v3(w->e_h + 3 * s), w->height[s]);
@@ -534,11 +600,10 @@ static void frame(const Rig *g, const Layout *L, Work *w, double *verts, uint8_t
     *pen_a = 0.0;
     if (!g->contact) return;
     /* 7. contact detection: margins, sheared group boxes */
+    cyl_batch(f, verts + (size_t)3 * (g->mv - 1), 3 * M, S, w->qr, w->qth, w->qz);
     for (int s = 0; s < S; s++) {
-        double th, z;
-        to_cyl(f, v3(verts + (size_t)3 * (M * s + g->mv - 1)), NULL, &th, &z);
-        w->q[2 * s] = th * r_ref;
-        w->q[2 * s + 1] = z;
+        w->q[2 * s] = w->qth[s] * r_ref;
+        w->q[2 * s + 1] = w->qz[s];
     }
     const double *q = w->q;
     {
@@ -600,25 +665,38 @@ static void frame(const Rig *g, const Layout *L, Work *w, double *verts, uint8_t
         memset(fix, 0, S);
         for (int i = 0; i < n_su; i++) if (fixu[i]) { w->zmid[su[i]] = w->zu[i]; fix[su[i]] = 1; }
         for (int i = 0; i < n_sl; i++) if (fixl[i]) { w->zmid[sl[i]] = w->zl[i]; fix[sl[i]] = 1; }
-        int nfix = 0, list[S];
+        int nfix = 0, *list = w->list;
         for (int s = 0; s < S; s++) {
             list[nfix] = s;
             nfix += fix[s];
         }
+        for (int k = 0; k < nfix; k++) { /* compact the sections being fixed */
+            const int s = list[k];
+            for (int c = 0; c < 3; c++) {
+                w->cp[3 * k + c] = w->p_o[3 * s + c];
+                w->cd[3 * k + c] = w->e_d[3 * s + c];
+            }
+            w->cdep[k] = w->depth[s];
+            w->cab[2 * k] = g->meet_ext[2 * s];
+            w->cab[2 * k + 1] = g->meet_ext[2 * s + 1];
+            w->tt[k] = w->q[2 * s];
+            w->tz[k] = w->zmid[s];
+        }
+        turn_batch(f, r_ref, g->turn_iters, nfix, w->cp, w->cd, w->cdep, w->tt, w->tz, w->cab, w->ceh, w->ch,
+                   w->r_t, w->sn, w->cs);
+        for (int k = 0; k < nfix; k++) { /* margins: P_o + a*·d·e_d + b*·h·e_h */
+            const double ad = w->cab[2 * k] * w->cdep[k], bh = w->cab[2 * k + 1] * w->ch[k];
+            for (int c = 0; c < 3; c++)
+                w->zz[3 * k + c] = w->cp[3 * k + c] + ad * w->cd[3 * k + c] + bh * w->ceh[3 * k + c];
+        }
+        cyl_batch(f, w->zz, 3, nfix, w->qr, w->qth, w->qz);
         for (int k = 0; k < nfix; k++) {
             const int s = list[k];
-            V3 po = v3(w->p_o + 3 * s), ed = v3(w->e_d + 3 * s), eh;
-            double h;
-            const double ea = g->meet_ext[2 * s], eb = g->meet_ext[2 * s + 1];
-            turn(f, po, ed, w->depth[s], r_ref, w->q[2 * s], w->zmid[s], ea, eb, g->turn_iters, &eh, &h);
-            memcpy(w->eh_c + 3 * s, &eh, sizeof eh);
-            w->h_c[s] = h;
+            for (int c = 0; c < 3; c++) w->eh_c[3 * s + c] = w->ceh[3 * k + c];
+            w->h_c[s] = w->ch[k];
             mask[s] = 1;
-            V3 margin = add(add(po, scale(ed, ea * w->depth[s])), scale(eh, eb * h));
-            double th, z;
-            to_cyl(f, margin, NULL, &th, &z);
-            w->q[2 * s] = th * r_ref;
-            w->q[2 * s + 1] = z;
+            w->q[2 * s] = w->qth[k] * r_ref;
+            w->q[2 * s + 1] = w->qz[k];
         }
         overlap(w->q, su, n_su, sl, n_sl, w);
     }
