@@ -226,3 +226,61 @@ def test_build_into_cache_is_atomic(tmp_path):
     assert all(p.returncode == 0 for p in procs)
     files = sorted(f.name for f in tmp_path.iterdir())
     assert len(paths) == 1 and files == [os.path.basename(paths.pop())]
+
+
+ASAN_SCRIPT = r'''
+import ctypes, sys, torch
+from liptorch import native
+from liptorch.animate import LipAnimator
+from liptorch.contours import contours_from_dict
+from liptorch.model import LipConfig, default_params
+from liptorch.motion import fit_motion
+from liptorch.synth import SpeakerParams, make_speaker, synth_postures
+
+lib = ctypes.CDLL(sys.argv[1])
+lib.lipanim_run.restype = ctypes.c_int
+lib.lipanim_run.argtypes = native.load().lib.lipanim_run.argtypes
+kernel = native.Kernel(lib, None, ["-fopenmp"])
+motion = fit_motion(synth_postures(2, 20), 6)
+contours = contours_from_dict(make_speaker(SpeakerParams.from_seed(2)).contours)
+gen = torch.Generator().manual_seed(0)
+co = torch.randn(300, 6, generator=gen, dtype=torch.float64) * motion.explained_variance[:6].double().sqrt()
+for cfg in (LipConfig(), LipConfig(n_upper=4, n_lower=2, samples=4, visible_samples=2, resample=8, smooth_passes=0,
+                                   turn_iters=1),
+            LipConfig(n_upper=120, n_lower=90, samples=40, visible_samples=20, resample=300)):
+    an = LipAnimator(default_params(cfg), cfg, contours.frame, motion, backend="torch")
+    rig = native.NativeRig(an)
+    for contact in (True, False):
+        an.contact = contact
+        ref = an(co)
+        for dt in (torch.float64, torch.float32):
+            out = rig.run(kernel, co.to(dt), contact, 2)
+            err = float((out[0].double() - ref.verts).abs().max())
+            assert err < (1e-9 if dt == torch.float64 else 1e-3), (cfg, contact, dt, err)
+            assert torch.equal(out[2], ref.corrected) or dt == torch.float32
+print("clean")
+'''
+
+
+def test_kernel_memory_safe_under_asan(tmp_path):
+    """The kernel built with AddressSanitizer and UBSan, on three layouts (tiny, default, large),
+    both dtypes, contact on and off: no memory error, no undefined behaviour, same results."""
+    require_native()
+    import shutil
+
+    gcc = shutil.which("gcc")
+    libasan = subprocess.run([gcc, "-print-file-name=libasan.so"], capture_output=True, text=True).stdout.strip() if gcc else ""
+    libubsan = subprocess.run([gcc, "-print-file-name=libubsan.so"], capture_output=True, text=True).stdout.strip() if gcc else ""
+    if not (gcc and os.path.isabs(libasan) and os.path.isabs(libubsan)):
+        pytest.skip("gcc with AddressSanitizer not available")
+    so = tmp_path / "lipanim_asan.so"
+    build = subprocess.run([gcc, "-O1", "-g", "-fsanitize=address,undefined", "-fno-sanitize-recover=undefined",
+                            "-fno-omit-frame-pointer", "-fopenmp", "-fPIC", "-shared", "-o", str(so), str(native.SRC),
+                            "-lm"], capture_output=True, text=True)
+    assert build.returncode == 0, build.stderr
+    script = tmp_path / "asan_run.py"
+    script.write_text(ASAN_SCRIPT)
+    env = {**os.environ, "LD_PRELOAD": f"{libasan}:{libubsan}", "ASAN_OPTIONS": "detect_leaks=0",
+           "UBSAN_OPTIONS": "print_stacktrace=1"}
+    run = subprocess.run([sys.executable, str(script), str(so)], capture_output=True, text=True, env=env, timeout=600)
+    assert run.returncode == 0 and "clean" in run.stdout, run.stderr[-3000:]
