@@ -22,6 +22,10 @@ Z_lower are the piecewise-linear interpolants of the margins' z over their θ.  
 bounding-box test never misses an overlap that the per-section test finds: an upper margin at
 θ_s below Z_lower(θ_s) lies in a group whose box reaches down to it, and Z_lower(θ_s) is at most
 the higher of the two lower margins bracketing θ_s, which the padded lower group's box contains.
+
+Backends: this module is the reference implementation (batched tensor ops, differentiable, CPU or
+CUDA).  On the CPU, a forward that needs no gradient runs in the fused C kernel of
+:mod:`liptorch.native` instead (``backend="auto"``), which follows these formulas one for one.
 """
 from __future__ import annotations
 
