@@ -33,6 +33,26 @@ def require_native():
     return k
 
 
+def ict_animation_rig(seed: int, postures: int = 40, components: int = 12) -> dict:
+    """An ICT identity fitted to its virtual scan, and the motion PCA of its postures: model,
+    identity weights w, contours, fit, motion."""
+    from liptorch.contours import contours_from_dict
+    from liptorch.fit import fit_speaker
+    from liptorch.ict import ICTModel, face_mesh, ict_contours, mouth_scan_settings
+    from liptorch.motion import fit_motion
+    from liptorch.postures import ict_postures
+    from liptorch.scanner import scan_mesh
+
+    model = ICTModel.from_npz(require_ict())
+    w = model.identity_weights(seed)
+    verts = model.face(w, {})
+    doc = ict_contours(model, verts)
+    contours = contours_from_dict(doc)
+    fit = fit_speaker(scan_mesh(face_mesh(model, verts), mouth_scan_settings(doc)), contours)
+    motion = fit_motion(ict_postures(model, seed, postures), components)
+    return {"model": model, "w": w, "contours": contours, "fit": fit, "motion": motion}
+
+
 def rewrite_npz(src, dst, **changes):
     """Copy an .npz with ``changes``: None deletes a key, a callable maps the old array, anything
     else replaces it.  For the file-validation tests."""

@@ -7,26 +7,13 @@ from liptorch.animate import N_GROUPS, LipAnimator, run_animation
 from liptorch.errors import ConfigError
 from liptorch.model import LipConfig, generate
 
-from conftest import require_ict, require_native
+from conftest import ict_animation_rig, require_native
 
 
 @pytest.fixture(scope="module")
 def rig():
-    from liptorch.contours import contours_from_dict
-    from liptorch.fit import fit_speaker
-    from liptorch.ict import ICTModel, face_mesh, ict_contours, mouth_scan_settings
-    from liptorch.motion import fit_motion
-    from liptorch.postures import ict_postures
-    from liptorch.scanner import scan_mesh
-
-    model = ICTModel.from_npz(require_ict())
-    w = model.identity_weights(3)
-    verts = model.face(w, {})
-    doc = ict_contours(model, verts)
-    contours = contours_from_dict(doc)
-    scan = scan_mesh(face_mesh(model, verts), mouth_scan_settings(doc))
-    fit = fit_speaker(scan, contours)
-    motion = fit_motion(ict_postures(model, 3, 40), 12)
+    r = ict_animation_rig(3)
+    model, w, contours, fit, motion = r["model"], r["w"], r["contours"], r["fit"], r["motion"]
     exprs = [{}, {"mouthPress": 1.0}, {"jawOpen": 0.3, "mouthClose": 0.3}, {"mouthRollUpper": 1.0, "mouthPress": 0.6},
              {"jawOpen": 0.4}, {"jawOpen": 0.25, "mouthFunnel": 0.5}, {"mouthPress": 0.5, "mouthSmile": 0.4}]
     faces = torch.tensor(np.stack([model.face(w, e) for e in exprs]), dtype=torch.float64)

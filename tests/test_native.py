@@ -14,7 +14,7 @@ from liptorch.animate import LipAnimator
 from liptorch.errors import ConfigError
 from liptorch.model import LipConfig, default_params
 
-from conftest import require_ict, require_native
+from conftest import ict_animation_rig, require_native
 
 FIELDS = ("verts", "flagged", "corrected", "penetration_before", "penetration_after")
 
@@ -41,21 +41,8 @@ def _assert_same(ref, nat, atol=1e-9):
 
 @pytest.fixture(scope="module")
 def ict_rig():
-    from liptorch.contours import contours_from_dict
-    from liptorch.fit import fit_speaker
-    from liptorch.ict import ICTModel, face_mesh, ict_contours, mouth_scan_settings
-    from liptorch.motion import fit_motion
-    from liptorch.postures import ict_postures
-    from liptorch.scanner import scan_mesh
-
-    model = ICTModel.from_npz(require_ict())
-    w = model.identity_weights(5)
-    verts = model.face(w, {})
-    doc = ict_contours(model, verts)
-    contours = contours_from_dict(doc)
-    fit = fit_speaker(scan_mesh(face_mesh(model, verts), mouth_scan_settings(doc)), contours)
-    motion = fit_motion(ict_postures(model, 5, 40), 12)
-    return LipAnimator(fit.params, LipConfig(), contours.frame, motion), motion
+    r = ict_animation_rig(5)
+    return LipAnimator(r["fit"].params, LipConfig(), r["contours"].frame, r["motion"]), r["motion"]
 
 
 @pytest.fixture(scope="module")

@@ -114,14 +114,17 @@ static inline void fast_sincos(double th, double *sn, double *cs) { /* |θ| ≤ 
 
 typedef struct { V3 o, front, side, up; } Frame;
 
+/* the frame's components as scalars, for loops the compiler vectorises */
+#define FRAME_SCALARS(f)                                                                                    \
+    const double ox = (f)->o.x, oy = (f)->o.y, oz = (f)->o.z;                                              \
+    const double fx = (f)->front.x, fy = (f)->front.y, fz = (f)->front.z;                                  \
+    const double sx = (f)->side.x, sy = (f)->side.y, sz = (f)->side.z;                                     \
+    const double ux = (f)->up.x, uy = (f)->up.y, uz = (f)->up.z
 
 /* (r, θ, z) of n points spaced `stride` doubles apart (vectorised over the points) */
 static void cyl_batch(const Frame *f, const double *restrict p, int stride, int n, double *restrict r,
                       double *restrict th, double *restrict z) {
-    const double ox = f->o.x, oy = f->o.y, oz = f->o.z;
-    const double fx = f->front.x, fy = f->front.y, fz = f->front.z;
-    const double sx = f->side.x, sy = f->side.y, sz = f->side.z;
-    const double ux = f->up.x, uy = f->up.y, uz = f->up.z;
+    FRAME_SCALARS(f);
 #pragma omp simd
     for (int i = 0; i < n; i++) {
         const double *q = p + (size_t)stride * i;
@@ -140,10 +143,7 @@ static void turn_batch(const Frame *f, double r_ref, int iters, int n, const dou
                        const double *restrict e_d, const double *restrict depth, const double *restrict tq_th,
                        const double *restrict tq_z, const double *restrict ab_star, double *restrict e_h,
                        double *restrict h, double *restrict r_t, double *restrict sn, double *restrict cs) {
-    const double ox = f->o.x, oy = f->o.y, oz = f->o.z;
-    const double fx = f->front.x, fy = f->front.y, fz = f->front.z;
-    const double sx = f->side.x, sy = f->side.y, sz = f->side.z;
-    const double ux = f->up.x, uy = f->up.y, uz = f->up.z;
+    FRAME_SCALARS(f);
 #pragma omp simd
     for (int i = 0; i < n; i++) {
         double dx = p_o[3 * i] - ox, dy = p_o[3 * i + 1] - oy, dz = p_o[3 * i + 2] - oz;
@@ -407,6 +407,20 @@ static inline double strip_max(const double *v, int n) {
     return m;
 }
 
+/* the M curve samples of section s: P_o + a·(d·e_d) + b·(h·e_h), ab (S, M, 2) → verts (S·M, 3) */
+static inline void section_samples(const Work *w, int s, const double *e_h, const double *h, const double *ab_all,
+                                   int M, double *verts) {
+    V3 po = v3(w->p_o + 3 * s), aa = scale(v3(w->e_d + 3 * s), w->depth[s]), bb = scale(v3(e_h + 3 * s), h[s]);
+    const double *ab = ab_all + (size_t)2 * M * s;
+    double *out = verts + (size_t)3 * M * s;
+    for (int m = 0; m < M; m++) {
+        double a = ab[2 * m], b = ab[2 * m + 1];
+        out[3 * m] = po.x + a * aa.x + b * bb.x;
+        out[3 * m + 1] = po.y + a * aa.y + b * bb.y;
+        out[3 * m + 2] = po.z + a * aa.z + b * bb.z;
+    }
+}
+
 /* ------------------------------------------------------------------ one frame */
 typedef struct {
     int S, nu, nl;        /* sections; strip lengths (n + 2) */
@@ -583,17 +597,8 @@ static void frame(const Rig *g, const Layout *L, Work *w, double *verts, uint8_t
     turn_batch(f, r_ref, g->turn_iters, S, w->p_o, w->e_d, w->depth, w->tt, w->tz, g->plane_ext, w->e_h, w->height,
                w->r_t, w->sn, w->cs);
     /* 6. curve samples: P_o + a·(d·e_d) + b·(h·e_h) */
-    for (int s = 0; s < S; s++) {
-        V3 po = v3(w->p_o + 3 * s), aa = scale(v3(w->e_d + 3 * s), w->depth[s]), bb = scale(v3(w->e_h + 3 * s), w->height[s]);
-        const double *ab = g->ab_fit + (size_t)2 * M * s;
-        double *out = verts + (size_t)3 * M * s;
-        for (int m = 0; m < M; m++) {
-            double a = ab[2 * m], b = ab[2 * m + 1];
-            out[3 * m] = po.x + a * aa.x + b * bb.x;
-            out[3 * m + 1] = po.y + a * aa.y + b * bb.y;
-            out[3 * m + 2] = po.z + a * aa.z + b * bb.z;
-        }
-    }
+    for (int s = 0; s < S; s++)
+        section_samples(w, s, w->e_h, w->height, g->ab_fit, M, verts);
     memset(flagged, 0, (size_t)G * G);
     memset(corrected, 0, (size_t)(unsigned)S);
     *pen_b = 0.0;
@@ -708,15 +713,7 @@ static void frame(const Rig *g, const Layout *L, Work *w, double *verts, uint8_t
     for (int s = 0; s < S; s++) {
         if (!mask[s]) continue;
         corrected[s] = 1;
-        V3 po = v3(w->p_o + 3 * s), aa = scale(v3(w->e_d + 3 * s), w->depth[s]), bb = scale(v3(w->eh_c + 3 * s), w->h_c[s]);
-        const double *ab = g->ab_meet + (size_t)2 * M * s;
-        double *out = verts + (size_t)3 * M * s;
-        for (int m = 0; m < M; m++) {
-            double a = ab[2 * m], b = ab[2 * m + 1];
-            out[3 * m] = po.x + a * aa.x + b * bb.x;
-            out[3 * m + 1] = po.y + a * aa.y + b * bb.y;
-            out[3 * m + 2] = po.z + a * aa.z + b * bb.z;
-        }
+        section_samples(w, s, w->eh_c, w->h_c, g->ab_meet, M, verts);
     }
 }
 
