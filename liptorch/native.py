@@ -20,6 +20,7 @@ import hashlib
 import logging
 import os
 import platform
+import shlex
 import shutil
 import subprocess
 import tempfile
@@ -72,14 +73,18 @@ def cache_dir() -> Path:
     return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "liptorch"
 
 
-def _compiler() -> str | None:
-    cc = os.environ.get("CC")
+def _compiler() -> list[str] | None:
+    """The C compiler command: ``$CC`` (it may carry flags, e.g. ``gcc -m64``), else the first of
+    cc, gcc, clang on the PATH."""
+    cc = os.environ.get("CC", "").strip()
     if cc:
-        return shutil.which(cc) or (cc if Path(cc).exists() else None)
+        cmd = shlex.split(cc)
+        found = shutil.which(cmd[0])
+        return [found, *cmd[1:]] if found else None
     for name in ("cc", "gcc", "clang"):
         found = shutil.which(name)
         if found:
-            return found
+            return [found]
     return None
 
 
@@ -94,19 +99,19 @@ def _cpu_tag() -> str:
     return platform.processor()
 
 
-def _build(cc: str) -> Kernel:
+def _build(cc: list[str]) -> Kernel:
     src = SRC.read_bytes()
     out_dir = cache_dir()
     errors = []
     for flags in FLAG_SETS:
-        key = hashlib.sha256(b"\0".join([src, " ".join(flags).encode(), cc.encode(), platform.machine().encode(),
+        key = hashlib.sha256(b"\0".join([src, " ".join(flags).encode(), " ".join(cc).encode(), platform.machine().encode(),
                                          _cpu_tag().encode()])).hexdigest()[:16]
         path = out_dir / f"lipanim-{key}.so"
         if not path.exists():
             out_dir.mkdir(parents=True, exist_ok=True)
             fd, tmp = tempfile.mkstemp(prefix=".lipanim-", suffix=".so", dir=out_dir)
             os.close(fd)
-            cmd = [cc, *flags, "-fPIC", "-shared", "-o", tmp, str(SRC), "-lm"]
+            cmd = [*cc, *flags, "-fPIC", "-shared", "-o", tmp, str(SRC), "-lm"]
             try:
                 proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
             except (OSError, subprocess.TimeoutExpired) as exc:
@@ -148,13 +153,15 @@ def load() -> Kernel | None:
         return None
     cc = _compiler()
     if cc is None:
-        _state["error"] = "no C compiler found ($CC, cc, gcc, clang)"
+        env_cc = os.environ.get("CC", "").strip()
+        _state["error"] = (f"no C compiler found (CC={env_cc!r} is not on the PATH)" if env_cc
+                           else "no C compiler found (cc, gcc, clang)")
     else:
         try:
             _state["kernel"] = _build(cc)
             return _state["kernel"]
         except OSError as exc:
-            _state["error"] = f"the build with {cc} failed ({exc})"
+            _state["error"] = f"the build with {' '.join(cc)} failed ({exc})"
     log.warning("native animation kernel unavailable: %s; using the PyTorch path", _state["error"])
     return None
 

@@ -176,7 +176,8 @@ def test_backend_selection(ict_rig):
 
 
 def test_unavailable_kernel_falls_back(ict_rig, tmp_path, monkeypatch, caplog):
-    """No compiler: auto uses PyTorch with one warning; backend="native" is a one-line error."""
+    """No compiler, or a failing one: auto uses PyTorch with one warning; backend="native" is a
+    one-line error."""
     an, motion = ict_rig
     co = _random_coeffs(motion, 4, 0.5)
     monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))
@@ -191,6 +192,12 @@ def test_unavailable_kernel_falls_back(ict_rig, tmp_path, monkeypatch, caplog):
         an.backend = "native"
         with pytest.raises(ConfigError, match="^backend: expected the native kernel to apply, got: no C compiler"):
             an(co)
+        monkeypatch.setenv("CC", "false")  # a "compiler" that fails every build
+        native.reset()
+        with pytest.raises(ConfigError, match="^backend: expected the native kernel to apply, got: the build with "
+                                              ".*false failed"):
+            an(co)
+        assert not list((tmp_path / "cache").glob("*"))  # no half-built library left behind
         monkeypatch.setenv("LIPTORCH_NATIVE", "0")
         monkeypatch.delenv("CC")
         native.reset()
