@@ -205,7 +205,7 @@ class NativeRig:
     def run(self, kernel: Kernel, coeffs: torch.Tensor, contact: bool, threads: int) -> tuple[torch.Tensor, ...]:
         """coeffs: (T, P) float32/float64 CPU → verts (T, V, 3), flagged (T, G, G) bool, corrected
         (T, S) bool, penetration before/after (T,), in the dtype of coeffs."""
-        r = self.struct
+        r = _Rig.from_buffer_copy(self.struct)  # per call: concurrent calls may differ in `contact`
         r.contact = int(contact)
         c = coeffs.detach().contiguous()
         T, S, G = c.shape[0], r.n_upper + r.n_lower + 2, r.G

@@ -278,3 +278,25 @@ def test_kernel_memory_safe_under_asan(tmp_path):
            "UBSAN_OPTIONS": "print_stacktrace=1"}
     run = subprocess.run([sys.executable, str(script), str(so)], capture_output=True, text=True, env=env, timeout=600)
     assert run.returncode == 0 and "clean" in run.stdout, run.stderr[-3000:]
+
+
+def test_concurrent_calls(ict_rig):
+    """ctypes releases the GIL: Python threads may run the kernel at once, with and without
+    contact, and each gets its own answer."""
+    import threading
+
+    require_native()
+    an, motion = ict_rig
+    co = _random_coeffs(motion, 500, 0.9, seed=5)
+    rig, kernel = native.NativeRig(an), native.load()
+    want = {c: rig.run(kernel, co, c, 1) for c in (True, False)}
+    got = {}
+    threads = [threading.Thread(target=lambda i=i: got.__setitem__(i, rig.run(kernel, co, i % 2 == 0, 2)))
+               for i in range(6)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    for i in range(6):
+        for a, b in zip(got[i], want[i % 2 == 0]):
+            assert torch.equal(a, b)

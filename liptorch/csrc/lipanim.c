@@ -66,7 +66,7 @@ static inline double clamp(double v, double lo, double hi) { return v < lo ? lo 
 #define ATAN_K 32
 static double atan_tab[ATAN_K + 1];
 
-static void atan_init(void) {
+static void atan_init(void) { /* called once, when the library is loaded (tables_init) */
     for (int k = 0; k <= ATAN_K; k++) atan_tab[k] = atan((double)k / ATAN_K);
 }
 
@@ -110,6 +110,12 @@ static inline void fast_sincos(double th, double *sn, double *cs) { /* |θ| ≤ 
     double sc = trig_sin[k + 4 * TRIG_K], cc = trig_cos[k + 4 * TRIG_K];
     *sn = sc * cd + cc * sd;
     *cs = cc * cd - sc * sd;
+}
+
+/* the tables are filled once when the library is loaded, before any call can read them */
+__attribute__((constructor)) static void tables_init(void) {
+    atan_init();
+    trig_init();
 }
 
 typedef struct { V3 o, front, side, up; } Frame;
@@ -740,8 +746,6 @@ int lipanim_run(const Rig *g, const void *coeffs, int is_double, int64_t T, int 
     L.f.up = v3(g->up);
     L.f.front = v3(g->front);
     L.f.side = cross(L.f.up, L.f.front);
-    atan_init(); /* same values every call: safe before the parallel region */
-    trig_init();
     int failed = 0;
 #pragma omp parallel num_threads(threads > 0 ? threads : 1) reduction(| : failed)
     {
