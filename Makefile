@@ -20,10 +20,10 @@ $(STAMP): pyproject.toml
 install: $(STAMP)
 
 demo: $(STAMP)
-	PYOPENGL_PLATFORM=$${PYOPENGL_PLATFORM:-egl} $(VENV)/bin/liptorch demo -o renders/demo.mp4
+	$(VENV)/bin/liptorch demo -o renders/demo.mp4
 
 test: $(STAMP)
-	PYOPENGL_PLATFORM=$${PYOPENGL_PLATFORM:-egl} $(PY) -m pytest -q -n 2 tests
+	$(PY) -m pytest -q -n 2 tests
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -2,8 +2,9 @@
 
 Design, in short:
 
-* **Backend** — :func:`select_backend` picks the OpenGL platform (``egl`` or ``osmesa``) by
-  setting ``PYOPENGL_PLATFORM`` *before* OpenGL is imported; pyrender is imported lazily.
+* **Backend** — :func:`~liptorch.glbackend.select_backend` picks the OpenGL platform (``egl`` or
+  ``osmesa``) by making a context and reading ``GL_RENDERER`` back (see
+  :mod:`liptorch.glbackend`); pyrender is imported lazily, after it.
 * **One renderer, one scene per video** — :class:`FaceRenderer` builds one
   ``pyrender.OffscreenRenderer``, one ``Scene`` with one ``Mesh`` (one primitive per
   :class:`RenderPart`, so the draw order is the list order and deterministic) and one camera.
@@ -24,8 +25,6 @@ from __future__ import annotations
 
 import logging
 import math
-import os
-import sys
 from dataclasses import dataclass, field
 from typing import Any, Sequence
 
@@ -33,12 +32,14 @@ import numpy as np
 import scipy.sparse
 
 from .errors import ConfigError, RenderError
+from .glbackend import BACKENDS, _gl_errors, backend_info, current_backend, select_backend
 
 log = logging.getLogger(__name__)
 
 __all__ = [
     "BACKENDS",
     "FaceRenderer",
+    "backend_info",
     "RenderPart",
     "RenderSettings",
     "camera_pose",
@@ -48,124 +49,9 @@ __all__ = [
     "vertex_normals_matrix",
 ]
 
-BACKENDS = ("egl", "osmesa")
-_INSTALL_HINT = {
-    "egl": "apt-get install libegl1 libgl1-mesa-dri (Mesa EGL with the llvmpipe/GPU drivers)",
-    "osmesa": "apt-get install libosmesa6 (Mesa off-screen rendering)",
-}
 _NAMED_CAMERAS = {"front": 0.0, "three-quarter": 45.0, "profile": 90.0}
 _SHADING_MODES = ("smooth", "unlit")
 _SKIN = (0.80, 0.55, 0.50)
-
-_backend: str | None = None  # the backend this process initialised, once select_backend succeeded
-
-
-# --------------------------------------------------------------------------------------------
-# Backend selection
-# --------------------------------------------------------------------------------------------
-
-def _loaded_gl_platform() -> str | None:
-    """Name of the PyOpenGL platform already loaded in this process ('egl', 'glx', ...), or None."""
-    plat_mod = sys.modules.get("OpenGL.platform")
-    if plat_mod is None:
-        return None
-    plat = getattr(plat_mod, "PLATFORM", None)
-    if plat is None:
-        return None
-    return type(plat).__module__.rsplit(".", 1)[-1]
-
-
-def _gl_errors() -> tuple[type[BaseException], ...]:
-    """Exception types that mean 'this OpenGL backend does not work here' (never a catch-all)."""
-    errs: list[type[BaseException]] = [ImportError, OSError, RuntimeError, AssertionError,
-                                       ValueError, AttributeError, TypeError]
-    gl_error = getattr(sys.modules.get("OpenGL.error"), "Error", None)
-    if gl_error is not None:
-        errs.append(gl_error)
-    return tuple(errs)
-
-
-def _try_backend(name: str) -> None:
-    """Import pyrender under backend ``name``, open and free a tiny context; raise on failure."""
-    os.environ["PYOPENGL_PLATFORM"] = name
-    import pyrender  # noqa: F401  (first OpenGL import happens here)
-
-    loaded = _loaded_gl_platform()
-    if loaded != name:
-        raise RuntimeError(f"PyOpenGL loaded platform {loaded!r} instead of {name!r}")
-    probe = pyrender.OffscreenRenderer(8, 8)
-    probe.delete()
-
-
-def select_backend(name: str | None = None) -> str:
-    """Choose the offscreen OpenGL backend for this process and check that it works.
-
-    ``name`` is ``"egl"`` or ``"osmesa"`` to insist on one (no fallback), or None for the
-    default: ``$PYOPENGL_PLATFORM`` if it names one of them, else ``"egl"``; when the default
-    is egl and it fails, osmesa is tried.  Must run before anything imports OpenGL with another
-    platform (RenderError otherwise).  Calling it again with the same (or no) name is free.
-    Returns the backend in use.  A backend that cannot start gives one RenderError saying what to
-    install.
-    """
-    global _backend
-    if name is not None and name not in BACKENDS:
-        raise ConfigError(f"backend: expected one of {BACKENDS}, got {name!r}")
-    if _backend is not None:
-        if name is not None and name != _backend:
-            raise RenderError(f"backend: OpenGL is already initialised with {_backend!r} in this "
-                              f"process, cannot switch to {name!r}; select it before rendering")
-        return _backend
-
-    if name is not None:
-        candidates = [name]
-    else:
-        env = os.environ.get("PYOPENGL_PLATFORM")
-        if env is None or env == "":
-            candidates = ["egl", "osmesa"]
-        elif env in BACKENDS:
-            candidates = [env, "osmesa"] if env == "egl" else [env]
-        else:
-            raise ConfigError(f"PYOPENGL_PLATFORM: expected one of {BACKENDS} for offscreen "
-                              f"rendering, got {env!r}")
-
-    loaded = _loaded_gl_platform()
-    if loaded is not None:
-        if loaded not in candidates:
-            raise RenderError(f"backend: OpenGL was already imported with platform {loaded!r} "
-                              f"before liptorch.render could select {candidates[0]!r}; call "
-                              f"liptorch.render.select_backend() before anything imports OpenGL, "
-                              f"or set PYOPENGL_PLATFORM={candidates[0]}")
-        candidates = [loaded]  # cannot switch any more: the loaded one or nothing
-
-    failures = []
-    for cand in candidates:
-        before = set(sys.modules)
-        try:
-            _try_backend(cand)
-        except _gl_errors() as exc:
-            failures.append((cand, exc))
-            log.info("OpenGL backend %s unusable: %s: %s", cand, type(exc).__name__, exc)
-            if loaded is None:
-                # We imported OpenGL ourselves for this attempt: forget those modules so that the
-                # next candidate gets a fresh PyOpenGL bound to its own platform.
-                for mod in set(sys.modules) - before:
-                    if mod.split(".", 1)[0] in ("OpenGL", "pyrender"):
-                        del sys.modules[mod]
-            continue
-        _backend = cand
-        log.info("OpenGL backend: %s", cand)
-        return cand
-
-    what = "; ".join(f"{c}: {type(e).__name__}: {e}" for c, e in failures)
-    hints = " or ".join(_INSTALL_HINT[c] for c, _ in failures)
-    raise RenderError(f"backend: no working offscreen OpenGL backend (tried {what}); "
-                      f"to fix: {hints}")
-
-
-def current_backend() -> str | None:
-    """The backend selected in this process, or None before :func:`select_backend` ran."""
-    return _backend
-
 
 # --------------------------------------------------------------------------------------------
 # Settings and topology

@@ -6,6 +6,7 @@ backend the GL tests are skipped, except under ``CI=true`` where they fail.
 """
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -322,16 +323,41 @@ def _run_py(code: str, env_extra: dict) -> subprocess.CompletedProcess:
 
 
 def test_backend_already_imported_with_other_platform():
+    """OpenGL imported by someone else under another platform: whether EGL still works is judged
+    by making a context (PyOpenGL 4 serves GLX and EGL from one class and it works; PyOpenGL 3.1's
+    GLX module cannot make an EGL context and says so in one line)."""
     res = _run_py("""
-        import OpenGL.GL  # picks PYOPENGL_PLATFORM=glx
+        import json
+        import OpenGL, OpenGL.GL  # picks PYOPENGL_PLATFORM=glx
         from liptorch.errors import RenderError
-        from liptorch.render import select_backend
+        from liptorch.render import backend_info, select_backend
         try:
             select_backend("egl")
+            print("OK", json.dumps(backend_info().as_dict()))
         except RenderError as e:
             print("ERR", e)
+        print("PYOPENGL", OpenGL.__version__)
     """, {"PYOPENGL_PLATFORM": "glx"})
-    assert "ERR backend: OpenGL was already imported with platform 'glx'" in res.stdout, res.stderr
+    lines = res.stdout.strip().splitlines()
+    assert len(lines) == 2 and lines[1].startswith("PYOPENGL "), res.stdout + res.stderr
+    major = int(lines[1].split()[1].split(".")[0])
+    if major >= 4:
+        assert lines[0].startswith("OK "), res.stdout + res.stderr
+        info = json.loads(lines[0][3:])
+        assert info["backend"] == "egl" and info["renderer"] and info["version"]
+        assert info["device"] in ("software", "gpu")
+    else:
+        assert lines[0].startswith("ERR backend: no working offscreen OpenGL backend (tried egl:")
+
+
+def test_backend_reports_renderer(gl):
+    from liptorch.render import backend_info
+
+    info = backend_info()
+    assert info.backend == gl and info.renderer and info.version[0].isdigit()
+    assert info.software == ("llvmpipe" in info.renderer.lower()
+                             or "softpipe" in info.renderer.lower()
+                             or "swrast" in info.renderer.lower())
 
 
 def test_backend_missing_gives_install_hint():
@@ -347,9 +373,32 @@ def test_backend_missing_gives_install_hint():
     """, {"PYOPENGL_PLATFORM": ""})
     out = res.stdout.strip()
     assert out.startswith("ERR backend: no working offscreen OpenGL backend"), res.stderr
-    assert "tried egl" in out and "osmesa" in out
-    assert "apt-get install libegl1 libgl1-mesa-dri" in out and "libosmesa6" in out
+    assert "tried egl" in out
+    assert "apt-get install libegl1 libgl1-mesa-dri" in out
     assert "\n" not in out
+
+
+def test_backend_fallback_failures_each_give_their_reason(tmp_path):
+    """Every candidate fails in its child probe: one line, each backend with its own reason, no
+    RecursionError (PyOpenGL 4 cannot be re-imported in one process; the probes are children)."""
+    shim = tmp_path / "shim" / "pyrender"
+    shim.mkdir(parents=True)
+    (shim / "__init__.py").write_text(
+        "import os\nraise ImportError('simulated: no ' + os.environ['PYOPENGL_PLATFORM'])\n")
+    res = _run_py("""
+        from liptorch.errors import RenderError
+        from liptorch.render import select_backend
+        try:
+            select_backend()
+        except RenderError as e:
+            print("ERR", e)
+    """, {"PYOPENGL_PLATFORM": "", "PYTHONPATH": str(shim.parent)})
+    out = res.stdout.strip()
+    assert out.startswith("ERR backend: no working offscreen OpenGL backend (tried "), res.stderr
+    assert "egl: ImportError: simulated: no egl" in out
+    assert "osmesa: ImportError: simulated: no osmesa" in out
+    assert "Recursion" not in out and "\n" not in out
+    assert "libegl1" in out and "libosmesa6" in out
 
 
 def test_render_to_video(gl, tmp_path):
