@@ -1,19 +1,32 @@
 # liptorch — two commands on a fresh machine: `make demo` and `make test`.
+#
+#   make install      .venv with exactly the versions in requirements.lock (hash-checked), then
+#                     liptorch itself (editable, no dependencies), then the native kernel
+#   make demo         the built-in synthetic speaker end to end (installs first if needed)
+#   make test         the test suite (what CI runs, via .ci/run)
+#   make test-latest  .venv-latest with the newest release of every dependency, and the suite there
+#   make lock         regenerate requirements.lock from pyproject.toml (run test-latest first)
 PYTHON ?= python3
 VENV   ?= .venv
 PY     := $(VENV)/bin/python
-# torch is pinned here so that pip takes the CPU build (a plain `torch` resolves to a
-# multi-gigabyte CUDA build). Override with `make TORCH_SPEC=torch==X install`.
-TORCH_SPEC ?= torch==2.13.0
+LATEST ?= .venv-latest
+# torch is pinned to its CPU build (a plain `torch` resolves to a multi-gigabyte CUDA build).
+# The lock pins torch==$(TORCH_LOCAL); where that wheel is not on a local find-links path, point
+# pip at PyTorch's CPU index, e.g. make PIP_ARGS="--extra-index-url https://download.pytorch.org/whl/cpu"
+TORCH_VERSION ?= 2.13.0
+TORCH_LOCAL   ?= $(TORCH_VERSION)+cpu
+PIP_ARGS ?=
+FIND_LINKS := $(if $(wildcard /opt/wheels),--find-links /opt/wheels)
 STAMP  := $(VENV)/.installed
+PIP    := $(PY) -m pip --disable-pip-version-check
 
-.PHONY: install demo test clean
+.PHONY: install demo test test-latest lock clean
 
-$(STAMP): pyproject.toml
+$(STAMP): requirements.lock pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet "$(TORCH_SPEC)"
-	$(PY) -m pip install --quiet -e ".[test]"
+	$(PIP) install --quiet --require-hashes --no-deps -r requirements.lock $(PIP_ARGS)
+	$(PIP) install --quiet --no-deps --no-build-isolation -e .
+	$(PY) .ci/lockcheck.py --sync requirements.lock
 	-$(PY) -m liptorch.native  # builds the native animation kernel; without a C compiler PyTorch is used
 	touch $(STAMP)
 
@@ -25,5 +38,24 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(PY) -m pytest -q -n 2 tests
 
+# The newest release of every dependency (torch stays the CPU build), the whole suite there.
+test-latest:
+	test -x $(LATEST)/bin/python || $(PYTHON) -m venv $(LATEST)
+	echo "torch==$(TORCH_LOCAL)" > $(LATEST)/torch-constraint.txt
+	$(LATEST)/bin/python -m pip install --quiet --upgrade pip
+	$(LATEST)/bin/python -m pip install --quiet --upgrade --upgrade-strategy eager \
+	    -c $(LATEST)/torch-constraint.txt $(PIP_ARGS) -e ".[test]"
+	$(LATEST)/bin/python .ci/lockcheck.py --diff requirements.lock
+	$(LATEST)/bin/python -m pytest -q -n 2 tests
+
+# Regenerate the lock with uv (kept in its own tool venv, so .venv holds only the lock).
+lock:
+	test -x .venv-tools/bin/uv || ($(PYTHON) -m venv .venv-tools && .venv-tools/bin/python -m pip install --quiet uv)
+	echo "torch==$(TORCH_LOCAL)" > .venv-tools/torch-constraint.txt
+	.venv-tools/bin/uv pip compile pyproject.toml --extra test --generate-hashes \
+	    --python-version 3.11 --annotation-style line \
+	    $(FIND_LINKS) -c .venv-tools/torch-constraint.txt -o requirements.lock
+	@echo "requirements.lock regenerated; run make install && make test, then commit it"
+
 clean:
-	rm -rf $(VENV) build *.egg-info
+	rm -rf $(VENV) $(LATEST) .venv-tools build *.egg-info
