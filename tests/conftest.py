@@ -1,4 +1,4 @@
-"""Shared fixtures: an analytic mouth on a cylinder, the ICT data path, the native kernel."""
+"""Shared fixtures: an analytic mouth on a cylinder, the ICT test data, the native kernel."""
 from __future__ import annotations
 
 import math
@@ -8,14 +8,15 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-ICT_NPZ = (ROOT / ".." / "shared" / "data" / "ict" / "ict_face_dev.npz").resolve()
+#: The ICT test data: the mouth of the ICT Face Model Light, cropped from ict_face_dev.npz and
+#: committed with the tests (tests/data/README.md; made by tests/data/make_ict_fixture.py).
+ICT_NPZ = ROOT / "tests" / "data" / "ict_mouth.npz"
 
 
 def require_ict() -> Path:
-    if not ICT_NPZ.exists():
-        if os.environ.get("CI") == "true":
-            pytest.fail(f"ICT data missing at {ICT_NPZ}")
-        pytest.skip("ICT data not available")
+    """The ICT test data file (always there: it is part of the repository)."""
+    if not ICT_NPZ.is_file():  # a broken checkout, not a missing optional download
+        pytest.fail(f"ICT test data missing at {ICT_NPZ} (tests/data/make_ict_fixture.py makes it)")
     return ICT_NPZ
 
 

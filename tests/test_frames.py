@@ -303,7 +303,9 @@ def ict_model():
 def test_ict_left_is_speakers_left(ict_model):
     """Live Link "Left" = the subject's left = ICT _L = +x (the ICT convention)."""
     m = ict_model
-    for base in ("mouthSmile", "mouthPress", "mouthStretch", "mouthLowerDown", "eyeBlink"):
+    # (eyeBlink, checked here on the whole head, is not in the mouth-only test data;
+    # mouthUpperUp is its fifth left/right pair)
+    for base in ("mouthSmile", "mouthPress", "mouthStretch", "mouthLowerDown", "mouthUpperUp"):
         for side, sign in (("_L", 1), ("_R", -1)):
             d = np.linalg.norm(m.expression_modes[m.expression_names.index(base + side)], axis=1)
             moved = np.argsort(d)[-100:]

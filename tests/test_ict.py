@@ -1,8 +1,8 @@
-"""Tests of liptorch.ict on the real ICT Face Model Light (shared/data/ict/ict_face_dev.npz)."""
+"""Tests of liptorch.ict on the real ICT Face Model Light: its mouth, cropped from
+ict_face_dev.npz into tests/data/ict_mouth.npz (tests/data/README.md)."""
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import numpy as np
@@ -10,23 +10,19 @@ import pytest
 import torch
 import trimesh
 
+from conftest import require_ict
 from liptorch.errors import ConfigError, LiptorchError, ScanError
 from liptorch.ict import (
     CONTOUR_FORMAT, ICTModel, LIP_LANDMARK_SEQUENCES, face_mesh, ict_contours, lip_masks,
     lip_region_mask, read_obj, scanner_axis, write_ict,
 )
 
-ICT_NPZ = (Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "ict"
-           / "ict_face_dev.npz").resolve()
+N_IDENTITY = 10  # identity modes kept in the test data
 
 
 @pytest.fixture(scope="module")
 def model() -> ICTModel:
-    if not ICT_NPZ.is_file():
-        if os.environ.get("CI", "").lower() == "true":
-            pytest.fail(f"ICT data missing at {ICT_NPZ} (required when CI=true)")
-        pytest.skip(f"ICT data not found at {ICT_NPZ}")
-    return ICTModel.from_npz(ICT_NPZ)
+    return ICTModel.from_npz(require_ict())
 
 
 @pytest.fixture(scope="module")
@@ -52,10 +48,12 @@ def test_shapes_and_units(model, neutral_mm):
     assert model.units == "cm"
     assert model.neutral.dtype == np.float32 and model.neutral.shape == (v, 3)
     assert model.faces.shape[1] == 3 and model.faces.max() < v
-    assert model.identity_modes.shape == (50, v, 3)
+    # the test data keep the first 10 of the 50 identity modes (tests/data/README.md)
+    assert model.identity_modes.shape == (N_IDENTITY, v, 3)
     assert model.expression_modes.shape == (len(model.expression_names), v, 3)
     assert model.landmarks68.shape == (68,)
-    assert set(model.regions) == {"face", "head_neck", "mouth_socket", "gums_tongue", "teeth"}
+    # ... and no head_neck (nothing of it lies within 90 mm of the mouth)
+    assert set(model.regions) == {"face", "mouth_socket", "gums_tongue", "teeth"}
     assert model.regions["face"][0] == 0
     assert neutral_mm.dtype == np.float64 and neutral_mm.shape == (v, 3)
     np.testing.assert_allclose(neutral_mm, model.neutral * 10.0, rtol=0, atol=1e-4)
@@ -96,12 +94,14 @@ def test_unknown_expression(model):
 
 
 def test_identity_seed(model, neutral_mm):
-    np.testing.assert_array_equal(model.identity_weights(0), np.zeros(50))
-    np.testing.assert_array_equal(model.identity_weights(None), np.zeros(50))
+    np.testing.assert_array_equal(model.identity_weights(0), np.zeros(N_IDENTITY))
+    np.testing.assert_array_equal(model.identity_weights(None), np.zeros(N_IDENTITY))
     np.testing.assert_array_equal(model.face(model.identity_weights(0)), neutral_mm)
     w1 = model.identity_weights(1)
-    assert w1.shape == (50,)
-    np.testing.assert_array_equal(w1, np.random.default_rng(1).standard_normal(50))
+    assert w1.shape == (N_IDENTITY,)
+    # the first N_IDENTITY numbers of the full 50-mode model's draw: a seed gives the same
+    # person as on the full model, truncated to the modes kept
+    np.testing.assert_array_equal(w1, np.random.default_rng(1).standard_normal(50)[:N_IDENTITY])
     other = model.face(w1)
     assert np.abs(other - neutral_mm).max() > 1.0  # mm
     assert not np.allclose(model.face(model.identity_weights(2)), other)
