@@ -12,18 +12,22 @@ tests use and writes it in the key layout of ``ict_face_dev.npz``, so that
 What is kept (see ``tests/data/README.md``):
 
 * ``face``: every face vertex that the virtual scan of the mouth can see
-  (:func:`liptorch.ict.mouth_scan_settings`: θ ±60°, z ±40 mm about the lips' scanner axis), on
-  the neutral face and on identities ``--poses-identities`` each posed neutral, with jawOpen 0.6
-  and with every other :data:`liptorch.postures.MOUTH_EXPRESSIONS` blendshape at its maximum,
-  widened by ``--margin-deg`` / ``--margin-mm`` and closed over the face triangles (every
-  triangle touching a kept vertex is kept whole).  That holds the lips with their lip paths
+  (:func:`liptorch.ict.mouth_scan_settings`: θ ±60°, z ±40 mm about the lips' scanner axis) on
+  identities 0..``--poses-identities``-1 as the crop poses them (their first
+  ``--identity-modes`` weights), each neutral and with one kept
+  :data:`liptorch.postures.MOUTH_EXPRESSIONS` blendshape at its maximum (jawOpen 0.6),
+  widened by ``--margin-deg`` (5) / ``--margin-mm`` (15, so that the renderer's framing of
+  the mouth shows no edge of the crop): every face triangle that meets that window
+  (by its (θ, z) bounding box) with its three corners.  That holds the lips with their lip paths
   (landmarks 48..67), the face boundary where the lips roll into the mouth socket, and the
   chin and nose tip.  The 68 landmark vertices are always kept: those outside the crop (eyes,
-  brows, the upper jaw line) stay as vertices of no triangle, so every landmark index is valid
+  brows, nose bridge) stay as vertices of no triangle, so every landmark index is valid
   and keeps its position.
 * ``mouth_socket``: whole (it closes the open mouth for the renderer).
-* ``teeth``: the teeth (connected components) whose centre lies within ``--front-mm`` of the
-  frontmost tooth point; ``gums_tongue``: its vertices within ``--front-mm`` of its front.
+* ``teeth``: the teeth (connected components) whose centre lies within ``--teeth-mm`` (30) of
+  the frontmost tooth point, the 20 front ones; ``gums_tongue``: its vertices within
+  ``--tongue-mm`` (60) of its front, the front gums and the tongue's front two thirds (what an
+  open mouth shows the front and three-quarter cameras).
 * ``head_neck`` and the unnamed eye sockets are dropped (nothing of them is near the mouth).
 * the first ``--identity-modes`` (10) identity modes (``ICTModel.identity_weights(seed)`` then
   draws that many numbers, the first ones of the full model's draw: the same person, truncated),
@@ -74,31 +78,40 @@ ZIP_DATE = (1980, 1, 1, 0, 0, 0)
 DELTA_STEP_CM = 2.0 ** -12  # 2.4 µm, see to_float16
 
 
-def _poses(model: ICTModel, identities: int) -> list[np.ndarray]:
-    """Posed faces (V, 3) mm over which the scan window is taken."""
-    exprs = [{}, {"jawOpen": MOUTH_EXPRESSIONS["jawOpen"]}]
-    exprs += [{n: w} for n, w in MOUTH_EXPRESSIONS.items() if n != "jawOpen"]
-    weights = np.stack([model.expression_vector(e) for e in exprs])
+def _poses(model: ICTModel, identities: int, identity_modes: int, expressions: list[str]
+           ) -> list[np.ndarray]:
+    """Posed faces (V, 3) mm over which the scan window is taken, as the crop can pose them:
+    identities 0..N-1 (their first ``identity_modes`` weights), each neutral and with one of
+    the ``expressions`` that are in :data:`MOUTH_EXPRESSIONS` at its maximum."""
+    weights = np.zeros((1, model.n_expressions))
+    for name, w in MOUTH_EXPRESSIONS.items():
+        if name in expressions:
+            weights = np.vstack([weights, model.expression_vector({name: w})])
     out = []
     for seed in range(identities):
-        out.extend(model.faces_from_weights(weights, model.identity_weights(seed)))
+        w = model.identity_weights(seed)
+        w[identity_modes:] = 0.0
+        out.extend(model.faces_from_weights(weights, w))
     return out
 
 
-def face_crop(model: ICTModel, identities: int, margin_deg: float, margin_mm: float) -> np.ndarray:
-    """Sorted face-region vertex ids of the crop (see the module docstring)."""
-    start, stop = model.regions["face"]
-    keep = np.zeros(model.n_vertices, dtype=bool)
-    lm = model.landmarks68
-    for v in _poses(model, identities):
-        rel = v[start:stop] - np.array([0.0, v[lm[48:60], 1].mean(), 0.0])
-        theta = np.degrees(np.arctan2(rel[:, 0], rel[:, 2]))
-        keep[start:stop] |= (np.abs(theta) <= SCAN_THETA_DEG + margin_deg) \
-            & (np.abs(rel[:, 1]) <= SCAN_Z_MM + margin_mm)
+def face_crop(model: ICTModel, identities: int, identity_modes: int, expressions: list[str],
+              margin_deg: float, margin_mm: float) -> np.ndarray:
+    """Sorted face-region vertex ids of the crop: the corners of every face triangle whose
+    (θ, z) bounding box meets the scan window (widened by the margins) in one of the poses.
+    A ray at (θ, z) can only hit a triangle whose box holds (θ, z), so the crop keeps every
+    triangle that the scan of those poses can see, the ones across the window's edge whole."""
     tris = model._region_faces(["face"])
-    touched = keep[tris].any(axis=1)
-    keep[tris[touched].ravel()] = True  # whole triangles at the crop's edge
-    return np.flatnonzero(keep)
+    keep = np.zeros(len(tris), dtype=bool)
+    lm = model.landmarks68
+    for v in _poses(model, identities, identity_modes, expressions):
+        rel = v - np.array([0.0, v[lm[48:60], 1].mean(), 0.0])
+        theta = np.degrees(np.arctan2(rel[:, 0], rel[:, 2]))[tris]  # (F, 3)
+        z = rel[:, 1][tris]
+        keep |= (theta.min(1) <= SCAN_THETA_DEG + margin_deg) \
+            & (theta.max(1) >= -SCAN_THETA_DEG - margin_deg) \
+            & (z.min(1) <= SCAN_Z_MM + margin_mm) & (z.max(1) >= -SCAN_Z_MM - margin_mm)
+    return np.unique(tris[keep])
 
 
 def front_crop(model: ICTModel, name: str, front_mm: float, by_component: bool) -> np.ndarray:
@@ -121,7 +134,8 @@ def front_crop(model: ICTModel, name: str, front_mm: float, by_component: bool) 
 
 
 def crop(model: ICTModel, identity_modes: int, expressions: list[str], identities: int,
-         margin_deg: float, margin_mm: float, front_mm: float) -> dict[str, np.ndarray]:
+         margin_deg: float, margin_mm: float, teeth_mm: float, tongue_mm: float
+         ) -> dict[str, np.ndarray]:
     """The fixture's arrays, keys :data:`KEYS`."""
     for name in KEEP_REGIONS:
         if name not in model.regions:
@@ -133,11 +147,11 @@ def crop(model: ICTModel, identity_modes: int, expressions: list[str], identitie
     if missing:
         raise ConfigError(f"--expressions: expected names of the model, got unknown {missing}")
     parts = {
-        "face": np.union1d(face_crop(model, identities, margin_deg, margin_mm),
-                           model.landmarks68),
+        "face": np.union1d(face_crop(model, identities, identity_modes, expressions,
+                                     margin_deg, margin_mm), model.landmarks68),
         "mouth_socket": model.region_vertices("mouth_socket"),
-        "gums_tongue": front_crop(model, "gums_tongue", front_mm, by_component=False),
-        "teeth": front_crop(model, "teeth", front_mm, by_component=True),
+        "gums_tongue": front_crop(model, "gums_tongue", tongue_mm, by_component=False),
+        "teeth": front_crop(model, "teeth", teeth_mm, by_component=True),
     }
     f0, f1 = model.regions["face"]
     if not np.all((parts["face"] >= f0) & (parts["face"] < f1)):
@@ -217,8 +231,12 @@ def main(argv=None) -> int:
     ap.add_argument("--poses-identities", type=int, default=10,
                     help="identities 0..N-1 over which the scan window is taken")
     ap.add_argument("--margin-deg", type=float, default=5.0)
-    ap.add_argument("--margin-mm", type=float, default=5.0)
-    ap.add_argument("--front-mm", type=float, default=15.0)
+    ap.add_argument("--margin-mm", type=float, default=15.0,
+                    help="15: the renderer's mouth framing shows no edge of the crop")
+    ap.add_argument("--teeth-mm", type=float, default=30.0,
+                    help="keep the teeth whose centre is this close to the front")
+    ap.add_argument("--tongue-mm", type=float, default=60.0,
+                    help="keep the gums_tongue vertices this close to its front")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     if args.template is not None and args.facekit is None:
@@ -229,7 +247,8 @@ def main(argv=None) -> int:
         else:
             model = ICTModel.from_facekit(args.facekit, template=args.template)
         arrays = crop(model, args.identity_modes, args.expressions or default_expressions(model),
-                      args.poses_identities, args.margin_deg, args.margin_mm, args.front_mm)
+                      args.poses_identities, args.margin_deg, args.margin_mm, args.teeth_mm,
+                      args.tongue_mm)
         write_npz(args.output, arrays)
     except LiptorchError as exc:
         print(f"error: {exc}", file=sys.stderr)
