@@ -64,8 +64,6 @@ from liptorch.fileio import atomic_path  # noqa: E402
 from liptorch.ict import ICTModel  # noqa: E402
 from liptorch.postures import MOUTH_EXPRESSIONS  # noqa: E402
 
-log = logging.getLogger("make_ict_fixture")
-
 OUT = HERE / "ict_mouth.npz"
 #: key order of ict_face_dev.npz (its README), then the fixture's extra key
 KEYS = ("faces", "neutral", "identity_modes", "identity_names", "expression_modes",
@@ -154,8 +152,10 @@ def crop(model: ICTModel, identity_modes: int, expressions: list[str], identitie
         "teeth": front_crop(model, "teeth", teeth_mm, by_component=True),
     }
     f0, f1 = model.regions["face"]
-    if not np.all((parts["face"] >= f0) & (parts["face"] < f1)):
-        raise ConfigError("model.landmarks68: expected face-region vertices")
+    outside = parts["face"][(parts["face"] < f0) | (parts["face"] >= f1)]
+    if len(outside):
+        raise ConfigError(f"model.landmarks68: expected vertices of the face region "
+                          f"[{f0}, {f1}), got {outside[:5].tolist()}")
     order = np.argsort([model.regions[n][0] for n in KEEP_REGIONS], kind="stable")
     names = [KEEP_REGIONS[i] for i in order]
     ids = np.concatenate([parts[n] for n in names])
@@ -209,10 +209,10 @@ def default_expressions(model: ICTModel) -> list[str]:
 def to_float16(deltas: np.ndarray) -> np.ndarray:
     """Deltas (cm) rounded to multiples of :data:`DELTA_STEP_CM`, then to float16.
 
-    The step is below float16's own spacing for deltas above 0.06 cm, so it only clears the
-    low mantissa bits of small deltas (which compresses them 20 % better); the error is at
-    most half the step (1.2 µm) plus float16's half spacing (2.4 µm at the identity modes'
-    0.7 cm, 10 µm at jawOpen's 4 cm).
+    float16's own spacing reaches the step at 0.25 cm, so the step only clears low mantissa
+    bits of the smaller deltas (which compresses them 20 % better); the error is at most half
+    the step (1.2 µm) plus float16's half spacing (2.4 µm at the identity modes' 0.7 cm,
+    10 µm at jawOpen's 4 cm).
     """
     return (np.round(deltas.astype(np.float64) / DELTA_STEP_CM) * DELTA_STEP_CM).astype(np.float16)
 
