@@ -52,7 +52,7 @@ def test_shapes_and_units(model, neutral_mm):
     assert model.identity_modes.shape == (N_IDENTITY, v, 3)
     assert model.expression_modes.shape == (len(model.expression_names), v, 3)
     assert model.landmarks68.shape == (68,)
-    # ... and no head_neck (nothing of it lies within 90 mm of the mouth)
+    # ... and no head_neck (nothing of it lies within 120 mm of the mouth)
     assert set(model.regions) == {"face", "mouth_socket", "gums_tongue", "teeth"}
     assert model.regions["face"][0] == 0
     assert neutral_mm.dtype == np.float64 and neutral_mm.shape == (v, 3)
