@@ -1,0 +1,604 @@
+"""Phone transcripts: Praat TextGrids (as the Montreal Forced Aligner writes them) and MBROLA .pho.
+
+Both are read to one representation, a :class:`Transcript`: the utterance's ``xmin``/``xmax``
+(seconds) and a tuple of :class:`Phone` ``(label, start_s, end_s, line)`` that covers
+``[xmin, xmax]`` without gaps or overlaps (``line`` is the 1-based line of the file the phone was
+read from).  Labels are kept as written (stripped); empty labels (silence) are kept.  What a
+label *means* is :mod:`liptorch.speech.phonesets`' business.
+
+**TextGrids** (:func:`read_textgrid`) are read with praatio (``parseTextgridStr`` with
+``includeEmptyIntervals=True``, so MFA's empty silence intervals survive), in the long or short
+text format.  The bytes are decoded here, not by praatio (whose "try UTF-16, else UTF-8" turns
+some UTF-8 files into garbage): UTF-8 with or without a BOM, UTF-16 with a BOM (LE or BE, as
+Praat writes files with non-ASCII text) and BOM-less UTF-16 recognised by its NUL bytes.
+Before praatio sees the text, a tokenizer of Praat's text-file grammar (quoted texts with
+``""`` escapes, numbers, ``<exists>`` flags, ``!`` comments; keys such as ``xmin =`` and
+``[1]`` indices are skipped, which is what makes the long and short formats one grammar) checks
+the structure and records the line of every interval, so that malformed input is a one-line
+:class:`TranscriptError` naming the problem and its line: an unclosed quote, a truncated file,
+a tier count or interval count the file does not hold, a non-numeric, NaN or infinite time, a
+negative time, ``xmax < xmin`` (or a zero-length interval), intervals that overlap or lie
+outside their tier's range, and a missing tier.  praatio's result for the chosen tier is then
+checked against the tokenizer's (same count, times within 1e-9 s, same labels), so a file
+praatio misreads (it silently drops the sign of negative times, for instance) is an error too,
+never a wrong transcript; praatio's own exceptions are caught by their types.  Gaps between
+intervals (hand-edited files), before the first or after the last, are filled with silence
+(``""``) and logged.  Boundaries within 1e-6 s of each other are snapped together.
+
+Tier choice: ``tier=`` names one (exactly, else case-insensitively); otherwise the interval tier
+named ``phones``, ``phone`` or ``segments`` (any case; MFA's multi-speaker form
+``"<speaker> - phones"`` too, when only one speaker has one); otherwise the only interval tier.
+Anything else is an error listing the tiers.
+
+**MBROLA .pho** (:func:`read_pho`): one phone a line, ``phone duration_ms [position% pitch_hz]*``
+(the pitch points, position 0-100 % of the phone and a frequency in Hz, are checked and not
+kept); ``;`` starts a comment, blank lines and MBROLA's ``#`` flush lines are skipped; the phones
+are SAMPA with ``_`` for silence.  The utterance runs from 0 to the sum of the durations.
+"""
+from __future__ import annotations
+
+import codecs
+import logging
+import math
+import os
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+from .errors import TranscriptError
+
+log = logging.getLogger(__name__)
+
+#: boundaries closer than this (seconds) are the same boundary; larger gaps are filled
+SNAP_S = 1e-6
+#: tolerance of the cross-check of praatio's times against the tokenizer's
+_CHECK_S = 1e-9
+PHONE_TIER_NAMES = ("phones", "phone", "segments")
+
+
+@dataclass(frozen=True)
+class Phone:
+    """One phone: its label as written, its interval in seconds and its 1-based source line."""
+
+    label: str
+    start_s: float
+    end_s: float
+    line: int
+
+    @property
+    def centre_s(self) -> float:
+        return 0.5 * (self.start_s + self.end_s)
+
+    @property
+    def duration_s(self) -> float:
+        return self.end_s - self.start_s
+
+
+@dataclass(frozen=True)
+class Transcript:
+    """An utterance: ``phones`` cover ``[xmin, xmax]`` (seconds) contiguously, in order.
+
+    ``source`` names the file (for messages), ``tier`` the TextGrid tier read (None for .pho),
+    ``format`` is ``"textgrid"`` or ``"pho"``.
+    """
+
+    phones: tuple[Phone, ...]
+    xmin: float
+    xmax: float
+    source: str = "<transcript>"
+    tier: str | None = None
+    format: str = "textgrid"
+
+    def __len__(self) -> int:
+        return len(self.phones)
+
+    @property
+    def labels(self) -> list[str]:
+        return [p.label for p in self.phones]
+
+
+# --------------------------------------------------------------------------- decoding
+
+def decode_text(data: bytes, name: str) -> str:
+    """Decode a transcript's bytes: UTF-8 (BOM optional), UTF-16 with a BOM, or BOM-less UTF-16.
+
+    Raises a one-line :class:`TranscriptError` with the line of the first undecodable byte.
+    """
+    if data.startswith(codecs.BOM_UTF8):
+        encoding, body = "utf-8", data[len(codecs.BOM_UTF8):]
+    elif data.startswith(codecs.BOM_UTF16_LE):
+        encoding, body = "utf-16-le", data[2:]
+    elif data.startswith(codecs.BOM_UTF16_BE):
+        encoding, body = "utf-16-be", data[2:]
+    elif b"\x00" in data[:400]:
+        head = data[:400]
+        even_nuls = head[0::2].count(0)
+        odd_nuls = head[1::2].count(0)
+        encoding, body = ("utf-16-be" if even_nuls > odd_nuls else "utf-16-le"), data
+    else:
+        encoding, body = "utf-8", data
+    if encoding.startswith("utf-16") and len(body) % 2:
+        raise TranscriptError(
+            f"{name}: truncated UTF-16 file: expected an even number of bytes after the BOM, "
+            f"found {len(body)}")
+    try:
+        text = body.decode(encoding)
+    except UnicodeDecodeError as e:
+        if encoding == "utf-8":
+            line = body[:e.start].count(b"\n") + 1
+        else:
+            line = body[:e.start].decode(encoding, errors="replace").count("\n") + 1
+        raise TranscriptError(
+            f"{name}: line {line}: not valid {encoding.upper()} (byte 0x{body[e.start]:02x}); "
+            f"expected UTF-8 or UTF-16 text") from None
+    if "\x00" in text:
+        line = text[:text.index("\x00")].count("\n") + 1
+        raise TranscriptError(f"{name}: line {line}: expected text, found a NUL character "
+                              f"(a binary or mis-encoded file)")
+    return text.lstrip("\ufeff")
+
+
+def _read_bytes(path: str | os.PathLike) -> bytes:
+    p = Path(path)
+    try:
+        return p.read_bytes()
+    except FileNotFoundError:
+        raise TranscriptError(f"{p}: transcript file not found") from None
+    except IsADirectoryError:
+        raise TranscriptError(f"{p}: expected a transcript file, found a directory") from None
+    except OSError as e:
+        raise TranscriptError(f"{p}: cannot read the transcript: {e.strerror}") from None
+
+
+# --------------------------------------------------------------------------- Praat tokenizer
+
+_NUMBER = re.compile(r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?")
+_WORD = re.compile(r"[A-Za-z_][A-Za-z_0-9]*")
+# a line inside a quoted text that looks like a field of either format: the quote was not closed
+_FIELD_LINE = re.compile(
+    r"\n[ \t]*(?:(?:xmin|xmax|text|name|class|number|mark|size)[ \t]*=|(?:intervals|points|item)"
+    r"[ \t]*\[|[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?[ \t]*\r?(?:\n|$))")
+_NONFINITE = {"nan": math.nan, "inf": math.inf, "infinity": math.inf}
+
+
+@dataclass(frozen=True)
+class _Tok:
+    kind: str  # "str" | "num" | "flag" | "bad" (a non-finite or undefined number) | "word"
+    value: object
+    line: int
+    text: str
+
+
+def _tokenize(text: str, name: str) -> list[_Tok]:
+    toks: list[_Tok] = []
+    i, n, line = 0, len(text), 1
+    while i < n:
+        ch = text[i]
+        if ch == "\n":
+            line += 1
+            i += 1
+        elif ch.isspace():
+            i += 1
+        elif ch == '"':
+            start_line, j, parts = line, i + 1, []
+            while True:
+                k = text.find('"', j)
+                if k < 0:
+                    raise TranscriptError(
+                        f"{name}: line {start_line}: unclosed quote: the text that starts here "
+                        f"has no closing '\"' before the end of the file")
+                parts.append(text[j:k])
+                if k + 1 < n and text[k + 1] == '"':  # "" is an escaped quote
+                    parts.append('"')
+                    j = k + 2
+                    continue
+                break
+            value = "".join(parts)
+            field = _FIELD_LINE.search(value)
+            if field:
+                raise TranscriptError(
+                    f"{name}: line {start_line}: unclosed quote: the text that starts here runs "
+                    f"on to line {start_line + value.count(chr(10), 0, field.start() + 1)}, "
+                    f"which looks like a field ({field.group().strip()!r})")
+            line += text.count("\n", i, k + 1)
+            toks.append(_Tok("str", value, start_line, text[i:k + 1]))
+            i = k + 1
+        elif ch == "!":  # Praat comment to the end of the line
+            k = text.find("\n", i)
+            i = n if k < 0 else k
+        elif ch == "[":  # item [1]:, intervals [2]: (indices are not values)
+            k = text.find("]", i)
+            nl = text.find("\n", i)
+            i = i + 1 if k < 0 or (0 <= nl < k) else k + 1
+        elif ch == "<":
+            k = text.find(">", i)
+            nl = text.find("\n", i)
+            if k < 0 or (0 <= nl < k):
+                i += 1
+                continue
+            toks.append(_Tok("flag", text[i + 1:k], line, text[i:k + 1]))
+            i = k + 1
+        elif text.startswith("--undefined--", i):
+            toks.append(_Tok("bad", math.nan, line, "--undefined--"))
+            i += len("--undefined--")
+        else:
+            m = _NUMBER.match(text, i)
+            if m and (i == 0 or not (text[i - 1].isalnum() or text[i - 1] == "_")):
+                toks.append(_Tok("num", float(m.group()), line, m.group()))
+                i = m.end()
+                continue
+            sign = ch if ch in "+-" else ""
+            w = _WORD.match(text, i + len(sign))
+            if w:
+                word = w.group()
+                if word.casefold() in _NONFINITE:
+                    v = _NONFINITE[word.casefold()]
+                    toks.append(_Tok("bad", -v if sign == "-" else v, line, sign + word))
+                elif _is_value_word(text, i, w.end()):
+                    toks.append(_Tok("word", word, line, word))
+                i = w.end()
+            else:
+                i += 1
+    return toks
+
+
+def _is_value_word(text: str, start: int, end: int) -> bool:
+    """An unquoted word where a value stands (``xmax = abc``, or alone on its line), as
+    opposed to a key (``xmin =``, ``tiers?``, ``item [``, ``File type``)."""
+    before = text[text.rfind("\n", 0, start) + 1:start].rstrip(" \t")
+    if before.endswith("="):
+        return True
+    nl = text.find("\n", end)
+    after = text[end:len(text) if nl < 0 else nl].strip()
+    return before == "" and after == ""
+
+
+class _Cursor:
+    def __init__(self, toks: list[_Tok], name: str):
+        self.toks, self.name, self.i = toks, name, 0
+
+    def _next(self, what: str) -> _Tok:
+        if self.i >= len(self.toks):
+            after = self.toks[-1].line if self.toks else 1
+            raise TranscriptError(
+                f"{self.name}: truncated: expected {what} after line {after}, found the end of "
+                f"the file")
+        tok = self.toks[self.i]
+        self.i += 1
+        return tok
+
+    def string(self, what: str) -> _Tok:
+        tok = self._next(what)
+        if tok.kind != "str":
+            raise TranscriptError(
+                f"{self.name}: line {tok.line}: expected {what} (a quoted text), found "
+                f"{tok.text!r}")
+        return tok
+
+    def number(self, what: str) -> _Tok:
+        tok = self._next(what)
+        if tok.kind == "bad":
+            raise TranscriptError(
+                f"{self.name}: line {tok.line}: expected {what} to be a finite number, found "
+                f"{tok.text!r}")
+        if tok.kind != "num":
+            raise TranscriptError(
+                f"{self.name}: line {tok.line}: expected {what} (a number), found {tok.text!r}")
+        return tok
+
+    def time(self, what: str) -> tuple[float, int]:
+        tok = self.number(what)
+        if tok.value < 0:
+            raise TranscriptError(
+                f"{self.name}: line {tok.line}: expected {what} ≥ 0 s, found {tok.text}")
+        return float(tok.value), tok.line
+
+    def count(self, what: str) -> tuple[int, int]:
+        tok = self.number(what)
+        if tok.value != int(tok.value) or tok.value < 0:
+            raise TranscriptError(
+                f"{self.name}: line {tok.line}: expected {what} (a whole number ≥ 0), found "
+                f"{tok.text!r}")
+        return int(tok.value), tok.line
+
+    def flag(self, what: str) -> _Tok:
+        tok = self._next(what)
+        if tok.kind != "flag":
+            raise TranscriptError(
+                f"{self.name}: line {tok.line}: expected {what} (<exists> or <absent>), found "
+                f"{tok.text!r}")
+        return tok
+
+
+@dataclass
+class _Interval:
+    start: float
+    end: float
+    label: str
+    line: int
+
+
+@dataclass
+class _Tier:
+    cls: str
+    name: str
+    xmin: float
+    xmax: float
+    line: int
+    intervals: list[_Interval]
+
+
+def _parse_structure(text: str, name: str) -> tuple[float, float, list[_Tier]]:
+    head = text.lstrip()[:200]
+    if head.startswith("{"):
+        raise TranscriptError(f"{name}: expected a Praat text TextGrid, found JSON; save it from "
+                              f"Praat as a text file")
+    if "chronological" in head.split("\n", 1)[0]:
+        raise TranscriptError(f"{name}: expected a long or short text TextGrid, found a Praat "
+                              f"chronological TextGrid; save it as a text file")
+    cur = _Cursor(_tokenize(text, name), name)
+    ftype = cur.string('File type = "ooTextFile"')
+    if ftype.value != "ooTextFile":
+        raise TranscriptError(f"{name}: line {ftype.line}: expected File type \"ooTextFile\", "
+                              f"found {ftype.value!r}")
+    oclass = cur.string('Object class = "TextGrid"')
+    if oclass.value != "TextGrid":
+        raise TranscriptError(f"{name}: line {oclass.line}: expected Object class \"TextGrid\", "
+                              f"found {oclass.value!r}")
+    xmin, _ = cur.time("the TextGrid's xmin")
+    xmax, xline = cur.time("the TextGrid's xmax")
+    if not xmax > xmin:
+        raise TranscriptError(f"{name}: line {xline}: expected the TextGrid's xmax > xmin = "
+                              f"{xmin:g} s, found {xmax:g} s")
+    exists = cur.flag("tiers? <exists>")
+    tiers: list[_Tier] = []
+    if exists.value == "absent":
+        return xmin, xmax, tiers
+    if exists.value != "exists":
+        raise TranscriptError(f"{name}: line {exists.line}: expected <exists> or <absent>, found "
+                              f"{exists.text!r}")
+    ntiers, _ = cur.count("the number of tiers")
+    for t in range(ntiers):
+        cls = cur.string(f"the class of tier {t + 1} of {ntiers}")
+        if cls.value not in ("IntervalTier", "TextTier"):
+            raise TranscriptError(f"{name}: line {cls.line}: expected tier class \"IntervalTier\" "
+                                  f"or \"TextTier\", found {cls.value!r}")
+        tname = cur.string(f"the name of tier {t + 1}")
+        txmin, _ = cur.time(f"xmin of tier {tname.value!r}")
+        txmax, txline = cur.time(f"xmax of tier {tname.value!r}")
+        if not txmax > txmin:
+            raise TranscriptError(f"{name}: line {txline}: expected tier {tname.value!r}'s xmax > "
+                                  f"xmin = {txmin:g} s, found {txmax:g} s")
+        size, _ = cur.count(f"the number of entries of tier {tname.value!r}")
+        intervals: list[_Interval] = []
+        for k in range(size):
+            where = f"{'interval' if cls.value == 'IntervalTier' else 'point'} {k + 1} of " \
+                    f"{size} of tier {tname.value!r}"
+            if cls.value == "IntervalTier":
+                s, sline = cur.time(f"xmin of {where}")
+                e, eline = cur.time(f"xmax of {where}")
+                label = cur.string(f"the text of {where}")
+                if e < s:
+                    raise TranscriptError(f"{name}: line {eline}: {where}: expected xmax ≥ xmin "
+                                          f"= {s:g} s, found xmax = {e:g} s")
+                intervals.append(_Interval(s, e, str(label.value).strip(), sline))
+            else:
+                cur.time(f"the time of {where}")
+                cur.string(f"the mark of {where}")
+        tiers.append(_Tier(cls.value, str(tname.value), txmin, txmax, cls.line, intervals))
+    if cur.i < len(cur.toks):
+        extra = cur.toks[cur.i]
+        log.warning("%s: line %d: ignoring what follows the %d tiers the file declares",
+                    name, extra.line, ntiers)
+    return xmin, xmax, tiers
+
+
+# --------------------------------------------------------------------------- tier choice
+
+def _tier_list(tiers: list[_Tier]) -> str:
+    return ", ".join(f"{t.name!r} ({t.cls})" for t in tiers) or "none"
+
+
+def _choose_tier(tiers: list[_Tier], tier: str | None, name: str) -> _Tier:
+    intervals = [t for t in tiers if t.cls == "IntervalTier"]
+    if tier is not None:
+        found = [t for t in tiers if t.name == tier] or \
+                [t for t in tiers if t.name.casefold() == tier.casefold()]
+        if len(found) != 1:
+            what = "no tier" if not found else f"{len(found)} tiers"
+            raise TranscriptError(f"{name}: tier={tier!r}: expected one tier of that name, found "
+                                  f"{what}; its tiers are {_tier_list(tiers)}")
+        if found[0].cls != "IntervalTier":
+            raise TranscriptError(f"{name}: tier={tier!r}: expected an IntervalTier, found a "
+                                  f"TextTier (points have no duration)")
+        return found[0]
+    named = [t for t in intervals if t.name.strip().casefold() in PHONE_TIER_NAMES]
+    if not named:  # MFA, several speakers: "<speaker> - phones"
+        named = [t for t in intervals
+                 if t.name.rpartition(" - ")[2].strip().casefold() in PHONE_TIER_NAMES
+                 and " - " in t.name]
+    if len(named) == 1:
+        return named[0]
+    if len(named) > 1:
+        raise TranscriptError(f"{name}: expected one phone tier, found {len(named)}: "
+                              f"{_tier_list(named)}; pass tier=NAME")
+    if len(intervals) == 1:
+        return intervals[0]
+    raise TranscriptError(f"{name}: expected an interval tier named phones, phone or segments, "
+                          f"or a single interval tier; its tiers are {_tier_list(tiers)}; pass "
+                          f"tier=NAME")
+
+
+# --------------------------------------------------------------------------- praatio
+
+def _praatio_tier(text: str, chosen: _Tier, index: int, name: str) -> list[tuple]:
+    from praatio.utilities import errors as praatio_errors
+    from praatio.utilities import textgrid_io
+
+    try:
+        parsed = textgrid_io.parseTextgridStr(text, includeEmptyIntervals=True)
+        tier = parsed["tiers"][index]
+        entries = [(float(s), float(e), str(lab)) for s, e, lab in tier["entries"]]
+    except praatio_errors.PraatioException as e:
+        raise TranscriptError(f"{name}: praatio cannot parse it: {e}") from None
+    except (ValueError, IndexError, KeyError, TypeError) as e:
+        raise TranscriptError(f"{name}: praatio cannot parse it ({type(e).__name__}: {e}); "
+                              f"expected a long or short text TextGrid as Praat writes it") from None
+    if tier.get("name") != chosen.name:
+        raise TranscriptError(f"{name}: line {chosen.line}: praatio reads tier "
+                              f"{tier.get('name')!r} where the file has {chosen.name!r}")
+    if len(entries) != len(chosen.intervals):
+        raise TranscriptError(f"{name}: line {chosen.line}: tier {chosen.name!r}: praatio reads "
+                              f"{len(entries)} intervals where the file declares "
+                              f"{len(chosen.intervals)}")
+    for (s, e, lab), iv in zip(entries, chosen.intervals):
+        if abs(s - iv.start) > _CHECK_S or abs(e - iv.end) > _CHECK_S or lab != iv.label:
+            raise TranscriptError(f"{name}: line {iv.line}: praatio reads this interval as "
+                                  f"[{s:g}, {e:g}] {lab!r}, the file says [{iv.start:g}, "
+                                  f"{iv.end:g}] {iv.label!r}")
+    return entries
+
+
+# --------------------------------------------------------------------------- coverage checks
+
+def _cover(intervals: list[_Interval], xmin: float, xmax: float, tier: _Tier,
+           name: str) -> list[Phone]:
+    """Check order and range, fill gaps with silence; return phones covering [xmin, xmax]."""
+    if not intervals:
+        raise TranscriptError(f"{name}: line {tier.line}: tier {tier.name!r}: expected at least "
+                              f"one interval, found none")
+    if tier.xmin < xmin - SNAP_S or tier.xmax > xmax + SNAP_S:
+        raise TranscriptError(f"{name}: line {tier.line}: tier {tier.name!r} spans "
+                              f"[{tier.xmin:g}, {tier.xmax:g}] s, outside the TextGrid's "
+                              f"[{xmin:g}, {xmax:g}] s")
+    phones: list[Phone] = []
+    prev_end, prev_line = xmin, tier.line
+    for iv in intervals:
+        if iv.end - iv.start <= SNAP_S:
+            raise TranscriptError(f"{name}: line {iv.line}: interval {iv.label!r}: expected "
+                                  f"xmax > xmin, found a zero-length interval at {iv.start:g} s")
+        if iv.start < tier.xmin - SNAP_S or iv.end > tier.xmax + SNAP_S:
+            raise TranscriptError(f"{name}: line {iv.line}: interval [{iv.start:g}, {iv.end:g}] "
+                                  f"{iv.label!r} lies outside its tier's range [{tier.xmin:g}, "
+                                  f"{tier.xmax:g}] s")
+        start = iv.start
+        if phones and start < prev_end - SNAP_S:
+            raise TranscriptError(f"{name}: line {iv.line}: interval [{iv.start:g}, {iv.end:g}] "
+                                  f"{iv.label!r} overlaps the previous one, which ends at "
+                                  f"{prev_end:g} s (line {prev_line}); expected intervals in "
+                                  f"time order without overlap")
+        if start > prev_end + SNAP_S:
+            log.warning("%s: line %d: gap [%g, %g] s before %r filled as silence", name, iv.line,
+                        prev_end, start, iv.label)
+            phones.append(Phone("", prev_end, start, iv.line))
+        else:
+            start = prev_end  # snap
+        phones.append(Phone(iv.label, start, iv.end, iv.line))
+        prev_end, prev_line = iv.end, iv.line
+    if prev_end < xmax - SNAP_S:
+        log.warning("%s: line %d: gap [%g, %g] s at the end filled as silence", name, prev_line,
+                    prev_end, xmax)
+        phones.append(Phone("", prev_end, xmax, prev_line))
+    else:
+        last = phones[-1]
+        phones[-1] = Phone(last.label, last.start_s, xmax, last.line)
+    return phones
+
+
+# --------------------------------------------------------------------------- public readers
+
+def parse_textgrid(text: str, tier: str | None = None, name: str = "<textgrid>") -> Transcript:
+    """A :class:`Transcript` from a TextGrid's text (see the module docstring for the rules)."""
+    xmin, xmax, tiers = _parse_structure(text, name)
+    if not tiers:
+        raise TranscriptError(f"{name}: expected at least one interval tier, found no tiers")
+    chosen = _choose_tier(tiers, tier, name)
+    _praatio_tier(text, chosen, tiers.index(chosen), name)
+    phones = _cover(chosen.intervals, xmin, xmax, chosen, name)
+    log.info("%s: tier %r, %d phones, %g-%g s", name, chosen.name, len(phones), xmin, xmax)
+    return Transcript(tuple(phones), xmin, xmax, name, chosen.name, "textgrid")
+
+
+def read_textgrid(path: str | os.PathLike, tier: str | None = None) -> Transcript:
+    """Read a Praat TextGrid file (long or short text format, UTF-8 or UTF-16)."""
+    data = _read_bytes(path)
+    name = str(path)
+    if data.startswith(b"ooBinaryFile"):
+        raise TranscriptError(f"{name}: expected a text TextGrid, found a Praat binary file; "
+                              f"save it from Praat as a text file")
+    return parse_textgrid(decode_text(data, name), tier=tier, name=name)
+
+
+def parse_pho(text: str, name: str = "<pho>") -> Transcript:
+    """A :class:`Transcript` from MBROLA .pho text (see the module docstring)."""
+    phones: list[Phone] = []
+    total_ms = 0.0
+    for lineno, raw in enumerate(text.splitlines(), 1):
+        body = raw.split(";", 1)[0].strip()
+        if not body or body == "#":
+            continue
+        fields = body.split()
+        if len(fields) < 2:
+            raise TranscriptError(f"{name}: line {lineno}: expected 'phone duration_ms "
+                                  f"[position% pitch_hz]...', found {body!r}")
+        label, dur_text, pitch = fields[0], fields[1], fields[2:]
+        dur = _pho_number(dur_text, name, lineno, "the duration (ms)")
+        if not dur > 0:
+            raise TranscriptError(f"{name}: line {lineno}: expected the duration of {label!r} > "
+                                  f"0 ms, found {dur_text}")
+        if len(pitch) % 2:
+            raise TranscriptError(f"{name}: line {lineno}: expected pitch points in pairs "
+                                  f"(position% pitch_hz), found {len(pitch)} numbers")
+        for pos_text, hz_text in zip(pitch[0::2], pitch[1::2]):
+            pos = _pho_number(pos_text, name, lineno, "a pitch position (%)")
+            hz = _pho_number(hz_text, name, lineno, "a pitch (Hz)")
+            if not 0 <= pos <= 100:
+                raise TranscriptError(f"{name}: line {lineno}: expected a pitch position in "
+                                      f"[0, 100] %, found {pos_text}")
+            if not hz > 0:
+                raise TranscriptError(f"{name}: line {lineno}: expected a pitch > 0 Hz, found "
+                                      f"{hz_text}")
+        start = total_ms / 1000.0
+        total_ms += dur
+        phones.append(Phone(label, start, total_ms / 1000.0, lineno))
+    if not phones:
+        raise TranscriptError(f"{name}: expected at least one phone line 'phone duration_ms', "
+                              f"found none")
+    log.info("%s: %d phones, %g s", name, len(phones), total_ms / 1000.0)
+    return Transcript(tuple(phones), 0.0, total_ms / 1000.0, name, None, "pho")
+
+
+def _pho_number(text: str, name: str, line: int, what: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise TranscriptError(f"{name}: line {line}: expected {what} as a number, found "
+                              f"{text!r}") from None
+    if not math.isfinite(v):
+        raise TranscriptError(f"{name}: line {line}: expected {what} as a finite number, found "
+                              f"{text!r}")
+    return v
+
+
+def read_pho(path: str | os.PathLike) -> Transcript:
+    """Read an MBROLA .pho file (UTF-8 with or without BOM, or UTF-16)."""
+    return parse_pho(decode_text(_read_bytes(path), str(path)), name=str(path))
+
+
+def read_transcript(path: str | os.PathLike, tier: str | None = None) -> Transcript:
+    """Read a TextGrid (``.TextGrid``, any case) or an MBROLA ``.pho`` by its suffix; a file
+    with another suffix is read as a TextGrid when it starts like one."""
+    p = Path(path)
+    suffix = p.suffix.casefold()
+    if suffix == ".pho":
+        if tier is not None:
+            raise TranscriptError(f"{p}: tier={tier!r}: a .pho file has no tiers")
+        return read_pho(p)
+    if suffix == ".textgrid":
+        return read_textgrid(p, tier)
+    data = _read_bytes(p)
+    if b"ooTextFile" in data[:200] or b"o\x00o\x00T\x00" in data[:400] \
+            or b"\x00o\x00o\x00T" in data[:400]:
+        return read_textgrid(p, tier)
+    raise TranscriptError(f"{p}: expected a .TextGrid or .pho transcript, found suffix "
+                          f"{p.suffix or '(none)'!r}")
