@@ -140,7 +140,28 @@ def test_a_praatio_misreading_is_an_error_not_a_wrong_transcript(monkeypatch):
                     DATA / "gaps_short.TextGrid")
 
 
+def test_layout_variants_praatio_reads():
+    short = (DATA / "gaps_short.TextGrid").read_text()
+    want = parse_textgrid(short).labels
+    # no final newline (praatio alone would drop the last interval), Praat's old short header
+    assert parse_textgrid(short.rstrip("\n")).labels == want
+    assert parse_textgrid(short.replace('"ooTextFile"', '"ooTextFile short"')).labels == want
+    long = (DATA / "mfa_arpa_long.TextGrid").read_text()
+    want = parse_textgrid(long).labels
+    for variant in (long.rstrip("\n"), "\n".join(x.rstrip() for x in long.splitlines()),
+                    long.replace('"bob"', '"b""o""b"').replace('"may"', '"may\nbe"')):
+        assert parse_textgrid(variant).labels == want
+    assert parse_textgrid(long, tier="words").labels == ["", "bob", "may", ""]
+    quoted = parse_textgrid(long.replace('"bob"', '"b""o""b"'), tier="words")
+    assert quoted.labels[1] == 'b"o"b'
+
+
 def test_praatio_failures_are_one_line_errors():
+    short = (DATA / "gaps_short.TextGrid").read_text()
+    raises_one_line("praatio cannot parse it", parse_textgrid,
+                    short.replace('"TextGrid"\n\n', '"TextGrid"\n'))  # no blank third line
+    raises_one_line("re-save it from Praat", parse_textgrid,
+                    "\n".join("  " + x for x in short.splitlines()) + "\n")  # indented
     # a label containing "item [" makes praatio take a short file for a long one
     text = (DATA / "gaps_short.TextGrid").read_text().replace('"IY1"', '"item [1]"')
     raises_one_line("praatio cannot parse it", parse_textgrid, text)

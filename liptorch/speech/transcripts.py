@@ -20,8 +20,11 @@ a tier count or interval count the file does not hold, a non-numeric, NaN or inf
 negative time, ``xmax < xmin`` (or a zero-length interval), intervals that overlap or lie
 outside their tier's range, and a missing tier.  praatio's result for the chosen tier is then
 checked against the tokenizer's (same count, times within 1e-9 s, same labels), so a file
-praatio misreads (it silently drops the sign of negative times, for instance) is an error too,
-never a wrong transcript; praatio's own exceptions are caught by their types.  Gaps between
+praatio misreads is an error too, never a wrong transcript; praatio's own exceptions are caught
+by their types.  (praatio 6.2 drops the sign of negative times, which are refused before it;
+drops a short file's last interval when the file does not end with a newline, which is added;
+and cannot read short files without the blank third line or with indented lines, nor long
+files with times in exponent notation: these are errors asking to re-save the file from Praat.)  Gaps between
 intervals (hand-edited files), before the first or after the last, are filled with silence
 (``""``) and logged.  Boundaries within 1e-6 s of each other are snapped together.
 
@@ -338,7 +341,7 @@ def _parse_structure(text: str, name: str) -> tuple[float, float, list[_Tier]]:
                               f"chronological TextGrid; save it as a text file")
     cur = _Cursor(_tokenize(text, name), name)
     ftype = cur.string('File type = "ooTextFile"')
-    if ftype.value != "ooTextFile":
+    if ftype.value not in ("ooTextFile", "ooTextFile short"):  # the latter: old short files
         raise TranscriptError(f"{name}: line {ftype.line}: expected File type \"ooTextFile\", "
                               f"found {ftype.value!r}")
     oclass = cur.string('Object class = "TextGrid"')
@@ -431,31 +434,38 @@ def _choose_tier(tiers: list[_Tier], tier: str | None, name: str) -> _Tier:
 
 # --------------------------------------------------------------------------- praatio
 
+_RESAVE = ("expected a long or short text TextGrid laid out as Praat writes it (re-save it "
+           "from Praat)")
+
+
 def _praatio_tier(text: str, chosen: _Tier, index: int, name: str) -> list[tuple]:
     from praatio.utilities import errors as praatio_errors
     from praatio.utilities import textgrid_io
 
+    if not text.endswith("\n"):  # praatio drops the last short-format interval otherwise
+        text += "\n"
     try:
         parsed = textgrid_io.parseTextgridStr(text, includeEmptyIntervals=True)
         tier = parsed["tiers"][index]
         entries = [(float(s), float(e), str(lab)) for s, e, lab in tier["entries"]]
     except praatio_errors.PraatioException as e:
-        raise TranscriptError(f"{name}: praatio cannot parse it: {e}") from None
+        raise TranscriptError(f"{name}: praatio cannot parse it: {e}; {_RESAVE}") from None
     except (ValueError, IndexError, KeyError, TypeError) as e:
         raise TranscriptError(f"{name}: praatio cannot parse it ({type(e).__name__}: {e}); "
-                              f"expected a long or short text TextGrid as Praat writes it") from None
+                              f"{_RESAVE}") from None
     if tier.get("name") != chosen.name:
         raise TranscriptError(f"{name}: line {chosen.line}: praatio reads tier "
-                              f"{tier.get('name')!r} where the file has {chosen.name!r}")
+                              f"{tier.get('name')!r} where the file has {chosen.name!r}; "
+                              f"{_RESAVE}")
     if len(entries) != len(chosen.intervals):
         raise TranscriptError(f"{name}: line {chosen.line}: tier {chosen.name!r}: praatio reads "
                               f"{len(entries)} intervals where the file declares "
-                              f"{len(chosen.intervals)}")
+                              f"{len(chosen.intervals)}; {_RESAVE}")
     for (s, e, lab), iv in zip(entries, chosen.intervals):
         if abs(s - iv.start) > _CHECK_S or abs(e - iv.end) > _CHECK_S or lab != iv.label:
             raise TranscriptError(f"{name}: line {iv.line}: praatio reads this interval as "
                                   f"[{s:g}, {e:g}] {lab!r}, the file says [{iv.start:g}, "
-                                  f"{iv.end:g}] {iv.label!r}")
+                                  f"{iv.end:g}] {iv.label!r}; {_RESAVE}")
     return entries
 
 
