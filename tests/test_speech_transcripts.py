@@ -271,3 +271,31 @@ def test_pho_in_utf16_and_tier_argument(tmp_path):
     t = read_transcript(tmp_path / "a.pho")
     assert t.labels == ["_", "b"] and math.isclose(t.xmax, 0.15)
     raises_one_line("a .pho file has no tiers", read_transcript, tmp_path / "a.pho", tier="x")
+
+
+@pytest.mark.parametrize("name", ["mfa_arpa_long.TextGrid", "mfa_ipa_short.TextGrid",
+                                  "praat_utf16le.TextGrid", "hello.pho"])
+def test_every_truncation_is_a_one_line_error_or_a_whole_transcript(name, caplog):
+    """Cut the file after every byte: never another exception, never a broken transcript."""
+    data = (DATA / name).read_bytes()
+    whole = read_transcript(DATA / name)
+    parsed = 0
+    for k in range(len(data)):
+        try:
+            text = tr.decode_text(data[:k], name)
+            t = tr.parse_pho(text) if name.endswith(".pho") else parse_textgrid(text)
+        except TranscriptError as e:
+            assert "\n" not in str(e)
+            continue
+        parsed += 1
+        covers(t)
+        if not name.endswith(".pho"):  # a TextGrid prefix parses only once it is complete
+            assert t.labels == whole.labels
+    assert parsed >= 1 if not name.endswith(".pho") else parsed > 10
+
+
+def test_missing_praatio_is_a_one_line_error(monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "praatio.utilities", None)  # import fails
+    raises_one_line("reading TextGrids needs praatio", read_textgrid, DATA / "gaps_short.TextGrid")

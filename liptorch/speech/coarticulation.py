@@ -203,7 +203,7 @@ def _prepare(centres, classes, times, targets, settings, mask):
         tm = tm[None].expand(B, -1)
     if tm.dim() != 2 or tm.shape[0] != B:
         raise TranscriptError(f"times: expected shape (T,) or ({B}, T), found "
-                              f"{tuple(tm.shape) if tm.dim() != 2 else tuple(tm.shape)}")
+                              f"{tuple(tm.shape)}")
     if tg is not None:
         tg = _as_float(tg, "targets", dtype, device)
         want = 3 if batched else 2

@@ -439,8 +439,12 @@ _RESAVE = ("expected a long or short text TextGrid laid out as Praat writes it (
 
 
 def _praatio_tier(text: str, chosen: _Tier, index: int, name: str) -> list[tuple]:
-    from praatio.utilities import errors as praatio_errors
-    from praatio.utilities import textgrid_io
+    try:
+        from praatio.utilities import errors as praatio_errors
+        from praatio.utilities import textgrid_io
+    except ModuleNotFoundError:
+        raise TranscriptError(f"{name}: reading TextGrids needs praatio (pip install "
+                              f"praatio>=6.2), which is not installed") from None
 
     if not text.endswith("\n"):  # praatio drops the last short-format interval otherwise
         text += "\n"
