@@ -78,6 +78,16 @@ def test_utf16_le_and_be_with_bom_read_alike(tmp_path):
         assert read_textgrid(tmp_path / name).labels == be.labels
 
 
+def test_latin1_files_as_praat_writes_them(tmp_path, caplog):
+    good = (DATA / "mfa_arpa_long.TextGrid").read_bytes()
+    (tmp_path / "latin1.TextGrid").write_bytes(good.replace(b'"bob"', b'"b\xf6b"'))
+    with caplog.at_level(logging.WARNING, logger="liptorch.speech.transcripts"):
+        words = read_textgrid(tmp_path / "latin1.TextGrid", tier="words")
+    assert words.labels == ["", "böb", "may", ""]
+    assert any("line 22: not UTF-8 (byte 0xf6); read as ISO Latin-1" in r.getMessage()
+               for r in caplog.records)
+
+
 def test_gaps_are_filled_as_silence_and_logged(caplog):
     with caplog.at_level(logging.WARNING, logger="liptorch.speech.transcripts"):
         t = read_textgrid(DATA / "gaps_short.TextGrid")
@@ -215,9 +225,13 @@ def test_unreadable_files(tmp_path):
     (tmp_path / "b.TextGrid").write_bytes(b"ooBinaryFile\x08TextGrid\x00\x00")
     raises_one_line("found a Praat binary file", read_textgrid, tmp_path / "b.TextGrid")
     good = (DATA / "mfa_arpa_long.TextGrid").read_bytes()
-    (tmp_path / "latin1.TextGrid").write_bytes(good.replace(b'"bob"', b'"b\xf6b"'))
-    raises_one_line("line 22: not valid UTF-8 (byte 0xf6)", read_textgrid,
-                    tmp_path / "latin1.TextGrid")
+    (tmp_path / "bad8.TextGrid").write_bytes(b"\xef\xbb\xbf" + good.replace(b'"bob"', b'"b\xf6b"'))
+    raises_one_line("line 22: not valid UTF-8 (byte 0xf6) although the file starts with its "
+                    "byte-order mark", read_textgrid, tmp_path / "bad8.TextGrid")
+    bad16 = "\n".join(["x"] * 30).encode("utf-16-le") + b"\x00\xdc"  # a lone low surrogate
+    (tmp_path / "bad16.TextGrid").write_bytes(bad16)
+    raises_one_line("line 30: not valid UTF-16-LE (byte 0x00) (a BOM-less UTF-16 file",
+                    read_textgrid, tmp_path / "bad16.TextGrid")
     (tmp_path / "odd.TextGrid").write_bytes((DATA / "praat_utf16be.TextGrid").read_bytes()[:-1])
     raises_one_line("truncated UTF-16 file", read_textgrid, tmp_path / "odd.TextGrid")
     (tmp_path / "j.TextGrid").write_text('{"xmin": 0, "xmax": 1, "tiers": []}')

@@ -9,8 +9,10 @@ label *means* is :mod:`liptorch.speech.phonesets`' business.
 **TextGrids** (:func:`read_textgrid`) are read with praatio (``parseTextgridStr`` with
 ``includeEmptyIntervals=True``, so MFA's empty silence intervals survive), in the long or short
 text format.  The bytes are decoded here, not by praatio (whose "try UTF-16, else UTF-8" turns
-some UTF-8 files into garbage): UTF-8 with or without a BOM, UTF-16 with a BOM (LE or BE, as
-Praat writes files with non-ASCII text) and BOM-less UTF-16 recognised by its NUL bytes.
+some UTF-8 files into garbage) as Praat reads them: UTF-16 with a BOM (LE or BE; Praat's
+default for text that is not Latin-1, e.g. IPA), BOM-less UTF-16 recognised by its NUL bytes,
+UTF-8 with or without a BOM, and, for a file without a BOM that is not valid UTF-8, ISO Latin-1
+(Praat's default for text that is, e.g. German or French words; logged).
 Before praatio sees the text, a tokenizer of Praat's text-file grammar (quoted texts with
 ``""`` escapes, numbers, ``<exists>`` flags, ``!`` comments; keys such as ``xmin =`` and
 ``[1]`` indices are skipped, which is what makes the long and short formats one grammar) checks
@@ -24,9 +26,9 @@ praatio misreads is an error too, never a wrong transcript; praatio's own except
 by their types.  (praatio 6.2 drops the sign of negative times, which are refused before it;
 drops a short file's last interval when the file does not end with a newline, which is added;
 and cannot read short files without the blank third line or with indented lines, nor long
-files with times in exponent notation: these are errors asking to re-save the file from Praat.)  Gaps between
-intervals (hand-edited files), before the first or after the last, are filled with silence
-(``""``) and logged.  Boundaries within 1e-6 s of each other are snapped together.
+files with times in exponent notation: these are errors asking to re-save the file from Praat.)
+Gaps between intervals (hand-edited files), before the first or after the last, are filled
+with silence (``""``) and logged.  Boundaries within 1e-6 s of each other are snapped together.
 
 Tier choice: ``tier=`` names one (exactly, else case-insensitively); otherwise the interval tier
 named ``phones``, ``phone`` or ``segments`` (any case; MFA's multi-speaker form
@@ -103,9 +105,10 @@ class Transcript:
 # --------------------------------------------------------------------------- decoding
 
 def decode_text(data: bytes, name: str) -> str:
-    """Decode a transcript's bytes: UTF-8 (BOM optional), UTF-16 with a BOM, or BOM-less UTF-16.
+    """Decode a transcript's bytes: UTF-16 (BOM optional), UTF-8 (BOM optional), else Latin-1.
 
-    Raises a one-line :class:`TranscriptError` with the line of the first undecodable byte.
+    Raises a one-line :class:`TranscriptError` with the line of the first undecodable byte of
+    a file whose BOM promised UTF-8 or UTF-16.
     """
     if data.startswith(codecs.BOM_UTF8):
         encoding, body = "utf-8", data[len(codecs.BOM_UTF8):]
@@ -120,10 +123,11 @@ def decode_text(data: bytes, name: str) -> str:
         encoding, body = ("utf-16-be" if even_nuls > odd_nuls else "utf-16-le"), data
     else:
         encoding, body = "utf-8", data
+    bom = body is not data
     if encoding.startswith("utf-16") and len(body) % 2:
         raise TranscriptError(
-            f"{name}: truncated UTF-16 file: expected an even number of bytes after the BOM, "
-            f"found {len(body)}")
+            f"{name}: truncated UTF-16 file: expected an even number of bytes"
+            f"{' after the BOM' if bom else ''}, found {len(body)}")
     try:
         text = body.decode(encoding)
     except UnicodeDecodeError as e:
@@ -131,9 +135,16 @@ def decode_text(data: bytes, name: str) -> str:
             line = body[:e.start].count(b"\n") + 1
         else:
             line = body[:e.start].decode(encoding, errors="replace").count("\n") + 1
-        raise TranscriptError(
-            f"{name}: line {line}: not valid {encoding.upper()} (byte 0x{body[e.start]:02x}); "
-            f"expected UTF-8 or UTF-16 text") from None
+        if encoding == "utf-8" and not bom:  # Praat's Latin-1 files
+            log.warning("%s: line %d: not UTF-8 (byte 0x%02x); read as ISO Latin-1, as Praat "
+                        "does", name, line, body[e.start])
+            text = body.decode("latin-1")
+        else:
+            why = "although the file starts with its byte-order mark" if bom else \
+                "(a BOM-less UTF-16 file, by its NUL bytes)"
+            raise TranscriptError(
+                f"{name}: line {line}: not valid {encoding.upper()} (byte "
+                f"0x{body[e.start]:02x}) {why}") from None
     if "\x00" in text:
         line = text[:text.index("\x00")].count("\n") + 1
         raise TranscriptError(f"{name}: line {line}: expected text, found a NUL character "
