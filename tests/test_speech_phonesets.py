@@ -150,3 +150,24 @@ def test_class_indices():
     assert ps.class_indices(["bilabial", "silence"]) == [0, len(ps.CLASSES) - 1]
     with pytest.raises(TranscriptError, match=r"classes\[1\]: expected one of .* found 'lips'"):
         ps.class_indices(["bilabial", "lips"])
+
+
+# the phone inventories of MFA's english_mfa (IPA) and english_us_arpa (ARPAbet) models
+MFA_IPA = ("a aj aw aː b bʲ c cʰ cʷ d dʒ dʲ d̪ e ej eː f fʲ fʷ h i iː j k kʰ kʷ l m mʲ m̩ n n̩ o ow "
+           "oː p pʰ pʲ pʷ s t tʃ tʰ tʲ tʷ t̪ u uː v vʲ vʷ w z æ ç ð ŋ ɐ ɑ ɑː ɒ ɒː ɔ ɔj ə əw ɚ ɛ ɛː "
+           "ɜ ɜː ɝ ɟ ɟʷ ɡ ɡʷ ɪ ɫ ɫ̩ ɲ ɹ ɾ ɾʲ ɾ̃ ʃ ʉ ʉː ʊ ʎ ʒ ʔ θ spn sil").split()
+MFA_ARPA = ("AA0 AA1 AA2 AE0 AE1 AE2 AH0 AH1 AH2 AO0 AO1 AO2 AW0 AW1 AW2 AY0 AY1 AY2 B CH D DH "
+            "EH0 EH1 EH2 ER0 ER1 ER2 EY0 EY1 EY2 F G HH IH0 IH1 IH2 IY0 IY1 IY2 JH K L M N NG OW0 "
+            "OW1 OW2 OY0 OY1 OY2 P R S SH T TH UH0 UH1 UH2 UW0 UW1 UW2 V W Y Z ZH spn sil").split()
+
+
+@pytest.mark.parametrize("inventory, phoneset", [(MFA_IPA, "ipa"), (MFA_ARPA, "arpabet")])
+def test_mfa_inventories_are_detected_and_fully_classified(inventory, phoneset):
+    t = transcript(inventory)
+    assert ps.detect_phoneset(t) == phoneset
+    classes = ps.visemes(t)
+    assert all(c in ps.CLASSES for c in classes)
+    by_label = dict(zip(inventory, classes))
+    assert by_label["spn"] == by_label["sil"] == ps.SILENCE
+    # every class but rest has a member in each inventory; rest is ʔ (ARPAbet Q, not in MFA's)
+    assert set(classes) >= set(ps.CLASSES) - {"rest"}

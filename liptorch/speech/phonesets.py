@@ -6,7 +6,7 @@ Every phone maps to one of the lip-posture classes :data:`VISEMES`, or to :data:
 class         ARPAbet (CMU; stress digits stripped)          IPA / SAMPA (examples)
 ============  =============================================  ============================
 bilabial      P B M EM                                       p b m ʙ  / p b m
-labiodental   F V                                            f v ʋ ɱ ɸ β  / f v F
+labiodental   F V                                            f v ʋ ɱ ɸ β  / f v F P B
 rounded       UW UH OW OY AO UX W WH                         u ʊ o ɔ ɒ y ø œ ɵ ʉ w ʍ ɥ, Cʷ
                                                              / u U o O Q y 2 9 Y } w H
 open          AA AE AW AY, AH with stress 1/2 or none         a ɑ æ ɐ ʌ ɶ  / a A { V 6
