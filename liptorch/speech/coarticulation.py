@@ -21,7 +21,7 @@ their targets must be reached; the paper's example of a dominant /b/ and /f/), t
 consonants whose lips the neighbours decide have low dominance (alveolars, velars: the
 paper's /t/ and /k/ take the lip shape of the adjacent vowel), vowels are in between, and
 rounding anticipates further than other postures (a smaller θ←; lip protrusion for /u/ starts
-several consonants early — Benguerel & Cowan 1974, whom the paper cites).  With c = 1, θ = 20
+several consonants early; Benguerel & Cowan 1974).  With c = 1, θ = 20
 s^−1 means a dominance that falls to 1/e 50 ms from the segment's centre.  The consonant rates
 were set so that a bilabial between alveolars (80 ms, neighbours of 100 ms) draws the lips
 about 40 % of the way 30 ms before its acoustic onset, 15 % 100 ms before and under 1 % 300 ms

@@ -25,14 +25,13 @@ silence       sil sp spn "" <sil> <eps> (any case)           the same; SAMPA ``_
 Sources.  The consonant groups are the standard English viseme groupings of audio-visual
 speech research, which agree on the lip-visible places {p b m}, {f v}, {θ ð} and
 {ʃ ʒ tʃ dʒ} and on grouping the tongue-tip sounds {t d n s z l r} and the back sounds
-{k g ŋ h j} (Jeffers & Barley 1971, *Speechreading (Lipreading)*, ch. 4; Lucey, Martin &
-Sridharan 2004, "Confusability of phonemes grouped according to their viseme classes in noisy
-environments", SST; Cappelletta & Harte 2012, "Phoneme-to-viseme mapping for visual speech
-recognition", ICPRAM — the Jeffers & Barley and Lee & Yook consonant maps they compare).
-The vowels are classed by visible lip posture, not by tongue position: rounded (and
-protruded), open (wide jaw and lip opening), spread, and mid (neutral, schwa-like), following
-the vowel viseme groups of the same sources (Cappelletta & Harte's "lip rounding" and "lip
-opening" groups).  Choices made here where the sources differ or are silent:
+{k g ŋ h j} (Jeffers & Barley 1971, *Speechreading (Lipreading)*; Lucey, Martin & Sridharan
+2004, "Confusability of phonemes grouped according to their viseme classes in noisy
+environments", SST 2004; Cappelletta & Harte 2012, "Phoneme-to-viseme mapping for visual
+speech recognition", ICPRAM 2012, which compares the published maps).  Those maps group the
+vowels in several ways; the four vowel classes here are by visible lip posture only, our
+reading of them: rounded (and protruded), open (wide jaw and lip opening), spread, and mid
+(neutral, schwa-like).  Choices made here where the sources differ or are silent:
 
 - **AH** is ʌ when stressed (open) and ə when unstressed (``AH0``, mid); an AH with no digit
   is taken as the stressed quality ʌ (ARPAbet's schwa is ``AX``).  IPA ``ʌ`` and SAMPA ``V``
