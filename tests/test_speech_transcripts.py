@@ -159,6 +159,7 @@ def test_layout_variants_praatio_reads():
     long = (DATA / "mfa_arpa_long.TextGrid").read_text()
     want = parse_textgrid(long).labels
     for variant in (long.rstrip("\n"), "\n".join(x.rstrip() for x in long.splitlines()),
+                    long.replace("xmin = 0 ", "xmin = -0 "),  # seen in the wild (praatio notes it)
                     long.replace('"bob"', '"b""o""b"').replace('"may"', '"may\nbe"')):
         assert parse_textgrid(variant).labels == want
     assert parse_textgrid(long, tier="words").labels == ["", "bob", "may", ""]

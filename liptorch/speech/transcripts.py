@@ -305,7 +305,7 @@ class _Cursor:
         if tok.value < 0:
             raise TranscriptError(
                 f"{self.name}: line {tok.line}: expected {what} ≥ 0 s, found {tok.text}")
-        return float(tok.value), tok.line
+        return float(tok.value) + 0.0, tok.line  # + 0.0: -0 (seen in files) becomes 0
 
     def count(self, what: str) -> tuple[int, int]:
         tok = self.number(what)
