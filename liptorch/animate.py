@@ -288,10 +288,20 @@ class LipAnimator(nn.Module):
             raise ConfigError(f"backend: expected the native kernel to apply, got: {why}")
         return "torch" if why else "native"
 
+    def _native_key(self) -> tuple:
+        """Everything the native rig is built from: every config field, the contact settings, and
+        each buffer's identity, in-place version, dtype, device and shape (so a changed
+        ``config.smooth_passes``, a ``load_state_dict`` or ``.to()`` rebuilds it)."""
+        from dataclasses import fields
+
+        cfg = tuple((f.name, getattr(self.config, f.name)) for f in fields(self.config))
+        bufs = tuple((n, b.data_ptr(), b._version, b.dtype, b.device, tuple(b.shape)) for n, b in self.named_buffers())
+        return (id(self.config), cfg, self.contact_passes, self.contact_tol_mm, tuple(self.sizes), bufs)
+
     def _chunk_native(self, coeffs: torch.Tensor) -> AnimationResult:
         from . import native
 
-        key = (self.contour_mean.data_ptr(), self.ab_fit.data_ptr(), self.contact_passes, self.contact_tol_mm)
+        key = self._native_key()
         if self._native_rig is None or self._native_rig[0] != key:
             self._native_rig = (key, native.NativeRig(self))
         out = self._native_rig[1].run(native.load(), coeffs, self.contact, torch.get_num_threads())

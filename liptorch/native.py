@@ -29,10 +29,11 @@ from pathlib import Path
 
 import torch
 
+from .errors import ConfigError
+
 log = logging.getLogger(__name__)
 
 SRC = Path(__file__).with_name("csrc") / "lipanim.c"
-ABI = 1
 # tried in this order; the first that compiles is used
 FLAG_SETS = (
     ["-O3", "-march=native", "-fopenmp", "-fno-math-errno"],
@@ -52,6 +53,38 @@ class _Rig(ctypes.Structure):
                                         "ab_meet", "meet_ext", "grp_upper", "grp_lower")]
 
 
+def layout_mismatch(lib: ctypes.CDLL, struct: type[ctypes.Structure]) -> str | None:
+    """Compare the C ``Rig`` layout the library reports (``lipanim_rig_size``, ``_fields``,
+    ``_offsets``) with the ctypes mirror ``struct``: None if they agree, else a one-line reason
+    (the first field that differs in name, offset or size, or the struct's size)."""
+    try:
+        size_fn, names_fn, offs_fn = lib.lipanim_rig_size, lib.lipanim_rig_fields, lib.lipanim_rig_offsets
+    except AttributeError as exc:
+        return f"the library does not describe its Rig layout ({exc})"
+    size_fn.restype, size_fn.argtypes = ctypes.c_int64, []
+    names_fn.restype, names_fn.argtypes = ctypes.c_char_p, []
+    offs_fn.restype = ctypes.c_int
+    offs_fn.argtypes = [ctypes.POINTER(ctypes.c_int64), ctypes.POINTER(ctypes.c_int64), ctypes.c_int]
+    c_names = names_fn().decode().rstrip(",").split(",")
+    n = len(c_names)
+    offsets, sizes = (ctypes.c_int64 * n)(), (ctypes.c_int64 * n)()
+    if offs_fn(offsets, sizes, n) != n:
+        return f"Rig: the library reports {n} field names but a different number of offsets"
+    py = [(name, getattr(struct, name).offset, getattr(struct, name).size) for name, _ in struct._fields_]
+    for i, (cn, co, cs) in enumerate(zip(c_names, offsets, sizes)):
+        if i >= len(py):
+            return f"Rig field {i}: expected {cn} (offset {co}, {cs} bytes) in the ctypes mirror, got no field"
+        name, off, sz = py[i]
+        if (name, off, sz) != (cn, co, cs):
+            return (f"Rig field {i}: expected {cn} at offset {co}, {cs} bytes (C), "
+                    f"got {name} at offset {off}, {sz} bytes (ctypes)")
+    if len(py) != n:
+        return f"Rig: expected {n} fields (C), got {len(py)} in the ctypes mirror"
+    if ctypes.sizeof(struct) != size_fn():
+        return f"Rig: expected sizeof {size_fn()} bytes (C), got {ctypes.sizeof(struct)} (ctypes)"
+    return None
+
+
 @dataclass
 class Kernel:
     lib: ctypes.CDLL
@@ -61,6 +94,10 @@ class Kernel:
     @property
     def threaded(self) -> bool:
         return "-fopenmp" in self.flags
+
+
+class LayoutMismatch(OSError):
+    """The built library's ``Rig`` struct differs from the ctypes mirror :class:`_Rig`."""
 
 
 _state: dict = {}  # "kernel": Kernel, or "error": reason it is unavailable
@@ -130,9 +167,9 @@ def _build(cc: list[str]) -> Kernel:
         except OSError as exc:
             errors.append(f"loading {path}: {exc}")
             continue
-        if lib.lipanim_abi() != ABI:
-            errors.append(f"{path}: ABI {lib.lipanim_abi()}, expected {ABI}")
-            continue
+        mismatch = layout_mismatch(lib, _Rig)
+        if mismatch is not None:  # the same source under other flags has the same layout
+            raise LayoutMismatch(f"{path}: {mismatch}")
         lib.lipanim_run.restype = ctypes.c_int
         lib.lipanim_run.argtypes = [ctypes.POINTER(_Rig), ctypes.c_void_p, ctypes.c_int, ctypes.c_int64,
                                     ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p,
@@ -160,6 +197,8 @@ def load() -> Kernel | None:
         try:
             _state["kernel"] = _build(cc)
             return _state["kernel"]
+        except LayoutMismatch as exc:
+            _state["error"] = f"the library's Rig layout does not match liptorch.native._Rig ({exc})"
         except OSError as exc:
             _state["error"] = f"the build with {' '.join(cc)} failed ({exc})"
     log.warning("native animation kernel unavailable: %s; using the PyTorch path", _state["error"])
@@ -190,6 +229,15 @@ class NativeRig:
             "ab_meet": cpu(an.ab_meet), "meet_ext": cpu(an.meet_extreme),
             "grp_upper": cpu(an.group_upper, torch.uint8), "grp_lower": cpu(an.group_lower, torch.uint8),
         }
+        S, M, N, P, G = c.n_upper + c.n_lower + 2, c.samples, sum(an.sizes), an.n_components, an.group_upper.shape[1]
+        want = {"mean": (3 * N,), "comp": (P, 3 * N), "origin": (3,), "up": (3,), "front": (3,), "x": (S,),
+                "plane_ext": (S, 2), "ab_fit": (S, M, 2), "ab_meet": (S, M, 2), "meet_ext": (S, 2),
+                "grp_upper": (c.n_upper + 2, G), "grp_lower": (c.n_lower + 2, G)}
+        for name, shape in want.items():  # the kernel indexes by the config: never read past a buffer
+            if tuple(self.keep[name].shape) != shape:
+                raise ConfigError(f"config: expected the animator's {name} buffer to match its config, shape "
+                                  f"{shape}, got {tuple(self.keep[name].shape)} (changed the layout after "
+                                  f"building the LipAnimator? build a new one)")
         r = _Rig()
         r.P = an.n_components
         r.n_ou, r.n_ol, r.n_iu, r.n_il = an.sizes

@@ -1,6 +1,7 @@
 """The native animation kernel (liptorch/csrc/lipanim.c) against the PyTorch reference."""
 from __future__ import annotations
 
+import ctypes
 import logging
 import os
 import subprocess
@@ -96,17 +97,25 @@ def test_native_equals_torch_synthetic_and_other_layout(synth_rig):
 
 
 def test_native_float32_close_to_torch(ict_rig):
-    """float32 in, float32 out; the kernel computes in float64, so it is the more accurate one."""
+    """float32 in, float32 out; the kernel computes in float64, so its float32 output is the
+    float64 result on the same (float32) coefficients, rounded once: bit for bit.  The PyTorch
+    float32 path, which computes in float32, stays within 0.01 mm of it (measured 0.0025 mm), with
+    the same flags and corrected sections.  Each bound is its own (probed: the native output
+    rounded through bfloat16 fails the first, a 0.02 mm shift of the reference fails the second)."""
     require_native()
     an, motion = ict_rig
-    co = _random_coeffs(motion, 400, 0.9, seed=2)
-    exact = _both(an, co)[1]
-    ref, nat = _both(an, co.float())
+    co = _random_coeffs(motion, 400, 0.9, seed=2).float()
+    exact_ref, exact = _both(an, co.double())  # float64 on exactly the float32 coefficients
+    _assert_same(exact_ref, exact)
+    ref, nat = _both(an, co)
     assert nat.verts.dtype == torch.float32 and nat.penetration_after.dtype == torch.float32
-    err_nat = (nat.verts.double() - exact.verts).abs().max()
-    err_ref = (ref.verts.double() - exact.verts).abs().max()
-    assert err_nat < 1e-4 < err_ref  # float32 rounding of the output only
-    assert float((nat.penetration_after - exact.penetration_after.float()).abs().max()) < 1e-5
+    assert torch.equal(nat.verts, exact.verts.float())
+    for f in ("penetration_before", "penetration_after"):
+        assert torch.equal(getattr(nat, f), getattr(exact, f).float()), f
+    for f in ("flagged", "corrected"):
+        assert torch.equal(getattr(nat, f), getattr(exact, f)), f
+    assert float((ref.verts.double() - exact.verts).abs().max()) < 0.01
+    assert float((ref.penetration_after.double() - exact.penetration_after).abs().max()) < 0.01
 
 
 def test_native_threads_chunks_and_frames_agree(ict_rig):
@@ -247,11 +256,16 @@ for cfg in (LipConfig(), LipConfig(n_upper=4, n_lower=2, samples=4, visible_samp
     for contact in (True, False):
         an.contact = contact
         ref = an(co)
-        for dt in (torch.float64, torch.float32):
+        # float32 in: compared with the reference on the same (float32-rounded) coefficients,
+        # which the kernel computes in float64: the same corrected sections, vertices within
+        # rounding to float32 (half an ulp of 128 mm, 3.8e-6)
+        ref32 = an(co.float().double())
+        for dt, want in ((torch.float64, ref), (torch.float32, ref32)):
             out = rig.run(kernel, co.to(dt), contact, 2)
-            err = float((out[0].double() - ref.verts).abs().max())
-            assert err < (1e-9 if dt == torch.float64 else 1e-3), (cfg, contact, dt, err)
-            assert torch.equal(out[2], ref.corrected) or dt == torch.float32
+            err = float((out[0].double() - want.verts).abs().max())
+            assert err < (1e-9 if dt == torch.float64 else 4e-6), (cfg, contact, dt, err)
+            assert torch.equal(out[1], want.flagged), (cfg, contact, dt)
+            assert torch.equal(out[2], want.corrected), (cfg, contact, dt)
 print("clean")
 '''
 
@@ -300,3 +314,78 @@ def test_concurrent_calls(ict_rig):
     for i in range(6):
         for a, b in zip(got[i], want[i % 2 == 0]):
             assert torch.equal(a, b)
+
+
+def test_rig_follows_config_and_buffer_changes(synth_rig):
+    """The native rig is rebuilt when anything it was built from changes: a config field changed
+    after a native call (smooth_passes, turn_iters, smooth_max_shift_mm), the contact settings,
+    or a buffer changed in place.  Before the rig was keyed by its config, changing
+    smooth_passes after one native call left native 0.2 mm away from torch."""
+    require_native()
+    contours, motion = synth_rig
+    co = _random_coeffs(motion, 300, 1.0, seed=6)
+    cfg = LipConfig()
+    an = LipAnimator(default_params(cfg), cfg, contours.frame, motion)
+    _assert_same(*_both(an, co))
+    for name, value in (("smooth_passes", 3), ("turn_iters", 1), ("smooth_max_shift_mm", 0.6)):
+        before = _both(an, co)[1].verts
+        setattr(an.config, name, value)
+        ref, nat = _both(an, co)
+        assert float((ref.verts - before).abs().max()) > 1e-3, name  # the change matters
+        _assert_same(ref, nat)
+    an.contact_passes, an.contact_tol_mm = 1, 0.05
+    _assert_same(*_both(an, co))
+    with torch.no_grad():
+        an.ab_fit.mul_(1.01)  # in place: same storage, new version
+    _assert_same(*_both(an, co))
+
+
+def test_rig_refuses_buffers_that_do_not_match_the_config(synth_rig):
+    """A layout change after building the animator would make the kernel index past its
+    buffers: refused with a one-line error instead."""
+    require_native()
+    contours, motion = synth_rig
+    cfg = LipConfig()
+    an = LipAnimator(default_params(cfg), cfg, contours.frame, motion, backend="native")
+    an.config.samples = 20
+    with pytest.raises(ConfigError, match=r"^config: expected the animator's ab_fit buffer to match its config, "
+                                          r"shape \(62, 20, 2\), got \(62, 16, 2\)"):
+        an(_random_coeffs(motion, 2))
+
+
+def _wrong_layouts():
+    base = list(native._Rig._fields_)
+    i = [n for n, _ in base].index("tol")
+    swapped = base[:i] + [("tol", ctypes.c_float)] + base[i + 1:]  # a field of the wrong type
+    dropped = base[:-1]  # the last pointer missing
+    renamed = [("n_outer" if n == "n_ou" else n, t) for n, t in base]
+    extra = base + [("spare", ctypes.c_int32)]
+    return {name: type(name, (ctypes.Structure,), {"_fields_": f})
+            for name, f in (("swapped", swapped), ("dropped", dropped), ("renamed", renamed), ("extra", extra))}
+
+
+def test_layout_mismatch_detected(monkeypatch, caplog):
+    """The ctypes mirror is checked against the struct layout the library reports (size, field
+    names, offsets, sizes); a wrong mirror refuses the library with a one-line reason, and auto
+    falls back to PyTorch with a warning."""
+    kernel = require_native()
+    assert native.layout_mismatch(kernel.lib, native._Rig) is None
+    wrong = _wrong_layouts()
+    reasons = {k: native.layout_mismatch(kernel.lib, s) for k, s in wrong.items()}
+    assert reasons["swapped"] == ("Rig field 18: expected tol at offset 88, 8 bytes (C), got tol at offset 88, "
+                                  "4 bytes (ctypes)")
+    assert reasons["dropped"].startswith("Rig field 30: expected grp_lower (offset ")
+    assert reasons["renamed"].startswith("Rig field 1: expected n_ou at offset 4, 4 bytes (C), got n_outer")
+    assert reasons["extra"] == "Rig: expected 31 fields (C), got 32 in the ctypes mirror"
+    monkeypatch.setattr(native, "_Rig", wrong["swapped"])
+    native.reset()
+    try:
+        with caplog.at_level(logging.WARNING, logger="liptorch.native"):
+            assert native.load() is None
+        why = native.unavailable_reason()
+        assert "\n" not in why and why.startswith("the library's Rig layout does not match liptorch.native._Rig (")
+        assert "Rig field 18: expected tol" in why and "using the PyTorch path" in caplog.text
+    finally:
+        monkeypatch.undo()
+        native.reset()
+    assert native.load() is not None

@@ -19,7 +19,7 @@
 #include <omp.h>
 #endif
 
-#define LIPANIM_ABI 1
+#include <stddef.h>
 
 typedef struct {
     int32_t P;                 /* PCA components */
@@ -43,7 +43,31 @@ typedef struct {
     const uint8_t *grp_lower;  /* (n_lower + 2, G) */
 } Rig;
 
-int lipanim_abi(void) { return LIPANIM_ABI; }
+/* The Rig layout, for liptorch/native.py to check its ctypes mirror against at load time (no
+ * hand-bumped ABI number): the struct's size, and per field in declaration order its name,
+ * offset and size. */
+#define RIG_FIELDS(X) X(P) X(n_ou) X(n_ol) X(n_iu) X(n_il) X(R) X(n_upper) X(n_lower) X(M) X(mv) \
+    X(turn_iters) X(smooth_passes) X(contact) X(contact_passes) X(G) X(depth_c) X(blend_x) X(max_shift) X(tol) \
+    X(mean) X(comp) X(origin) X(up) X(front) X(x) X(plane_ext) X(ab_fit) X(ab_meet) X(meet_ext) X(grp_upper) \
+    X(grp_lower)
+#define RIG_NAME(f) #f ","
+#define RIG_OFFSET(f) (int64_t)offsetof(Rig, f),
+#define RIG_SIZE(f) (int64_t)sizeof(((Rig *)0)->f),
+static const int64_t rig_offsets[] = {RIG_FIELDS(RIG_OFFSET)};
+static const int64_t rig_sizes[] = {RIG_FIELDS(RIG_SIZE)};
+
+int64_t lipanim_rig_size(void) { return (int64_t)sizeof(Rig); }
+/* "P,n_ou,...,grp_lower," */
+const char *lipanim_rig_fields(void) { return RIG_FIELDS(RIG_NAME); }
+/* writes min(n, number of fields) offsets and sizes; returns the number of fields */
+int lipanim_rig_offsets(int64_t *offsets, int64_t *sizes, int n) {
+    const int nf = (int)(sizeof(rig_offsets) / sizeof(rig_offsets[0]));
+    for (int i = 0; i < n && i < nf; i++) {
+        offsets[i] = rig_offsets[i];
+        sizes[i] = rig_sizes[i];
+    }
+    return nf;
+}
 
 /* ------------------------------------------------------------------ small vector helpers */
 typedef struct { double x, y, z; } V3;
