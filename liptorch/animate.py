@@ -84,8 +84,14 @@ class LipAnimator(nn.Module):
                  chunk: int = 2048, contact: bool = True, contact_passes: int = 4,
                  contact_tol_mm: float = 0.005, backend: str = "auto"):
         super().__init__()
-        if chunk < 1:
-            raise ConfigError(f"chunk: expected ≥ 1 frames, got {chunk}")
+        from .settings import check_bool, check_float, check_int
+
+        if not isinstance(config, LipConfig):
+            raise ConfigError(f"config: expected a LipConfig, got {type(config).__name__}")
+        chunk = check_int("chunk", chunk, 1, 1 << 20)
+        contact = check_bool("contact", contact)
+        contact_passes = check_int("contact_passes", contact_passes, 1, 100)
+        contact_tol_mm = check_float("contact_tol_mm", contact_tol_mm, 0.0, 5.0, lo_open=True)
         if backend not in self.BACKENDS:
             raise ConfigError(f"backend: expected one of {', '.join(self.BACKENDS)}, got {backend!r}")
         self.config, self.chunk, self.contact, self.backend = config, chunk, contact, backend

@@ -88,6 +88,14 @@ class Colors:
     teeth: tuple[float, float, float] = (0.93, 0.90, 0.80)
     gums_tongue: tuple[float, float, float] = (0.80, 0.42, 0.45)
 
+    def __post_init__(self):
+        from dataclasses import fields
+
+        from .settings import check_floats
+
+        for f in fields(self):
+            object.__setattr__(self, f.name, check_floats(f.name, getattr(self, f.name), 3, 0.0, 1.0))
+
 
 # --------------------------------------------------------------------------------------------
 # mesh helpers

@@ -16,7 +16,9 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import time
+from collections.abc import Iterable
 from dataclasses import dataclass
 from fractions import Fraction
 from pathlib import Path
@@ -24,6 +26,9 @@ from typing import Iterator
 
 import numpy as np
 import torch
+
+from .errors import ConfigError
+from .settings import check_bool, check_int
 
 log = logging.getLogger(__name__)
 
@@ -38,6 +43,37 @@ class DemoSettings:
     components: int = 10
     size: tuple[int, int] = (640, 480)
     render: bool = True
+    #: (width, height) of each mouth close-up of the contact sheet
+    sheet_tile: tuple[int, int] = (320, 240)
+
+    def __post_init__(self):
+        from .synth import _parse_syllables
+        from .video import parse_fps
+
+        if not isinstance(self.output, (str, os.PathLike)):
+            raise ConfigError(f"output: expected a video path, got {type(self.output).__name__}")
+        self.output = Path(self.output)
+        if self.output.suffix.lower() not in (".mp4", ".mov"):
+            raise ConfigError(f"output: expected a .mp4 or .mov path, got {str(self.output)!r}")
+        self.seed = check_int("seed", self.seed, 0, 2**63 - 1)
+        try:
+            _parse_syllables(self.syllables)
+        except ConfigError as exc:
+            raise ConfigError(f"syllables: {str(exc).partition(': ')[2]}") from None
+        self.fps = parse_fps(self.fps)
+        if not 1 <= self.fps <= 240:
+            raise ConfigError(f"fps: expected a rate in [1, 240] frames/s, got {self.fps}")
+        self.postures = check_int("postures", self.postures, 3, 5000)
+        self.components = check_int("components", self.components, 1, self.postures - 1)
+        for name in ("size", "sheet_tile"):
+            v = getattr(self, name)
+            if isinstance(v, (str, bytes)) or not isinstance(v, Iterable) or len(tuple(v)) != 2:
+                raise ConfigError(f"{name}: expected (width, height), got {v!r}")
+            w, h = (check_int(f"{name}", x, 16, 4096) for x in v)
+            if w % 2 or h % 2:  # H.264 (the video; the sheet's tiles are rendered through the same path)
+                raise ConfigError(f"{name}: expected an even width and height, got {w} × {h}")
+            setattr(self, name, (w, h))
+        self.render = check_bool("render", self.render)
 
 
 def run_demo(s: DemoSettings) -> Iterator[str]:
@@ -122,14 +158,16 @@ def run_demo(s: DemoSettings) -> Iterator[str]:
     prof = out.with_name(out.stem + "_profile" + out.suffix)
     render_video(ff, prof, VideoSettings(width=w, height=h, camera="profile", audio=work / "audio.wav"))
     sheet = out.with_name(out.stem + "_contact_sheet.png")
-    contact_sheet(ff, sheet, bursts, times)
+    contact_sheet(ff, sheet, bursts, times, tile=s.sheet_tile)
     yield (f"render: {out} and {prof} ({res.frames} frames, {res.duration_s:.2f} s with audio, "
            f"{res.render_fps:.0f} fps) and {sheet} ({time.perf_counter() - t0:.1f} s)")
     yield f"done in {time.perf_counter() - t_all:.1f} s"
 
 
-def contact_sheet(ff, path: Path, bursts, times: np.ndarray, columns: int = 4) -> None:
-    """A grid of mouth close-ups: each syllable's closure and its release (front view)."""
+def contact_sheet(ff, path: Path, bursts, times: np.ndarray, columns: int = 4, tile: tuple[int, int] = (320, 240)) -> None:
+    """A grid of mouth close-ups (``tile`` = (width, height) pixels each, ``columns`` a row): each
+    syllable's closure and its release (front view)."""
+    tw, th = tile
     from PIL import Image, ImageDraw
 
     from .fileio import atomic_path
@@ -146,14 +184,14 @@ def contact_sheet(ff, path: Path, bursts, times: np.ndarray, columns: int = 4) -
         from .framesfile import subset_frames
 
         sub = subset_frames(ff, picks)
-        render_video(sub, None, VideoSettings(width=320, height=240, camera="front", framing="mouth",
+        render_video(sub, None, VideoSettings(width=tw, height=th, camera="front", framing="mouth",
                                               png_dir=Path(tmp) / "png"))
         imgs = [Image.open(p).convert("RGB") for p in sorted((Path(tmp) / "png").glob("frame_*.png"))]
     rows = (len(imgs) + columns - 1) // columns
-    sheet = Image.new("RGB", (columns * 320, rows * 240), "white")
+    sheet = Image.new("RGB", (columns * tw, rows * th), "white")
     for i, (im, k) in enumerate(zip(imgs, picks)):
         d = ImageDraw.Draw(im)
         d.text((6, 6), f"frame {k}  t={times[k]:.2f}s  {'closed' if i % 2 == 0 else 'open'}", fill=(255, 255, 255))
-        sheet.paste(im, ((i % columns) * 320, (i // columns) * 240))
+        sheet.paste(im, ((i % columns) * tw, (i // columns) * th))
     with atomic_path(path) as tmp_path:
         sheet.save(tmp_path)

@@ -38,6 +38,7 @@ from . import bspline, curves
 from .contours import Contours
 from .cylinder import CylinderFrame
 from .errors import ConfigError, ScanError
+from .settings import check_choice, check_float, check_int
 from .scanio import check_scan
 from .model import LipConfig, default_params, section_planes
 from .targets import TargetSettings, Targets, extract_targets, q_function
@@ -57,11 +58,13 @@ class FitSettings:
     targets: TargetSettings = field(default_factory=TargetSettings)
 
     def __post_init__(self):
-        if self.optimizer not in OPTIMIZERS:
-            raise ConfigError(f"optimizer: expected one of {', '.join(OPTIMIZERS)}, got {self.optimizer!r}")
-        for k in ("w_curve", "w_smooth", "w_prior"):
-            if getattr(self, k) < 0:
-                raise ConfigError(f"{k}: expected ≥ 0, got {getattr(self, k)}")
+        self.optimizer = check_choice("optimizer", self.optimizer, OPTIMIZERS)
+        for k in ("w_curve", "w_smooth", "w_prior"):  # relative to the data term (weight 1)
+            setattr(self, k, check_float(k, getattr(self, k), 0.0, 1000.0))
+        self.lm_iters = check_int("lm_iters", self.lm_iters, 0, 10000)  # 0: the linear start only
+        self.lbfgs_iters = check_int("lbfgs_iters", self.lbfgs_iters, 0, 10000)
+        if not isinstance(self.targets, TargetSettings):
+            raise ConfigError(f"targets: expected a TargetSettings, got {type(self.targets).__name__}")
 
 
 @dataclass

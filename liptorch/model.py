@@ -15,7 +15,6 @@ Stages (the seed's Figures 6, 7, 8):
 from __future__ import annotations
 
 import functools
-import math
 from dataclasses import asdict, dataclass, field
 
 import torch
@@ -25,11 +24,16 @@ from . import curves
 from .contours import Contours, resample_polyline
 from .cylinder import CylinderFrame
 from .errors import ConfigError, ContourError
+from .settings import check_bool, check_float, check_floats, check_int
 from .sections import LOWER, SectionGeometry, SectionLayout, section_geometry
 from .surface import build_faces, uvs, vertex_labels, vertices
 from .thickness import correspondences, extreme_point, turn_toward
 
 STAGES = ("basic", "thickness", "adapted")
+#: upper bounds that keep a model's tensors small (S·M vertices per frame)
+MAX_SECTIONS_PER_LIP = 500
+MAX_SAMPLES = 256
+MAX_RESAMPLE = 10000
 
 
 @dataclass
@@ -57,23 +61,39 @@ class LipConfig:
     lower_params: tuple = curves.DEFAULT_LOWER
 
     def __post_init__(self):
-        if not (math.isfinite(self.depth_mm) and self.depth_mm > 0):
-            raise ConfigError(f"depth_mm: expected a positive number, got {self.depth_mm}")
+        """Every field checked (one-line ``ConfigError``); numbers and tuples normalised."""
+        self.allow_any_depth = check_bool("allow_any_depth", self.allow_any_depth)
+        # d(0) = d_c − 5 at the corners must stay positive; beyond 60 mm the "inside of the
+        # mouth" would reach the back of the head
+        self.depth_mm = check_float("depth_mm", self.depth_mm, 5.0, 60.0, lo_open=True, unit="mm")
         if not self.allow_any_depth and not 8.0 < self.depth_mm < 20.0:
             raise ConfigError(f"depth_mm: expected 8 < d_c < 20 mm (seed eq. 1; allow_any_depth=True to override), "
                               f"got {self.depth_mm}")
-        if self.depth_mm - 5.0 <= 0:
-            raise ConfigError(f"depth_mm: expected > 5 mm so the corner depth d(0) = d_c − 5 stays positive, got {self.depth_mm}")
-        if self.n_upper < 2 or self.n_lower < 2:
-            raise ConfigError(f"n_upper/n_lower: expected ≥ 2 sections per lip, got {self.n_upper}/{self.n_lower}")
-        if not 2 <= self.visible_samples <= self.samples - 1:
-            raise ConfigError(f"visible_samples: expected 2 … samples−1 = {self.samples - 1}, got {self.visible_samples}")
-        if self.resample < 8:
-            raise ConfigError(f"resample: expected ≥ 8 points, got {self.resample}")
-        if not 0 < self.blend_x <= 0.5:
-            raise ConfigError(f"blend_x: expected 0 < blend_x ≤ 0.5, got {self.blend_x}")
-        if not 0 <= self.texture_fold <= 1:
-            raise ConfigError(f"texture_fold: expected 0 … 1, got {self.texture_fold}")
+        self.n_upper = check_int("n_upper", self.n_upper, 2, MAX_SECTIONS_PER_LIP)
+        self.n_lower = check_int("n_lower", self.n_lower, 2, MAX_SECTIONS_PER_LIP)
+        # x = u + a·sin(2πu)/(2π) has dx/du = 1 + a·cos(2πu): monotonic (sections in order, none
+        # folded back over another) exactly when |a| < 1
+        for name in ("upper_density", "lower_density"):
+            setattr(self, name, check_float(name, getattr(self, name), -1.0, 1.0, lo_open=True, hi_open=True))
+        self.samples = check_int("samples", self.samples, 3, MAX_SAMPLES)
+        self.visible_samples = check_int("visible_samples", self.visible_samples, 2, self.samples - 1)
+        self.resample = check_int("resample", self.resample, 8, MAX_RESAMPLE)
+        self.blend_x = check_float("blend_x", self.blend_x, 0.0, 0.5, lo_open=True)
+        # (κ, φ): basic lip height min(κ·d, φ·gap); φ is the lip's share of the outer-contour gap
+        for name in ("lip_height_upper", "lip_height_lower"):
+            kappa, phi = check_floats(name, getattr(self, name), 2, 0.0, None, lo_open=True)
+            if kappa > 3.0 or phi > 1.0:
+                raise ConfigError(f"{name}: expected (κ, φ) with 0 < κ ≤ 3 and 0 < φ ≤ 1, got {getattr(self, name)!r}")
+            setattr(self, name, (kappa, phi))
+        self.min_height_mm = check_float("min_height_mm", self.min_height_mm, 0.0, 20.0, lo_open=True, unit="mm")
+        self.smooth_passes = check_int("smooth_passes", self.smooth_passes, 0, 100)
+        self.smooth_max_shift_mm = check_float("smooth_max_shift_mm", self.smooth_max_shift_mm, 0.0, 10.0, unit="mm")
+        self.turn_iters = check_int("turn_iters", self.turn_iters, 1, 100)
+        self.texture_fold = check_float("texture_fold", self.texture_fold, 0.0, 1.0)
+        # control points (a, b) in units of (depth, lip height); a curve reaching 5 depths away
+        # is no lip
+        for name in ("upper_params", "lower_params"):
+            setattr(self, name, check_floats(name, getattr(self, name), 6, -5.0, 5.0))
 
     @property
     def layout(self) -> SectionLayout:

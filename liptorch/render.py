@@ -32,6 +32,7 @@ import numpy as np
 import scipy.sparse
 
 from .errors import ConfigError, RenderError
+from .settings import check_float
 from .glbackend import BACKENDS, _gl_errors, backend_info, current_backend, select_backend
 
 log = logging.getLogger(__name__)
@@ -51,6 +52,7 @@ __all__ = [
 
 _NAMED_CAMERAS = {"front": 0.0, "three-quarter": 45.0, "profile": 90.0}
 _SHADING_MODES = ("smooth", "unlit")
+MAX_PIXELS = 7680 * 4320
 _SKIN = (0.80, 0.55, 0.50)
 
 # --------------------------------------------------------------------------------------------
@@ -115,10 +117,13 @@ class RenderSettings:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not 1 <= v <= 8192:
                 raise ConfigError(f"{name}: expected an integer in 1..8192, got {v!r}")
-        if not (isinstance(self.yfov_deg, (int, float)) and 1.0 <= self.yfov_deg <= 150.0):
-            raise ConfigError(f"yfov_deg: expected a number in [1, 150], got {self.yfov_deg!r}")
+        if self.width * self.height > MAX_PIXELS:  # 4x multisampled RGBA + depth: about 1 GB there
+            raise ConfigError(f"width × height: expected at most {MAX_PIXELS} pixels (7680 × 4320), "
+                              f"got {self.width} × {self.height}")
+        self.yfov_deg = check_float("yfov_deg", self.yfov_deg, 1.0, 150.0)
         bg = np.asarray(self.background, dtype=np.float64)
-        if bg.shape != (3,) or not np.all((bg >= 0) & (bg <= 1)):
+        if (bg.shape != (3,) or not np.all((bg >= 0) & (bg <= 1))
+                or any(isinstance(v, bool) for v in np.ravel(np.asarray(self.background, dtype=object)))):
             raise ConfigError(f"background: expected 3 numbers in [0, 1], got {self.background!r}")
         if isinstance(self.camera, str):
             if self.camera not in _NAMED_CAMERAS:
@@ -137,17 +142,14 @@ class RenderSettings:
                     or np.linalg.det(rot) < 0 or not np.allclose(pose[3], [0, 0, 0, 1])):
                 raise ConfigError("camera: expected a rigid camera-to-world pose (orthonormal "
                                   "rotation, det +1, last row 0 0 0 1), got another 4x4 matrix")
-        if not (isinstance(self.elevation_deg, (int, float)) and -89 <= self.elevation_deg <= 89):
-            raise ConfigError(f"elevation_deg: expected a number in [-89, 89], "
-                              f"got {self.elevation_deg!r}")
+        self.elevation_deg = check_float("elevation_deg", self.elevation_deg, -89.0, 89.0)
         if self.target_center is not None:
             _vec3("target_center", self.target_center)
         for name in ("target_radius", "distance_mm"):
             v = getattr(self, name)
-            if v is not None and not (isinstance(v, (int, float)) and v > 0 and math.isfinite(v)):
+            if v is not None and (isinstance(v, bool) or not (isinstance(v, (int, float)) and v > 0 and math.isfinite(v))):
                 raise ConfigError(f"{name}: expected a positive number of mm or None, got {v!r}")
-        if not (isinstance(self.margin, (int, float)) and 0.2 <= self.margin <= 10):
-            raise ConfigError(f"margin: expected a number in [0.2, 10], got {self.margin!r}")
+        self.margin = check_float("margin", self.margin, 0.2, 10.0)
         kl = _vec3("key_light", self.key_light)
         if np.linalg.norm(kl) < 1e-9:
             raise ConfigError(f"key_light: expected a non-zero direction, got {self.key_light!r}")
@@ -155,11 +157,8 @@ class RenderSettings:
             raise ConfigError(f"light_space: expected 'camera' or 'world', "
                               f"got {self.light_space!r}")
         for name in ("key_intensity", "ambient", "specular", "rim"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and 0 <= v <= 4):
-                raise ConfigError(f"{name}: expected a number in [0, 4], got {v!r}")
-        if not (isinstance(self.shininess, (int, float)) and 1 <= self.shininess <= 512):
-            raise ConfigError(f"shininess: expected a number in [1, 512], got {self.shininess!r}")
+            setattr(self, name, check_float(name, getattr(self, name), 0.0, 4.0))
+        self.shininess = check_float("shininess", self.shininess, 1.0, 512.0)
         if not isinstance(self.antialias, bool):
             raise ConfigError(f"antialias: expected True or False, got {self.antialias!r}")
         if self.shading not in _SHADING_MODES:

@@ -33,6 +33,7 @@ import trimesh
 
 from .errors import ConfigError, ScanError
 from .fileio import atomic_path
+from .settings import check_float, check_int, check_optional_float
 
 log = logging.getLogger(__name__)
 
@@ -131,29 +132,37 @@ class ScanSettings:
     def __post_init__(self):
         o, d, f = _frame(self.axis_origin, self.axis_direction, self.front)
         self.axis_origin, self.axis_direction, self.front = (tuple(float(x) for x in v) for v in (o, d, f))
-        self.dtheta_deg = _positive("dtheta_deg", self.dtheta_deg)
-        if self.dtheta_deg > 90:
-            raise ConfigError(f"dtheta_deg: expected at most 90 degrees, got {self.dtheta_deg}")
-        self.dz_mm = _positive("dz_mm", self.dz_mm)
-        try:
-            noise = float(self.noise_mm)
-        except (TypeError, ValueError):
-            raise ConfigError(f"noise_mm: expected a number >= 0, got {self.noise_mm!r}") from None
-        if not (math.isfinite(noise) and noise >= 0):
-            raise ConfigError(f"noise_mm: expected a finite number >= 0, got {self.noise_mm!r}")
-        self.noise_mm = noise
-        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
-            raise ConfigError(f"seed: expected an integer >= 0, got {self.seed!r}")
-        self.seed = int(self.seed)
+        # a step below 0.01 (degree / mm) is no scanner's; with the range it bounds the rays
+        self.dtheta_deg = check_float("dtheta_deg", self.dtheta_deg, 0.01, 90.0)
+        self.dz_mm = check_float("dz_mm", self.dz_mm, 0.01, 100.0, unit="mm")
+        self.noise_mm = check_float("noise_mm", self.noise_mm, 0.0, 50.0, unit="mm")
+        self.seed = check_int("seed", self.seed, 0, 2**63 - 1)
         lo, hi = _pair("theta_range_deg", self.theta_range_deg)
         if lo < -180 or hi > 180:
             raise ConfigError(f"theta_range_deg: expected a range within [-180, 180], got {self.theta_range_deg!r}")
         self.theta_range_deg = (lo, hi)
         if self.z_range_mm is not None:
             self.z_range_mm = _pair("z_range_mm", self.z_range_mm)
-        if self.max_range_mm is not None:
-            self.max_range_mm = _positive("max_range_mm", self.max_range_mm)
-        self.max_jump_mm = _positive("max_jump_mm", self.max_jump_mm)
+            if self.z_range_mm[1] - self.z_range_mm[0] > 10000.0:
+                raise ConfigError(f"z_range_mm: expected a range of at most 10 m, got {self.z_range_mm!r}")
+            check_ray_count(self, *self.z_range_mm)
+        self.max_range_mm = check_optional_float("max_range_mm", self.max_range_mm, 0.0, 10000.0, lo_open=True,
+                                                 unit="mm")
+        self.max_jump_mm = check_float("max_jump_mm", self.max_jump_mm, 0.0, 10000.0, lo_open=True, unit="mm")
+
+
+#: rays of one virtual scan at most (each costs about 100 bytes on the way: origins, directions, hits)
+MAX_RAYS = 20_000_000
+
+
+def check_ray_count(settings: ScanSettings, zlo: float, zhi: float) -> None:
+    """Refuse a grid of more than :data:`MAX_RAYS` rays (θ steps × z steps)."""
+    lo, hi = settings.theta_range_deg
+    n_theta = math.floor((hi - lo) / settings.dtheta_deg + 1e-9) + 1
+    n_z = math.floor((zhi - zlo) / settings.dz_mm + 1e-9) + 1
+    if n_theta * n_z > MAX_RAYS:
+        raise ConfigError(f"dtheta_deg/dz_mm: expected at most {MAX_RAYS} rays, got {n_theta} θ × {n_z} z steps "
+                          f"({settings.dtheta_deg}°, {settings.dz_mm} mm over {hi - lo}° × {zhi - zlo:.1f} mm)")
 
 
 # --------------------------------------------------------------------------- range image
@@ -355,6 +364,7 @@ def virtual_scan(mesh: trimesh.Trimesh, settings: ScanSettings | None = None) ->
         zlo, zhi = float(along.min()), float(along.max())
     else:
         zlo, zhi = settings.z_range_mm
+    check_ray_count(settings, zlo, zhi)
     theta_deg = _grid(*settings.theta_range_deg, settings.dtheta_deg)
     if len(theta_deg) > 1 and theta_deg[-1] >= theta_deg[0] + 360.0 - 1e-9:
         theta_deg = theta_deg[:-1]  # a full turn: the last column would repeat the first

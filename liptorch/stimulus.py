@@ -74,6 +74,7 @@ import numpy as np
 
 from .errors import ConfigError, LiptorchError, RenderError
 from .fileio import atomic_path, write_text_atomic
+from .settings import check_bool, check_choice, check_float, check_int
 from .framesfile import FramesFile, build_frames, load_frames
 
 log = logging.getLogger(__name__)
@@ -95,6 +96,9 @@ _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
 # --------------------------------------------------------------------------------------------
 # one video
 # --------------------------------------------------------------------------------------------
+
+X264_PRESETS = ("ultrafast", "superfast", "veryfast", "faster", "fast", "medium", "slow", "slower", "veryslow")
+
 
 @dataclass
 class VideoSettings:
@@ -131,13 +135,26 @@ class VideoSettings:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not 2 <= v <= 8192:
                 raise ConfigError(f"{name}: expected an integer in 2..8192, got {v!r}")
+        from .render import MAX_PIXELS, RenderSettings
+
+        if self.width * self.height > MAX_PIXELS:
+            raise ConfigError(f"width × height: expected at most {MAX_PIXELS} pixels (7680 × 4320), "
+                              f"got {self.width} × {self.height}")
         if self.framing not in ("face", "mouth"):
             raise ConfigError(f"framing: expected 'face' or 'mouth', got {self.framing!r}")
-        if not (isinstance(self.audio_offset_ms, (int, float))
-                and not isinstance(self.audio_offset_ms, bool)
-                and math.isfinite(self.audio_offset_ms)):
-            raise ConfigError(f"audio_offset_ms: expected a finite number, "
-                              f"got {self.audio_offset_ms!r}")
+        # a minute either way: more is no asynchrony condition, and the silence padding grows
+        self.audio_offset_ms = check_float("audio_offset_ms", self.audio_offset_ms, -60000.0, 60000.0)
+        self.elevation_deg = check_float("elevation_deg", self.elevation_deg, -89.0, 89.0)
+        RenderSettings(camera=self.camera)  # the camera as RenderSettings checks it
+        self.antialias = check_bool("antialias", self.antialias)
+        self.crf = check_int("crf", self.crf, 0, 51)
+        self.preset = check_choice("preset", self.preset, X264_PRESETS)
+        if not (self.audio is None or isinstance(self.audio, (str, os.PathLike))
+                or (isinstance(self.audio, tuple) and len(self.audio) == 2)):
+            raise ConfigError(f"audio: expected None, a WAV path or a (samples, rate) tuple, "
+                              f"got {type(self.audio).__name__}")
+        if not (self.png_dir is None or isinstance(self.png_dir, (str, os.PathLike))):
+            raise ConfigError(f"png_dir: expected None or a directory path, got {type(self.png_dir).__name__}")
         if self.static_frame is not None and (isinstance(self.static_frame, bool) or not
                                               isinstance(self.static_frame, (int, np.integer))
                                               or self.static_frame < 0):
@@ -351,6 +368,10 @@ class StimuliSettings:
     static_frame are set per row)."""
 
     video: VideoSettings = field(default_factory=VideoSettings)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.video, VideoSettings):
+            raise ConfigError(f"video: expected a VideoSettings, got {type(self.video).__name__}")
 
 
 @dataclass

@@ -166,11 +166,10 @@ class SpeakerParams:
             raise ConfigError(f"seed: expected an integer >= 0, got {self.seed!r}")
         self.seed = int(self.seed)
         for name, (lo, hi) in _RANGES.items():
-            value = getattr(self, name)
-            try:
-                v = float(value)
-            except (TypeError, ValueError):
-                raise ConfigError(f"{name}: expected a number in [{lo:g}, {hi:g}], got {value!r}") from None
+            value = getattr(self, name)  # a number (not a bool, not a string)
+            if isinstance(value, (bool, str, bytes)) or not isinstance(value, numbers.Real):
+                raise ConfigError(f"{name}: expected a number in [{lo:g}, {hi:g}], got {value!r}")
+            v = float(value)
             if not (math.isfinite(v) and lo <= v <= hi):
                 raise ConfigError(f"{name}: expected a number in [{lo:g}, {hi:g}], got {value!r}")
             setattr(self, name, v)

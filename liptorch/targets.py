@@ -23,6 +23,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from .errors import ScanError
+from .settings import check_float
 
 log = logging.getLogger(__name__)
 
@@ -32,6 +33,11 @@ class TargetSettings:
     crop_margin_mm: float = 20.0  # crop: within half mouth width + margin of the mouth centre
     start_tol_mm: float = 1.5  # the scan must pass this close to P_o ...
     end_tol_mm: float = 1.5  # ... and to P_i in (θ, z)
+
+    def __post_init__(self):
+        self.crop_margin_mm = check_float("crop_margin_mm", self.crop_margin_mm, 0.0, 200.0, unit="mm")
+        for k in ("start_tol_mm", "end_tol_mm"):
+            setattr(self, k, check_float(k, getattr(self, k), 0.0, 50.0, lo_open=True, unit="mm"))
 
 
 @dataclass

@@ -27,6 +27,7 @@ from dataclasses import replace
 import torch
 
 from . import curves
+from .errors import ConfigError
 from .sections import SectionGeometry, SectionLayout, q_coords
 
 
@@ -85,6 +86,8 @@ def turn_toward(geo: SectionGeometry, q_i: torch.Tensor, ab_star: torch.Tensor, 
     exactly in z — e_d is horizontal — and, after the iterations, in θ).  → geometry with turned
     e_h and the lip height h = the in-plane height of P_i.
     """
+    if isinstance(iters, bool) or not isinstance(iters, int) or iters < 1:  # a config changed after checking
+        raise ConfigError(f"turn_iters: expected an integer ≥ 1, got {iters!r}")
     frame = geo.frame
     n_r = -geo.e_d
     theta = q_i[..., 0] / geo.r_ref[:, None]
