@@ -1,6 +1,6 @@
 """liptorch.render: golden images per camera, determinism, in-place vertex updates, errors.
 
-Golden images live in tests/golden/render_<camera>.png (160x120).  Regenerate them only with
+Golden images live in tests/golden/render_<camera>.png (160x120) and compose_mouth.png (200x150).  Regenerate them only with
 ``LIPTORCH_UPDATE_GOLDEN=1``; a missing golden file fails the test.  Without a working EGL/OSMesa
 backend the GL tests are skipped, except under ``CI=true`` where they fail.
 """
@@ -91,23 +91,53 @@ def settings(camera="front", **kw) -> RenderSettings:
     return RenderSettings(**base)
 
 
+# The renders are bit-identical run to run (Mesa llvmpipe; the renderer lights the vertices in
+# numpy).  A pixel "differs" when a channel is off by more than PIXEL_TOL levels (rounding drift in
+# another Mesa's interpolation); an image matches its golden when at most MAX_DIFFERING pixels
+# differ (an edge pixel's coverage flipping on another rasteriser) and none by more than MAX_ABS.
+# The probes below (the sphere moved 2 mm along x, y or z, a colour inverted; a lip vertex moved
+# 0.5 mm, a colour inverted in the composed face) must all fail this comparison from every camera,
+# so the tolerance cannot silently loosen: the weakest probe, the sphere moved 2 mm along the
+# profile camera's axis, changes 39 pixels by more than 2 levels; a lip vertex moved 0.5 mm
+# toward the camera changes 15, along the axis 9.  The old mean ≤ 2 / p99 ≤ 30 test let the
+# 2 mm moves pass (mean ≤ 1.25, p99 ≤ 20).
+PIXEL_TOL = 2
+MAX_DIFFERING = 4
+MAX_ABS = 64
+
+
+def image_mismatch(ref: np.ndarray, img: np.ndarray) -> str | None:
+    """None if ``img`` matches the golden ``ref`` (both (H, W, 3) uint8), else why not."""
+    if ref.shape != img.shape:
+        return f"shape {img.shape}, golden {ref.shape}"
+    diff = np.abs(ref.astype(np.int16) - img.astype(np.int16)).max(axis=2)
+    n, worst = int((diff > PIXEL_TOL).sum()), int(diff.max())
+    if n > MAX_DIFFERING or worst > MAX_ABS:
+        return (f"{n} pixels differ by more than {PIXEL_TOL} levels (at most {MAX_DIFFERING} may), "
+                f"the largest difference is {worst} (at most {MAX_ABS})")
+    return None
+
+
+def load_golden(name: str) -> np.ndarray:
+    from PIL import Image
+
+    path = GOLDEN / f"{name}.png"
+    if not path.exists():
+        pytest.fail(f"golden image {path} is missing; create it with LIPTORCH_UPDATE_GOLDEN=1")
+    return np.asarray(Image.open(path).convert("RGB"))
+
+
 def compare_golden(name: str, img: np.ndarray) -> None:
     from PIL import Image
 
     from liptorch.fileio import atomic_path
 
-    path = GOLDEN / f"{name}.png"
     if UPDATE:
-        with atomic_path(path) as tmp:
+        with atomic_path(GOLDEN / f"{name}.png") as tmp:
             Image.fromarray(img).save(tmp, format="PNG")
         return
-    if not path.exists():
-        pytest.fail(f"golden image {path} is missing; create it with LIPTORCH_UPDATE_GOLDEN=1")
-    ref = np.asarray(Image.open(path).convert("RGB"))
-    assert ref.shape == img.shape
-    diff = np.abs(ref.astype(np.int16) - img.astype(np.int16))
-    mean, p99 = float(diff.mean()), float(np.percentile(diff, 99))
-    assert mean < 2.0 and p99 < 30.0, f"{name}: mean abs diff {mean:.2f}, p99 {p99:.1f}"
+    why = image_mismatch(load_golden(name), img)
+    assert why is None, f"{name}: {why}"
 
 
 # ---- tests -------------------------------------------------------------------------------------
@@ -119,6 +149,100 @@ def test_golden_cameras(gl, cam):
         img = r.render(verts, frame=0)
     assert img.shape == (H, W, 3) and img.dtype == np.uint8
     compare_golden(f"render_{cam}", img)
+
+
+@pytest.mark.skipif(UPDATE, reason="goldens are being regenerated")
+@pytest.mark.parametrize("cam", list(CAMERAS))
+def test_golden_comparison_rejects_small_changes(gl, cam):
+    """The sphere moved 2 mm along x, y or z, its colours inverted, the box texture inverted:
+    each fails the golden comparison, from every camera."""
+    parts, verts = make_scene()
+    golden = load_golden(f"render_{cam}")
+    with FaceRenderer(parts, settings(CAMERAS[cam])) as r:
+        moved = {axis: r.render([verts[0] + 2.0 * np.eye(3)[i], verts[1]], frame=0)
+                 for i, axis in enumerate("xyz")}
+        assert image_mismatch(golden, r.render(verts, frame=0)) is None  # the renderer is reusable
+    sphere, box = parts
+    inverted = {
+        "sphere colours": [RenderPart(faces=sphere.faces, colors=1.0 - sphere.colors, name="sphere"), box],
+        "box texture": [sphere, RenderPart(faces=box.faces, colors=(255, 255, 255), uvs=box.uvs,
+                                           texture=255 - box.texture, n_verts=box.n_verts, name="box")],
+    }
+    probes = {f"sphere moved 2 mm along {a}": img for a, img in moved.items()}
+    for what, p in inverted.items():
+        with FaceRenderer(p, settings(CAMERAS[cam])) as r:
+            probes[f"{what} inverted"] = r.render(verts, frame=0)
+    for what, img in probes.items():
+        assert image_mismatch(golden, img) is not None, f"{cam}: {what} passes the golden comparison"
+
+
+@pytest.fixture(scope="module")
+def synth_frames():
+    """One open-mouth frame of the built-in synthetic speaker (with its texture)."""
+    import torch
+
+    from liptorch.contours import contours_from_dict
+    from liptorch.framesfile import build_frames
+    from liptorch.model import LipConfig, default_params
+    from liptorch.motion import fit_motion
+    from liptorch.speaker import Speaker
+    from liptorch.synth import SpeakerParams, make_speaker, synth_postures
+
+    syn = make_speaker(SpeakerParams.from_seed(0))
+    ps = synth_postures(0, 8)
+    motion = fit_motion(ps, 4)
+    cfg = LipConfig()
+    speaker = Speaker(contours_from_dict(syn.contours), cfg, default_params(cfg), default_params(cfg), {},
+                      syn.texture)
+    return build_frames(speaker, motion, motion.project(torch.from_numpy(ps.verts[[3]])).float(), 25)
+
+
+CW, CH = 200, 150  # the composed-face golden
+
+
+def _mouth_settings(comp) -> RenderSettings:
+    """What :func:`liptorch.stimulus.render_video` uses for ``framing="mouth"``, front camera."""
+    center, radius = comp.framing("mouth")
+    return RenderSettings(width=CW, height=CH, camera="front", target_center=center, target_radius=radius)
+
+
+def test_golden_composed_mouth(gl, synth_frames, tmp_path):
+    """The synthetic speaker's face with its lips stitched in, mouth framing (the stimulus
+    path: render_video's PNG output), against tests/golden/compose_mouth.png; and the probes: a
+    lip vertex moved 0.5 mm (toward the camera, or up), the mouth or the inner-lip colour
+    inverted — each fails the comparison."""
+    import dataclasses
+
+    from PIL import Image
+
+    from liptorch.compose import Colors, Composer
+    from liptorch.stimulus import VideoSettings, render_video
+
+    render_video(synth_frames, None, VideoSettings(width=CW, height=CH, framing="mouth", png_dir=tmp_path / "png"))
+    img = np.asarray(Image.open(tmp_path / "png" / "frame_000000.png").convert("RGB"))
+    assert img.shape == (CH, CW, 3)
+    compare_golden("compose_mouth", img)
+    if UPDATE:
+        return
+    golden = load_golden("compose_mouth")
+    ff = dataclasses.replace(synth_frames, lips=synth_frames.lips.copy())  # its lips are moved below
+    comp = Composer(ff)
+    M, s_mid = 16, 20  # the middle section of the upper lip; its sample 0 is on the outer contour
+    probes = {}
+    with FaceRenderer(comp.parts(), _mouth_settings(comp)) as r:
+        assert image_mismatch(golden, r.render(comp.frame_verts(0), frame=0)) is None  # same as render_video
+        for what, sample, d in (("toward the camera", 3, (0, 0, 0.5)), ("up", 0, (0, 0.5, 0))):
+            ff.lips[0] = synth_frames.lips[0]
+            ff.lips[0, s_mid * M + sample] += np.asarray(d, np.float32)  # the composer reads the lips per frame
+            probes[f"lip vertex moved 0.5 mm {what}"] = r.render(comp.frame_verts(0), frame=0)
+    base = Colors()
+    for name in ("mouth", "lips_inside_textured"):
+        colors = dataclasses.replace(base, **{name: tuple(1.0 - v for v in getattr(base, name))})
+        c = Composer(synth_frames, colors=colors)
+        with FaceRenderer(c.parts(), _mouth_settings(c)) as r:
+            probes[f"{name} colour inverted"] = r.render(c.frame_verts(0), frame=0)
+    for what, probe in probes.items():
+        assert image_mismatch(golden, probe) is not None, f"{what} passes the golden comparison"
 
 
 def test_image_is_shaded_and_textured(gl):
