@@ -10,6 +10,34 @@ from liptorch.model import LipConfig, generate
 from conftest import ict_animation_rig, require_native
 
 
+def margin_penetration(verts, an) -> tuple[np.ndarray, np.ndarray]:
+    """Independent oracle, numpy only, from the output vertices: how far each upper-lip section's
+    margin lies below the lower lip (and each lower section's above the upper lip), mm.
+
+    verts: (T, V, 3).  The margin of a section is its vertex ``visible_samples − 1`` (the extreme
+    point, on the inner contour); its (θ, z) come from the animator's cylinder frame
+    (θ = atan2(side, front) about ``up``, z along it); the other lip's margin height at that θ is
+    interpolated linearly between its margins, sorted by θ.  → (T, Nu+2), (T, Nl+2); −inf where
+    a section lies outside the other lip's θ range.
+    """
+    v = np.asarray(verts, np.float64)
+    o, up, front = (np.asarray(t, np.float64) for t in (an.origin, an.up, an.front))
+    rel = v - o
+    z, th = rel @ up, np.arctan2(rel @ np.cross(up, front), rel @ front)
+    S, M, mv = an.config.layout.n_sections, an.config.samples, an.config.visible_samples
+    z, th = z.reshape(len(v), S, M)[..., mv - 1], th.reshape(len(v), S, M)[..., mv - 1]
+    up_s, lo_s = an.config.layout.strips()
+    pu, pl = [], []
+    for f in range(len(v)):
+        tu, zu, tl, zl = th[f, up_s], z[f, up_s], th[f, lo_s], z[f, lo_s]
+        ou, ol = np.argsort(tu), np.argsort(tl)
+        inside_u = (tu >= tl.min()) & (tu <= tl.max())
+        inside_l = (tl >= tu.min()) & (tl <= tu.max())
+        pu.append(np.where(inside_u, np.interp(tu, tl[ol], zl[ol]) - zu, -np.inf))
+        pl.append(np.where(inside_l, zl - np.interp(tl, tu[ou], zu[ou]), -np.inf))
+    return np.array(pu), np.array(pl)
+
+
 @pytest.fixture(scope="module")
 def rig():
     r = ict_animation_rig(3)
@@ -50,18 +78,34 @@ def test_contact_found_and_corrected(rig, backend):
 
 
 def test_lips_meet_where_corrected(rig, backend):
-    """Corrected sections are closed, not opened: the lips touch (gap ≤ 0.1 mm) there."""
+    """Checked from the output vertices alone (numpy oracle): the pressed frames overlapped by
+    more than 0.1 mm before; after the correction no margin lies more than 0.1 mm inside the
+    other lip anywhere across the mouth, corrected sections are closed, not opened (the lips touch
+    there: |gap| ≤ 0.1 mm), and sections not corrected are untouched."""
     an, co = rig["animator"], rig["coeffs"]
-    res = an(co[[1]])
-    geo_frames = an.contours(co[[1]])
-    from liptorch.model import section_planes
-
-    _, geo, _, _ = section_planes(geo_frames, an.config, an.params, "adapted")
-    q = an._margins(res.verts, geo)
-    pen_u, pen_l, _, _ = an._overlap(q)
-    fix_u = res.corrected[0, an.strip_upper]
-    assert fix_u.any()
-    assert (pen_u[0, fix_u].abs() <= 0.1).all()
+    res = an(co)
+    an.contact = False
+    try:
+        plain = an(co)
+    finally:
+        an.contact = True
+    pu0, pl0 = margin_penetration(plain.verts, an)
+    pu1, pl1 = margin_penetration(res.verts, an)
+    before = np.maximum(pu0.max(1), pl0.max(1))
+    pressed = [1, 2, 3, 6]
+    assert (before[pressed] > 0.5).all() and (before[[0, 4, 5]] <= 1e-9).all()  # the corners meet: 0
+    assert (np.maximum(pu1.max(1), pl1.max(1)) <= 0.1).all()
+    np.testing.assert_allclose(res.penetration_before.numpy(), before.clip(0), atol=1e-9)
+    up_s, lo_s = an.config.layout.strips()
+    fix_u, fix_l = res.corrected[:, up_s].numpy(), res.corrected[:, lo_s].numpy()
+    assert fix_u[pressed].any(1).all() and fix_l[pressed].any(1).all()
+    for pen, fix in ((pu1, fix_u), (pl1, fix_l)):
+        measured = fix & np.isfinite(pen)
+        assert measured.sum() > 20
+        assert (np.abs(pen[measured]) <= 0.1).all()
+    M = an.config.samples
+    same = ~res.corrected.repeat_interleave(M, 1)  # (T, V) vertices of sections not corrected
+    assert torch.equal(res.verts[same], plain.verts[same])
 
 
 def test_animator_equals_generate_adapted(rig, backend):
@@ -84,29 +128,27 @@ def test_batched_equals_frame_by_frame_and_chunked(rig, backend):
     torch.testing.assert_close(small(co).corrected, batch.corrected)
 
 
-def test_boxes_never_miss_an_overlap(rig):
-    """Property test: over random frames, every overlap of the per-section test lies in a
-    flagged (upper group, lower group) pair."""
+def test_boxes_never_miss_an_overlap(rig, backend):
+    """Property test: over random frames, every section whose margin lies inside the other lip
+    (numpy oracle on the uncorrected lips) is in a flagged (upper group, lower group) pair."""
     an, motion = rig["animator"], rig["motion"]
     gen = torch.Generator().manual_seed(0)
     sd = motion.explained_variance[:12].double().sqrt()
     co = torch.randn(400, 12, generator=gen, dtype=torch.float64) * sd * 0.8
-    c = an.contours(co)
-    from liptorch.model import section_planes
-    from liptorch.surface import vertices
-
-    _, geo, _, _ = section_planes(c, an.config, an.params, "adapted")
-    verts = vertices(geo.p_o, geo.e_d, geo.e_h, geo.depth, geo.height, an.ab_fit.expand(len(co), -1, -1, -1))
-    q = an._margins(verts, geo)
-    flagged = an._boxes(q)
-    pen_u, pen_l, _, _ = an._overlap(q)
+    flagged = an(co).flagged
+    an.contact = False
+    try:
+        plain = an(co)
+    finally:
+        an.contact = True
+    pen_u, pen_l = margin_penetration(plain.verts, an)
     gu, gl = an.group_upper, an.group_lower  # (Nu+2, G), (Nl+2, G) memberships
     n_overlap = 0
     for f in range(len(co)):
-        for s in torch.nonzero(pen_u[f] > 0).flatten().tolist():
+        for s in np.nonzero(pen_u[f] > 0)[0].tolist():
             n_overlap += 1
             assert flagged[f][gu[s]].any(), (f, s)
-        for s in torch.nonzero(pen_l[f] > 0).flatten().tolist():
+        for s in np.nonzero(pen_l[f] > 0)[0].tolist():
             n_overlap += 1
             assert flagged[f][:, gl[s]].any(), (f, s)
     assert n_overlap > 50  # the random frames do overlap
@@ -128,9 +170,37 @@ def test_bad_input(rig):
 
 
 def test_run_animation_report(rig, backend):
-    lips, corrected, rep = run_animation(rig["animator"], rig["coeffs"].float())
+    """The report describes the lips returned: counts and penetrations from the numpy oracle on
+    those lips (and on the uncorrected ones), the backend that ran, and a throughput no faster
+    than the wall time of the call allows."""
+    import time
+
+    an, co = rig["animator"], rig["coeffs"].float()
+    t0 = time.perf_counter()
+    lips, corrected, rep = run_animation(an, co)
+    wall = time.perf_counter() - t0
     assert lips.shape == (7, 992, 3) and lips.dtype == np.float32
-    assert rep["frames"] == 7 and rep["contact_frames"] >= 4
+    res = an(co)
+    np.testing.assert_array_equal(lips, res.verts.numpy())
+    np.testing.assert_array_equal(corrected, res.corrected.any(1).numpy())
+    an.contact = False
+    try:
+        plain = an(co)
+    finally:
+        an.contact = True
+    pu0, pl0 = margin_penetration(plain.verts, an)
+    pu1, pl1 = margin_penetration(lips, an)
+    before, after = np.maximum(pu0.max(1), pl0.max(1)), np.maximum(pu1.max(1), pl1.max(1))
+    assert rep["frames"] == 7
+    assert rep["contact_frames"] == int((before > 1e-6).sum()) == 4
+    assert rep["max_penetration_before_mm"] == pytest.approx(before.max(), abs=1e-5)
+    assert rep["max_penetration_after_mm"] == pytest.approx(after.max(), abs=1e-5)
     assert rep["max_penetration_after_mm"] <= 0.1 < rep["max_penetration_before_mm"]
     assert corrected[[1, 2, 3, 6]].all() and not corrected[[4, 5]].any()
-    assert len(rep["flagged"]["upper_groups"]) == N_GROUPS and rep["frames_per_s"] > 0
+    assert rep["corrected_frames"] == int(corrected.sum())
+    fl = res.flagged
+    assert rep["flagged"]["frames"] == int(fl.flatten(1).any(1).sum()) >= rep["contact_frames"]
+    assert rep["flagged"]["upper_groups"] == fl.any(2).sum(0).tolist()
+    assert rep["flagged"]["lower_groups"] == fl.any(1).sum(0).tolist()
+    assert rep["groups"] == N_GROUPS and rep["backend"] == backend
+    assert 7 / wall <= rep["frames_per_s"] < float("inf")  # the module's own time is within the call's
