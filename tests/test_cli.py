@@ -48,9 +48,37 @@ def test_synth_scan_and_fit_chain(tmp_path):
                  "--dz-mm", "1.5", "--noise-mm", "0"]) == 0
     assert main(["fit", "--scan", str(tmp_path / "rescan.npz"), "--contours", str(out / "contours.json"),
                  "--texture", str(out / "texture.png"), "-o", str(tmp_path / "s.pt")]) == 0
+    from PIL import Image
+
+    from liptorch.contours import load_contours
+    from liptorch.model import LipConfig
+    from liptorch.scanio import load_scan
     from liptorch.speaker import load_speaker
 
-    assert load_speaker(tmp_path / "s.pt").texture.shape[2] == 3
+    sp = load_speaker(tmp_path / "s.pt")
+    assert sp.config == LipConfig() and tuple(sp.params.shape) == (62, 6)
+    assert sp.texture.shape == np.asarray(Image.open(out / "texture.png")).shape[:2] + (3,)
+    rep = sp.report
+    assert rep["sections"] == 62 and rep["covered_sections"] >= 56 and not set(rep["uncovered_sections"]) - set(range(62))
+    fitted = [v for v in rep["residual_rms_mm"] if v is not None]
+    assert len(fitted) == rep["covered_sections"] and rep["residual_rms_mm_median"] == pytest.approx(np.median(fitted))
+    # the fit, measured here against the scan it was fitted to and the true face: the visible lip
+    # (region 0) of the covered sections lies on the scan, much nearer than the thickness-corrected
+    # start (medians 0.06 vs 0.47 mm to the scan; probe: the thickness stage fails both bounds)
+    contours = load_contours(out / "contours.json")
+    scan, truth = load_scan(tmp_path / "rescan.npz"), trimesh.load(out / "gt.ply", process=False)
+    model = sp.model()
+    dist = {}
+    for stage in ("thickness", "adapted"):
+        mesh = model(contours, stage)
+        covered = ~np.isin(mesh.section.numpy(), rep["uncovered_sections"])
+        vis = mesh.verts.detach().numpy()[(mesh.region.numpy() == 0) & covered]
+        dist[stage] = {name: trimesh.proximity.closest_point(m, vis)[1] for name, m in (("scan", scan), ("true", truth))}
+    assert float(np.sqrt(np.mean(dist["adapted"]["scan"] ** 2))) < 0.2
+    assert float(np.mean(dist["adapted"]["true"])) < 0.2
+    assert np.mean(dist["adapted"]["scan"]) * 3 < np.mean(dist["thickness"]["scan"])
+    lips = read_lip_ply(tmp_path / "lips.ply")
+    assert lips["verts"].shape == (992, 3)
 
 
 def test_scan_command_mesh_output(tmp_path):

@@ -119,6 +119,28 @@ def test_speaker_file_roundtrip_and_versions(tmp_path, ict_case, ict_fit):
         load_speaker(tmp_path / "junk.pt")
 
 
+def _check_fit_plot(path):
+    """fit.png: 990 × 675 px (11 × 7.5 in at 90 dpi); the top half holds the residual curves of
+    both lips (tab:red upper, tab:blue lower), each quarter of the bottom half one section plot
+    with its fitted curve (tab:red) and control polygon (tab:green)."""
+    from PIL import Image
+
+    img = np.asarray(Image.open(path).convert("RGB")).astype(int)
+    assert img.shape == (675, 990, 3)
+    H, W = img.shape[:2]
+
+    def count(region, rgb):
+        return int((np.abs(region - np.asarray(rgb)).max(-1) < 40).sum())
+
+    red, blue, green = (214, 39, 40), (31, 119, 180), (44, 160, 44)
+    top = img[: H // 2]
+    assert count(top, red) > 300 and count(top, blue) > 300, (count(top, red), count(top, blue))
+    for i in range(4):
+        panel = img[H // 2:, i * W // 4:(i + 1) * W // 4]
+        assert count(panel, red) > 40 and count(panel, green) > 30, (i, count(panel, red), count(panel, green))
+    assert count(img[: H // 2], green) < 50  # no control polygon in the residual panel
+
+
 def test_cli_fit_export_end_to_end(tmp_path, ict_case, capsys):
     ict_case["scan"].export(tmp_path / "scan.ply")
     (tmp_path / "c.json").write_text(json.dumps(ict_case["doc"]))
@@ -128,7 +150,7 @@ def test_cli_fit_export_end_to_end(tmp_path, ict_case, capsys):
     rep = json.loads((tmp_path / "fit.json").read_text())
     assert {"optimizer", "targets_s", "optimize_s", "residual_rms_mm", "uncovered_sections"} <= set(rep)
     assert len(rep["residual_rms_mm"]) == 62
-    assert (tmp_path / "fit.png").stat().st_size > 10_000
+    _check_fit_plot(tmp_path / "fit.png")
     for stage in ("basic", "thickness", "adapted"):
         assert main(["export", str(tmp_path / "speaker.pt"), "--stage", stage, "-o", str(tmp_path / f"{stage}.ply")]) == 0
     from liptorch.meshio import read_lip_ply

@@ -215,5 +215,20 @@ def test_module_buffers_and_parameters():
     m = LipModel()
     assert [n for n, _ in m.named_parameters()] == ["params"]
     assert {"faces", "region", "lip", "section", "x", "default_params"} <= {n for n, _ in m.named_buffers()}
+    with torch.no_grad():  # a fitted speaker: params away from the defaults
+        m.params.add_(torch.linspace(-0.05, 0.05, m.params.numel(), dtype=m.params.dtype).reshape(m.params.shape))
     m2 = LipModel()
+    assert not torch.equal(m2.params, m.params)
     m2.load_state_dict(m.state_dict())
+    for name, value in m.state_dict().items():
+        assert torch.equal(m2.state_dict()[name], value), name
+    c = contours_from_dict(analytic_contours_doc())
+    torch.testing.assert_close(m2(c, "adapted").verts, m(c, "adapted").verts, atol=0, rtol=0)
+    # another layout's state dict (other S, V) is refused, and so is one with a key missing
+    other = LipModel(LipConfig(n_upper=30))
+    with pytest.raises(RuntimeError, match="size mismatch for params"):
+        other.load_state_dict(m.state_dict())
+    missing = {k: v for k, v in m.state_dict().items() if k != "params"}
+    with pytest.raises(RuntimeError, match='Missing key.*"params"'):
+        LipModel().load_state_dict(missing)
+    assert torch.equal(other.params, LipModel(LipConfig(n_upper=30)).params)  # the refused load changed nothing
