@@ -30,10 +30,10 @@ from .surface import build_faces, uvs, vertex_labels, vertices
 from .thickness import correspondences, extreme_point, turn_toward
 
 STAGES = ("basic", "thickness", "adapted")
-#: upper bounds that keep a model's tensors small (S·M vertices per frame)
-MAX_SECTIONS_PER_LIP = 500
-MAX_SAMPLES = 256
-MAX_RESAMPLE = 10000
+#: upper bounds that keep a model's tensors small: at most 402 · 128 vertices (1.2 MB float64) a frame
+MAX_SECTIONS_PER_LIP = 200
+MAX_SAMPLES = 128
+MAX_RESAMPLE = 4096
 
 
 @dataclass
