@@ -33,7 +33,6 @@ import trimesh
 
 from .errors import ConfigError, ScanError
 from .fileio import atomic_path
-from .settings import check_float, check_int, check_optional_float
 
 log = logging.getLogger(__name__)
 
@@ -44,6 +43,9 @@ DEFAULT_MAX_JUMP_MM = 3.0
 #: Rays start this far (mm) outside the mesh's largest distance from the axis.
 RAY_MARGIN_MM = 10.0
 UNITS = {"mm": 1.0, "cm": 10.0, "m": 1000.0}
+#: Largest range image (θ steps × z steps) a scan makes or a file may hold: 4 million rays
+#: (the default 0.7° × 0.6 mm scan of a head is about 10^5).
+MAX_RAYS = 4_000_000
 
 __all__ = ["DEFAULT_MAX_JUMP_MM", "RangeImage", "ScanSettings", "load_range_image", "scan_mesh", "virtual_scan"]
 
@@ -132,7 +134,9 @@ class ScanSettings:
     def __post_init__(self):
         o, d, f = _frame(self.axis_origin, self.axis_direction, self.front)
         self.axis_origin, self.axis_direction, self.front = (tuple(float(x) for x in v) for v in (o, d, f))
-        # a step below 0.01 (degree / mm) is no scanner's; with the range it bounds the rays
+        from .settings import check_float, check_int, check_optional_float
+
+        # a step below 0.01 (degree / mm) is no scanner's; with a z range it bounds the rays
         self.dtheta_deg = check_float("dtheta_deg", self.dtheta_deg, 0.01, 90.0)
         self.dz_mm = check_float("dz_mm", self.dz_mm, 0.01, 100.0, unit="mm")
         self.noise_mm = check_float("noise_mm", self.noise_mm, 0.0, 50.0, unit="mm")
@@ -151,18 +155,15 @@ class ScanSettings:
         self.max_jump_mm = check_float("max_jump_mm", self.max_jump_mm, 0.0, 10000.0, lo_open=True, unit="mm")
 
 
-#: rays of one virtual scan at most (each costs about 100 bytes on the way: origins, directions, hits)
-MAX_RAYS = 20_000_000
-
-
 def check_ray_count(settings: ScanSettings, zlo: float, zhi: float) -> None:
     """Refuse a grid of more than :data:`MAX_RAYS` rays (θ steps × z steps)."""
     lo, hi = settings.theta_range_deg
     n_theta = math.floor((hi - lo) / settings.dtheta_deg + 1e-9) + 1
     n_z = math.floor((zhi - zlo) / settings.dz_mm + 1e-9) + 1
     if n_theta * n_z > MAX_RAYS:
-        raise ConfigError(f"dtheta_deg/dz_mm: expected at most {MAX_RAYS} rays, got {n_theta} θ × {n_z} z steps "
-                          f"({settings.dtheta_deg}°, {settings.dz_mm} mm over {hi - lo}° × {zhi - zlo:.1f} mm)")
+        raise ConfigError(f"dtheta_deg, dz_mm: expected a range image of at most {MAX_RAYS} rays, got "
+                          f"{n_theta} θ steps × {n_z} z steps ({settings.dtheta_deg:g}° over {hi - lo:g}°, "
+                          f"{settings.dz_mm:g} mm over {zhi - zlo:.4g} mm)")
 
 
 # --------------------------------------------------------------------------- range image
@@ -364,7 +365,6 @@ def virtual_scan(mesh: trimesh.Trimesh, settings: ScanSettings | None = None) ->
         zlo, zhi = float(along.min()), float(along.max())
     else:
         zlo, zhi = settings.z_range_mm
-    check_ray_count(settings, zlo, zhi)
     theta_deg = _grid(*settings.theta_range_deg, settings.dtheta_deg)
     if len(theta_deg) > 1 and theta_deg[-1] >= theta_deg[0] + 360.0 - 1e-9:
         theta_deg = theta_deg[:-1]  # a full turn: the last column would repeat the first

@@ -74,7 +74,6 @@ import numpy as np
 
 from .errors import ConfigError, LiptorchError, RenderError
 from .fileio import atomic_path, write_text_atomic
-from .settings import check_bool, check_choice, check_float, check_int
 from .framesfile import FramesFile, build_frames, load_frames
 
 log = logging.getLogger(__name__)
@@ -136,6 +135,7 @@ class VideoSettings:
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not 2 <= v <= 8192:
                 raise ConfigError(f"{name}: expected an integer in 2..8192, got {v!r}")
         from .render import MAX_PIXELS, RenderSettings
+        from .settings import check_bool, check_choice, check_float, check_int
 
         if self.width * self.height > MAX_PIXELS:
             raise ConfigError(f"width × height: expected at most {MAX_PIXELS} pixels (7680 × 4320), "

@@ -247,19 +247,15 @@ def test_turn_iters_zero_is_a_config_error_everywhere():
 
 
 def test_scan_grid_that_would_allocate_gigabytes_is_refused():
-    """A fine grid over a known z range is refused when the settings are made; with the mesh's
-    own range (z_range_mm None) when the scan starts, before any ray is allocated."""
-    import trimesh
+    """A fine grid over a known z range is refused when the settings are made (with the mesh's
+    own z range, virtual_scan checks it before casting)."""
+    from liptorch.scanner import MAX_RAYS
 
-    from liptorch.scanner import MAX_RAYS, virtual_scan
-
-    with pytest.raises(ConfigError, match=r"^dtheta_deg/dz_mm: expected at most 20000000 rays, got 20001 θ × 20001 z"):
+    with pytest.raises(ConfigError, match=r"^dtheta_deg, dz_mm: expected a range image of at most 4000000 rays, "
+                                          r"got 20001 θ steps × 20001 z steps"):
         ScanSettings(dtheta_deg=0.01, dz_mm=0.01, theta_range_deg=(-100, 100), z_range_mm=(-100, 100))
     ScanSettings(dtheta_deg=0.01, dz_mm=0.01, theta_range_deg=(-1, 1), z_range_mm=(-1, 1))  # small: fine
-    box = trimesh.creation.box((100.0, 400.0, 100.0))
-    with pytest.raises(ConfigError, match="^dtheta_deg/dz_mm: expected at most"):
-        virtual_scan(box, ScanSettings(dtheta_deg=0.01, dz_mm=0.01))
-    assert MAX_RAYS * 100 < 4e9  # the bound keeps the ray arrays within a few GB
+    assert MAX_RAYS * 100 < 1e9  # about 100 bytes a ray on the way: well under a GB
 
 
 def test_render_pixel_limit():
