@@ -60,9 +60,7 @@ class DemoSettings:
             _parse_syllables(self.syllables)
         except ConfigError as exc:
             raise ConfigError(f"syllables: {str(exc).partition(': ')[2]}") from None
-        self.fps = parse_fps(self.fps)
-        if not 1 <= self.fps <= 240:
-            raise ConfigError(f"fps: expected a rate in [1, 240] frames/s, got {self.fps}")
+        self.fps = parse_fps(self.fps)  # the one fps parser, with its range
         self.postures = check_int("postures", self.postures, 3, 5000)
         self.components = check_int("components", self.components, 1, self.postures - 1)
         for name in ("size", "sheet_tile"):

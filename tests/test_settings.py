@@ -135,7 +135,7 @@ BAD = [
     (DemoSettings, "seed", -1, "expected an integer in [0, "),
     (DemoSettings, "syllables", "ka", "expected space-separated syllables"),
     (DemoSettings, "syllables", "", "expected at least one syllable"),
-    (DemoSettings, "fps", Fraction(1, 2), "expected a rate in [1, 240] frames/s, got 1/2"),
+    (DemoSettings, "fps", 0, "expected"),  # the message is liptorch.video.parse_fps's
     (DemoSettings, "fps", "fast", "expected"),
     (DemoSettings, "postures", 2, "expected an integer in [3, 5000], got 2"),
     (DemoSettings, "postures", 10**7, "expected an integer in [3, 5000]"),
