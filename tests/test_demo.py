@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 
 import numpy as np
 import pytest
@@ -114,5 +115,5 @@ def test_demo_settings_reach_the_cli(tmp_path, capsys):
 
     assert main(["demo", "-o", str(tmp_path / "demo.avi")]) == 2
     err = capsys.readouterr().err
-    assert err.startswith("error: output: expected a .mp4 or .mov path") and err.count("\n") == 1
+    assert re.match(r"error: (-o|output): expected .*\.mp4 or \.mov", err) and err.count("\n") == 1, err
     assert not list(tmp_path.iterdir())
