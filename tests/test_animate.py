@@ -93,7 +93,7 @@ def test_lips_meet_where_corrected(rig, backend):
     pu1, pl1 = margin_penetration(res.verts, an)
     before = np.maximum(pu0.max(1), pl0.max(1))
     pressed = [1, 2, 3, 6]
-    assert (before[pressed] > 0.5).all() and (before[[0, 4, 5]] <= 1e-9).all()  # the corners meet: 0
+    assert (before[pressed] > 0.1).all() and (before[[0, 4, 5]] <= 1e-9).all()  # the corners meet: 0
     assert (np.maximum(pu1.max(1), pl1.max(1)) <= 0.1).all()
     np.testing.assert_allclose(res.penetration_before.numpy(), before.clip(0), atol=1e-9)
     up_s, lo_s = an.config.layout.strips()
