@@ -15,7 +15,7 @@ Stages (the seed's Figures 6, 7, 8):
 from __future__ import annotations
 
 import functools
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 
 import torch
 from torch import nn
@@ -94,6 +94,14 @@ class LipConfig:
         # is no lip
         for name in ("upper_params", "lower_params"):
             setattr(self, name, check_floats(name, getattr(self, name), 6, -5.0, 5.0))
+        object.__setattr__(self, "_checked", True)
+
+    def __setattr__(self, name: str, value) -> None:
+        """A field set after construction is checked like the rest (on a copy, so a refused value
+        leaves the config as it was)."""
+        if self.__dict__.get("_checked") and name in self.__dataclass_fields__:
+            value = getattr(replace(self, **{name: value}), name)
+        object.__setattr__(self, name, value)
 
     @property
     def layout(self) -> SectionLayout:

@@ -241,9 +241,23 @@ def test_turn_iters_zero_is_a_config_error_everywhere():
     with pytest.raises(ConfigError, match=r"^turn_iters: expected an integer in \[1, 100\], got 0$"):
         LipConfig(turn_iters=0)
     model = LipModel(LipConfig())
-    model.config.turn_iters = 0
+    with pytest.raises(ConfigError, match=r"^turn_iters: expected an integer in \[1, 100\], got 0$"):
+        model.config.turn_iters = 0  # a field set later is checked too
+    assert model.config.turn_iters == 2  # and the refused value was not kept
+    object.__setattr__(model.config, "turn_iters", 0)  # past every check: thickness still refuses it
     with pytest.raises(ConfigError, match=r"^turn_iters: expected an integer (≥ 1|in \[1, 100\]), got 0$"):
         model(contours_from_dict(analytic_contours_doc()), "thickness")
+
+
+def test_lipconfig_fields_set_later_are_checked():
+    c = LipConfig()
+    c.smooth_passes = np.int64(3)  # accepted, normalised
+    assert c == LipConfig(smooth_passes=3) and type(c.smooth_passes) is int
+    for name, bad in (("upper_density", 5.0), ("n_upper", True), ("depth_mm", float("nan")), ("samples", 5)):
+        before = getattr(c, name)
+        with pytest.raises(ConfigError):
+            setattr(c, name, bad)
+        assert getattr(c, name) == before
 
 
 def test_scan_grid_that_would_allocate_gigabytes_is_refused():
