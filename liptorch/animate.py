@@ -84,8 +84,14 @@ class LipAnimator(nn.Module):
                  chunk: int = 2048, contact: bool = True, contact_passes: int = 4,
                  contact_tol_mm: float = 0.005, backend: str = "auto"):
         super().__init__()
-        if chunk < 1:
-            raise ConfigError(f"chunk: expected ≥ 1 frames, got {chunk}")
+        from .settings import check_bool, check_float, check_int
+
+        if not isinstance(config, LipConfig):
+            raise ConfigError(f"config: expected a LipConfig, got {type(config).__name__}")
+        chunk = check_int("chunk", chunk, 1, 1 << 20)
+        contact = check_bool("contact", contact)
+        contact_passes = check_int("contact_passes", contact_passes, 1, 100)
+        contact_tol_mm = check_float("contact_tol_mm", contact_tol_mm, 0.0, 5.0, lo_open=True)
         if backend not in self.BACKENDS:
             raise ConfigError(f"backend: expected one of {', '.join(self.BACKENDS)}, got {backend!r}")
         self.config, self.chunk, self.contact, self.backend = config, chunk, contact, backend
@@ -288,10 +294,20 @@ class LipAnimator(nn.Module):
             raise ConfigError(f"backend: expected the native kernel to apply, got: {why}")
         return "torch" if why else "native"
 
+    def _native_key(self) -> tuple:
+        """Everything the native rig is built from: every config field, the contact settings, and
+        each buffer's identity, in-place version, dtype, device and shape (so a changed
+        ``config.smooth_passes``, a ``load_state_dict`` or ``.to()`` rebuilds it)."""
+        from dataclasses import fields
+
+        cfg = tuple((f.name, getattr(self.config, f.name)) for f in fields(self.config))
+        bufs = tuple((n, b.data_ptr(), b._version, b.dtype, b.device, tuple(b.shape)) for n, b in self.named_buffers())
+        return (id(self.config), cfg, self.contact_passes, self.contact_tol_mm, tuple(self.sizes), bufs)
+
     def _chunk_native(self, coeffs: torch.Tensor) -> AnimationResult:
         from . import native
 
-        key = (self.contour_mean.data_ptr(), self.ab_fit.data_ptr(), self.contact_passes, self.contact_tol_mm)
+        key = self._native_key()
         if self._native_rig is None or self._native_rig[0] != key:
             self._native_rig = (key, native.NativeRig(self))
         out = self._native_rig[1].run(native.load(), coeffs, self.contact, torch.get_num_threads())
