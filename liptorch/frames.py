@@ -287,13 +287,9 @@ def _load_coeffs_csv(path: Path, n_components: int, source: str):
 
 
 def _load_coeffs_npz(path: Path, n_components: int, source: str):
-    try:
-        data = np.load(path, allow_pickle=False)
-    except (OSError, ValueError, EOFError) as exc:
-        raise FrameInputError(f"{source}: not a readable npz ({exc})") from None
-    if not isinstance(data, np.lib.npyio.NpzFile):
-        raise FrameInputError(f"{source}: expected an .npz archive, got a single array")
-    with data:
+    from .npzsafe import open_npz
+
+    with open_npz(path, "coefficient") as data:
         unknown = [k for k in data.files if k not in ("coeffs", "fps", "time")]
         if unknown:
             raise FrameInputError(f"{source}: unknown keys {unknown}; expected coeffs, fps and "

@@ -67,10 +67,8 @@ import numpy as np
 
 from .errors import FrameInputError
 from .fileio import atomic_path
-from .postures import (
-    PATH_KEYS, check_array, check_format, check_index_range, check_keys, check_paths,
-    check_regions, open_npz, regions_arrays, regions_from_arrays,
-)
+from .npzsafe import check_array, check_format, check_index_range, check_keys, open_npz
+from .postures import PATH_KEYS, check_paths, check_regions, regions_arrays, regions_from_arrays
 
 log = logging.getLogger(__name__)
 

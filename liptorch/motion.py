@@ -39,10 +39,10 @@ import torch
 
 from .errors import ConfigError, FrameInputError
 from .fileio import atomic_path
+from .npzsafe import check_array, check_format, check_index_range, check_keys, open_npz
 from .postures import (
-    PATH_KEYS, PostureSet, check_array, check_format, check_ict_extras, check_index_range,
-    check_keys, check_paths, check_regions, open_npz, regions_arrays, regions_from_arrays,
-    validate_postures,
+    PATH_KEYS, PostureSet, check_ict_extras, check_paths, check_regions, regions_arrays,
+    regions_from_arrays, validate_postures,
 )
 
 log = logging.getLogger(__name__)

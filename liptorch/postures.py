@@ -47,6 +47,9 @@ import numpy as np
 
 from .errors import ConfigError, FrameInputError
 from .fileio import atomic_path
+from .npzsafe import (  # noqa: F401  (re-exported: the validators used to live here)
+    check_array, check_format, check_index_range, check_keys, open_npz,
+)
 
 log = logging.getLogger(__name__)
 
@@ -235,56 +238,9 @@ def ict_postures(model, seed: int | None, count: int, rng_seed: int | None = Non
 
 
 # --------------------------------------------------------------------------------------------
-# validation helpers (shared with liptorch.motion)
+# validation helpers of the posture paths and regions (shared with liptorch.motion);
+# the generic npz validators are in liptorch.npzsafe
 # --------------------------------------------------------------------------------------------
-
-def _shape_text(shape) -> str:
-    parts = ["*" if s is None else str(s) for s in shape]
-    return "(" + ", ".join(parts) + ("," if len(parts) == 1 else "") + ")"
-
-
-def check_array(source: str, name: str, arr, shape: tuple, kind: str = "float",
-                finite: bool = True) -> np.ndarray:
-    """Check ``arr`` against ``shape`` (None = any size) and ``kind`` ("float", "int", "str").
-
-    Raises a one-line :class:`FrameInputError` naming ``source`` and ``name``.
-    """
-    a = np.asarray(arr)
-    if a.ndim != len(shape) or any(s is not None and s != d for s, d in zip(shape, a.shape)):
-        raise FrameInputError(f"{source}: {name} must have shape {_shape_text(shape)}, "
-                              f"got {a.shape}")
-    ok = {"float": np.issubdtype(a.dtype, np.floating) or np.issubdtype(a.dtype, np.integer),
-          "int": np.issubdtype(a.dtype, np.integer),
-          "str": np.issubdtype(a.dtype, np.str_)}[kind]
-    if not ok:
-        raise FrameInputError(f"{source}: {name} must have {kind} dtype, got {a.dtype}")
-    if kind == "float" and finite and a.size and not np.all(np.isfinite(a)):
-        bad = np.argwhere(~np.isfinite(a))[0]
-        raise FrameInputError(f"{source}: {name} must be finite, got {a[tuple(bad)]} at "
-                              f"index {tuple(int(i) for i in bad)}")
-    return a
-
-
-def check_index_range(source: str, name: str, idx: np.ndarray, n: int) -> None:
-    if idx.size and (idx.min() < 0 or idx.max() >= n):
-        raise FrameInputError(f"{source}: {name} must index vertices 0..{n - 1}, "
-                              f"got {int(idx.min())}..{int(idx.max())}")
-
-
-def check_format(source: str, data: Mapping, expected: str) -> None:
-    if "format" not in data:
-        raise FrameInputError(f"{source}: format must be {expected!r}, got no format key")
-    fmt = np.asarray(data["format"])
-    got = str(fmt) if fmt.ndim == 0 else repr(fmt.tolist())
-    if got != expected:
-        raise FrameInputError(f"{source}: format must be {expected!r}, got {got!r}")
-
-
-def check_keys(source: str, files, required) -> None:
-    missing = [k for k in required if k not in files]
-    if missing:
-        raise FrameInputError(f"{source}: missing keys {missing}, found {sorted(files)}")
-
 
 def check_paths(source: str, paths: Mapping[str, np.ndarray], n_vertices: int) -> dict:
     """Validate the four contour paths; returns them as ``{key: (n,) int64}``."""
@@ -349,20 +305,6 @@ def regions_from_arrays(source: str, ranges, names) -> dict[str, tuple[int, int]
     if len(n) != len(r):
         raise FrameInputError(f"{source}: region_names must have {len(r)} entries, got {len(n)}")
     return {name: (int(a), int(b)) for name, (a, b) in zip(n, r)}
-
-
-def open_npz(path: str | os.PathLike, what: str):
-    """``np.load`` of an npz file without pickles; a missing / unreadable file is a FrameInputError."""
-    path = Path(path)
-    if not path.is_file():
-        raise FrameInputError(f"{what} file {path}: not found")
-    try:
-        data = np.load(path, allow_pickle=False)
-    except (OSError, ValueError, EOFError) as exc:
-        raise FrameInputError(f"{what} file {path}: not a readable npz ({exc})") from None
-    if not isinstance(data, np.lib.npyio.NpzFile):
-        raise FrameInputError(f"{what} file {path}: expected an .npz archive, got a single array")
-    return data
 
 
 # --------------------------------------------------------------------------------------------
