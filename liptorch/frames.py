@@ -34,6 +34,7 @@ are movements, not sides: they map to ``mouthLeft``, ``mouthRight``, ``jawLeft``
 from __future__ import annotations
 
 import csv
+import io
 import logging
 import math
 import numbers
@@ -48,6 +49,7 @@ import numpy as np
 import torch
 
 from .errors import ConfigError, FrameInputError
+from .rates import MAX_FPS, MAX_FRAMES, MIN_FPS, parse_fps
 
 log = logging.getLogger(__name__)
 
@@ -57,6 +59,8 @@ __all__ = [
     "STANDARD_FPS",
     "FrameSequence",
     "fps_from_rate",
+    "check_coeffs",
+    "check_time_fps",
     "load_coeffs",
     "load_arkit_csv",
     "arkit_ict_names",
@@ -110,48 +114,81 @@ def fps_from_rate(rate: float) -> Fraction:
 
 
 def _parse_fps(value, source: str) -> Fraction:
-    """fps from a number, a ``"num/den"`` string, a Fraction or an integer pair."""
-    a = value
-    if isinstance(a, np.ndarray):
-        if a.ndim == 0:
-            a = a.item()
-        elif a.shape == (2,) and np.issubdtype(a.dtype, np.integer):
-            a = Fraction(int(a[0]), int(a[1])) if int(a[1]) != 0 else None
-        else:
-            raise FrameInputError(f"{source}: fps must be a number, 'num/den' or [num, den], "
-                                  f"got an array of shape {a.shape}")
-    try:
-        if isinstance(a, Fraction):
-            f = a
-        elif isinstance(a, bool) or a is None:
-            raise ValueError
-        elif isinstance(a, numbers.Integral):
-            f = Fraction(int(a))
-        elif isinstance(a, numbers.Real):
-            if not math.isfinite(float(a)):
-                raise ValueError
-            f = fps_from_rate(float(a))
-        elif isinstance(a, (str, np.str_)):
-            f = Fraction(str(a).strip())
-        else:
-            raise ValueError
-    except (ValueError, ZeroDivisionError):
-        raise FrameInputError(f"{source}: fps must be a positive number, 'num/den' or "
-                              f"[num, den], got {value!r}") from None
-    if f <= 0:
-        raise FrameInputError(f"{source}: fps must be positive, got {f}")
-    return f
+    """fps from a number, a ``"num/den"`` string, a Fraction or an integer pair
+    (:func:`liptorch.rates.parse_fps`)."""
+    name = "fps" if source == "fps" else f"{source}: fps"
+    return parse_fps(value, name, FrameInputError)
+
+
+def _step_s(time: np.ndarray) -> float:
+    """The frame step of ``time`` (T >= 2): the median step, refined as the mean of the steps
+    within 25 % of it (dropped frames and millisecond rounding do not bias it)."""
+    steps = np.diff(time)
+    med = float(np.median(steps))
+    regular = steps[np.abs(steps - med) <= 0.25 * med]
+    return float(regular.mean()) if regular.size else med
+
+
+def _time_unit_hint(time: np.ndarray, dt: float) -> str:
+    if len(time) >= 2 and np.all(time == np.round(time)) and np.all(np.diff(time) == 1):
+        return " (frame numbers? time must be in seconds)"
+    if 1.0 / dt < MIN_FPS and 1000.0 / dt >= MIN_FPS:
+        return " (milliseconds? time must be in seconds)"
+    return ""
 
 
 def _fps_from_times(time: np.ndarray, source: str) -> Fraction:
     if len(time) < 2:
         raise FrameInputError(f"{source}: fps cannot be inferred from {len(time)} frame(s); "
                               f"expected at least 2 rows or an fps argument")
-    steps = np.diff(time)
-    med = float(np.median(steps))
-    regular = steps[np.abs(steps - med) <= 0.25 * med]
-    dt = float(regular.mean()) if regular.size else med
-    return fps_from_rate(1.0 / dt)
+    dt = _step_s(time)
+    rate = 1.0 / dt
+    hint = _time_unit_hint(time, dt)
+    if hint or not MIN_FPS <= rate <= MAX_FPS:
+        raise FrameInputError(f"{source}: time steps of {dt:.6g} s give {rate:.6g} fps, expected "
+                              f"{MIN_FPS} to {MAX_FPS} fps{hint}")
+    return parse_fps(fps_from_rate(rate), f"{source}: fps inferred from time", FrameInputError)
+
+
+#: Largest relative difference between the rate of a sequence's time steps and its fps.
+TIME_FPS_TOL = 0.01
+
+
+def check_time_fps(source: str, time: np.ndarray, fps: Fraction) -> None:
+    """Refuse a ``time: (T,)`` s whose steps disagree with ``fps`` by more than
+    :data:`TIME_FPS_TOL` (e.g. time in milliseconds or frame numbers), naming both."""
+    if len(time) < 2:
+        return
+    dt = _step_s(np.asarray(time, dtype=np.float64))
+    implied = 1.0 / dt if dt > 0 else math.inf
+    if not abs(implied / float(fps) - 1.0) <= TIME_FPS_TOL:
+        raise FrameInputError(f"{source}: time steps of {dt:.6g} s ({implied:.6g} fps) disagree "
+                              f"with fps {fps} (steps of {float(1 / fps):.6g} s)"
+                              f"{_time_unit_hint(np.asarray(time), dt)}")
+
+
+#: Largest |coefficient| accepted, in standard deviations of its motion-PCA component.
+COEFF_MAX_SIGMA = 100.0
+#: ARKit / Live Link weights lie in [0, 1]; values this far outside are refused.
+ARKIT_TOL = 0.1
+
+
+def check_coeffs(source: str, coeffs, motion) -> None:
+    """Refuse ``coeffs: (T, P)`` beyond :data:`COEFF_MAX_SIGMA` standard deviations of
+    ``motion``'s components (``sqrt(explained_variance)``), naming the component and frame."""
+    c = coeffs.detach().cpu().numpy() if hasattr(coeffs, "detach") else np.asarray(coeffs)
+    sd = np.sqrt(np.maximum(np.asarray(motion.explained_variance, dtype=np.float64), 0.0))
+    floor = 1e-6 * float(sd.max()) if sd.size and sd.max() > 0 else 1e-12
+    limit = COEFF_MAX_SIGMA * np.maximum(sd, floor)
+    if c.ndim != 2 or c.shape[1] != len(limit):
+        raise FrameInputError(f"{source}: expected coefficients of shape (T, {len(limit)}), got "
+                              f"{tuple(c.shape)}")
+    bad = ~(np.abs(c.astype(np.float64)) <= limit)
+    if bad.any():
+        i, j = (int(x) for x in np.argwhere(bad)[0])
+        raise FrameInputError(f"{source}: frame {i} component c{j} is {float(c[i, j]):.6g}, "
+                              f"expected |c{j}| <= {COEFF_MAX_SIGMA:g} standard deviations of "
+                              f"the motion model ({float(limit[j]):.6g})")
 
 
 # --------------------------------------------------------------------------------------------
@@ -219,21 +256,27 @@ def _check_count(source: str, got: int, expected: int) -> None:
 
 def _read_csv(path: Path, source: str) -> tuple[list[str], list[list[str]], list[int]]:
     """Header and data rows (blank lines skipped) with their 1-based line numbers."""
+    from .textio import read_text
+
+    text = read_text(path, source)
+    reader = csv.reader(io.StringIO(text, newline=""))
+    rows, lines = [], []
+    header = None
     try:
-        with open(path, newline="") as fh:
-            reader = csv.reader(fh)
-            rows, lines = [], []
-            header = None
-            for row in reader:
-                if not row or all(not c.strip() for c in row):
-                    continue
-                if header is None:
-                    header = [c.strip() for c in row]
-                    continue
-                rows.append(row)
-                lines.append(reader.line_num)
-    except (OSError, UnicodeDecodeError, csv.Error) as exc:
-        raise FrameInputError(f"{source}: cannot be read as CSV ({exc})") from None
+        for row in reader:
+            if not row or all(not c.strip() for c in row):
+                continue
+            if header is None:
+                header = [c.strip() for c in row]
+                continue
+            if len(rows) >= MAX_FRAMES:
+                raise FrameInputError(f"{source}: more than {MAX_FRAMES} frames (rows), the limit "
+                                      f"of a sequence file")
+            rows.append(row)
+            lines.append(reader.line_num)
+    except csv.Error as exc:
+        raise FrameInputError(f"{source}: cannot be read as CSV (line {reader.line_num}: "
+                              f"{exc})") from None
     if header is None:
         raise FrameInputError(f"{source}: expected a header line, got an empty file")
     dup = sorted({c for c in header if header.count(c) > 1})
@@ -296,6 +339,10 @@ def _load_coeffs_npz(path: Path, n_components: int, source: str):
                                   f"optionally time")
         if "coeffs" not in data.files:
             raise FrameInputError(f"{source}: missing key coeffs (T, {n_components})")
+        shape = data.shape("coeffs")
+        if len(shape) >= 1 and shape[0] > MAX_FRAMES:
+            raise FrameInputError(f"{source}: coeffs holds {shape[0]} frames, more than the "
+                                  f"limit of {MAX_FRAMES} frames of a sequence file")
         coeffs = data["coeffs"]
         fps = data["fps"] if "fps" in data.files else None
         time = data["time"] if "time" in data.files else None
@@ -349,6 +396,8 @@ def load_coeffs(path: str | os.PathLike, n_components: int, fps=None) -> FrameSe
         rate = _fps_from_times(time, source)
     else:
         raise FrameInputError(f"{source}: missing key fps (frames per second) and no fps argument")
+    if time is not None:
+        check_time_fps(source, time, rate)
     if time is None:
         time = np.arange(coeffs.shape[0], dtype=np.float64) * (rate.denominator / rate.numerator)
     seq = FrameSequence(coeffs=np.ascontiguousarray(coeffs, dtype=np.float32), fps=rate, time=time)
@@ -393,6 +442,12 @@ def load_arkit_csv(path: str | os.PathLike, fps=60
     cols = [header.index(n) for n in names]
     weights = _numbers(source, rows, lines, cols, header)
     _check_finite(source, weights, names, first_line=lines[0])
+    bad = ~((weights >= -ARKIT_TOL) & (weights <= 1.0 + ARKIT_TOL))
+    if bad.any():
+        i, j = (int(x) for x in np.argwhere(bad)[0])
+        raise FrameInputError(f"{source}: frame {i} (line {lines[i]}) column {names[j]} is "
+                              f"{weights[i, j]:.6g}, expected an ARKit weight in [0, 1] "
+                              f"(± {ARKIT_TOL:g})")
 
     stamps = []
     for row, line in zip(rows, lines):

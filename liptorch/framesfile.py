@@ -67,6 +67,8 @@ import numpy as np
 
 from .errors import FrameInputError
 from .fileio import atomic_path
+from .frames import check_time_fps
+from .rates import MAX_FRAMES, parse_fps
 from .npzsafe import check_array, check_format, check_index_range, check_keys, open_npz
 from .postures import PATH_KEYS, check_paths, check_regions, regions_arrays, regions_from_arrays
 
@@ -163,22 +165,7 @@ class FramesFile:
 # --------------------------------------------------------------------------------------------
 
 def _fps_pair(source: str, value: Any) -> Fraction:
-    if isinstance(value, Fraction):
-        f = value
-    elif isinstance(value, numbers.Integral) and not isinstance(value, bool):
-        f = Fraction(int(value))
-    else:
-        a = np.asarray(value)
-        if a.shape != (2,) or not np.issubdtype(a.dtype, np.integer):
-            raise FrameInputError(f"{source}: fps must be an int64 pair [numerator, denominator], "
-                                  f"got shape {a.shape} dtype {a.dtype}")
-        if int(a[1]) <= 0 or int(a[0]) <= 0:
-            raise FrameInputError(f"{source}: fps must be a positive [numerator, denominator], "
-                                  f"got {a.tolist()}")
-        f = Fraction(int(a[0]), int(a[1]))
-    if not 0 < f <= 1000:
-        raise FrameInputError(f"{source}: fps must lie in (0, 1000], got {f}")
-    return f
+    return parse_fps(value, f"{source}: fps", FrameInputError)
 
 
 def _range_pair(source: str, name: str, value: Any) -> tuple[float, float]:
@@ -222,6 +209,7 @@ def validate_frames(ff: FramesFile, source: str | None = None) -> FramesFile:
         i = int(np.flatnonzero(~(np.diff(time) > 0))[0])
         raise FrameInputError(f"{src}: time must be strictly increasing, got {time[i]!r} then "
                               f"{time[i + 1]!r} at frame {i + 1}")
+    check_time_fps(src, time, fps)
     coeffs = check_array(src, "coeffs", ff.coeffs, (t, None))
     p = coeffs.shape[1]
     if p < 1:
@@ -314,10 +302,11 @@ def load_frames(path: str | os.PathLike) -> FramesFile:
         if given and len(given) != len(TEXTURE_KEYS):
             raise FrameInputError(f"{source}: {list(TEXTURE_KEYS)} must come together, got only "
                                   f"{given}")
-        try:
-            values = {k: data[k] for k in data.files}
-        except (ValueError, OSError, EOFError) as exc:
-            raise FrameInputError(f"{source}: an array could not be read ({exc})") from None
+        shape = data.shape("lips")
+        if len(shape) >= 1 and shape[0] > MAX_FRAMES:
+            raise FrameInputError(f"{source}: lips holds {shape[0]} frames, more than the limit "
+                                  f"of {MAX_FRAMES} frames")
+        values = {k: data[k] for k in data.files}
     regions = regions_from_arrays(source, values["regions"], values["region_names"])
     fr = check_array(source, "face_region", values["face_region"], (2,), "int")
     ff = FramesFile(
@@ -338,8 +327,6 @@ def load_frames(path: str | os.PathLike) -> FramesFile:
 # --------------------------------------------------------------------------------------------
 
 def _as_fraction(fps: Any) -> Fraction:
-    from .video import parse_fps
-
     return parse_fps(fps)
 
 

@@ -41,7 +41,8 @@ from .errors import ConfigError, FrameInputError
 from .fileio import atomic_path
 from .npzsafe import check_array, check_format, check_index_range, check_keys, open_npz
 from .postures import (
-    PATH_KEYS, PostureSet, check_ict_extras, check_paths, check_regions, regions_arrays,
+    PATH_KEYS, PostureSet, check_ict_extras, check_mouth_width, check_paths, check_regions,
+    regions_arrays,
     regions_from_arrays, validate_postures,
 )
 
@@ -51,6 +52,8 @@ __all__ = ["MOTION_FORMAT", "MotionModel", "fit_motion", "save_motion", "load_mo
 
 MOTION_FORMAT = "liptorch-motion/1"
 ORTHONORMAL_TOL = 1e-3  # loading: max |C Cᵀ - I| accepted
+#: Largest RMS vertex motion (mm) of a component at one standard deviation accepted on loading.
+MAX_COMPONENT_RMS_MM = 100.0
 _NULL_RATIO = 1e-10     # eigenvalue / largest below which a component carries no variance
 
 
@@ -346,6 +349,13 @@ def _validate_arrays(source: str, a: dict) -> MotionModel:
         raise FrameInputError(f"{source}: components must be orthonormal (|C Cᵀ - I| <= "
                               f"{ORTHONORMAL_TOL}), got a deviation of {dev:.3g}")
     var = check_array(source, "explained_variance", a["explained_variance"], (k,))
+    rms = np.sqrt(np.maximum(var.astype(np.float64), 0.0) / n_v)
+    if (var < 0).any() or (rms > MAX_COMPONENT_RMS_MM).any():
+        j = int(np.flatnonzero((var < 0) | (rms > MAX_COMPONENT_RMS_MM))[0])
+        raise FrameInputError(f"{source}: explained_variance[{j}] is {float(var[j]):.6g} "
+                              f"(an RMS vertex motion of {float(rms[j]):.6g} mm at one standard "
+                              f"deviation), expected 0 to {MAX_COMPONENT_RMS_MM:g} mm: not in "
+                              f"millimetres?")
     ratio = check_array(source, "explained_ratio", a["explained_ratio"], (k,))
     cerr = check_array(source, "contour_error_mm", a["contour_error_mm"], (2,))
     n_p = check_array(source, "n_postures", a["n_postures"], (), "int")
@@ -356,6 +366,7 @@ def _validate_arrays(source: str, a: dict) -> MotionModel:
     check_index_range(source, "faces", faces, n_v)
     axis = check_array(source, "axis", a["axis"], (3, 3))
     paths = check_paths(source, {kk: a[kk] for kk in PATH_KEYS}, n_v)
+    check_mouth_width(source, "mean", mean, paths["outer_upper"])
     regions = regions_from_arrays(source, a["regions"], a["region_names"])
     fr = check_array(source, "face_region", a["face_region"], (2,), "int")
     check_regions(source, fr, regions, n_v)

@@ -293,6 +293,27 @@ def check_ict_extras(source: str, values: Mapping, n_vertices: int):
     return neutral.astype(np.float32), modes.astype(np.float32), names
 
 
+#: Mouth widths (distance of the two mouth corners) a face in millimetres has.
+MOUTH_WIDTH_MM = (10.0, 150.0)
+
+
+def check_mouth_width(source: str, name: str, verts: np.ndarray, outer_upper: np.ndarray) -> None:
+    """Units sanity: the mouth width of every face ``verts: (P, V, 3)`` or ``(V, 3)`` mm (the
+    distance of the corner vertices, the ends of ``outer_upper``) must lie in
+    :data:`MOUTH_WIDTH_MM`; a face in metres or centimetres, or scaled, is refused."""
+    v = verts[None] if verts.ndim == 2 else verts
+    a, b = int(outer_upper[0]), int(outer_upper[-1])
+    width = np.linalg.norm(v[:, a].astype(np.float64) - v[:, b].astype(np.float64), axis=-1)
+    lo, hi = MOUTH_WIDTH_MM
+    bad = ~((width >= lo) & (width <= hi))
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        where = f" of posture {i}" if verts.ndim == 3 else ""
+        raise FrameInputError(f"{source}: {name}{where} has a mouth {width[i]:.6g} mm wide "
+                              f"(corner vertices {a} and {b}), expected {lo:g} to {hi:g} mm: "
+                              f"not in millimetres?")
+
+
 def regions_arrays(regions: Mapping[str, tuple[int, int]]) -> tuple[np.ndarray, np.ndarray]:
     names = list(regions)
     ranges = np.array([regions[n] for n in names], dtype=np.int64).reshape(-1, 2)
@@ -322,6 +343,7 @@ def validate_postures(ps: PostureSet, source: str = "postures") -> PostureSet:
     check_index_range(source, "faces", faces, n_v)
     axis = check_array(source, "axis", ps.axis, (3, 3))
     paths = check_paths(source, ps.paths, n_v)
+    check_mouth_width(source, "verts", verts, paths["outer_upper"])
     ew = check_array(source, "expr_weights", ps.expr_weights, (n_p, None))
     check_regions(source, ps.face_region, ps.regions, n_v)
     neutral, modes, names = check_ict_extras(

@@ -39,6 +39,7 @@ import numpy as np
 
 from .errors import ConfigError, RenderError
 from .fileio import atomic_path
+from .rates import parse_fps  # noqa: F401  (the one fps parser; re-exported)
 
 log = logging.getLogger(__name__)
 
@@ -57,37 +58,6 @@ AAC_PRIMING_SAMPLES = 1024
 _PRIMING = {"aac": AAC_PRIMING_SAMPLES}
 _AAC_RATES = (96000, 88200, 64000, 48000, 44100, 32000, 24000, 22050, 16000, 12000, 11025, 8000)
 _CHUNK = 1024  # audio samples per encoded frame (the AAC frame size)
-
-
-def parse_fps(fps: Any) -> Fraction:
-    """Frame rate as an exact Fraction: 25, 30, Fraction(30000, 1001), "30000/1001", "25".
-
-    Non-integral floats (29.97) are refused: say "30000/1001" for NTSC rates.
-    """
-    if isinstance(fps, bool):
-        raise ConfigError(f"fps: expected a number, Fraction or 'num/den' string, got {fps!r}")
-    if isinstance(fps, Fraction):
-        value = fps
-    elif isinstance(fps, (int, np.integer)):
-        value = Fraction(int(fps))
-    elif isinstance(fps, (float, np.floating)):
-        if not (math.isfinite(fps) and float(fps).is_integer()):
-            raise ConfigError(f"fps: expected an exact rate (an integer, Fraction or 'num/den' "
-                              f"such as '30000/1001'), got float {fps!r}")
-        value = Fraction(int(fps))
-    elif isinstance(fps, str):
-        if not re.fullmatch(r"\s*\d+\s*(/\s*\d+\s*)?", fps):
-            raise ConfigError(f"fps: expected 'num' or 'num/den' such as '30000/1001', got {fps!r}")
-        num, _, den = fps.partition("/")
-        if den and int(den) == 0:
-            raise ConfigError(f"fps: expected a non-zero denominator, got {fps!r}")
-        value = Fraction(int(num), int(den) if den else 1)
-    else:
-        raise ConfigError(f"fps: expected a number, Fraction or 'num/den' string, "
-                          f"got {type(fps).__name__}")
-    if not 0 < value <= 240:
-        raise ConfigError(f"fps: expected a rate in (0, 240], got {value}")
-    return value
 
 
 def _load_audio(audio: Any) -> tuple[np.ndarray, int]:

@@ -61,9 +61,13 @@ def test_npz_coeffs(tmp_path):
     np.testing.assert_allclose(seq.time, np.arange(50) / 25)
     for fps, want in (("30000/1001", Fraction(30000, 1001)), (np.array([60000, 1001]),
                       Fraction(60000, 1001)), (29.97003, Fraction(30000, 1001))):
-        np.savez(tmp_path / "b.npz", coeffs=c, fps=fps, time=np.arange(50) * 0.1 + 2)
+        np.savez(tmp_path / "b.npz", coeffs=c, fps=fps, time=np.arange(50) / float(want) + 2)
         seq = load_coeffs(tmp_path / "b.npz", P)
         assert seq.fps == want and seq.time[0] == 2.0
+    # a time that disagrees with fps (here 10 fps steps) is refused, naming both
+    np.savez(tmp_path / "b.npz", coeffs=c, fps=25, time=np.arange(50) * 0.1)
+    with pytest.raises(FrameInputError, match=r"time steps of 0.1 s \(10 fps\) disagree with fps 25"):
+        load_coeffs(tmp_path / "b.npz", P)
     chunks = list(seq.chunks(16))
     assert [s for s, _ in chunks] == [0, 16, 32, 48] and chunks[-1][1].shape == (2, P)
     # fps argument when the file has none
@@ -166,7 +170,7 @@ def test_npz_errors(tmp_path):
     expect_error(npz(coeffs=c, fps=30, time=np.array([0, 1, 2, 2, 3.0])),
                  "time must increase", "frame 3")
     expect_error(npz(coeffs=c, fps=30, time=np.arange(4.0)), "time", "5 numbers")
-    expect_error(npz(coeffs=c, fps=-2), "fps", "positive")
+    expect_error(npz(coeffs=c, fps=-2), "fps", "1 to 1000 frames/s", "got -2")
     expect_error(npz(coeffs=c, fps="fast"), "fps", "'fast'")
     expect_error(npz(coeffs=np.zeros(5), fps=30), "coeffs", "shape")
     (tmp_path / "x.txt").write_text("1")

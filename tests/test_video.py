@@ -45,7 +45,8 @@ def test_parse_fps():
     assert parse_fps("30000/1001") == Fraction(30000, 1001)
     assert parse_fps(Fraction(60)) == 60
     assert parse_fps(30.0) == 30
-    for bad in (29.97, "abc", "30/0", 0, -5, True, None, 1000):
+    assert parse_fps(29.97) == Fraction(30000, 1001)  # the one rule of liptorch.rates
+    for bad in ("abc", "30/0", 0, -5, True, None, 1001):
         with pytest.raises(ConfigError, match="fps"):
             parse_fps(bad)
 
