@@ -39,7 +39,7 @@ from torch import nn
 from . import curves
 from .contours import Contours, interp_monotone
 from .cylinder import CylinderFrame
-from .errors import ConfigError
+from .errors import ConfigError, FrameInputError
 from .model import LipConfig, plane_extreme, section_planes
 from .sections import q_coords
 from .surface import build_faces, vertex_labels, vertices
@@ -121,6 +121,18 @@ class LipAnimator(nn.Module):
 
     @classmethod
     def from_speaker(cls, speaker, motion, **kw) -> "LipAnimator":
+        """The animator of ``speaker`` driven by ``motion``: the two must describe one face
+        topology (the speaker's contour polylines have as many points as the motion model's
+        contour vertex paths), else a one-line FrameInputError naming both counts."""
+        keys = ("outer_upper", "outer_lower", "inner_upper", "inner_lower")
+        have = [int(getattr(speaker.contours, k).shape[-2]) for k in keys]
+        want = [int(motion.paths[k].numel()) for k in keys]
+        if have != want:
+            raise FrameInputError(
+                f"motion: the motion model's contour paths have {'/'.join(map(str, want))} "
+                f"vertices (of a {motion.n_vertices}-vertex face) but the speaker's contours "
+                f"{'/'.join(map(str, have))} points ({'/'.join(keys)}): the motion model is of "
+                f"another face topology than the speaker")
         return cls(speaker.params, speaker.config, speaker.contours.frame, motion, **kw)
 
     @property

@@ -67,7 +67,7 @@ import numpy as np
 
 from .errors import FrameInputError
 from .fileio import atomic_path
-from .frames import check_time_fps
+from .frames import check_coeffs, check_time_fps
 from .rates import MAX_FRAMES, parse_fps
 from .npzsafe import check_array, check_format, check_index_range, check_keys, open_npz
 from .postures import PATH_KEYS, check_paths, check_regions, regions_arrays, regions_from_arrays
@@ -409,6 +409,7 @@ def build_frames(speaker, motion, coeffs, fps, time=None, texture: np.ndarray | 
         raise FrameInputError("coeffs: expected finite numbers, got NaN/inf")
     if isinstance(chunk, bool) or not isinstance(chunk, numbers.Integral) or chunk < 1:
         raise FrameInputError(f"chunk: expected an integer >= 1, got {chunk!r}")
+    check_coeffs("coeffs", c, motion)
     animator = LipAnimator.from_speaker(speaker, motion, chunk=int(chunk))
     lips, corrected, _ = run_animation(animator, c, progress=progress)
     return pack_frames(speaker, motion, lips, c.numpy(), fps, time, corrected, texture=texture)

@@ -64,6 +64,10 @@ __all__ = [
 ]
 
 POSTURES_FORMAT = "liptorch-postures/1"
+#: Largest ``verts`` array of a posture set (float32): 2 GiB, e.g. 8342 postures of the
+#: 21,451-vertex ICT face (a posture file must stay readable within the npz cap of
+#: :mod:`liptorch.npzsafe`).
+MAX_POSTURES_BYTES = 2 << 30
 PATH_KEYS = ("outer_upper", "outer_lower", "inner_upper", "inner_lower")
 ICT_EXTRA_KEYS = ("neutral", "expression_modes", "expression_names")
 
@@ -203,6 +207,10 @@ def ict_postures(model, seed: int | None, count: int, rng_seed: int | None = Non
 
     if isinstance(count, bool) or not isinstance(count, numbers.Integral) or count < 1:
         raise ConfigError(f"count: expected an integer >= 1, got {count!r}")
+    if count * model.n_vertices * 12 > MAX_POSTURES_BYTES:
+        raise ConfigError(f"count: expected at most {MAX_POSTURES_BYTES // (12 * model.n_vertices)} "
+                          f"postures of the {model.n_vertices}-vertex face (the "
+                          f"{MAX_POSTURES_BYTES >> 30} GiB limit of a posture set), got {count}")
     if isinstance(chunk, bool) or not isinstance(chunk, numbers.Integral) or chunk < 1:
         raise ConfigError(f"chunk: expected an integer >= 1, got {chunk!r}")
     count = int(count)

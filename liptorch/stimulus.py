@@ -73,8 +73,11 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from .errors import ConfigError, LiptorchError, RenderError
-from .fileio import atomic_path, write_text_atomic
+from .fileio import write_text_atomic
 from .framesfile import FramesFile, build_frames, load_frames
+from .outpaths import MAX_NAME_BYTES, check_output, locked_temp
+from .rates import MAX_FRAMES
+from .textio import read_text
 
 log = logging.getLogger(__name__)
 
@@ -178,6 +181,9 @@ def output_frame_map(time: np.ndarray, fps_in: Fraction, fps_out: Fraction) -> n
     if fps_out == fps_in:
         return np.arange(n_in, dtype=np.int64)
     n_out = max(1, round(Fraction(n_in) * fps_out / fps_in))
+    if n_out > MAX_FRAMES:
+        raise ConfigError(f"fps: {fps_out} fps makes {n_out} video frames of the {n_in} "
+                          f"animation frames at {fps_in} fps, more than the limit of {MAX_FRAMES}")
     tj = np.arange(n_out, dtype=np.float64) * (fps_out.denominator / fps_out.numerator)
     right = np.clip(np.searchsorted(t, tj, side="left"), 0, n_in - 1)
     left = np.clip(right - 1, 0, n_in - 1)
@@ -221,8 +227,6 @@ def render_video(frames_file: FramesFile | str | os.PathLike, out_path: str | os
     ``n`` frames.  A :class:`RenderError` (naming the frame) stops the video: nothing appears at
     ``out_path`` (atomic output) and a PNG sequence is not touched either.
     """
-    import tempfile
-
     from .compose import Composer
     from .render import FaceRenderer, RenderSettings
     from .video import VideoWriter
@@ -235,6 +239,10 @@ def render_video(frames_file: FramesFile | str | os.PathLike, out_path: str | os
     if s.width % 2 or s.height % 2:
         raise ConfigError(f"size: expected an even width and height for H.264, got "
                           f"{s.width}x{s.height}")
+    if out_path is not None:
+        check_output(out_path, "out_path", suffixes=(".mp4", ".mov"))
+    if s.png_dir is not None:
+        check_output(s.png_dir, "png_dir", kind="dir")
     ff = _as_frames(frames_file)
     fps_out = s.fps if s.fps is not None else ff.fps
     frame_map = output_frame_map(ff.time, ff.fps, fps_out)
@@ -249,49 +257,48 @@ def render_video(frames_file: FramesFile | str | os.PathLike, out_path: str | os
     rs = RenderSettings(width=s.width, height=s.height, camera=s.camera, target_center=center,
                         target_radius=radius, antialias=s.antialias,
                         elevation_deg=s.elevation_deg)
-    png_tmp = None
-    if s.png_dir is not None:
-        target = Path(s.png_dir)
-        target.parent.mkdir(parents=True, exist_ok=True)
-        png_tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.tmp-", dir=target.parent))
+    n = len(frame_map)
+    if n > MAX_FRAMES:
+        raise ConfigError(f"fps: {fps_out} fps makes {n} video frames of the {ff.n_frames} "
+                          f"animation frames, more than the limit of {MAX_FRAMES}")
+    duration = float(Fraction(n) / fps_out)
+    if s.audio is not None and out_path is not None and s.audio_offset_ms / 1000.0 >= duration:
+        raise ConfigError(f"audio_offset_ms: {s.audio_offset_ms:g} ms starts the audio at or "
+                          f"after the end of the {duration:.3f} s video")
     from PIL import Image
 
     t0 = time.perf_counter()
-    n = len(frame_map)
-    finished = False
-    try:
-        with ExitStack() as stack:
-            renderer = stack.enter_context(FaceRenderer(composer.parts(), rs))
-            writer = None
-            if out_path is not None:  # closed (or, on an exception, aborted) before the renderer
-                writer = stack.enter_context(
-                    VideoWriter(out_path, fps=fps_out, audio=s.audio,
-                                audio_offset_ms=s.audio_offset_ms, crf=s.crf, preset=s.preset))
-            last_k, img = -1, None
-            for j, k in enumerate(frame_map.tolist()):
-                if k != last_k:
-                    try:
-                        img = renderer.render(composer.frame_verts(k), frame=k)
-                    except RenderError as exc:
-                        if not resampled:
-                            raise
-                        raise RenderError(f"video frame {j} (animation frame {k}): "
-                                          f"{exc}") from exc
-                    last_k = k
-                if writer is not None:
-                    writer.write(img)
-                if png_tmp is not None:
-                    with atomic_path(png_tmp / f"frame_{j:06d}.png") as tmp:
-                        Image.fromarray(img).save(tmp, format="PNG")
-                if progress is not None:
-                    progress(1)
-        finished = True
-    finally:
-        if png_tmp is not None and not finished:
-            for p in png_tmp.glob("*"):
-                p.unlink()
-            png_tmp.rmdir()
-    pngs = _replace_png_dir(png_tmp, Path(s.png_dir), n) if png_tmp is not None else []
+    with ExitStack() as stack:
+        png_tmp = None
+        if s.png_dir is not None:  # a locked .NAME.tmp-xxxx folder, removed on any failure
+            png_tmp = stack.enter_context(locked_temp(Path(s.png_dir), directory=True))
+        renderer = stack.enter_context(FaceRenderer(composer.parts(), rs))
+        writer = None
+        if out_path is not None:  # closed (or, on an exception, aborted) before the renderer
+            writer = stack.enter_context(
+                VideoWriter(out_path, fps=fps_out, audio=s.audio,
+                            audio_offset_ms=s.audio_offset_ms, crf=s.crf, preset=s.preset,
+                            duration_s=duration))
+        last_k, img = -1, None
+        for j, k in enumerate(frame_map.tolist()):
+            if k != last_k:
+                try:
+                    img = renderer.render(composer.frame_verts(k), frame=k)
+                except RenderError as exc:
+                    if not resampled:
+                        raise
+                    raise RenderError(f"video frame {j} (animation frame {k}): "
+                                      f"{exc}") from exc
+                last_k = k
+            if writer is not None:
+                writer.write(img)
+            if png_tmp is not None:
+                Image.fromarray(img).save(png_tmp / f"frame_{j:06d}.png", format="PNG")
+            if progress is not None:
+                progress(1)
+        if writer is not None:
+            writer.close()  # the video is in place before the PNGs replace an older sequence
+        pngs = _replace_png_dir(png_tmp, Path(s.png_dir), n) if png_tmp is not None else []
     dt = time.perf_counter() - t0
     result = VideoResult(path=None if out_path is None else Path(out_path), frames=n, fps=fps_out,
                          duration_s=float(Fraction(n) / fps_out),
@@ -370,22 +377,23 @@ def read_manifest(path: str | os.PathLike) -> list[ManifestRow]:
     p = Path(path)
     if not p.is_file():
         raise ConfigError(f"manifest: expected an existing CSV file, got {str(p)!r}")
-    try:
-        text = p.read_text(encoding="utf-8-sig")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"manifest {p}: not readable as UTF-8 text ({exc})") from None
-    reader = csv.reader(io.StringIO(text))
+    text = read_text(p, f"manifest {p}", ConfigError)
+    reader = csv.reader(io.StringIO(text, newline=""))
     try:
         header = next(reader)
+        records = list(reader)
     except StopIteration:
         raise ConfigError(f"manifest {p}: expected the header {','.join(MANIFEST_COLUMNS)}, "
                           f"got an empty file") from None
+    except csv.Error as exc:
+        raise ConfigError(f"manifest {p}: not readable as CSV (line {reader.line_num}: "
+                          f"{exc})") from None
     header = [h.strip() for h in header]
     if tuple(header) != MANIFEST_COLUMNS:
         raise ConfigError(f"manifest {p}: expected the header {','.join(MANIFEST_COLUMNS)}, "
                           f"got {','.join(header)}")
     rows = []
-    for line, rec in enumerate(reader, start=2):
+    for line, rec in enumerate(records, start=2):
         if not rec or all(not c.strip() for c in rec):
             continue
         vals = [c.strip() for c in rec]
@@ -429,8 +437,9 @@ def read_index(path: str | os.PathLike) -> dict[str, IndexRow]:
     if not p.is_file():
         return {}
     try:
-        rows = list(csv.reader(io.StringIO(p.read_text(encoding="utf-8"))))
-    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        rows = list(csv.reader(io.StringIO(read_text(p, f"index {p}", ConfigError),
+                                           newline="")))
+    except (ConfigError, csv.Error) as exc:
         log.warning("index %s unreadable (%s): every row will be made again", p, exc)
         return {}
     if not rows or tuple(rows[0]) != INDEX_COLUMNS:
@@ -559,10 +568,13 @@ def make_stimuli(manifest: str | os.PathLike, out_dir: str | os.PathLike,
     """
     s = settings if settings is not None else StimuliSettings()
     man = Path(manifest)
+    out = check_output(out_dir, "out_dir", kind="dir")
+    index_path = check_output(out / "index.csv", "out_dir: index.csv")
     rows = read_manifest(man)
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    index_path = out / "index.csv"
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"out_dir: cannot create {out} ({exc.strerror or exc})") from None
     old = read_index(index_path)
     names = [r.name for r in rows]
     done: dict[str, IndexRow] = {}
@@ -618,14 +630,20 @@ def make_stimuli(manifest: str | os.PathLike, out_dir: str | os.PathLike,
                     else f"{res.audio_offset_ms:g}",
                     sha256=_sha256_file(target), status="ok", error="", inputs_sha256=inputs)
                 what = "made"
-        except LiptorchError as exc:
+        except (LiptorchError, OSError) as exc:  # a bad row fails alone, with its reason
+            reason = (str(exc) if isinstance(exc, LiptorchError) else
+                      f"{type(exc).__name__}: {' '.join(str(exc).split())}")
             entry = IndexRow(name=row.name, condition=row.condition, status="error",
-                             error=str(exc))
-            log.warning("row %s (line %d) failed: %s", row.name, row.line, exc)
+                             error=reason)
+            log.warning("row %s (line %d) failed: %s", row.name, row.line, reason)
             stale = out / f"{row.name}.mp4"
-            if _NAME.match(row.name) and row.name not in done and stale.is_file():
-                stale.unlink()  # never leave an old stimulus behind a row that now fails
-                log.warning("removed the old %s of the failed row", stale)
+            try:
+                if (_NAME.match(row.name) and len(os.fsencode(stale.name)) <= MAX_NAME_BYTES
+                        and row.name not in done and stale.is_file()):
+                    stale.unlink()  # never leave an old stimulus behind a row that now fails
+                    log.warning("removed the old %s of the failed row", stale)
+            except OSError as err:
+                log.warning("could not remove the old %s of the failed row: %s", stale, err)
         if what == "error":
             failed.append(row.name)
             if row.name not in done:  # a duplicate name must not hide the first row's result

@@ -20,9 +20,11 @@ Timing rules (what the tests prove with :func:`probe` and by decoding):
 * **Unequal lengths: the video rules.**  The audio track covers ``[max(offset, 0), n_frames/fps)``:
   audio beyond the last frame's end is trimmed, audio that ends earlier is padded with exact
   silence up to it.  An offset at or after the video's end is an error.
-* **Atomic files.** Output is written to a temporary name beside the target (``atomic_path``)
-  and renamed only when :meth:`VideoWriter.close` finished without an exception; a failed or
-  killed render leaves no finished-looking ``.mp4``.
+* **Atomic files.** Output is written to a temporary ``.NAME.tmp-xxxx`` beside the target
+  (:func:`liptorch.outpaths.locked_temp`: no ``.mp4`` suffix, locked while written) and renamed
+  only when :meth:`VideoWriter.close` finished without an exception; a failed or killed render
+  leaves no finished-looking ``.mp4``, and the next writer of that target removes a killed
+  run's temporary.
 """
 from __future__ import annotations
 
@@ -39,6 +41,7 @@ import numpy as np
 
 from .errors import ConfigError, RenderError
 from .fileio import atomic_path
+from .outpaths import locked_temp
 from .rates import parse_fps  # noqa: F401  (the one fps parser; re-exported)
 
 log = logging.getLogger(__name__)
@@ -60,8 +63,24 @@ _AAC_RATES = (96000, 88200, 64000, 48000, 44100, 32000, 24000, 22050, 16000, 120
 _CHUNK = 1024  # audio samples per encoded frame (the AAC frame size)
 
 
-def _load_audio(audio: Any) -> tuple[np.ndarray, int]:
-    """(N, C) float32 samples in [-1, 1] and the rate, from a WAV path or (samples, rate)."""
+#: Sample rates accepted from a sound file or a (samples, rate) pair.
+AUDIO_RATES_HZ = (4000, 384000)
+#: Longest audio offset accepted (either sign), ms: one hour.
+MAX_AUDIO_OFFSET_MS = 3_600_000.0
+
+
+def _check_rate(rate: Any, what: str) -> int:
+    lo, hi = AUDIO_RATES_HZ
+    if isinstance(rate, bool) or not isinstance(rate, (int, np.integer)) or not lo <= rate <= hi:
+        raise ConfigError(f"audio: expected a sample rate of {lo} to {hi} Hz, got {rate!r} "
+                          f"({what})")
+    return int(rate)
+
+
+def _load_audio(audio: Any, max_seconds: float | None = None) -> tuple[np.ndarray, int]:
+    """(N, C) float32 samples in [-1, 1] and the rate, from a WAV path or (samples, rate).
+
+    With ``max_seconds`` only that much of a sound file is read (the rest would be trimmed)."""
     if isinstance(audio, (str, os.PathLike)):
         import soundfile
 
@@ -69,9 +88,21 @@ def _load_audio(audio: Any) -> tuple[np.ndarray, int]:
         if not path.is_file():
             raise ConfigError(f"audio: expected an existing sound file, got {str(path)!r}")
         try:
-            data, rate = soundfile.read(str(path), dtype="float32", always_2d=True)
-        except (RuntimeError, soundfile.LibsndfileError) as exc:
-            raise ConfigError(f"audio: could not read {str(path)!r}: {exc}") from exc
+            info = soundfile.info(str(path))
+            rate = _check_rate(info.samplerate, str(path))
+            if info.channels not in (1, 2):
+                raise ConfigError(f"audio: expected a mono or stereo sound file, got "
+                                  f"{info.channels} channels ({str(path)!r})")
+            frames = -1
+            if max_seconds is not None:
+                frames = max(1, min(int(math.ceil(max_seconds * rate)) + 1, max(info.frames, 1)))
+            data, rate2 = soundfile.read(str(path), frames=frames, dtype="float32",
+                                         always_2d=True)
+        except (RuntimeError, ValueError, TypeError, OSError, EOFError,
+                soundfile.LibsndfileError) as exc:
+            raise ConfigError(f"audio: could not read {str(path)!r}: "
+                              f"{' '.join(str(exc).split())[:200]}") from None
+        rate = _check_rate(rate2, str(path))
     elif isinstance(audio, tuple) and len(audio) == 2:
         data, rate = audio
         data = np.asarray(data)
@@ -80,8 +111,9 @@ def _load_audio(audio: Any) -> tuple[np.ndarray, int]:
         data = data.astype(np.float32)
         if data.ndim == 1:
             data = data[:, None]
-        if isinstance(rate, bool) or not isinstance(rate, (int, np.integer)) or rate <= 0:
-            raise ConfigError(f"audio: expected a positive integer sample rate, got {rate!r}")
+        rate = _check_rate(rate, "samples")
+        if max_seconds is not None:
+            data = data[:max(1, int(math.ceil(max_seconds * rate)) + 1)]
     else:
         raise ConfigError(f"audio: expected a WAV path or a (samples, rate) tuple, got "
                           f"{type(audio).__name__}")
@@ -119,6 +151,9 @@ class VideoWriter:
     crf, preset: libx264 quality (18 = visually lossless) and speed; at a fixed crf the preset
         trades file size, not quality, and "veryfast" leaves the CPU to the renderer.
     audio_bitrate: AAC bit rate (bits/s).
+    duration_s: the video's length if known (frames / fps): audio past it is neither read nor
+        resampled, and an offset at or after it is refused before any frame is written.
+    Sound files: 4 kHz to 384 kHz, mono or stereo; ``|audio_offset_ms|`` at most one hour.
     Frames are (H, W, 3) uint8 RGB, all the same size, H and W even (yuv420p).  The colour matrix
     is BT.601 below 720 lines and BT.709 from 720 up (what untagged players assume), tagged,
     limited range.
@@ -126,17 +161,32 @@ class VideoWriter:
 
     def __init__(self, path: str | os.PathLike, fps: Any = 30, *, audio: Any = None,
                  audio_offset_ms: float = 0.0, audio_gap: str = "edit", crf: int = 18,
-                 preset: str = "veryfast", audio_bitrate: int = 192_000):
+                 preset: str = "veryfast", audio_bitrate: int = 192_000,
+                 duration_s: float | None = None):
         import av
 
         self._av = av
+        self._closed = True       # until the container is open: nothing to abort
+        self._container = None
+        self._stack = None
         self.path = Path(path)
         suffix = self.path.suffix.lower()
         if suffix not in (".mp4", ".mov"):
             raise ConfigError(f"path: expected a .mp4 or .mov file name, got {str(path)!r}")
         self.fps = parse_fps(fps)
-        if not (isinstance(audio_offset_ms, (int, float)) and math.isfinite(audio_offset_ms)):
-            raise ConfigError(f"audio_offset_ms: expected a finite number, got {audio_offset_ms!r}")
+        if not (isinstance(audio_offset_ms, (int, float)) and not isinstance(audio_offset_ms, bool)
+                and math.isfinite(audio_offset_ms)
+                and abs(audio_offset_ms) <= MAX_AUDIO_OFFSET_MS):
+            raise ConfigError(f"audio_offset_ms: expected a finite number of milliseconds within "
+                              f"±{MAX_AUDIO_OFFSET_MS:g}, got {audio_offset_ms!r}")
+        if duration_s is not None and not (isinstance(duration_s, (int, float))
+                                           and math.isfinite(duration_s) and duration_s > 0):
+            raise ConfigError(f"duration_s: expected None or a positive number of seconds, got "
+                              f"{duration_s!r}")
+        self._duration_s = duration_s
+        if audio is not None and duration_s is not None and audio_offset_ms / 1000.0 >= duration_s:
+            raise ConfigError(f"audio_offset_ms: {audio_offset_ms:g} ms starts the audio at or "
+                              f"after the end of the {duration_s:.3f} s video")
         if audio_gap not in ("edit", "silence"):
             raise ConfigError(f"audio_gap: expected 'edit' or 'silence', got {audio_gap!r}")
         if isinstance(crf, bool) or not isinstance(crf, int) or not 0 <= crf <= 51:
@@ -156,26 +206,39 @@ class VideoWriter:
         self._vstream = None
         self._astream = None
         self._shape: tuple[int, int] | None = None
-        self._closed = False
-        self._stack = ExitStack()
-        self._tmp = self._stack.enter_context(atomic_path(self.path))
         options = {"movflags": "+faststart"}
         if self._audio is not None:
             # Edit lists are written in the movie timescale (default 1000/s): make it the audio
             # rate so that an empty edit (late audio start) is exact to the sample.
             options["movie_timescale"] = str(self.audio_rate)
+        stack = ExitStack()
         try:
+            # .NAME.tmp-xxxx without the .mp4 suffix (the muxer is named, not guessed), locked
+            # while written; stale ones of killed runs are removed first
+            self._tmp = stack.enter_context(locked_temp(self.path))
             self._container = av.open(str(self._tmp), mode="w", format=self._container_format,
                                       options=options)
         except av.error.FFmpegError as exc:
-            self._stack.__exit__(type(exc), exc, exc.__traceback__)
+            stack.close()
             raise RenderError(f"path: could not open {str(self.path)!r} for writing: "
-                              f"{exc}") from exc
+                              f"{exc}") from None
+        except OSError as exc:
+            stack.close()
+            raise RenderError(f"path: could not create a file beside {str(self.path)!r} "
+                              f"({exc.strerror or exc})") from None
+        except BaseException:
+            stack.close()
+            raise
+        self._stack = stack
+        self._closed = False
 
     # ---- audio timeline ------------------------------------------------------------------------
 
     def _prepare_audio(self, audio: Any, gap: str) -> None:
-        data, rate = _load_audio(audio)
+        need = None
+        if self._duration_s is not None:  # audio past the video's end is trimmed: not read
+            need = self._duration_s - min(self.audio_offset_ms, 0.0) / 1000.0 + 0.1
+        data, rate = _load_audio(audio, need)
         codec = "aac" if self._container_format == "mp4" else "pcm_s16le"
         if codec == "aac" and rate not in _AAC_RATES:
             new_rate = 48000
@@ -328,7 +391,13 @@ class VideoWriter:
             if not done:
                 self.abort()
         self._closed = True
-        self._stack.close()  # atomic rename onto self.path
+        try:
+            os.replace(self._tmp, self.path)
+        except OSError as exc:
+            raise RenderError(f"close: could not move the finished video onto "
+                              f"{str(self.path)!r} ({exc.strerror or exc})") from None
+        finally:
+            self._stack.close()  # releases the lock; removes the temporary if still there
         log.info("wrote %s: %d frames at %s fps", self.path, self._frames, self.fps)
 
     def _finish(self) -> None:
@@ -358,12 +427,13 @@ class VideoWriter:
             return
         self._closed = True
         try:
-            self._container.close()
-        except self._av.error.FFmpegError as err:
+            if self._container is not None:
+                self._container.close()
+        except (self._av.error.FFmpegError, OSError) as err:
             log.debug("ignoring error while aborting %s: %s", self.path, err)
         finally:
-            failure = exc if exc is not None else RenderError("aborted")
-            self._stack.__exit__(type(failure), failure, failure.__traceback__)
+            if self._stack is not None:
+                self._stack.close()  # removes the temporary: no output appears
 
     def __enter__(self) -> "VideoWriter":
         return self

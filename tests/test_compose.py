@@ -133,7 +133,7 @@ def test_frames_file_validation_errors(tmp_path, ict):
         "comps": ({"face_components": np.zeros((3, 5, 3), np.float32)},
                   r"face_components must have shape"),
         "texture": ({"texture": np.zeros((4, 4, 3), np.uint8)}, r"must come together"),
-        "fps": ({"fps": np.array([25, 0])}, r"fps must be a positive"),
+        "fps": ({"fps": np.array([25, 0])}, r"fps: expected a frame rate of 1 to 1000 frames/s.*got \[25, 0\]"),
         "faces": ({"lip_faces": np.array([[0, 1, 5000]], np.int32)},
                   r"lip_faces must index vertices 0\.\.991"),
     }

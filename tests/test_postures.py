@@ -226,4 +226,4 @@ def test_cli_postures_bad_input(tmp_path, capsys):
     assert main(["postures", "--ict-npz", str(npz), "--count", "0",
                  "-o", str(tmp_path / "p.npz")]) == 2
     err = capsys.readouterr().err.strip()
-    assert err.startswith("error: count") and "\n" not in err
+    assert err.startswith("error: --count") and "\n" not in err

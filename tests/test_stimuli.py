@@ -202,11 +202,12 @@ def test_stimuli_manifest_bad_rows_fail_alone_and_rerun_skips(data, tmp_path, ca
     rc = main(["stimuli", str(manifest), "-o", str(out), "--size", "160x120"])
     assert rc == 2
     cap = capsys.readouterr()
-    lines = cap.out.splitlines() + cap.err.splitlines()
-    for name, msg in BAD.items():
-        hits = [ln for ln in lines if ln.startswith(f"error: {name}: ")]
+    lines = cap.out.splitlines()
+    for name, msg in BAD.items():  # each failed row on stdout; stderr has the run's one error
+        hits = [ln for ln in lines if ln.startswith(f"failed {name}: ")]
         assert len(hits) == 1 and msg in hits[0], (name, lines)
-    assert any("3 of 9 rows failed" in ln for ln in lines)
+    err = cap.err.splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ") and "3 of 9 rows failed" in err[0]
     idx = _index(out)
     assert list(idx) == [r[0] for r in ROWS]
     assert list(next(iter(idx.values()))) == ["name", "file", "condition", "duration_s",

@@ -15,7 +15,7 @@ def add_parser(sub) -> None:
     p.add_argument("-o", "--output", required=True, help="frames.npz")
     p.add_argument("--report", help="contact.json")
     p.add_argument("--no-contact", action="store_true", help="skip contact detection and correction")
-    p.add_argument("--chunk", type=int, default=2048, help="frames per batch")
+    p.add_argument("--chunk", type=int, default=2048, help="frames per batch (1..100000)")
     p.add_argument("--backend", choices=("auto", "native", "torch"), default="auto",
                    help="auto: the native C kernel where it applies (CPU), else PyTorch")
     p.set_defaults(func=run)
@@ -26,22 +26,40 @@ def run(a) -> None:
     from tqdm import tqdm
 
     from ..animate import LipAnimator, run_animation
+    from ..errors import ConfigError
     from ..fileio import write_text_atomic
-    from ..frames import arkit_sequence, load_coeffs
+    from ..frames import arkit_sequence, check_coeffs, load_coeffs
     from ..framesfile import pack_frames, save_frames
     from ..motion import load_motion
+    from ..outpaths import check_output
+    from ..rates import MAX_FRAMES, parse_fps
     from ..speaker import load_speaker
 
+    # every output and argument is checked before any work
+    out = check_output(a.output, "-o/--output", suffixes=(".npz",))
+    if a.report is not None:
+        rep = check_output(a.report, "--report")
+        if rep.resolve() == out.resolve():
+            raise ConfigError(f"--report: expected another file than -o/--output, got {a.report}")
+    if not 1 <= a.chunk <= MAX_FRAMES:
+        raise ConfigError(f"--chunk: expected 1 to {MAX_FRAMES} frames per batch, got {a.chunk}")
+    arkit_fps = parse_fps(a.arkit_fps, "--arkit-fps") if a.arkit else None
     speaker = load_speaker(a.speaker)
     motion = load_motion(a.motion)
-    seq = load_coeffs(a.coeffs, motion.n_components) if a.coeffs else arkit_sequence(motion, a.arkit, fps=a.arkit_fps)
+    if a.coeffs:
+        seq = load_coeffs(a.coeffs, motion.n_components)
+        source = f"coefficient file {a.coeffs}"
+    else:
+        seq = arkit_sequence(motion, a.arkit, fps=arkit_fps)
+        source = f"ARKit file {a.arkit} (as motion coefficients)"
+    check_coeffs(source, seq.coeffs, motion)
     animator = LipAnimator.from_speaker(speaker, motion, chunk=a.chunk, contact=not a.no_contact,
                                        backend=a.backend)
     coeffs = torch.as_tensor(seq.coeffs, dtype=torch.float32)
     with tqdm(total=len(coeffs), unit="frame", desc="animate", disable=None) as bar:
         lips, corrected, report = run_animation(animator, coeffs, progress=bar.update)
     ff = pack_frames(speaker, motion, lips, seq.coeffs, seq.fps, seq.time, corrected, texture=speaker.texture)
-    save_frames(ff, a.output)
+    save_frames(ff, out)
     if a.report:
         write_text_atomic(a.report, json.dumps(report, indent=1))
     print(f"wrote {a.output}: {report['frames']} frames at {seq.fps} fps, {report['contact_frames']} with lip contact "

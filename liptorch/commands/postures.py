@@ -19,11 +19,21 @@ def add_parser(sub) -> None:
 
 
 def run(a) -> None:
+    from ..errors import ConfigError
     from ..ict import ICTModel
-    from ..postures import ict_postures, save_postures
+    from ..outpaths import check_output
+    from ..postures import MAX_POSTURES_BYTES, ict_postures, save_postures
 
+    check_output(a.output, "-o/--output", suffixes=(".npz",))
+    if a.count < 1:
+        raise ConfigError(f"--count: expected at least 1 posture, got {a.count}")
     t0 = time.perf_counter()
     model = ICTModel.from_npz(a.ict_npz)
+    limit = MAX_POSTURES_BYTES // (12 * model.n_vertices)
+    if a.count > limit:
+        raise ConfigError(f"--count: expected at most {limit} postures of the "
+                          f"{model.n_vertices}-vertex face (the {MAX_POSTURES_BYTES >> 30} GiB "
+                          f"limit of a posture set), got {a.count}")
     # progress bars only on a terminal (disable=None), so piped stderr keeps one-line errors
     with tqdm(total=a.count, unit="posture", desc="postures", leave=False, disable=None) as bar:
         ps = ict_postures(model, a.seed, a.count, rng_seed=a.rng_seed, progress=bar.update)

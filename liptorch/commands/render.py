@@ -8,7 +8,9 @@ output path (atomic output).
 from __future__ import annotations
 
 import argparse
+import math
 import re
+from pathlib import Path
 
 from tqdm import tqdm
 
@@ -45,14 +47,28 @@ def add_parser(sub) -> None:
 def run(a) -> None:
     from ..errors import ConfigError
     from ..framesfile import load_frames
+    from ..outpaths import check_output
+    from ..rates import parse_fps
+    from ..video import MAX_AUDIO_OFFSET_MS
     from ..stimulus import VideoSettings, output_frame_map, render_video
 
     if a.output is None and a.png_dir is None:
         raise ConfigError("output: expected -o out.mp4 / out.mov or --png-dir DIR, got neither")
-    ff = load_frames(a.frames)
+    # every output and argument is checked before any work
+    if a.output is not None:
+        check_output(a.output, "-o/--output", suffixes=(".mp4", ".mov"))
+    if a.png_dir is not None:
+        check_output(a.png_dir, "--png-dir", kind="dir")
+    fps = None if a.fps is None else parse_fps(a.fps, "--fps")
+    if not (math.isfinite(a.audio_offset_ms) and abs(a.audio_offset_ms) <= MAX_AUDIO_OFFSET_MS):
+        raise ConfigError(f"--audio-offset-ms: expected a finite number of milliseconds within "
+                          f"±{MAX_AUDIO_OFFSET_MS:g}, got {a.audio_offset_ms!r}")
+    if a.audio is not None and not Path(a.audio).is_file():
+        raise ConfigError(f"--audio: expected an existing sound file, got {a.audio!r}")
     vs = VideoSettings(width=a.size[0], height=a.size[1], camera=a.camera, framing=a.framing,
-                       fps=a.fps, audio=a.audio, audio_offset_ms=a.audio_offset_ms,
+                       fps=fps, audio=a.audio, audio_offset_ms=a.audio_offset_ms,
                        png_dir=a.png_dir, antialias=not a.no_antialias)
+    ff = load_frames(a.frames)
     total = len(output_frame_map(ff.time, ff.fps, vs.fps if vs.fps is not None else ff.fps))
     with tqdm(total=total, desc="render", unit="frame", leave=False, disable=None) as bar:
         res = render_video(ff, a.output, vs, progress=bar.update)

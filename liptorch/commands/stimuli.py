@@ -1,12 +1,10 @@
 """``liptorch stimuli``: every row of a manifest CSV to a stimulus video (see
 :mod:`liptorch.stimulus` for the manifest columns, the conditions and ``index.csv``).
 
-Failed rows are printed (one line each) and recorded in index.csv; the other rows are still
+Failed rows are printed (one line each, on stdout) and recorded in index.csv; the other rows are still
 made; the exit status is 2 when any row failed.  A re-run skips the rows already made.
 """
 from __future__ import annotations
-
-import sys
 
 from tqdm import tqdm
 
@@ -27,10 +25,14 @@ def add_parser(sub) -> None:
 
 def run(a) -> None:
     from ..errors import LiptorchError
+    from ..outpaths import check_output
+    from ..rates import parse_fps
     from ..stimulus import StimuliSettings, VideoSettings, make_stimuli, read_manifest
 
+    check_output(a.output, "-o/--output", kind="dir")
+    fps = None if a.fps is None else parse_fps(a.fps, "--fps")
     video = VideoSettings(width=a.size[0], height=a.size[1], camera=a.camera, framing=a.framing,
-                          fps=a.fps)
+                          fps=fps)
     n_rows = len(read_manifest(a.manifest))
     rows_bar = tqdm(total=n_rows, desc="stimuli", unit="video", disable=None)
 
@@ -39,8 +41,8 @@ def run(a) -> None:
 
     def on_row(entry, what: str) -> None:
         rows_bar.update()
-        if what == "error":
-            tqdm.write(f"error: {entry.name or '(no name)'}: {entry.error}", file=sys.stderr)
+        if what == "error":  # on stdout: stderr keeps the run's one error line
+            tqdm.write(f"failed {entry.name or '(no name)'}: {entry.error}")
         elif what == "skipped":
             tqdm.write(f"skipped {entry.name}: done ({entry.file}, sha256 {entry.sha256[:12]})")
         else:
