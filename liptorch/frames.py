@@ -398,6 +398,11 @@ def load_coeffs(path: str | os.PathLike, n_components: int, fps=None) -> FrameSe
         raise FrameInputError(f"{source}: missing key fps (frames per second) and no fps argument")
     if time is not None:
         check_time_fps(source, time, rate)
+    big = ~(np.abs(coeffs) <= np.finfo(np.float32).max)
+    if big.any():
+        i, j = (int(x) for x in np.argwhere(big)[0])
+        raise FrameInputError(f"{source}: frame {i} component c{j} is {float(coeffs[i, j]):.6g}, "
+                              f"beyond the float32 range of coefficients")
     if time is None:
         time = np.arange(coeffs.shape[0], dtype=np.float64) * (rate.denominator / rate.numerator)
     seq = FrameSequence(coeffs=np.ascontiguousarray(coeffs, dtype=np.float32), fps=rate, time=time)

@@ -70,7 +70,9 @@ from .fileio import atomic_path
 from .frames import check_coeffs, check_time_fps
 from .rates import MAX_FRAMES, parse_fps
 from .npzsafe import check_array, check_format, check_index_range, check_keys, open_npz
-from .postures import PATH_KEYS, check_paths, check_regions, regions_arrays, regions_from_arrays
+from .postures import (
+    PATH_KEYS, check_mouth_width, check_paths, check_regions, regions_arrays, regions_from_arrays,
+)
 
 log = logging.getLogger(__name__)
 
@@ -164,6 +166,10 @@ class FramesFile:
 # validation
 # --------------------------------------------------------------------------------------------
 
+#: Largest |coordinate| (mm) of the lips, the mean face and a frame's face motion.
+MAX_COORD_MM = 1e5
+
+
 def _fps_pair(source: str, value: Any) -> Fraction:
     return parse_fps(value, f"{source}: fps", FrameInputError)
 
@@ -218,12 +224,25 @@ def validate_frames(ff: FramesFile, source: str | None = None) -> FramesFile:
     mean = check_array(src, "face_mean", ff.face_mean, (None, 3))
     nv = mean.shape[0]
     comps = check_array(src, "face_components", ff.face_components, (p, nv, 3))
+    # units / magnitude sanity: a face in mm, lips and per-frame faces within MAX_COORD_MM
+    for name, arr in (("lips", lips), ("face_mean", mean)):
+        worst = float(np.abs(arr).max()) if arr.size else 0.0
+        if worst > MAX_COORD_MM:
+            raise FrameInputError(f"{src}: {name} has a coordinate of {worst:.6g} mm, expected "
+                                  f"at most {MAX_COORD_MM:g} mm from the origin")
+    reach = np.abs(coeffs.astype(np.float64)) @ np.abs(
+        comps.reshape(p, -1).astype(np.float64)).max(axis=1)
+    if reach.size and not float(reach.max()) <= MAX_COORD_MM:
+        k = int(np.argmax(np.nan_to_num(reach, nan=np.inf)))
+        raise FrameInputError(f"{src}: coeffs of frame {k} move the face by up to "
+                              f"{float(reach[k]):.6g} mm, expected at most {MAX_COORD_MM:g} mm")
     face_faces = check_array(src, "face_faces", ff.face_faces, (None, 3), "int")
     if len(face_faces) < 1:
         raise FrameInputError(f"{src}: face_faces must hold at least 1 triangle, got 0")
     check_index_range(src, "face_faces", face_faces, nv)
     paths = check_paths(src, {k: ff.paths.get(k) if k in ff.paths else np.zeros(0, np.int32)
                               for k in PATH_KEYS}, nv)
+    check_mouth_width(src, "face_mean", mean, paths["outer_upper"])
     regions = {str(k): (int(a), int(b)) for k, (a, b) in dict(ff.regions).items()}
     check_regions(src, np.asarray(ff.face_region, dtype=np.int64), regions, nv)
     axis = check_array(src, "axis", ff.axis, (3, 3))

@@ -285,7 +285,7 @@ def check_ict_extras(source: str, values: Mapping, n_vertices: int):
     expression_names list[str])``.
     """
     present = [k for k in ICT_EXTRA_KEYS if values.get(k) is not None
-               and not (k == "expression_names" and len(values[k]) == 0)]
+               and not (k == "expression_names" and np.asarray(values[k]).size == 0)]
     if not present:
         return None, None, []
     if len(present) != len(ICT_EXTRA_KEYS):

@@ -440,10 +440,10 @@ def read_index(path: str | os.PathLike) -> dict[str, IndexRow]:
         rows = list(csv.reader(io.StringIO(read_text(p, f"index {p}", ConfigError),
                                            newline="")))
     except (ConfigError, csv.Error) as exc:
-        log.warning("index %s unreadable (%s): every row will be made again", p, exc)
+        log.info("index %s unreadable (%s): every row will be made again", p, exc)
         return {}
     if not rows or tuple(rows[0]) != INDEX_COLUMNS:
-        log.warning("index %s has another header: every row will be made again", p)
+        log.info("index %s has another header: every row will be made again", p)
         return {}
     out = {}
     for rec in rows[1:]:
@@ -635,15 +635,15 @@ def make_stimuli(manifest: str | os.PathLike, out_dir: str | os.PathLike,
                       f"{type(exc).__name__}: {' '.join(str(exc).split())}")
             entry = IndexRow(name=row.name, condition=row.condition, status="error",
                              error=reason)
-            log.warning("row %s (line %d) failed: %s", row.name, row.line, reason)
+            log.info("row %s (line %d) failed: %s", row.name, row.line, reason)
             stale = out / f"{row.name}.mp4"
             try:
                 if (_NAME.match(row.name) and len(os.fsencode(stale.name)) <= MAX_NAME_BYTES
                         and row.name not in done and stale.is_file()):
                     stale.unlink()  # never leave an old stimulus behind a row that now fails
-                    log.warning("removed the old %s of the failed row", stale)
+                    log.info("removed the old %s of the failed row", stale)
             except OSError as err:
-                log.warning("could not remove the old %s of the failed row: %s", stale, err)
+                log.info("could not remove the old %s of the failed row: %s", stale, err)
         if what == "error":
             failed.append(row.name)
             if row.name not in done:  # a duplicate name must not hide the first row's result
