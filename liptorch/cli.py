@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import signal
 import sys
 import time
 from pathlib import Path
@@ -115,8 +116,27 @@ def cmd_demo(a) -> None:
 
 
 # --------------------------------------------------------------------------- parser
+class UsageError(LiptorchError):
+    """A command line argparse refused (an unknown option, a missing or malformed argument)."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors: ``error: liptorch lips: argument --depth-mm: ...`` (exit 2)."""
+
+    def error(self, message: str):
+        raise UsageError(f"{self.prog}: {message} (see {self.prog} --help)")
+
+
+class Terminated(BaseException):
+    """SIGTERM arrived: unwinds like KeyboardInterrupt, so temporaries are removed."""
+
+
+def _on_sigterm(signum, frame):
+    raise Terminated(signum)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="liptorch", description="Speaker-specific 3D lip models from range scans.")
+    p = _Parser(prog="liptorch", description="Speaker-specific 3D lip models from range scans.")
     p.add_argument("-v", "--verbose", action="count", default=0, help="more log output (-vv for debug)")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
@@ -169,18 +189,34 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    level = [logging.WARNING, logging.INFO, logging.DEBUG][min(args.verbose, 2)]
-    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
+    """Run one command; return the exit status (0, 2 for an error, 130 for SIGINT, 143 for SIGTERM).
+
+    SIGINT and SIGTERM unwind the command (every output is written through a temporary that is
+    then removed, so nothing that looks finished is left) and print one line.
+    """
+    old_term = None
     try:
+        old_term = signal.signal(signal.SIGTERM, _on_sigterm)
+    except ValueError:  # not the main thread: leave signals alone
+        pass
+    try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
+        level = [logging.WARNING, logging.INFO, logging.DEBUG][min(args.verbose, 2)]
+        logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
         args.func(args)
     except LiptorchError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
+        print("error: interrupted (SIGINT); no output was completed by the interrupted step", file=sys.stderr)
         return 130
+    except Terminated:
+        print("error: terminated (SIGTERM); no output was completed by the interrupted step", file=sys.stderr)
+        return 143
+    finally:
+        if old_term is not None:
+            signal.signal(signal.SIGTERM, old_term)
     return 0
 
 
