@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import signal
 import sys
 import time
@@ -36,17 +37,52 @@ def _expr(text: str) -> tuple[str, float]:
         raise argparse.ArgumentTypeError(f"expected NAME=WEIGHT, got {text!r}") from None
 
 
+# --------------------------------------------------------------------------- argument checks
+def check_number(name: str, value: float, lo: float, hi: float, *, lo_open: bool = False) -> float:
+    """A finite CLI number within [lo, hi] (or (lo, hi]); else a one-line ConfigError naming it."""
+    ok = math.isfinite(value) and (value > lo if lo_open else value >= lo) and value <= hi
+    if not ok:
+        raise ConfigError(f"{name}: expected a number in {'(' if lo_open else '['}{lo:g}, {hi:g}], got {value!r}")
+    return value
+
+
+def check_seed(name: str, value: int | None) -> int | None:
+    if value is not None and not 0 <= value < 2 ** 63:
+        raise ConfigError(f"{name}: expected an integer in 0 … 2^63-1, got {value}")
+    return value
+
+
+def check_vec3(name: str, v: tuple[float, float, float], *, nonzero: bool = False,
+               limit: float = 1e6) -> tuple[float, float, float]:
+    if not all(math.isfinite(x) for x in v) or max(abs(x) for x in v) > limit:
+        raise ConfigError(f"{name}: expected 3 finite numbers within ±{limit:g}, got {','.join(f'{x:g}' for x in v)}")
+    if nonzero and max(abs(x) for x in v) < 1e-9:
+        raise ConfigError(f"{name}: expected a non-zero direction, got {','.join(f'{x:g}' for x in v)}")
+    return v
+
+
+#: Expression weights `ict --expr` accepts: ARKit blendshape weights, 0 (neutral) … 1 (full).
+EXPR_RANGE = (0.0, 1.0)
+#: Largest posture count of `synth --postures` (each is a whole synthetic face).
+MAX_POSTURES = 5000
+#: Largest range noise of `scan --noise-mm` and `synth --noise-mm` (mm).
+MAX_NOISE_MM = 10.0
+
+
 # --------------------------------------------------------------------------- commands
 def cmd_lips(a) -> None:
     from .contours import load_contours
-    from .meshio import lip_mesh_arrays, write_lip_mesh
+    from .fileio import check_output_file
+    from .meshio import LIP_MESH_SUFFIXES, lip_mesh_arrays, write_lip_mesh
     from .model import LipConfig, LipModel
 
+    out = check_output_file(a.output, arg="-o", suffixes=LIP_MESH_SUFFIXES)
+    check_number("--depth-mm", a.depth_mm, 0.0, 100.0, lo_open=True)
     contours = load_contours(a.contours)
     model = LipModel(LipConfig(depth_mm=a.depth_mm, allow_any_depth=a.allow_any_depth))
     mesh = model(contours, a.stage)
-    write_lip_mesh(a.output, lip_mesh_arrays(mesh))
-    _summary(mesh, a.output)
+    write_lip_mesh(out, lip_mesh_arrays(mesh))
+    _summary(mesh, out)
 
 
 def _summary(mesh, path) -> None:
@@ -58,60 +94,98 @@ def _summary(mesh, path) -> None:
 
 
 def cmd_synth(a) -> None:
+    from .fileio import check_output_dir, check_output_file
     from .synth import SpeakerParams, make_speaker, write_speaker
 
+    out = check_output_dir(a.output, arg="-o")
+    for name in ("scan.ply", "gt.ply", "contours.json", "texture.png") + (("postures.npz",) if a.postures else ()):
+        check_output_file(out / name, arg="-o")
+    check_seed("--seed", a.seed)
+    check_number("--noise-mm", a.noise_mm, 0.0, MAX_NOISE_MM)
+    if not 0 <= a.postures <= MAX_POSTURES:
+        raise ConfigError(f"--postures: expected a count in 0 … {MAX_POSTURES}, got {a.postures}")
     speaker = make_speaker(SpeakerParams.from_seed(a.seed))
-    paths = write_speaker(speaker, a.output, noise_mm=a.noise_mm)
-    if a.postures:
-        from .postures import save_postures
+    postures = None
+    if a.postures:  # made before anything is written: an error leaves no partial speaker
         from .synth import synth_postures
-        save_postures(synth_postures(a.seed, a.postures), Path(a.output) / "postures.npz")
-        paths = {**paths, "postures": Path(a.output) / "postures.npz"}
+        postures = synth_postures(a.seed, a.postures)
+    paths = write_speaker(speaker, out, noise_mm=a.noise_mm)
+    if postures is not None:
+        from .postures import save_postures
+        save_postures(postures, out / "postures.npz")
+        paths = {**paths, "postures": out / "postures.npz"}
     for k, p in paths.items():
         print(f"{k}: {p}")
 
 
-def cmd_scan(a) -> None:
-    import trimesh
+#: Output formats of `scan -o`: a triangulated mesh, or the range image itself.
+SCAN_SUFFIXES = (".ply", ".obj", ".stl", ".npz")
 
-    from .errors import ScanError
-    from .fileio import atomic_path
+
+def cmd_scan(a) -> None:
+    import numpy as np
+
+    from .fileio import atomic_path, check_output_file
+    from .scanio import read_mesh
     from .scanner import ScanSettings, virtual_scan
 
-    try:
-        mesh = trimesh.load(a.mesh, force="mesh", process=False)
-    except (ValueError, OSError) as exc:
-        raise ScanError(f"mesh: could not read {a.mesh} ({exc})") from None
+    out = check_output_file(a.output, arg="-o", suffixes=SCAN_SUFFIXES)
+    check_vec3("--axis-origin", a.axis_origin)
+    check_vec3("--axis-direction", a.axis_direction, nonzero=True)
+    check_vec3("--front", a.front, nonzero=True)
+    check_number("--dtheta-deg", a.dtheta_deg, 0.0, 90.0, lo_open=True)
+    check_number("--dz-mm", a.dz_mm, 0.0, 1000.0, lo_open=True)
+    check_number("--noise-mm", a.noise_mm, 0.0, MAX_NOISE_MM)
+    check_seed("--seed", a.seed)
+    mesh = read_mesh(a.mesh, "mesh")
     settings = ScanSettings(axis_origin=a.axis_origin, axis_direction=a.axis_direction, front=a.front,
                             dtheta_deg=a.dtheta_deg, dz_mm=a.dz_mm, noise_mm=a.noise_mm, seed=a.seed)
     t0 = time.perf_counter()
     image = virtual_scan(mesh, settings)
-    out = Path(a.output)
-    if out.suffix == ".npz":
+    if out.suffix.lower() == ".npz":
         image.save_npz(out)
     else:
         m = image.to_mesh()
         with atomic_path(out) as tmp:
-            m.export(tmp)
-    hits = int((~__import__("numpy").isnan(image.r)).sum())
+            m.export(tmp, file_type=out.suffix.lower()[1:])
+    hits = int((~np.isnan(image.r)).sum())
     print(f"wrote {out}: {image.r.shape[0]}×{image.r.shape[1]} rays, {hits} hits, {time.perf_counter() - t0:.2f} s")
 
 
 def cmd_ict(a) -> None:
+    from .fileio import check_output_dir, check_output_file
     from .ict import ICTModel, write_ict
 
     if (a.npz is None) == (a.facekit is None):
         raise ConfigError("ict: expected exactly one of --npz PATH or --facekit DIR")
+    out = check_output_dir(a.output, arg="-o")
+    for name in ("face.ply", "gt.ply", "contours.json"):
+        check_output_file(out / name, arg="-o")
+    check_seed("--seed", a.seed)
+    expressions = {}
+    for name, w in a.expr or []:
+        if not (math.isfinite(w) and EXPR_RANGE[0] <= w <= EXPR_RANGE[1]):
+            raise ConfigError(f"--expr {name}: expected a weight in [{EXPR_RANGE[0]:g}, {EXPR_RANGE[1]:g}] "
+                              f"(ARKit blendshape weights), got {w!r}")
+        if name in expressions:
+            raise ConfigError(f"--expr: expected each expression once, got {name!r} twice")
+        expressions[name] = w
     model = ICTModel.from_npz(a.npz) if a.npz else ICTModel.from_facekit(a.facekit)
-    paths = write_ict(model, a.output, seed=a.seed, expressions=dict(a.expr or []))
+    paths = write_ict(model, out, seed=a.seed, expressions=expressions)
     for k, p in paths.items():
         print(f"{k}: {p}")
 
 
 def cmd_demo(a) -> None:
     from .demo import DemoSettings, run_demo
+    from .fileio import check_output_dir, check_output_file
 
-    for line in run_demo(DemoSettings(output=Path(a.output), seed=a.seed)):
+    out = check_output_file(a.output, arg="-o", suffixes=(".mp4", ".mov"))
+    check_output_file(out.with_name(out.stem + "_profile" + out.suffix), arg="-o")
+    check_output_file(out.with_name(out.stem + "_contact_sheet.png"), arg="-o")
+    check_output_dir(out.parent / "demo", arg="-o")
+    check_seed("--seed", a.seed)
+    for line in run_demo(DemoSettings(output=out, seed=a.seed)):
         print(line)
 
 
@@ -157,7 +231,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("scan", help="virtual laser range scan of a mesh")
     s.add_argument("mesh")
-    s.add_argument("-o", "--output", required=True, help="scan.ply (triangulated) or scan.npz (range image)")
+    s.add_argument("-o", "--output", required=True,
+                   help="scan.ply / .obj / .stl (triangulated) or scan.npz (range image)")
     s.add_argument("--axis-origin", type=_vec3, default=(0.0, 0.0, 0.0), metavar="X,Y,Z")
     s.add_argument("--axis-direction", type=_vec3, default=(0.0, 1.0, 0.0), metavar="X,Y,Z")
     s.add_argument("--front", type=_vec3, default=(0.0, 0.0, 1.0), metavar="X,Y,Z",
@@ -172,7 +247,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--npz", help="packed ict_face_dev.npz")
     s.add_argument("--facekit", help="ICT-FaceKit checkout (FaceXModel/*.obj)")
     s.add_argument("--seed", type=int, default=None, help="identity seed (0 or none: the neutral identity)")
-    s.add_argument("--expr", type=_expr, nargs="*", metavar="NAME=W", help="expression weights, e.g. jawOpen=0.3")
+    s.add_argument("--expr", type=_expr, nargs="*", metavar="NAME=W",
+                   help="expression weights in [0, 1] (ARKit blendshapes), e.g. jawOpen=0.3")
     s.add_argument("-o", "--output", required=True, help="output folder")
     s.set_defaults(func=cmd_ict)
 

@@ -39,6 +39,19 @@ KEYS = ("outer_upper", "outer_lower", "inner_upper", "inner_lower")
 CORNER_TOL_MM = 0.5
 INSIDE_TOL_MM = 0.5
 MIN_WIDTH_MM, MAX_WIDTH_MM = 10.0, 150.0
+#: Largest |coordinate| (mm, after ``units``) of a contour point or the axis origin: 100 m.
+MAX_COORD_MM = 1.0e5
+#: Largest contour file (bytes) and polyline (points).
+MAX_FILE_BYTES = 16 << 20
+MAX_POINTS = 100_000
+#: Smallest mean distance (mm) of the outer contour from the axis.
+MIN_RADIUS_MM = 5.0
+#: Smallest lip height (mm): the largest distance between the outer contours in z (collinear lips).
+MIN_LIP_HEIGHT_MM = 1.0
+#: How far (mm, in r_ref·θ) an outer contour may run back toward the corner it came from.
+MAX_BACKTRACK_MM = 3.0
+#: Smallest θ extent of an inner contour, as a fraction of the mouth's (an inner contour of one point).
+MIN_INNER_SPAN = 0.3
 
 
 @dataclass
@@ -128,11 +141,24 @@ def interp_monotone(xq: torch.Tensor, xs: torch.Tensor, ys: torch.Tensor) -> tor
 def _array(doc: dict, key: str, where: str) -> np.ndarray:
     if key not in doc:
         raise ContourError(f"{where}: missing key '{key}'")
+    v = doc[key]
+    if isinstance(v, list) and len(v) > MAX_POINTS:
+        raise ContourError(f"{where}.{key}: expected at most {MAX_POINTS} points, got {len(v)}")
+    if not isinstance(v, (list, int, float)) or isinstance(v, bool):
+        raise ContourError(f"{where}.{key}: expected numbers, got {type(v).__name__}")
     try:
-        a = np.asarray(doc[key], dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ContourError(f"{where}.{key}: expected numbers, got {type(doc[key]).__name__} ({exc})") from None
+        a = np.asarray(v, dtype=np.float64)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise ContourError(f"{where}.{key}: expected numbers, got {type(v).__name__} "
+                           f"({' '.join(str(exc).split())[:80]})") from None
     return a
+
+
+def _check_coords(name: str, a: np.ndarray) -> None:
+    big = float(np.abs(a).max()) if a.size else 0.0
+    if big > MAX_COORD_MM:
+        raise ContourError(f"{name}: expected coordinates within ±{MAX_COORD_MM:g} mm, got {big:.3g} mm "
+                           f"(wrong 'units'?)")
 
 
 def _polyline(doc: dict, key: str) -> np.ndarray:
@@ -155,7 +181,7 @@ def contours_from_dict(doc: dict, source: str = "contours") -> Contours:
     if fmt != FORMAT:
         raise ContourError(f"format: expected '{FORMAT}', got {fmt!r}")
     units = doc.get("units", "mm")
-    if units not in UNITS:
+    if not isinstance(units, str) or units not in UNITS:
         raise ContourError(f"units: expected one of {sorted(UNITS)}, got {units!r}")
     scale = UNITS[units]
     axis = doc.get("axis")
@@ -165,15 +191,23 @@ def contours_from_dict(doc: dict, source: str = "contours") -> Contours:
     direction = _array(axis, "direction", "axis")
     for name, v in (("axis.origin", origin), ("axis.direction", direction)):
         if v.shape != (3,) or not np.isfinite(v).all():
-            raise ContourError(f"{name}: expected 3 finite numbers, got {v.tolist()}")
-    if np.linalg.norm(direction) < 1e-12:
+            raise ContourError(f"{name}: expected 3 finite numbers, got {v.tolist()[:6]}")
+    _check_coords("axis.origin", origin)
+    if not np.abs(direction).max() > 1e-9:
         raise ContourError(f"axis.direction: expected a non-zero vector, got {direction.tolist()}")
-    polys = {k: _polyline(doc, k) * scale for k in KEYS}
+    direction = direction / np.abs(direction).max()  # 1e300 components would overflow the norm
+    polys = {}
+    for k in KEYS:
+        polys[k] = _polyline(doc, k) * scale
+        _check_coords(k, polys[k])
     front = None
     if "front" in axis:
         front = _array(axis, "front", "axis")
         if front.shape != (3,) or not np.isfinite(front).all():
-            raise ContourError(f"axis.front: expected 3 finite numbers, got {front.tolist()}")
+            raise ContourError(f"axis.front: expected 3 finite numbers, got {front.tolist()[:6]}")
+        if not np.abs(front).max() > 1e-9:
+            raise ContourError(f"axis.front: expected a non-zero vector, got {front.tolist()}")
+        front = front / np.abs(front).max()
     if front is None:
         front = np.concatenate([polys["outer_upper"], polys["outer_lower"]]).mean(0) - origin
     t = lambda a: torch.as_tensor(a, dtype=torch.float64)  # noqa: E731
@@ -201,11 +235,28 @@ def load_contours(path: str | os.PathLike) -> Contours:
     """Read and validate a ``liptorch-contours/1`` JSON file."""
     path = Path(path)
     try:
-        doc = json.loads(path.read_text())
+        size = path.stat().st_size
+        if path.is_dir():
+            raise ContourError(f"contours: expected a JSON file, got a folder {path}")
+        if size > MAX_FILE_BYTES:
+            raise ContourError(f"contours: expected a JSON file of at most {MAX_FILE_BYTES >> 20} MiB, got "
+                               f"{size / (1 << 20):.1f} MiB in {path}")
+        text = path.read_bytes().decode("utf-8")
     except FileNotFoundError:
         raise ContourError(f"contours: file not found: {path}") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+    except UnicodeDecodeError as exc:
+        raise ContourError(f"contours: expected UTF-8 JSON in {path}, got other bytes (byte {exc.start})") from None
+    except OSError as exc:
+        raise ContourError(f"contours: cannot read {path} ({exc.strerror or type(exc).__name__})") from None
+    try:
+        doc = json.loads(text)
+    except json.JSONDecodeError as exc:
         raise ContourError(f"contours: expected JSON in {path}, got a parse error ({exc})") from None
+    except RecursionError:
+        raise ContourError(f"contours: expected JSON in {path}, got nesting too deep to parse") from None
+    except ValueError as exc:  # e.g. an integer of more than 4300 digits
+        raise ContourError(f"contours: expected JSON in {path}, got a value it refuses "
+                           f"({' '.join(str(exc).split())[:100]})") from None
     return contours_from_dict(doc, source=str(path))
 
 
@@ -252,7 +303,16 @@ def validate(polys: dict, frame: CylinderFrame) -> None:
                            f"got {width:.3g} mm (wrong 'units'?)")
     cu, cl = _cyl(frame, ou), _cyl(frame, ol)
     r_ref = float(np.concatenate([cu[:, 0], cl[:, 0]]).mean())
+    if not r_ref >= MIN_RADIUS_MM:
+        raise ContourError(f"outer_upper: expected the lips at least {MIN_RADIUS_MM:g} mm from the axis, got a mean "
+                           f"radius of {r_ref:.3g} mm (wrong axis?)")
     th0, th1 = 0.5 * (cu[0, 1] + cl[0, 1]), 0.5 * (cu[-1, 1] + cl[-1, 1])
+    if not (th1 - th0) * r_ref >= 0.5 * MIN_WIDTH_MM or not th1 - th0 < math.pi:
+        raise ContourError(f"outer_upper: expected the mouth corners {0.5 * MIN_WIDTH_MM:g} mm or more apart about "
+                           f"the axis and less than 180°, got {(th1 - th0) * r_ref:.3g} mm "
+                           f"({math.degrees(th1 - th0):.3g}°; wrong axis?)")
+    for k, c in (("outer_upper", cu), ("outer_lower", cl)):
+        _check_outer_shape(k, c, r_ref)
     grid = np.linspace(th0, th1, 203)[1:-1]
 
     def z_at(c: np.ndarray) -> np.ndarray:
@@ -265,8 +325,17 @@ def validate(polys: dict, frame: CylinderFrame) -> None:
         i = int(np.argmin(zu[core] - zl[core])) + 10
         raise ContourError(f"outer_upper: expected to lie above outer_lower, got the contours crossing at "
                            f"θ = {math.degrees(grid[i]):.1f}° ({zu[i] - zl[i]:.2f} mm)")
+    height = float((zu - zl).max())
+    if not height >= MIN_LIP_HEIGHT_MM:
+        raise ContourError(f"outer_upper: expected the lips at least {MIN_LIP_HEIGHT_MM:g} mm high between the outer "
+                           f"contours, got {height:.3g} mm (collinear or flat contours)")
     for k in ("inner_upper", "inner_lower"):
         c = _cyl(frame, polys[k])
+        span = float(c[:, 1].max() - c[:, 1].min())
+        if not span >= MIN_INNER_SPAN * (th1 - th0):
+            raise ContourError(f"{k}: expected to run from near one mouth corner to the other (at least "
+                               f"{MIN_INNER_SPAN:.0%} of the mouth's width), got {span * r_ref:.3g} mm of "
+                               f"{(th1 - th0) * r_ref:.3g} mm")
         tol_th = INSIDE_TOL_MM / r_ref
         if c[:, 1].min() < th0 - tol_th or c[:, 1].max() > th1 + tol_th:
             raise ContourError(f"{k}: expected to lie between the mouth corners in θ, got it reaching outside "
@@ -278,3 +347,38 @@ def validate(polys: dict, frame: CylinderFrame) -> None:
             i = int(np.argmax(out))
             raise ContourError(f"{k}: expected to lie inside the outer contour in (θ, z), got point {i} "
                                f"{out[i]:.2f} mm outside")
+
+
+def _segments_cross(q: np.ndarray) -> tuple[int, int] | None:
+    """First pair (i, j), j > i + 1, of segments of the polyline q (N, 2) that properly cross."""
+    a, b = q[:-1], q[1:]
+    n = len(a)
+    i, j = np.triu_indices(n, 2)
+    if len(i) == 0:
+        return None
+
+    def orient(p, r, s):
+        return np.sign((r[..., 0] - p[..., 0]) * (s[..., 1] - p[..., 1]) - (r[..., 1] - p[..., 1]) * (s[..., 0] - p[..., 0]))
+
+    o1, o2 = orient(a[i], b[i], a[j]), orient(a[i], b[i], b[j])
+    o3, o4 = orient(a[j], b[j], a[i]), orient(a[j], b[j], b[i])
+    hit = (o1 * o2 < 0) & (o3 * o4 < 0)
+    if not hit.any():
+        return None
+    k = int(np.flatnonzero(hit)[0])
+    return int(i[k]), int(j[k])
+
+
+def _check_outer_shape(key: str, c: np.ndarray, r_ref: float) -> None:
+    """An outer contour (cylindrical (N, 3), canonical orientation) must run from corner to corner
+    without turning back or crossing itself in the (r_ref·θ, z) plane (a shuffled or folded one)."""
+    q = np.stack([c[:, 1] * r_ref, c[:, 2]], 1)
+    q = resample_polyline(torch.as_tensor(np.concatenate([q, np.zeros((len(q), 1))], 1)), 64).numpy()[:, :2]
+    back = float((np.maximum.accumulate(q[:, 0]) - q[:, 0]).max())
+    if back > MAX_BACKTRACK_MM:
+        raise ContourError(f"{key}: expected to run from one mouth corner to the other, got it turning back "
+                           f"{back:.3g} mm toward the first corner (points out of order?)")
+    pair = _segments_cross(q)
+    if pair is not None:
+        raise ContourError(f"{key}: expected a contour that does not cross itself, got segments near "
+                           f"{100 * pair[0] / 63:.0f}% and {100 * pair[1] / 63:.0f}% of its length crossing")

@@ -269,17 +269,26 @@ class ICTModel:
         path = Path(path)
         if not path.is_file():
             raise ScanError(f"ICT model file {path}: not found")
-        try:
-            data = np.load(path, allow_pickle=False)
-        except (OSError, ValueError) as exc:
-            raise ScanError(f"ICT model file {path}: not a readable npz ({exc})") from exc
-        with data:
+        from .npzsafe import open_npz
+
+        # checked before reading (no pickles, declared sizes, zip bombs, truncated files)
+        with open_npz(path, "ICT model", max_bytes=2 << 30, error=ScanError) as data:
             need = ("faces", "neutral", "identity_modes", "expression_modes",
                     "expression_names", "landmarks68", "regions", "region_names")
             missing = [k for k in need if k not in data.files]
             if missing:
                 raise ScanError(f"ICT model file {path}: missing arrays {missing}, "
                                 f"found {sorted(data.files)}")
+            kinds = {"faces": "iu", "landmarks68": "iu", "regions": "iu", "neutral": "f",
+                     "identity_modes": "f", "expression_modes": "f", "expression_names": "U",
+                     "region_names": "U", "identity_names": "U", "units": "U"}
+            for k, kind in kinds.items():
+                if k in data.files and data.dtype(k).kind not in kind:
+                    raise ScanError(f"ICT model file {path}: {k} must have dtype kind {kind!r}, "
+                                    f"got {data.dtype(k)}")
+            for k in ("neutral", "identity_modes", "expression_modes"):
+                if not np.isfinite(data[k]).all():
+                    raise ScanError(f"ICT model file {path}: {k} must be finite, got NaN/inf")
             units = str(data["units"]) if "units" in data.files else "cm"
             if units != "cm":
                 raise ScanError(f"ICT model file {path}: units must be 'cm', got {units!r}")
@@ -754,12 +763,18 @@ def write_ict(model: ICTModel, out_dir: str | os.PathLike, seed: int | None = No
     out = Path(out_dir)
     verts = model.face(model.identity_weights(seed), expressions)
     paths = {"face": out / "face.ply", "gt": out / "gt.ply", "contours": out / "contours.json"}
+    meshes = {}
     for key, regions in (("face", ("face",)), ("gt", "all")):
-        mesh = face_mesh(model, verts, regions)
-        mesh.metadata.pop("ict_vertex_ids", None)
+        meshes[key] = face_mesh(model, verts, regions)
+        meshes[key].metadata.pop("ict_vertex_ids", None)
+    contours = ict_contours(model, verts)
+    from .contours import contours_from_dict
+
+    contours_from_dict(contours, source="ICT contours")  # refused before anything is written
+    text = json.dumps(contours, indent=1)
+    for key, mesh in meshes.items():
         with atomic_path(paths[key]) as tmp:
             mesh.export(tmp)
-    text = json.dumps(ict_contours(model, verts), indent=1)
     with atomic_path(paths["contours"]) as tmp:
         tmp.write_text(text + "\n")
     log.info("wrote ICT face (seed=%s, expressions=%s) to %s", seed, dict(expressions or {}), out)

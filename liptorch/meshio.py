@@ -88,9 +88,29 @@ def write_lip_obj(path: str | os.PathLike, arrays: dict[str, np.ndarray], mtl_te
         tmp.write_text("\n".join(lines) + "\n")
 
 
+LIP_MESH_SUFFIXES = (".ply", ".obj")
+#: Largest |coordinate| (mm) of a lip mesh written: beyond it the contours or parameters are absurd.
+MAX_COORD_MM = 1.0e5
+
+
+def check_lip_arrays(arrays: dict[str, np.ndarray], source: str = "lip mesh") -> None:
+    """Refuse a lip mesh with NaN/inf or absurdly large vertices, normals, UVs (degenerate input)."""
+    for key in ("verts", "uv", "t"):
+        a = np.asarray(arrays[key], dtype=np.float64)
+        if not np.isfinite(a).all():
+            raise LiptorchError(f"{source}: expected finite {key}, got NaN/inf in {int((~np.isfinite(a)).sum())} "
+                                f"values (degenerate contours or parameters)")
+    big = float(np.abs(arrays["verts"]).max())
+    if big > MAX_COORD_MM:
+        raise LiptorchError(f"{source}: expected vertices within ±{MAX_COORD_MM:g} mm, got {big:.3g} mm "
+                            f"(degenerate contours or parameters)")
+
+
 def write_lip_mesh(path: str | os.PathLike, arrays: dict[str, np.ndarray]) -> None:
-    """PLY or OBJ by the file's suffix."""
+    """PLY or OBJ by the file's suffix; a mesh with NaN/inf is refused (:func:`check_lip_arrays`)."""
     suffix = Path(path).suffix.lower()
+    if suffix in LIP_MESH_SUFFIXES:
+        check_lip_arrays(arrays)
     if suffix == ".ply":
         write_lip_ply(path, arrays)
     elif suffix == ".obj":

@@ -24,7 +24,6 @@ import logging
 import math
 import os
 import time
-import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -43,6 +42,9 @@ DEFAULT_MAX_JUMP_MM = 3.0
 #: Rays start this far (mm) outside the mesh's largest distance from the axis.
 RAY_MARGIN_MM = 10.0
 UNITS = {"mm": 1.0, "cm": 10.0, "m": 1000.0}
+#: Largest range image (θ steps × z steps) a scan makes or a file may hold: 4 million rays
+#: (the default 0.7° × 0.6 mm scan of a head is about 10^5).
+MAX_RAYS = 4_000_000
 
 __all__ = ["DEFAULT_MAX_JUMP_MM", "RangeImage", "ScanSettings", "load_range_image", "scan_mesh", "virtual_scan"]
 
@@ -268,23 +270,35 @@ class RangeImage:
 
 
 def load_range_image(path: str | os.PathLike) -> RangeImage:
-    """Read a range image ``.npz`` (see the module docstring); bad files raise :class:`ScanError`."""
+    """Read a range image ``.npz`` (see the module docstring); bad files raise :class:`ScanError`.
+
+    The archive is checked before anything is read (:func:`liptorch.npzsafe.open_npz`: no
+    pickles, declared sizes, zip bombs); ``r`` may hold at most :data:`MAX_RAYS` values.
+    """
+    from .npzsafe import open_npz
+
     path = Path(path)
     if not path.is_file():
         raise ScanError(f"range image: file not found: {path}")
-    try:
-        with np.load(path, allow_pickle=False) as npz:
-            data = {k: npz[k] for k in npz.files}
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
-        raise ScanError(f"range image: expected a .npz file at {path}, got an unreadable file "
-                        f"({' '.join(str(exc).split())})") from None
+    with open_npz(path, "range image", error=ScanError) as npz:
+        for key, ndim in (("r", 2), ("theta", 1), ("z", 1)):
+            if key in npz and (len(npz.shape(key)) != ndim or npz.dtype(key).kind not in "biuf"):
+                raise ScanError(f"range image {path.name}: {key} must be a {ndim}-d array of numbers, got "
+                                f"shape {npz.shape(key)} of {npz.dtype(key)}")
+        if "r" in npz and int(np.prod(npz.shape("r"), dtype=np.int64)) > MAX_RAYS:
+            raise ScanError(f"range image {path.name}: r has {npz.shape('r')} values, more than the limit of "
+                            f"{MAX_RAYS} rays")
+        for key in ("units", "axis", "axis_origin", "axis_direction", "front"):
+            if key in npz and int(np.prod(npz.shape(key), dtype=np.int64)) > 16:
+                raise ScanError(f"range image {path.name}: {key} must be small, got shape {npz.shape(key)}")
+        data = {k: npz[k] for k in npz.files}
     for key in ("r", "theta", "z"):
         if key not in data:
             raise ScanError(f"range image {path.name}: missing key '{key}' (has {sorted(data)})")
     units = "mm"
     if "units" in data:
         u = data["units"]
-        units = str(u.item()) if u.shape == () else str(u)
+        units = str(u.item()) if u.shape == () else str(u.tolist())
         if units not in UNITS:
             raise ScanError(f"units: expected one of {sorted(UNITS)}, got {units!r}")
     scale = UNITS[units]
@@ -355,6 +369,13 @@ def virtual_scan(mesh: trimesh.Trimesh, settings: ScanSettings | None = None) ->
         zlo, zhi = float(along.min()), float(along.max())
     else:
         zlo, zhi = settings.z_range_mm
+    n_theta = math.floor((settings.theta_range_deg[1] - settings.theta_range_deg[0]) / settings.dtheta_deg + 1e-9) + 1
+    n_z = math.floor((zhi - zlo) / settings.dz_mm + 1e-9) + 1 if math.isfinite(zhi - zlo) else math.inf
+    if n_theta * n_z > MAX_RAYS:
+        raise ConfigError(f"dtheta_deg, dz_mm: expected a range image of at most {MAX_RAYS} rays, got "
+                          f"{n_theta} θ steps × {n_z} z steps = {n_theta * n_z:.3g} rays "
+                          f"({settings.dtheta_deg:g}° over {settings.theta_range_deg}, {settings.dz_mm:g} mm over "
+                          f"{zhi - zlo:.4g} mm)")
     theta_deg = _grid(*settings.theta_range_deg, settings.dtheta_deg)
     if len(theta_deg) > 1 and theta_deg[-1] >= theta_deg[0] + 360.0 - 1e-9:
         theta_deg = theta_deg[:-1]  # a full turn: the last column would repeat the first

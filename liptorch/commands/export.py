@@ -12,10 +12,12 @@ def add_parser(sub) -> None:
 
 def run(a) -> None:
     from ..cli import _summary
-    from ..meshio import lip_mesh_arrays, write_lip_mesh
+    from ..fileio import check_output_file
+    from ..meshio import LIP_MESH_SUFFIXES, lip_mesh_arrays, write_lip_mesh
     from ..speaker import load_speaker
 
-    speaker = load_speaker(a.speaker)
+    out = check_output_file(a.output, arg="-o", suffixes=LIP_MESH_SUFFIXES)
+    speaker = load_speaker(a.speaker)  # NaN params or contours, a zero axis: refused here
     mesh = speaker.model()(speaker.contours, a.stage)
-    write_lip_mesh(a.output, lip_mesh_arrays(mesh))
-    _summary(mesh, a.output)
+    write_lip_mesh(out, lip_mesh_arrays(mesh))  # a non-finite mesh is refused, nothing written
+    _summary(mesh, out)

@@ -20,37 +20,53 @@ def add_parser(sub) -> None:
     p.set_defaults(func=run)
 
 
+#: Accepted suffixes of the outputs: the speaker file, the report, the figure.
+SPEAKER_SUFFIXES = (".pt",)
+REPORT_SUFFIXES = (".json",)
+PLOT_SUFFIXES = (".png", ".pdf", ".svg")
+
+
 def run(a) -> None:
+    import torch
+
+    from ..cli import check_number
     from ..contours import load_contours
+    from ..errors import ConfigError
+    from ..fileio import check_output_file
     from ..fit import FitSettings, fit_speaker
     from ..model import LipConfig
     from ..scanio import load_scan
     from ..speaker import Speaker, save_speaker
 
+    # every output path and input is checked before the fit starts: a bad --plot or --report
+    # must not cost a fit, nor leave the speaker file written
+    out = check_output_file(a.output, arg="-o", suffixes=SPEAKER_SUFFIXES)
+    outs = {out.resolve()}
+    for arg, path, suffixes in (("--report", a.report, REPORT_SUFFIXES), ("--plot", a.plot, PLOT_SUFFIXES)):
+        if path is not None:
+            p = check_output_file(path, arg=arg, suffixes=suffixes)
+            if p.resolve() in outs:
+                raise ConfigError(f"{arg}: expected a file other than the other outputs, got {path}")
+            outs.add(p.resolve())
+    check_number("--depth-mm", a.depth_mm, 0.0, 100.0, lo_open=True)
+    config = LipConfig(depth_mm=a.depth_mm)
     contours = load_contours(a.contours)
     scan = load_scan(a.scan, a.scan_units)
-    config = LipConfig(depth_mm=a.depth_mm)
+    texture = load_texture(a.texture) if a.texture else None
     from tqdm import tqdm
 
     slow = a.optimizer == "nelder-mead"  # the autograd fit takes well under a second
     with tqdm(total=config.layout.n_sections, unit="section", desc="Nelder–Mead", disable=None if slow else True,
               leave=False) as bar:
         result = fit_speaker(scan, contours, config, FitSettings(optimizer=a.optimizer), progress=bar.update)
-    texture = None
-    if a.texture:
-        import numpy as np
-        from PIL import Image, UnidentifiedImageError
-
-        from ..errors import ConfigError
-
-        try:
-            texture = np.asarray(Image.open(a.texture).convert("RGB"))
-        except (OSError, UnidentifiedImageError) as exc:
-            raise ConfigError(f"texture: expected an image file, got {a.texture} ({exc})") from None
-    save_speaker(a.output, Speaker(contours, config, result.params, result.start, result.report, texture))
+    if not bool(torch.isfinite(result.params).all()):
+        raise ConfigError(f"fit: the fit of {a.scan} gave NaN/inf parameters in "
+                          f"{int((~torch.isfinite(result.params)).any(-1).sum())} sections (a degenerate scan?)")
     rep = result.report
+    report_text = json.dumps(rep, indent=1) if a.report else None
+    save_speaker(out, Speaker(contours, config, result.params, result.start, result.report, texture))
     if a.report:
-        write_text_atomic(a.report, json.dumps(rep, indent=1))
+        write_text_atomic(a.report, report_text)
     if a.plot:
         from ..fitplot import plot_fit
 
@@ -61,3 +77,39 @@ def run(a) -> None:
           f"optimisation {rep['optimize_s']:.2f} s"
           + (f"; uncovered sections {rep['uncovered_sections']}" if rep["uncovered_sections"] else ""))
 
+
+#: Largest texture image (pixels) `fit --texture` reads: 16384 × 16384 / 4 (PIL's bomb limit is
+#: about 179 million pixels; a cylindrical scan texture is a few megapixels).
+MAX_TEXTURE_PIXELS = 64 << 20
+
+
+def load_texture(path: str):
+    """The scan's cylindrical texture as an (H, W, 3) uint8 array; a one-line ConfigError if the file
+    is not a readable image, or claims more than MAX_TEXTURE_PIXELS (checked before decoding)."""
+    import struct
+    import zlib
+    from pathlib import Path
+
+    import numpy as np
+    from PIL import Image, UnidentifiedImageError
+
+    from ..errors import ConfigError
+
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError(f"--texture: expected an image file, got {'a folder' if p.is_dir() else 'no file'} {path}")
+    try:
+        with Image.open(p) as im:
+            w, h = im.size
+            if w * h > MAX_TEXTURE_PIXELS or w < 1 or h < 1:
+                raise ConfigError(f"--texture: expected an image of at most {MAX_TEXTURE_PIXELS} pixels, got "
+                                  f"{w} × {h} in {path}")
+            im.load()
+            rgb = np.asarray(im.convert("RGB"))
+    except ConfigError:
+        raise
+    except (OSError, UnidentifiedImageError, SyntaxError, ValueError, EOFError, struct.error, zlib.error,
+            Image.DecompressionBombError, IndexError, TypeError, KeyError) as exc:
+        raise ConfigError(f"--texture: expected a readable image file, got {path} "
+                          f"({type(exc).__name__}: {' '.join(str(exc).split())[:100]})") from None
+    return np.ascontiguousarray(rgb, dtype=np.uint8)
