@@ -201,12 +201,11 @@ class _Parser(argparse.ArgumentParser):
         raise UsageError(f"{self.prog}: {message} (see {self.prog} --help)")
 
 
-class Terminated(BaseException):
-    """SIGTERM arrived: unwinds like KeyboardInterrupt, so temporaries are removed."""
+def _on_signal(signum, frame):
+    from .fileio import Terminated, note_signal
 
-
-def _on_sigterm(signum, frame):
-    raise Terminated(signum)
+    note_signal(signum)
+    raise KeyboardInterrupt if signum == signal.SIGINT else Terminated(signum)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -268,13 +267,19 @@ def main(argv: list[str] | None = None) -> int:
     """Run one command; return the exit status (0, 2 for an error, 130 for SIGINT, 143 for SIGTERM).
 
     SIGINT and SIGTERM unwind the command (every output is written through a temporary that is
-    then removed, so nothing that looks finished is left) and print one line.
+    then removed, so nothing that looks finished is left; once a signal arrived no output is
+    completed even if a library swallowed the exception) and print one line.
     """
-    old_term = None
-    try:
-        old_term = signal.signal(signal.SIGTERM, _on_sigterm)
-    except ValueError:  # not the main thread: leave signals alone
-        pass
+    from .fileio import Terminated, note_signal, signalled
+
+    note_signal(None)
+    old = {}
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        try:
+            old[sig] = signal.signal(sig, _on_signal)
+        except ValueError:  # not the main thread: leave signals alone
+            pass
+    code = 0
     try:
         parser = build_parser()
         args = parser.parse_args(argv)
@@ -282,18 +287,24 @@ def main(argv: list[str] | None = None) -> int:
         logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
         args.func(args)
     except LiptorchError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        if signalled() is None:
+            print(f"error: {exc}", file=sys.stderr)
+        code = 2
     except KeyboardInterrupt:
-        print("error: interrupted (SIGINT); no output was completed by the interrupted step", file=sys.stderr)
-        return 130
+        if signalled() is None:
+            note_signal(signal.SIGINT)
     except Terminated:
-        print("error: terminated (SIGTERM); no output was completed by the interrupted step", file=sys.stderr)
-        return 143
+        if signalled() is None:
+            note_signal(signal.SIGTERM)
     finally:
-        if old_term is not None:
-            signal.signal(signal.SIGTERM, old_term)
-    return 0
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+    got = signalled()
+    if got is not None:  # also when a library swallowed the exception and the command went on
+        name = "SIGINT" if got == signal.SIGINT else "SIGTERM"
+        print(f"error: interrupted ({name}); no output of the interrupted step was completed", file=sys.stderr)
+        return 130 if got == signal.SIGINT else 143
+    return code
 
 
 if __name__ == "__main__":

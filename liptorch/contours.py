@@ -195,7 +195,8 @@ def contours_from_dict(doc: dict, source: str = "contours") -> Contours:
     _check_coords("axis.origin", origin)
     if not np.abs(direction).max() > 1e-9:
         raise ContourError(f"axis.direction: expected a non-zero vector, got {direction.tolist()}")
-    direction = direction / np.abs(direction).max()  # 1e300 components would overflow the norm
+    _check_coords("axis.direction", direction)
+    direction = direction / np.abs(direction).max()
     polys = {}
     for k in KEYS:
         polys[k] = _polyline(doc, k) * scale
@@ -207,6 +208,7 @@ def contours_from_dict(doc: dict, source: str = "contours") -> Contours:
             raise ContourError(f"axis.front: expected 3 finite numbers, got {front.tolist()[:6]}")
         if not np.abs(front).max() > 1e-9:
             raise ContourError(f"axis.front: expected a non-zero vector, got {front.tolist()}")
+        _check_coords("axis.front", front)
         front = front / np.abs(front).max()
     if front is None:
         front = np.concatenate([polys["outer_upper"], polys["outer_lower"]]).mean(0) - origin

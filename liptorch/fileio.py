@@ -44,6 +44,32 @@ class OutputPathError(ConfigError):
     """An output path cannot be written (a folder, unwritable, too long, a wrong suffix)."""
 
 
+class Terminated(BaseException):
+    """SIGTERM arrived (the CLI's handler raises it): unwinds like KeyboardInterrupt."""
+
+
+_signalled: int | None = None
+
+
+def note_signal(signum: int | None) -> None:
+    """Record that SIGINT/SIGTERM arrived (None: clear).  Once recorded, no :func:`atomic_path`
+    completes: a library that swallows the KeyboardInterrupt/Terminated the handler raised (a bare
+    ``except:`` around an optional import) cannot make an interrupted run look finished."""
+    global _signalled
+    _signalled = signum
+
+
+def signalled() -> int | None:
+    return _signalled
+
+
+def raise_if_signalled() -> None:
+    import signal
+
+    if _signalled is not None:
+        raise KeyboardInterrupt if _signalled == signal.SIGINT else Terminated(_signalled)
+
+
 def _reason(exc: OSError) -> str:
     return exc.strerror or type(exc).__name__
 
@@ -233,12 +259,14 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     if parent not in _swept:
         _swept.add(parent)
         sweep_stale(parent)
+    tmp_dir = None
     try:
-        tmp_dir = Path(tempfile.mkdtemp(prefix=f"{TMP_PREFIX}{os.getpid()}-", dir=path.parent))
-    except OSError as exc:
-        raise OutputPathError(f"{path}: cannot write in {path.parent} ({_reason(exc)})") from None
-    tmp_path = tmp_dir / path.name
-    try:
+        with _signals_deferred():  # a signal between mkdtemp and the assignment would leak the folder
+            try:
+                tmp_dir = Path(tempfile.mkdtemp(prefix=f"{TMP_PREFIX}{os.getpid()}-", dir=path.parent))
+            except OSError as exc:
+                raise OutputPathError(f"{path}: cannot write in {path.parent} ({_reason(exc)})") from None
+        tmp_path = tmp_dir / path.name
         try:
             yield tmp_path
         except OSError as exc:
@@ -246,6 +274,7 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
                              errno.EISDIR, errno.ENAMETOOLONG, errno.EFBIG):
                 raise OutputPathError(f"{path}: could not write ({_reason(exc)})") from None
             raise
+        raise_if_signalled()
         done = _written(tmp_path)
         if not done.is_file():
             raise OutputPathError(f"{path}: the writer produced no file")
@@ -254,7 +283,26 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
         except OSError as exc:
             raise OutputPathError(f"{path}: could not replace it ({_reason(exc)})") from None
     finally:
-        shutil.rmtree(tmp_dir, ignore_errors=True)
+        if tmp_dir is not None:
+            with _signals_deferred():  # not cut short half-way by SIGINT/SIGTERM
+                shutil.rmtree(tmp_dir, ignore_errors=True)
+
+
+@contextlib.contextmanager
+def _signals_deferred() -> Iterator[None]:
+    """Block SIGINT/SIGTERM in this thread for the block; one that arrives is delivered after it."""
+    import signal
+
+    mask = {signal.SIGINT, signal.SIGTERM}
+    try:
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, mask)
+    except (AttributeError, OSError, ValueError):  # no pthread_sigmask on this platform
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 def write_bytes_atomic(path: str | os.PathLike, data: bytes) -> None:

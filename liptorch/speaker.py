@@ -16,6 +16,7 @@ import os
 import pickle
 import struct
 import zipfile
+import zlib
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
@@ -120,12 +121,16 @@ def _check_zip(path: Path) -> None:
     try:
         with zipfile.ZipFile(path) as zf:
             infos = zf.infolist()
-    except (zipfile.BadZipFile, OSError, ValueError, EOFError) as exc:
-        raise _fail(path, f"expected a liptorch speaker file (torch.save), got an unreadable zip ({exc})") from None
-    total = sum(i.file_size for i in infos)
-    if total > MAX_FILE_BYTES or len(infos) > 10000:
-        raise _fail(path, f"expected at most {MAX_FILE_BYTES >> 20} MiB in at most 10000 records, got "
-                          f"{total >> 20} MiB in {len(infos)} (a zip bomb?)")
+            total = sum(i.file_size for i in infos)
+            if total > MAX_FILE_BYTES or len(infos) > 10000:
+                raise _fail(path, f"expected at most {MAX_FILE_BYTES >> 20} MiB in at most 10000 records, got "
+                                  f"{total >> 20} MiB in {len(infos)} (a zip bomb?)")
+            bad = zf.testzip()  # torch's reader does not check CRCs: a flipped byte would load silently
+    except (zipfile.BadZipFile, OSError, ValueError, EOFError, zlib.error, NotImplementedError) as exc:
+        raise _fail(path, f"expected a liptorch speaker file (torch.save), got an unreadable zip "
+                          f"({type(exc).__name__}: {' '.join(str(exc).split())[:100]})") from None
+    if bad is not None:
+        raise _fail(path, f"expected a liptorch speaker file, got a corrupt one (CRC error in record {bad[:80]!r})")
 
 
 def load_speaker(path: str | os.PathLike) -> Speaker:
