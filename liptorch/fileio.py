@@ -82,8 +82,10 @@ def _name_max(folder: Path) -> int:
 
 
 def _existing_ancestor(path: Path, arg: str) -> Path:
-    """The nearest existing ancestor of ``path``; every existing one on the way must be a folder."""
-    p = path
+    """The nearest existing ancestor of ``path``; every existing one on the way must be a folder.
+
+    ``a/../b`` is walked as the OS will create it: ``a`` first (so a file ``b`` is found)."""
+    p = Path(os.path.normpath(path)) if ".." in path.parts else path
     while True:
         p = p.parent
         try:
@@ -251,10 +253,17 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     OSErrors of creating, writing and renaming become one-line :class:`OutputPathError`.
     """
     path = Path(path)
+    created = []  # folders this write creates: removed again if it fails
+    p = path.parent
+    while not p.exists() and p != p.parent:
+        created.append(p)
+        p = p.parent
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
+        _remove_empty(created)
         raise OutputPathError(f"{path}: cannot create its folder {path.parent} ({_reason(exc)})") from None
+    ok = False
     parent = path.parent.resolve()
     if parent not in _swept:
         _swept.add(parent)
@@ -282,10 +291,21 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
             os.replace(done, path)
         except OSError as exc:
             raise OutputPathError(f"{path}: could not replace it ({_reason(exc)})") from None
+        ok = True
     finally:
-        if tmp_dir is not None:
-            with _signals_deferred():  # not cut short half-way by SIGINT/SIGTERM
+        with _signals_deferred():  # not cut short half-way by SIGINT/SIGTERM
+            if tmp_dir is not None:
                 shutil.rmtree(tmp_dir, ignore_errors=True)
+            if not ok:
+                _remove_empty(created)
+
+
+def _remove_empty(folders: list[Path]) -> None:
+    for f in folders:  # innermost first
+        try:
+            f.rmdir()
+        except OSError:
+            break
 
 
 @contextlib.contextmanager

@@ -20,6 +20,7 @@ import io
 import os
 import re
 import struct
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -106,7 +107,9 @@ def read_mesh(path: str | os.PathLike, what: str = "mesh", units: str = "mm") ->
             raise ScanError(f"{label}: its header declares {n} triangles, which a file of {len(data)} bytes "
                             f"cannot hold (or more than {MAX_FACES})")
     try:
-        mesh = trimesh.load(io.BytesIO(data), file_type=suffix[1:], force="mesh", process=False)
+        with warnings.catch_warnings():  # numpy's cast warnings on garbage: the checks below report it
+            warnings.simplefilter("ignore")
+            mesh = trimesh.load(io.BytesIO(data), file_type=suffix[1:], force="mesh", process=False)
     except MESH_READ_ERRORS as exc:
         msg = " ".join(str(exc).split())[:160]
         raise ScanError(f"{label}: could not be read as a mesh ({type(exc).__name__}: {msg})") from None
@@ -117,8 +120,9 @@ def read_mesh(path: str | os.PathLike, what: str = "mesh", units: str = "mm") ->
         faces = np.asarray(mesh.faces)
     except (ValueError, TypeError) as exc:
         raise ScanError(f"{label}: expected numeric vertices and faces ({exc})") from None
-    verts = verts * UNITS[units]
-    check_mesh_arrays(verts, faces, label)
+    with np.errstate(all="ignore"):  # overflow to inf is reported by the check
+        verts = verts * UNITS[units]
+        check_mesh_arrays(verts, faces, label)
     return trimesh.Trimesh(verts, faces.astype(np.int64), process=False)
 
 

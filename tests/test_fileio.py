@@ -136,3 +136,18 @@ def test_check_output_dir_refuses(tmp_path, readonly_dir):
         check_output_dir(tmp_path / ("d" * 300))
     with pytest.raises(OutputPathError, match="writable"):
         check_output_dir(readonly_dir)
+
+
+def test_a_failed_write_removes_the_folders_it_created(tmp_path):
+    with pytest.raises(RuntimeError):
+        with atomic_path(tmp_path / "a" / "b" / "x.ply") as tmp:
+            tmp.write_bytes(b"x")
+            raise RuntimeError("crash")
+    assert _listing(tmp_path) == []
+
+
+def test_dotdot_through_a_missing_folder_finds_the_file_in_the_way(tmp_path):
+    (tmp_path / "f.ply").write_bytes(b"mine")
+    with pytest.raises(OutputPathError, match="existing file"):
+        check_output_file(tmp_path / "a" / ".." / "f.ply" / "x.ply", suffixes=(".ply",))
+    assert _listing(tmp_path) == ["f.ply"]
