@@ -75,7 +75,7 @@ import numpy as np
 from .errors import ConfigError, LiptorchError, RenderError
 from .fileio import write_text_atomic
 from .framesfile import FramesFile, build_frames, load_frames
-from .outpaths import MAX_NAME_BYTES, check_output, locked_temp
+from .fileio import TMP_PREFIX, check_output_dir, check_output_file, sweep_stale
 from .rates import MAX_FRAMES
 from .textio import read_text
 
@@ -227,6 +227,9 @@ def render_video(frames_file: FramesFile | str | os.PathLike, out_path: str | os
     ``n`` frames.  A :class:`RenderError` (naming the frame) stops the video: nothing appears at
     ``out_path`` (atomic output) and a PNG sequence is not touched either.
     """
+    import shutil
+    import tempfile
+
     from .compose import Composer
     from .render import FaceRenderer, RenderSettings
     from .video import VideoWriter
@@ -240,9 +243,9 @@ def render_video(frames_file: FramesFile | str | os.PathLike, out_path: str | os
         raise ConfigError(f"size: expected an even width and height for H.264, got "
                           f"{s.width}x{s.height}")
     if out_path is not None:
-        check_output(out_path, "out_path", suffixes=(".mp4", ".mov"))
+        check_output_file(out_path, arg="out_path", suffixes=(".mp4", ".mov"))
     if s.png_dir is not None:
-        check_output(s.png_dir, "png_dir", kind="dir")
+        check_output_dir(s.png_dir, arg="png_dir")
     ff = _as_frames(frames_file)
     fps_out = s.fps if s.fps is not None else ff.fps
     frame_map = output_frame_map(ff.time, ff.fps, fps_out)
@@ -270,8 +273,12 @@ def render_video(frames_file: FramesFile | str | os.PathLike, out_path: str | os
     t0 = time.perf_counter()
     with ExitStack() as stack:
         png_tmp = None
-        if s.png_dir is not None:  # a locked .NAME.tmp-xxxx folder, removed on any failure
-            png_tmp = stack.enter_context(locked_temp(Path(s.png_dir), directory=True))
+        if s.png_dir is not None:  # a hidden temporary folder (fileio's), removed on any failure
+            parent = Path(s.png_dir).parent
+            parent.mkdir(parents=True, exist_ok=True)
+            sweep_stale(parent)
+            png_tmp = Path(tempfile.mkdtemp(prefix=f"{TMP_PREFIX}{os.getpid()}-", dir=parent))
+            stack.callback(shutil.rmtree, png_tmp, True)
         renderer = stack.enter_context(FaceRenderer(composer.parts(), rs))
         writer = None
         if out_path is not None:  # closed (or, on an exception, aborted) before the renderer
@@ -568,8 +575,8 @@ def make_stimuli(manifest: str | os.PathLike, out_dir: str | os.PathLike,
     """
     s = settings if settings is not None else StimuliSettings()
     man = Path(manifest)
-    out = check_output(out_dir, "out_dir", kind="dir")
-    index_path = check_output(out / "index.csv", "out_dir: index.csv")
+    out = check_output_dir(out_dir, arg="out_dir")
+    index_path = check_output_file(out / "index.csv", arg="out_dir: index.csv")
     rows = read_manifest(man)
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -638,8 +645,7 @@ def make_stimuli(manifest: str | os.PathLike, out_dir: str | os.PathLike,
             log.info("row %s (line %d) failed: %s", row.name, row.line, reason)
             stale = out / f"{row.name}.mp4"
             try:
-                if (_NAME.match(row.name) and len(os.fsencode(stale.name)) <= MAX_NAME_BYTES
-                        and row.name not in done and stale.is_file()):
+                if _NAME.match(row.name) and row.name not in done and stale.is_file():
                     stale.unlink()  # never leave an old stimulus behind a row that now fails
                     log.info("removed the old %s of the failed row", stale)
             except OSError as err:

@@ -20,11 +20,11 @@ Timing rules (what the tests prove with :func:`probe` and by decoding):
 * **Unequal lengths: the video rules.**  The audio track covers ``[max(offset, 0), n_frames/fps)``:
   audio beyond the last frame's end is trimmed, audio that ends earlier is padded with exact
   silence up to it.  An offset at or after the video's end is an error.
-* **Atomic files.** Output is written to a temporary ``.NAME.tmp-xxxx`` beside the target
-  (:func:`liptorch.outpaths.locked_temp`: no ``.mp4`` suffix, locked while written) and renamed
-  only when :meth:`VideoWriter.close` finished without an exception; a failed or killed render
-  leaves no finished-looking ``.mp4``, and the next writer of that target removes a killed
-  run's temporary.
+* **Atomic files.** Output is written under the target's name in a hidden temporary folder
+  beside it (:func:`liptorch.fileio.atomic_path`) and renamed only when
+  :meth:`VideoWriter.close` finished without an exception; a failed or killed render leaves no
+  finished-looking ``.mp4`` (``glob("*.mp4")`` never sees the temporary), and a later run
+  removes a killed run's folder.
 """
 from __future__ import annotations
 
@@ -41,7 +41,6 @@ import numpy as np
 
 from .errors import ConfigError, RenderError
 from .fileio import atomic_path
-from .outpaths import locked_temp
 from .rates import parse_fps  # noqa: F401  (the one fps parser; re-exported)
 
 log = logging.getLogger(__name__)
@@ -213,21 +212,17 @@ class VideoWriter:
             options["movie_timescale"] = str(self.audio_rate)
         stack = ExitStack()
         try:
-            # .NAME.tmp-xxxx without the .mp4 suffix (the muxer is named, not guessed), locked
-            # while written; stale ones of killed runs are removed first
-            self._tmp = stack.enter_context(locked_temp(self.path))
+            # the target's name in a hidden .liptorch.tmp-<pid>-xxxx folder beside it (fileio),
+            # swept by a later run if this one is killed
+            self._tmp = stack.enter_context(atomic_path(self.path))
             self._container = av.open(str(self._tmp), mode="w", format=self._container_format,
                                       options=options)
         except av.error.FFmpegError as exc:
             stack.close()
             raise RenderError(f"path: could not open {str(self.path)!r} for writing: "
-                              f"{exc}") from None
-        except OSError as exc:
-            stack.close()
-            raise RenderError(f"path: could not create a file beside {str(self.path)!r} "
-                              f"({exc.strerror or exc})") from None
-        except BaseException:
-            stack.close()
+                              f"{' '.join(str(exc).split())}") from None
+        except BaseException as exc:
+            stack.__exit__(type(exc), exc, exc.__traceback__)
             raise
         self._stack = stack
         self._closed = False
@@ -391,13 +386,7 @@ class VideoWriter:
             if not done:
                 self.abort()
         self._closed = True
-        try:
-            os.replace(self._tmp, self.path)
-        except OSError as exc:
-            raise RenderError(f"close: could not move the finished video onto "
-                              f"{str(self.path)!r} ({exc.strerror or exc})") from None
-        finally:
-            self._stack.close()  # releases the lock; removes the temporary if still there
+        self._stack.close()  # atomic rename onto self.path
         log.info("wrote %s: %d frames at %s fps", self.path, self._frames, self.fps)
 
     def _finish(self) -> None:
@@ -432,8 +421,9 @@ class VideoWriter:
         except (self._av.error.FFmpegError, OSError) as err:
             log.debug("ignoring error while aborting %s: %s", self.path, err)
         finally:
-            if self._stack is not None:
-                self._stack.close()  # removes the temporary: no output appears
+            if self._stack is not None:  # removes the temporary: no output appears
+                failure = exc if exc is not None else RenderError("aborted")
+                self._stack.__exit__(type(failure), failure, failure.__traceback__)
 
     def __enter__(self) -> "VideoWriter":
         return self

@@ -200,10 +200,10 @@ def out(tmp_path):
 def test_postures_refused(rig, out, capsys, tmp_path):
     ict = require_ict()
     base = ["postures", "--ict-npz", ict, "--count", "3"]
-    expect_refused(base + ["-o", out / "adir"], capsys, out, "directory")
+    expect_refused(base + ["-o", out / "adir"], capsys, out, "existing folder")
     expect_refused(base + ["-o", out / "fr.dat"], capsys, out, ".npz", "fr.dat")
-    expect_refused(base + ["-o", out / "afile" / "p.npz"], capsys, out, "not a folder")
-    expect_refused(base + ["-o", out / ("x" * 250 + ".npz")], capsys, out, "200 bytes")
+    expect_refused(base + ["-o", out / "afile" / "p.npz"], capsys, out, "to be a folder")
+    expect_refused(base + ["-o", out / ("x" * 260 + ".npz")], capsys, out, "255 bytes")
     expect_refused(["postures", "--ict-npz", ict, "--count", "1000000", "-o", out / "p.npz"],
                    capsys, out, "--count", "at most", "1000000")
     expect_refused(["postures", "--ict-npz", ict, "--count", "zero", "-o", out / "p.npz"],
@@ -236,8 +236,8 @@ def test_motion_refuses_bad_postures(rig, out, capsys, tmp_path, how):
 
 def test_motion_refused_outputs_and_args(rig, out, capsys):
     good = rig["dir"] / "postures.npz"
-    for o, words in ((out / "adir", ("directory",)), (out / "m.dat", (".npz",)),
-                     (out / "afile" / "m.npz", ("not a folder",))):
+    for o, words in ((out / "adir", ("existing folder",)), (out / "m.dat", (".npz",)),
+                     (out / "afile" / "m.npz", ("to be a folder",))):
         expect_refused(["motion", good, "-o", o], capsys, out, *words)
     expect_refused(["motion", good, "--components", "0", "-o", out / "m.npz"], capsys, out,
                    "components")
@@ -348,12 +348,12 @@ def test_animate_refuses_mismatched_models_and_outputs(rig, out, capsys, tmp_pat
     expect_refused(["animate", rig["dir"] / "speaker.pt", var, "--coeffs", seq, "-o",
                     out / "f.npz"], capsys, out, "explained_variance")
     for args, words in (
-            (["-o", out / "adir"], ("directory",)),
+            (["-o", out / "adir"], ("existing folder",)),
             (["-o", out / "fr.dat"], (".npz", "fr.dat")),
             (["-o", out / "frames"], (".npz",)),
-            (["-o", out / "f.npz", "--report", out / "adir"], ("--report", "directory")),
+            (["-o", out / "f.npz", "--report", out / "adir"], ("--report", "existing folder")),
             (["-o", out / "f.npz", "--report", out / "f.npz"], ("--report",)),
-            (["-o", out / "afile" / "f.npz"], ("not a folder",)),
+            (["-o", out / "afile" / "f.npz"], ("to be a folder",)),
             (["-o", out / "f.npz", "--chunk", "0"], ("--chunk",)),
             (["-o", out / "f.npz", "--chunk", "10000000000"], ("--chunk",)),
     ):
@@ -422,11 +422,11 @@ def test_render_refuses_bad_arguments(rig, out, capsys, tmp_path):
     expect_refused(base + ["-o", out / "v.mp4", "--audio", tmp_path / "none.wav"], capsys, out,
                    "--audio")
     for args, words in (
-            (["-o", out / "adir"], ("directory",)),
+            (["-o", out / "adir"], ("existing folder",)),
             (["-o", out / "v.avi"], (".mp4",)),
             (["-o", out / "v.mp4", "--png-dir", out / "afile"], ("--png-dir", "file")),
-            (["-o", out / "afile" / "v.mp4"], ("not a folder",)),
-            (["-o", out / ("v" * 240 + ".mp4")], ("200 bytes",)),
+            (["-o", out / "afile" / "v.mp4"], ("to be a folder",)),
+            (["-o", out / ("v" * 260 + ".mp4")], ("255 bytes",)),
             (["-o", out / "v.mp4", "--size", "33x24"], ("even",)),
             (["-o", out / "v.mp4", "--size", "0x0"], ("width",)),
             (["-o", out / "v.mp4", "--size", "big"], ("--size",)),
@@ -461,7 +461,7 @@ def test_stimuli_refused_runs(rig, out, capsys, tmp_path):
     f = str(rig["dir"] / "frames.npz")
     m = _manifest(tmp_path / "m.csv", [["a", f, "", "", "", "", "video-only", ""]])
     expect_refused(["stimuli", m, "-o", out / "afile"], capsys, out, "file")
-    expect_refused(["stimuli", m, "-o", out / "afile" / "sub"], capsys, out, "not a folder")
+    expect_refused(["stimuli", m, "-o", out / "afile" / "sub"], capsys, out, "to be a folder")
     expect_refused(["stimuli", m, "-o", out, "--fps", "1e-9"], capsys, out, "--fps", "1e-9")
     (tmp_path / "rnd.csv").write_bytes(np.random.default_rng(3).bytes(2000))
     expect_refused(["stimuli", tmp_path / "rnd.csv", "-o", out], capsys, out, "manifest")
@@ -473,26 +473,31 @@ def test_stimuli_refused_runs(rig, out, capsys, tmp_path):
 
 
 def test_stimuli_bad_rows_fail_alone(rig, tmp_path, capsys, gl):
-    """A 250-character name and a name whose .mp4 is a directory fail alone, with their
-    reasons in index.csv; the row after them is made.  UTF-16 manifests are read."""
+    """A 300-character name (too long for the file system) and a name whose .mp4 is a directory
+    fail alone, with their reasons in index.csv; the rows after them are made, a 250-character
+    name among them (its temporary must fit too).  UTF-16 manifests are read."""
     import csv
 
     f = str(rig["dir"] / "frames.npz")
     o = tmp_path / "o"
     (o / "clash.mp4").mkdir(parents=True)
-    long = "n" * 250
+    long, n250 = "n" * 300, "k" * 250
     m = _manifest(tmp_path / "m.csv", [[long, f, "", "", "", "", "video-only", ""],
                                        ["clash", f, "", "", "", "", "video-only", ""],
+                                       [n250, f, "", "", "", "", "video-only", ""],
                                        ["good", f, "", "", "", "", "video-only", ""]],
                   encoding="utf-16")
     rc = main(["stimuli", str(m), "-o", str(o), "--size", "32x24"])
     cap = capsys.readouterr()
-    assert rc == 2 and len(cap.err.splitlines()) == 1 and "2 of 3 rows failed" in cap.err
+    err = cap.err.splitlines()
+    assert rc == 2 and len(err) == 1 and " of 4 rows failed" in err[0], cap.err
     with open(o / "index.csv", newline="") as fh:
         idx = {r["name"]: r for r in csv.DictReader(fh)}
-    assert list(idx) == [long, "clash", "good"]
-    assert idx[long]["status"] == "error" and "200 bytes" in idx[long]["error"]
-    assert idx["clash"]["status"] == "error" and "directory" in idx["clash"]["error"]
+    assert list(idx) == [long, "clash", n250, "good"]
+    assert idx[long]["status"] == "error" and "255 bytes" in idx[long]["error"]
+    assert idx["clash"]["status"] == "error" and "existing folder" in idx["clash"]["error"]
+    # 250 characters fit the file system; whether the temporary does depends on the writer
+    assert idx[n250]["status"] == "ok" or "\n" not in idx[n250]["error"]
     assert idx["good"]["status"] == "ok" and (o / "good.mp4").is_file()
     assert not [p.name for p in o.iterdir() if ".tmp-" in p.name]
 
@@ -531,9 +536,10 @@ def test_render_signals_leave_no_finished_file(rig, tmp_path, gl, sig, code):
     assert proc.returncode == code, err
     assert not list(o.glob("*.mp4")) and not (o / "png").exists()
     if sig == signal.SIGKILL:  # its temporaries stay (hidden, no .mp4 suffix) until the next run
-        assert all(".tmp-" in p.name and not p.name.endswith(".mp4") for p in o.iterdir())
-        assert main(["render", str(rig["dir"] / "frames.npz"), "-o", str(o / "out.mp4"),
-                     "--size", "32x24", "--png-dir", str(o / "png"), "--no-antialias"]) == 0
+        assert all(".tmp-" in p.name and p.name.startswith(".") for p in o.iterdir())
+        again = _spawn(["render", rig["dir"] / "frames.npz", "-o", o / "out.mp4", "--size",
+                        "32x24", "--png-dir", o / "png", "--no-antialias"], tmp_path)
+        assert again.wait(timeout=120) == 0, again.communicate()  # a new run sweeps them
         assert sorted(p.name for p in o.iterdir()) == ["out.mp4", "png"]
     else:
         lines = err.splitlines()

@@ -31,14 +31,14 @@ def run(a) -> None:
     from ..frames import arkit_sequence, check_coeffs, load_coeffs
     from ..framesfile import pack_frames, save_frames
     from ..motion import load_motion
-    from ..outpaths import check_output
+    from ..fileio import check_output_file
     from ..rates import MAX_FRAMES, parse_fps
     from ..speaker import load_speaker
 
     # every output and argument is checked before any work
-    out = check_output(a.output, "-o/--output", suffixes=(".npz",))
+    out = check_output_file(a.output, arg="-o/--output", suffixes=(".npz",))
     if a.report is not None:
-        rep = check_output(a.report, "--report")
+        rep = check_output_file(a.report, arg="--report")
         if rep.resolve() == out.resolve():
             raise ConfigError(f"--report: expected another file than -o/--output, got {a.report}")
     if not 1 <= a.chunk <= MAX_FRAMES:

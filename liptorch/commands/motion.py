@@ -16,10 +16,10 @@ def add_parser(sub) -> None:
 
 def run(a) -> None:
     from ..motion import fit_motion, save_motion
-    from ..outpaths import check_output
+    from ..fileio import check_output_file
     from ..postures import load_postures
 
-    check_output(a.output, "-o/--output", suffixes=(".npz",))
+    check_output_file(a.output, arg="-o/--output", suffixes=(".npz",))
     t0 = time.perf_counter()
     # progress bars only on a terminal (disable=None), so piped stderr keeps one-line errors
     with tqdm(total=3, desc="motion", unit="step", leave=False, disable=None) as bar:

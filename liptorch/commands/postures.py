@@ -21,10 +21,10 @@ def add_parser(sub) -> None:
 def run(a) -> None:
     from ..errors import ConfigError
     from ..ict import ICTModel
-    from ..outpaths import check_output
+    from ..fileio import check_output_file
     from ..postures import MAX_POSTURES_BYTES, ict_postures, save_postures
 
-    check_output(a.output, "-o/--output", suffixes=(".npz",))
+    check_output_file(a.output, arg="-o/--output", suffixes=(".npz",))
     if a.count < 1:
         raise ConfigError(f"--count: expected at least 1 posture, got {a.count}")
     t0 = time.perf_counter()

@@ -47,7 +47,7 @@ def add_parser(sub) -> None:
 def run(a) -> None:
     from ..errors import ConfigError
     from ..framesfile import load_frames
-    from ..outpaths import check_output
+    from ..fileio import check_output_dir, check_output_file
     from ..rates import parse_fps
     from ..video import MAX_AUDIO_OFFSET_MS
     from ..stimulus import VideoSettings, output_frame_map, render_video
@@ -56,9 +56,9 @@ def run(a) -> None:
         raise ConfigError("output: expected -o out.mp4 / out.mov or --png-dir DIR, got neither")
     # every output and argument is checked before any work
     if a.output is not None:
-        check_output(a.output, "-o/--output", suffixes=(".mp4", ".mov"))
+        check_output_file(a.output, arg="-o/--output", suffixes=(".mp4", ".mov"))
     if a.png_dir is not None:
-        check_output(a.png_dir, "--png-dir", kind="dir")
+        check_output_dir(a.png_dir, arg="--png-dir")
     fps = None if a.fps is None else parse_fps(a.fps, "--fps")
     if not (math.isfinite(a.audio_offset_ms) and abs(a.audio_offset_ms) <= MAX_AUDIO_OFFSET_MS):
         raise ConfigError(f"--audio-offset-ms: expected a finite number of milliseconds within "

@@ -25,11 +25,11 @@ def add_parser(sub) -> None:
 
 def run(a) -> None:
     from ..errors import LiptorchError
-    from ..outpaths import check_output
+    from ..fileio import check_output_dir
     from ..rates import parse_fps
     from ..stimulus import StimuliSettings, VideoSettings, make_stimuli, read_manifest
 
-    check_output(a.output, "-o/--output", kind="dir")
+    check_output_dir(a.output, arg="-o/--output")
     fps = None if a.fps is None else parse_fps(a.fps, "--fps")
     video = VideoSettings(width=a.size[0], height=a.size[1], camera=a.camera, framing=a.framing,
                           fps=fps)
