@@ -371,6 +371,8 @@ def _validate_arrays(source: str, a: dict) -> MotionModel:
     fr = check_array(source, "face_region", a["face_region"], (2,), "int")
     check_regions(source, fr, regions, n_v)
     neutral, modes, names = check_ict_extras(source, a, n_v)
+    if neutral is not None:
+        check_mouth_width(source, "neutral", neutral, paths["outer_upper"])
     return MotionModel(
         mean=torch.from_numpy(mean.astype(np.float32)),
         components=torch.from_numpy(comps.astype(np.float32)),

@@ -357,6 +357,8 @@ def validate_postures(ps: PostureSet, source: str = "postures") -> PostureSet:
     neutral, modes, names = check_ict_extras(
         source, {"neutral": ps.neutral, "expression_modes": ps.expression_modes,
                  "expression_names": ps.expression_names}, n_v)
+    if neutral is not None:
+        check_mouth_width(source, "neutral", neutral, paths["outer_upper"])
     if modes is not None and ew.shape[1] not in (0, modes.shape[0]):
         raise FrameInputError(f"{source}: expr_weights must have {modes.shape[0]} columns (one per "
                               f"expression name) or 0, got {ew.shape[1]}")
@@ -406,6 +408,6 @@ def load_postures(path: str | os.PathLike) -> PostureSet:
         **{k: values[k] for k in PATH_KEYS}, expr_weights=values["expr_weights"],
         face_region=(int(fr[0]), int(fr[1])), regions=regions,
         neutral=values.get("neutral"), expression_modes=values.get("expression_modes"),
-        expression_names=[str(s) for s in values["expression_names"]]
+        expression_names=[str(s) for s in np.asarray(values["expression_names"]).reshape(-1)]
         if "expression_names" in values else [])
     return validate_postures(ps, source)
