@@ -545,3 +545,58 @@ def test_render_signals_leave_no_finished_file(rig, tmp_path, gl, sig, code):
         lines = err.splitlines()
         assert len(lines) == 1 and lines[0].startswith("error: ") and "Traceback" not in err
         assert list(o.iterdir()) == []
+
+
+def test_animate_sigterm_leaves_no_output(rig, tmp_path):
+    """SIGTERM while animating (the PyTorch path frame by frame, so it takes a while): 143, one
+    line, no frames file and no temporary."""
+    n = 4000
+    c = np.repeat(rig["coeffs"][:1], n, axis=0)
+    _npz(tmp_path / "long.npz", coeffs=c, fps=np.array(FPS))
+    o = tmp_path / "o"
+    o.mkdir()
+    log = tmp_path / "err.txt"
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    with open(log, "w") as err:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "liptorch.cli", "-v", "animate", str(rig["dir"] / "speaker.pt"),
+             str(rig["dir"] / "motion.npz"), "--coeffs", str(tmp_path / "long.npz"), "-o",
+             str(o / "f.npz"), "--report", str(o / "r.json"), "--backend", "torch", "--chunk", "1"],
+            cwd=tmp_path, env=env, stdout=subprocess.DEVNULL, stderr=err)
+        t0 = time.monotonic()
+        while "read " not in log.read_text() and time.monotonic() - t0 < 60:
+            assert proc.poll() is None, log.read_text()
+            time.sleep(0.02)
+        time.sleep(0.3)
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(timeout=60)
+    lines = [ln for ln in log.read_text().splitlines() if not ln.startswith("INFO ")]
+    assert proc.returncode == 143, log.read_text()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and "Traceback" not in log.read_text()
+    assert list(o.iterdir()) == []
+
+
+def test_stimuli_sigint_keeps_the_index_consistent(rig, tmp_path, gl):
+    import csv
+    import hashlib
+
+    f = str(rig["dir"] / "frames.npz")
+    m = _manifest(tmp_path / "m.csv", [[n, f, "", "", "", "", "video-only", ""]
+                                       for n in ("a", "b", "c")])
+    o = tmp_path / "o"
+    o.mkdir()
+    proc = _spawn(["stimuli", m, "-o", o, "--size", "32x24", "--fps", "1000"], tmp_path)
+    t0 = time.monotonic()  # wait until the first row is made and the second under way
+    while not (o / "a.mp4").exists() and time.monotonic() - t0 < 120:
+        assert proc.poll() is None, proc.communicate()
+        time.sleep(0.02)
+    _wait_for_temp(o, proc)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130 and len(err.splitlines()) == 1 and "Traceback" not in err, err
+    with open(o / "index.csv", newline="") as fh:
+        idx = list(csv.DictReader(fh))
+    assert idx and all(r["status"] == "ok" for r in idx)
+    for r in idx:  # every row the index calls made is there, with the recorded bytes
+        assert hashlib.sha256((o / r["file"]).read_bytes()).hexdigest() == r["sha256"]
+    assert sorted(p.name for p in o.glob("*.mp4")) == sorted(r["file"] for r in idx)
