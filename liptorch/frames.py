@@ -130,7 +130,7 @@ def _step_s(time: np.ndarray) -> float:
 
 
 def _time_unit_hint(time: np.ndarray, dt: float) -> str:
-    if len(time) >= 2 and np.all(time == np.round(time)) and np.all(np.diff(time) == 1):
+    if len(time) >= 2 and np.all(time == np.round(time)) and float(np.median(np.diff(time))) == 1:
         return " (frame numbers? time must be in seconds)"
     if 1.0 / dt < MIN_FPS and 1000.0 / dt >= MIN_FPS:
         return " (milliseconds? time must be in seconds)"

@@ -273,6 +273,8 @@ def coeff_cases(rig, tmp_path):
         "ms_time": (coeff_csv(tmp_path / "ms.csv", t * 1000, c), ("milliseconds",)),
         "frame_numbers": (coeff_csv(tmp_path / "fn.csv", np.arange(T, dtype=float), c),
                           ("frame numbers",)),
+        "frame_numbers_from_1_dropped": (coeff_csv(tmp_path / "fd.csv", np.array(
+            [1, 2, 3, 5, 6, 7], dtype=float), c), ("frame numbers",)),
         "npz_time_disagrees": (_npz(tmp_path / "td.npz", coeffs=c, fps=np.array(FPS),
                                     time=np.arange(T) / 30), ("disagree", "fps 25")),
         "npz_time_ms": (_npz(tmp_path / "tm.npz", coeffs=c, fps=np.array(FPS),

@@ -241,3 +241,27 @@ def test_synthetic_audio():
         synthetic_audio([(0.5, 0.4)], 1.0)
     with pytest.raises(ConfigError, match="kind"):
         synthetic_audio([], 1.0, kind="chirp")
+
+
+def test_failed_constructor_cleans_up(tmp_path, caplog):
+    """A VideoWriter whose constructor fails leaves no temporary and no half-made object that
+    warns or raises AttributeError when collected."""
+    import gc
+    import logging
+
+    from liptorch.errors import LiptorchError
+
+    (tmp_path / "afile").write_bytes(b"x")
+    bad_wav = tmp_path / "bad.wav"
+    bad_wav.write_bytes(np.random.default_rng(0).bytes(500))
+    cases = [dict(path=tmp_path / "afile" / "v.mp4"), dict(path=tmp_path / "v.mp4", audio=str(bad_wav)),
+             dict(path=tmp_path / "v.mp4", audio_offset_ms=float("nan")),
+             dict(path=tmp_path / "v.mp4", fps="1e-9")]
+    with caplog.at_level(logging.WARNING, logger="liptorch.video"):
+        for kw in cases:
+            path = kw.pop("path")
+            with pytest.raises(LiptorchError):
+                VideoWriter(path, **kw)
+            gc.collect()
+    assert not caplog.records
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["afile", "bad.wav"]
