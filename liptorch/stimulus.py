@@ -246,6 +246,8 @@ def render_video(frames_file: FramesFile | str | os.PathLike, out_path: str | os
         check_output_file(out_path, arg="out_path", suffixes=(".mp4", ".mov"))
     if s.png_dir is not None:
         check_output_dir(s.png_dir, arg="png_dir")
+        if out_path is not None and Path(s.png_dir).resolve() == Path(out_path).resolve():
+            raise ConfigError(f"png_dir: expected another path than the video, got {s.png_dir}")
     ff = _as_frames(frames_file)
     fps_out = s.fps if s.fps is not None else ff.fps
     frame_map = output_frame_map(ff.time, ff.fps, fps_out)

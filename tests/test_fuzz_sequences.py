@@ -427,6 +427,7 @@ def test_render_refuses_bad_arguments(rig, out, capsys, tmp_path):
             (["-o", out / "adir"], ("existing folder",)),
             (["-o", out / "v.avi"], (".mp4",)),
             (["-o", out / "v.mp4", "--png-dir", out / "afile"], ("--png-dir", "file")),
+            (["-o", out / "new.mp4", "--png-dir", out / "new.mp4"], ("--png-dir", "another")),
             (["-o", out / "afile" / "v.mp4"], ("to be a folder",)),
             (["-o", out / ("v" * 260 + ".mp4")], ("255 bytes",)),
             (["-o", out / "v.mp4", "--size", "33x24"], ("even",)),

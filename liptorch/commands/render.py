@@ -59,6 +59,8 @@ def run(a) -> None:
         check_output_file(a.output, arg="-o/--output", suffixes=(".mp4", ".mov"))
     if a.png_dir is not None:
         check_output_dir(a.png_dir, arg="--png-dir")
+        if a.output is not None and Path(a.png_dir).resolve() == Path(a.output).resolve():
+            raise ConfigError(f"--png-dir: expected another path than -o/--output, got {a.png_dir}")
     fps = None if a.fps is None else parse_fps(a.fps, "--fps")
     if not (math.isfinite(a.audio_offset_ms) and abs(a.audio_offset_ms) <= MAX_AUDIO_OFFSET_MS):
         raise ConfigError(f"--audio-offset-ms: expected a finite number of milliseconds within "
