@@ -11,6 +11,7 @@ import logging
 import math
 import signal
 import sys
+import warnings
 import time
 from pathlib import Path
 
@@ -285,7 +286,10 @@ def main(argv: list[str] | None = None) -> int:
         args = parser.parse_args(argv)
         level = [logging.WARNING, logging.INFO, logging.DEBUG][min(args.verbose, 2)]
         logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
-        args.func(args)
+        with warnings.catch_warnings():
+            if not args.verbose:  # numpy's overflow/invalid-value warnings on absurd input: the error says it
+                warnings.simplefilter("ignore", RuntimeWarning)
+            args.func(args)
     except LiptorchError as exc:
         if signalled() is None:
             print(f"error: {exc}", file=sys.stderr)

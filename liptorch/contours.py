@@ -154,6 +154,11 @@ def _array(doc: dict, key: str, where: str) -> np.ndarray:
     return a
 
 
+def _show(a) -> list:
+    """At most 6 numbers of an array of any shape, for a message."""
+    return np.asarray(a).ravel()[:6].tolist()
+
+
 def _check_coords(name: str, a: np.ndarray) -> None:
     big = float(np.abs(a).max()) if a.size else 0.0
     if big > MAX_COORD_MM:
@@ -191,10 +196,10 @@ def contours_from_dict(doc: dict, source: str = "contours") -> Contours:
     direction = _array(axis, "direction", "axis")
     for name, v in (("axis.origin", origin), ("axis.direction", direction)):
         if v.shape != (3,) or not np.isfinite(v).all():
-            raise ContourError(f"{name}: expected 3 finite numbers, got {v.tolist()[:6]}")
+            raise ContourError(f"{name}: expected 3 finite numbers, got {_show(v)}")
     _check_coords("axis.origin", origin)
     if not np.abs(direction).max() > 1e-9:
-        raise ContourError(f"axis.direction: expected a non-zero vector, got {direction.tolist()}")
+        raise ContourError(f"axis.direction: expected a non-zero vector, got {_show(direction)}")
     _check_coords("axis.direction", direction)
     direction = direction / np.abs(direction).max()
     polys = {}
@@ -205,9 +210,9 @@ def contours_from_dict(doc: dict, source: str = "contours") -> Contours:
     if "front" in axis:
         front = _array(axis, "front", "axis")
         if front.shape != (3,) or not np.isfinite(front).all():
-            raise ContourError(f"axis.front: expected 3 finite numbers, got {front.tolist()[:6]}")
+            raise ContourError(f"axis.front: expected 3 finite numbers, got {_show(front)}")
         if not np.abs(front).max() > 1e-9:
-            raise ContourError(f"axis.front: expected a non-zero vector, got {front.tolist()}")
+            raise ContourError(f"axis.front: expected a non-zero vector, got {_show(front)}")
         _check_coords("axis.front", front)
         front = front / np.abs(front).max()
     if front is None:

@@ -129,6 +129,16 @@ def _crossing(doc):
     return p
 
 
+def _folded(doc):
+    """A Z-shaped fold: forward to 60 %, back to 40 % (0.15 mm higher), forward again (0.3 mm higher);
+    it never crosses itself, so only the turning-back check refuses it."""
+    ou = doc["outer_upper"]
+    n = len(ou)
+    i, j = int(0.6 * n), int(0.4 * n)
+    back = [[p[0], p[1] + 0.15, p[2]] for p in reversed(ou[j:i])]
+    return ou[:i] + back + [[p[0], p[1] + 0.3, p[2]] for p in ou[j:]]
+
+
 def _collinear(_doc_):
     line = [[x, 0.0, 80.0] for x in np.linspace(-25, 25, 20).tolist()]
     return line
@@ -153,9 +163,12 @@ CONTOUR_CASES = {
     "axis_nan": json.dumps(_doc(axis={"origin": [0, math.nan, 0], "direction": [0, 1, 0]})).encode(),
     "axis_origin_1e30": json.dumps(_doc(axis={"origin": [1e30, 0, 0], "direction": [0, 1, 0]})).encode(),
     "axis_string": json.dumps(_doc(axis={"origin": "here", "direction": [0, 1, 0]})).encode(),
+    "front_scalar": json.dumps(_doc(axis={"origin": [0, 0, 0], "direction": [0, 1, 0], "front": 5})).encode(),
+    "direction_scalar": json.dumps(_doc(axis={"origin": [0, 0, 0], "direction": 1})).encode(),
     "front_parallel": json.dumps(_doc(axis={"origin": [0, 0, 0], "direction": [0, 1, 0], "front": [0, 2, 0]})).encode(),
     "shuffled_outer": json.dumps(_doc(outer_upper=_shuffled)).encode(),
     "self_crossing_outer": json.dumps(_doc(outer_upper=_crossing)).encode(),
+    "folded_outer": json.dumps(_doc(outer_upper=_folded)).encode(),
     "collinear_all": json.dumps(_doc(**{k: _collinear for k in
                                         ("outer_upper", "outer_lower", "inner_upper", "inner_lower")})).encode(),
     "inner_one_point": json.dumps(_doc(inner_upper=lambda d: [d["inner_upper"][len(d["inner_upper"]) // 2]] * 5)).encode(),
