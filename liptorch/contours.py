@@ -50,6 +50,8 @@ MIN_RADIUS_MM = 5.0
 MIN_LIP_HEIGHT_MM = 1.0
 #: How far (mm, in r_ref·θ) an outer contour may run back toward the corner it came from.
 MAX_BACKTRACK_MM = 3.0
+#: How far (mm, median over the mouth) inner_upper may lie below inner_lower (pressed lips).
+MAX_INNER_OVERLAP_MM = 3.0
 #: Smallest θ extent of an inner contour, as a fraction of the mouth's (an inner contour of one point).
 MIN_INNER_SPAN = 0.3
 
@@ -354,6 +356,15 @@ def validate(polys: dict, frame: CylinderFrame) -> None:
             i = int(np.argmax(out))
             raise ContourError(f"{k}: expected to lie inside the outer contour in (θ, z), got point {i} "
                                f"{out[i]:.2f} mm outside")
+        lip = float((zu_i - c[:, 2]).max() if k == "inner_upper" else (c[:, 2] - zl_i).max())
+        if not lip >= MIN_LIP_HEIGHT_MM:
+            raise ContourError(f"{k}: expected the visible lip at least {MIN_LIP_HEIGHT_MM:g} mm high between it and "
+                               f"the outer contour, got at most {lip:.3g} mm (the inner contour on the outer one?)")
+    ciu, cil = _cyl(frame, polys["inner_upper"]), _cyl(frame, polys["inner_lower"])
+    gap = float(np.median(z_at(ciu)[core] - z_at(cil)[core]))
+    if gap < -MAX_INNER_OVERLAP_MM:
+        raise ContourError(f"inner_upper: expected to lie above inner_lower (they may overlap by at most "
+                           f"{MAX_INNER_OVERLAP_MM:g} mm), got it {-gap:.3g} mm below (inner contours swapped?)")
 
 
 def _segments_cross(q: np.ndarray) -> tuple[int, int] | None:
@@ -380,7 +391,8 @@ def _check_outer_shape(key: str, c: np.ndarray, r_ref: float) -> None:
     """An outer contour (cylindrical (N, 3), canonical orientation) must run from corner to corner
     without turning back or crossing itself in the (r_ref·θ, z) plane (a shuffled or folded one)."""
     q = np.stack([c[:, 1] * r_ref, c[:, 2]], 1)
-    q = resample_polyline(torch.as_tensor(np.concatenate([q, np.zeros((len(q), 1))], 1)), 64).numpy()[:, :2]
+    if len(q) > 512:  # the crossing test is quadratic: dense contours are judged at 512 points
+        q = resample_polyline(torch.as_tensor(np.concatenate([q, np.zeros((len(q), 1))], 1)), 512).numpy()[:, :2]
     back = float((np.maximum.accumulate(q[:, 0]) - q[:, 0]).max())
     if back > MAX_BACKTRACK_MM:
         raise ContourError(f"{key}: expected to run from one mouth corner to the other, got it turning back "

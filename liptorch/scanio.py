@@ -31,7 +31,7 @@ from .errors import ScanError
 
 MESH_SUFFIXES = (".ply", ".obj", ".stl", ".off")
 #: Largest mesh file read (bytes).
-MAX_FILE_BYTES = 1 << 30
+MAX_FILE_BYTES = 512 << 20
 #: Largest vertex and face counts of a mesh (a head scan has about 10^5).
 MAX_VERTICES = 20_000_000
 MAX_FACES = 40_000_000

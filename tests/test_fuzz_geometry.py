@@ -172,6 +172,10 @@ CONTOUR_CASES = {
     "collinear_all": json.dumps(_doc(**{k: _collinear for k in
                                         ("outer_upper", "outer_lower", "inner_upper", "inner_lower")})).encode(),
     "inner_one_point": json.dumps(_doc(inner_upper=lambda d: [d["inner_upper"][len(d["inner_upper"]) // 2]] * 5)).encode(),
+    "inner_on_outer": json.dumps(_doc(inner_upper=lambda d: d["outer_upper"], inner_lower=lambda d: d["outer_lower"])).encode(),
+    "inner_swapped_open": json.dumps(dict(analytic_contours_doc(gap=8.0),
+                                          inner_upper=analytic_contours_doc(gap=8.0)["inner_lower"],
+                                          inner_lower=analytic_contours_doc(gap=8.0)["inner_upper"])).encode(),
     "points_dicts": json.dumps(_doc(outer_lower=[{"x": 1}] * 5)).encode(),
     "format_missing": json.dumps({k: v for k, v in _doc().items() if k != "format"}).encode(),
 }
