@@ -12,6 +12,7 @@ Contents (tensors and plain metadata only)::
 """
 from __future__ import annotations
 
+import math
 import os
 import pickle
 import struct
@@ -81,6 +82,8 @@ def save_speaker(path: str | os.PathLike, speaker: Speaker) -> None:
 
 #: Largest speaker file read (bytes) and its largest declared uncompressed content.
 MAX_FILE_BYTES = 1 << 30
+#: Largest |value| of the fitted section parameters (normalised control points, about 1).
+MAX_PARAM = 100.0
 #: Largest texture image kept in a speaker file (pixels per side).
 MAX_TEXTURE_SIDE = 16384
 #: What torch.load(weights_only=True) raises on files that are not (valid) torch files.
@@ -211,7 +214,8 @@ def load_speaker(path: str | os.PathLike) -> Speaker:
             continue
         v = tuple(v) if isinstance(v, list) else v
         if not _plain_value(v):
-            raise _fail(path, f"config.{k}: expected a number, bool or tuple of numbers, got {type(v).__name__}")
+            raise _fail(path, f"config.{k}: expected finite numbers (within ±1e6), bools or tuples of them, got "
+                              f"{v!r:.60}")
         if k in _CONFIG_INT_MAX and not (isinstance(v, int) and not isinstance(v, bool) and 0 <= v <= _CONFIG_INT_MAX[k]):
             raise _fail(path, f"config.{k}: expected an integer in 0..{_CONFIG_INT_MAX[k]}, got {v!r:.40}")
         cfg[k] = v
@@ -227,6 +231,10 @@ def load_speaker(path: str | os.PathLike) -> Speaker:
         raise SpeakerFileError(f"speaker.params: expected shape ({S}, 6), got {tuple(doc['params'].shape)}")
     params = _tensor(path, "params", doc["params"], (S, 6))
     start = _tensor(path, "start_params", doc["start_params"], (S, 6))
+    for name, t in (("params", params), ("start_params", start)):
+        big = float(t.abs().max())
+        if big > MAX_PARAM:
+            raise _fail(path, f"{name}: expected section-local control points within ±{MAX_PARAM:g}, got {big:.3g}")
     if tuple(model.params.shape) != (S, 6):
         raise _fail(path, f"config: gives params of shape {tuple(model.params.shape)}, expected ({S}, 6)")
     report = doc.get("report", {})
@@ -244,7 +252,11 @@ def load_speaker(path: str | os.PathLike) -> Speaker:
 
 
 def _plain_value(v) -> bool:
-    if isinstance(v, (bool, int, float, str, type(None))):
+    if isinstance(v, float):
+        return math.isfinite(v) and abs(v) <= 1e6
+    if isinstance(v, int) and not isinstance(v, bool):
+        return abs(v) <= 10 ** 9
+    if isinstance(v, (bool, str, type(None))):
         return True
     if isinstance(v, tuple):
         return len(v) <= 64 and all(_plain_value(x) for x in v)

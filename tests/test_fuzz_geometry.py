@@ -268,6 +268,8 @@ def _speaker_cases(base: Path, payload_target: Path) -> dict[str, bytes]:
         "nan_params": changed(params=nan_params),
         "nan_contour": changed(contours=nan_contour),
         "zero_axis": changed(axis=lambda d: dict(d["axis"], direction=torch.zeros(3, dtype=torch.float64))),
+        "params_1e30": changed(params=torch.full(good["params"].shape, 1e30, dtype=torch.float64)),
+        "config_nan": changed(config=lambda d: dict(d["config"], blend_x=math.nan)),
         "params_shape": changed(params=torch.zeros(3, 6, dtype=torch.float64)),
         "params_dtype_bool": changed(params=torch.ones(good["params"].shape, dtype=torch.bool)),
         "params_list": changed(params=[[0.0] * 6] * 62),
