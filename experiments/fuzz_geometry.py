@@ -285,10 +285,11 @@ def main_fuzz() -> int:
     raw_speaker = (base / "speaker.pt").read_bytes()
     tex = (base / "spk/texture.png").read_bytes()
     c, scan = str(base / "spk/contours.json"), str(base / "spk/scan.ply")
-    kinds = ["lips", "scan", "fit-scan", "fit-range", "fit-texture", "export", "args", "ict", "outputs"]
+    kinds = ["lips", "scan", "fit-scan", "fit-range", "fit-texture", "export", "args", "ict", "outputs", "ict-arrays"]
     if args.only:
         kinds = [k for k in kinds if k in args.only.split(",")]
     findings = []
+    ict_arrays = None
     for i in range(args.n):
         kind = str(rng.choice(kinds))
         d = root / f"case{i:05d}"
@@ -344,6 +345,31 @@ def main_fuzz() -> int:
             else:
                 flag = str(rng.choice(["--depth-mm", "--scan-units", "--optimizer"]))
                 argv = ["fit", "--scan", scan, "--contours", c, flag, val, "-o", str(out / "existing.pt")]
+        elif kind == "ict-arrays":
+            if ict_arrays is None:
+                with np.load(ICT) as z:
+                    ict_arrays = {k: z[k] for k in z.files}
+            a = dict(ict_arrays)
+            key = str(rng.choice(list(a)))
+            arr = a[key]
+            k = int(rng.integers(6))
+            if k == 0 and arr.dtype.kind in "iu" and arr.size:
+                arr = arr.copy()
+                arr.flat[rng.integers(arr.size)] = int(rng.choice([-1, -10 ** 6, 10 ** 9, arr.max() + 1]))
+            elif k == 1 and arr.dtype.kind == "f" and arr.size:
+                arr = arr.copy()
+                arr.flat[rng.integers(arr.size)] = float(rng.choice(WEIRD_NUMBERS))
+            elif k == 2:
+                arr = arr[: max(0, len(arr) // int(rng.integers(2, 5)))] if arr.ndim else arr
+            elif k == 3:
+                arr = np.zeros_like(arr)
+            elif k == 4 and arr.ndim:
+                arr = arr[rng.permutation(len(arr))]
+            else:
+                arr = arr.astype(str(rng.choice(["float32", "int64", "U3"]))) if arr.dtype.kind != "U" else np.array([], dtype="U1")
+            a[key] = arr
+            np.savez(d / "m.npz", **a)
+            argv = ["ict", "--npz", str(d / "m.npz"), "-o", str(out / "f")]
         elif kind == "ict":
             if rng.uniform() < 0.5:
                 name = str(rng.choice(["jawOpen", "mouthSmile", "mouthSmile_L", "x", ""]))

@@ -95,7 +95,7 @@ def _summary(mesh, path) -> None:
 
 
 def cmd_synth(a) -> None:
-    from .fileio import check_output_dir, check_output_file
+    from .fileio import check_output_dir, check_output_file, output_folder
     from .synth import SpeakerParams, make_speaker, write_speaker
 
     out = check_output_dir(a.output, arg="-o")
@@ -110,11 +110,12 @@ def cmd_synth(a) -> None:
     if a.postures:  # made before anything is written: an error leaves no partial speaker
         from .synth import synth_postures
         postures = synth_postures(a.seed, a.postures)
-    paths = write_speaker(speaker, out, noise_mm=a.noise_mm)
-    if postures is not None:
-        from .postures import save_postures
-        save_postures(postures, out / "postures.npz")
-        paths = {**paths, "postures": out / "postures.npz"}
+    with output_folder(out):  # all files or none
+        paths = write_speaker(speaker, out, noise_mm=a.noise_mm)
+        if postures is not None:
+            from .postures import save_postures
+            save_postures(postures, out / "postures.npz")
+            paths = {**paths, "postures": out / "postures.npz"}
     for k, p in paths.items():
         print(f"{k}: {p}")
 
@@ -154,7 +155,7 @@ def cmd_scan(a) -> None:
 
 
 def cmd_ict(a) -> None:
-    from .fileio import check_output_dir, check_output_file
+    from .fileio import check_output_dir, check_output_file, output_folder
     from .ict import ICTModel, write_ict
 
     if (a.npz is None) == (a.facekit is None):
@@ -172,7 +173,8 @@ def cmd_ict(a) -> None:
             raise ConfigError(f"--expr: expected each expression once, got {name!r} twice")
         expressions[name] = w
     model = ICTModel.from_npz(a.npz) if a.npz else ICTModel.from_facekit(a.facekit)
-    paths = write_ict(model, out, seed=a.seed, expressions=expressions)
+    with output_folder(out):  # all files or none
+        paths = write_ict(model, out, seed=a.seed, expressions=expressions)
     for k, p in paths.items():
         print(f"{k}: {p}")
 

@@ -287,10 +287,14 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
         done = _written(tmp_path)
         if not done.is_file():
             raise OutputPathError(f"{path}: the writer produced no file")
-        try:
-            os.replace(done, path)
-        except OSError as exc:
-            raise OutputPathError(f"{path}: could not replace it ({_reason(exc)})") from None
+        if _group is not None:  # renamed with the others when the group completes
+            _group.append((done, path, tmp_dir, created))
+            tmp_dir = None
+        else:
+            try:
+                os.replace(done, path)
+            except OSError as exc:
+                raise OutputPathError(f"{path}: could not replace it ({_reason(exc)})") from None
         ok = True
     finally:
         with _signals_deferred():  # not cut short half-way by SIGINT/SIGTERM
@@ -298,6 +302,63 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
                 shutil.rmtree(tmp_dir, ignore_errors=True)
             if not ok:
                 _remove_empty(created)
+
+
+_group: list | None = None
+
+
+@contextlib.contextmanager
+def output_folder(path: str | os.PathLike) -> Iterator[Path]:
+    """An output folder, and a transaction (:func:`output_group`) for the files written into it:
+    if the block fails, the files are not written and the folder (with any parents) is removed
+    again when this call created it (and it is empty)."""
+    path = Path(path)
+    created = []
+    p = path
+    while not p.exists() and p != p.parent:
+        created.append(p)
+        p = p.parent
+    ok = False
+    try:
+        with output_group():
+            yield path
+        ok = True
+    finally:
+        if not ok:
+            _remove_empty(created)
+
+
+@contextlib.contextmanager
+def output_group() -> Iterator[None]:
+    """Make the :func:`atomic_path` writes inside the block one transaction: each file stays in its
+    temporary until the block completes, then all are renamed onto their targets; if the block
+    fails (an error, a signal) none is.  For commands that write several files (``synth``,
+    ``ict``, ``fit``): an error in the last one must not leave the first ones written.  Files
+    written inside cannot be read back inside (they are not there yet).  Nested groups join the
+    outer one."""
+    global _group
+    if _group is not None:
+        yield
+        return
+    _group = pending = []
+    ok = False
+    try:
+        yield
+        raise_if_signalled()
+        with _signals_deferred():
+            for done, path, _, _ in pending:
+                try:
+                    os.replace(done, path)
+                except OSError as exc:
+                    raise OutputPathError(f"{path}: could not replace it ({_reason(exc)})") from None
+        ok = True
+    finally:
+        _group = None
+        with _signals_deferred():
+            for _, _, tmp_dir, created in reversed(pending):
+                shutil.rmtree(tmp_dir, ignore_errors=True)
+                if not ok:
+                    _remove_empty(created)
 
 
 def _remove_empty(folders: list[Path]) -> None:

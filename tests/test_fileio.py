@@ -151,3 +151,21 @@ def test_dotdot_through_a_missing_folder_finds_the_file_in_the_way(tmp_path):
     with pytest.raises(OutputPathError, match="existing file"):
         check_output_file(tmp_path / "a" / ".." / "f.ply" / "x.ply", suffixes=(".ply",))
     assert _listing(tmp_path) == ["f.ply"]
+
+
+def test_an_output_group_writes_all_files_or_none(tmp_path):
+    from liptorch.fileio import output_group, write_text_atomic
+
+    out = tmp_path / "new"
+    with pytest.raises(RuntimeError):
+        with output_group():
+            write_text_atomic(out / "a.json", "{}")
+            write_text_atomic(out / "b.json", "{}")
+            assert not (out / "a.json").exists()  # not yet: renamed when the group completes
+            raise RuntimeError("the third output failed")
+    assert _listing(tmp_path) == []  # the folder it created is gone too
+    with output_group():
+        write_text_atomic(out / "a.json", "1")
+        write_text_atomic(out / "b.json", "2")
+    assert _listing(tmp_path) == ["new", "new/a.json", "new/b.json"]
+    assert (out / "b.json").read_text() == "2"

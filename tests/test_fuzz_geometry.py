@@ -489,3 +489,32 @@ def test_signals_mid_run_leave_no_finished_file(base, tmp_path, sig):
         nxt = _cli("lips", "--contours", str(spk / "contours.json"), "-o", str(scan_dir / "lips.ply"), cwd=tmp_path)
         assert nxt.wait(timeout=60) == 0
         assert os.listdir(scan_dir) == ["lips.ply"]
+
+
+# --------------------------------------------------------------------------- several outputs: all or none
+def test_fit_whose_last_output_fails_writes_none(base, tmp_path, monkeypatch, capsys):
+    from liptorch import fitplot
+    from liptorch.errors import RenderError
+
+    def broken_plot(path, *args, **kwargs):
+        raise RenderError("plot: the figure could not be drawn")
+
+    monkeypatch.setattr(fitplot, "plot_fit", broken_plot)
+    spk = base / "spk"
+    rc = main(["fit", "--scan", str(spk / "scan.ply"), "--contours", str(spk / "contours.json"),
+               "-o", str(tmp_path / "s.pt"), "--report", str(tmp_path / "fit.json"), "--plot", str(tmp_path / "fit.png")])
+    assert rc == 2 and capsys.readouterr().err.startswith("error: plot:")
+    assert _listing(tmp_path) == []  # the speaker file and the report were not left behind
+
+
+def test_synth_whose_last_output_fails_writes_none(tmp_path, monkeypatch, capsys):
+    from liptorch import postures
+    from liptorch.errors import FrameInputError
+
+    def broken_save(ps, path):
+        raise FrameInputError("postures: could not be saved")
+
+    monkeypatch.setattr(postures, "save_postures", broken_save)
+    assert main(["synth", "--seed", "2", "--postures", "2", "-o", str(tmp_path / "a" / "spk")]) == 2
+    assert capsys.readouterr().err.startswith("error: postures:")
+    assert _listing(tmp_path) == []  # nor the folders it created

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import json
 
-from ..fileio import write_text_atomic
+from ..fileio import output_group, write_text_atomic
 
 
 def add_parser(sub) -> None:
@@ -64,13 +64,14 @@ def run(a) -> None:
                           f"{int((~torch.isfinite(result.params)).any(-1).sum())} sections (a degenerate scan?)")
     rep = result.report
     report_text = json.dumps(rep, indent=1) if a.report else None
-    save_speaker(out, Speaker(contours, config, result.params, result.start, result.report, texture))
-    if a.report:
-        write_text_atomic(a.report, report_text)
-    if a.plot:
-        from ..fitplot import plot_fit
+    with output_group():  # the speaker file, the report and the figure: all or none
+        save_speaker(out, Speaker(contours, config, result.params, result.start, result.report, texture))
+        if a.report:
+            write_text_atomic(a.report, report_text)
+        if a.plot:
+            from ..fitplot import plot_fit
 
-        plot_fit(a.plot, result, result.geometry, config.layout.x().numpy(), config.layout.kind().numpy())
+            plot_fit(a.plot, result, result.geometry, config.layout.x().numpy(), config.layout.kind().numpy())
     print(f"wrote {a.output}: {rep['covered_sections']}/{rep['sections']} sections fitted "
           f"({a.optimizer}), median residual {rep['residual_rms_mm_median']:.3f} mm "
           f"(thickness only {rep['residual_rms_mm_thickness_median']:.3f} mm); targets {rep['targets_s']:.2f} s, "
