@@ -447,48 +447,56 @@ def _cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGKILL], ids=lambda s: s.name)
-def test_signals_mid_run_leave_no_finished_file(base, tmp_path, sig):
+def test_signals_mid_run_leave_no_finished_file(base, tmp_path):
     """fit (Nelder–Mead, many seconds: signalled once it has worked 3.5 s of CPU) and scan (signalled
-    while it writes its output): no output file, SIGINT/SIGTERM print one line and exit 130/143, no
-    traceback; a killed run's temporary is swept by the next run writing there."""
+    while it writes its output), each under SIGINT, SIGTERM and SIGKILL, all six at once: no output
+    file; SIGINT/SIGTERM print one line and exit 130/143, no traceback; a killed run's temporary is
+    swept by the next run writing there."""
     from liptorch import fileio
 
     spk = base / "spk"
-    fit_dir, scan_dir = tmp_path / "fit", tmp_path / "scan"
-    fit_dir.mkdir()
-    scan_dir.mkdir()
-    fit = _cli("fit", "--scan", str(spk / "scan.ply"), "--contours", str(spk / "contours.json"),
-               "--optimizer", "nelder-mead", "-o", str(fit_dir / "s.pt"), "--report", str(fit_dir / "fit.json"),
-               cwd=tmp_path)
-    scan = _cli("scan", str(spk / "gt.ply"), "-o", str(scan_dir / "scan.ply"), "--dtheta-deg", "0.3",
-                "--dz-mm", "0.3", cwd=tmp_path)
-    pending = {"fit": fit, "scan": scan}
-    deadline = time.monotonic() + 60
+    runs = {}
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
+        for cmd in ("fit", "scan"):
+            d = tmp_path / f"{cmd}-{sig.name}"
+            d.mkdir()
+            if cmd == "fit":
+                p = _cli("fit", "--scan", str(spk / "scan.ply"), "--contours", str(spk / "contours.json"),
+                         "--optimizer", "nelder-mead", "-o", str(d / "s.pt"), "--report", str(d / "fit.json"),
+                         cwd=tmp_path)
+            else:
+                p = _cli("scan", str(spk / "gt.ply"), "-o", str(d / "scan.ply"), "--dtheta-deg", "0.3",
+                         "--dz-mm", "0.3", cwd=tmp_path)
+            runs[(cmd, sig)] = (p, d)
+    pending = dict(runs)
+    deadline = time.monotonic() + 90
     while pending and time.monotonic() < deadline:
-        for k, p in list(pending.items()):
-            assert p.poll() is None, f"{k} finished before it could be signalled"
-            ready = _cpu_s(p.pid) > 3.5 if k == "fit" else any(
-                e.name.startswith(fileio.TMP_PREFIX) for e in os.scandir(scan_dir))
+        for (cmd, sig), (p, d) in list(pending.items()):
+            assert p.poll() is None, f"{cmd} finished before it could be signalled with {sig.name}"
+            ready = _cpu_s(p.pid) > 3.5 if cmd == "fit" else any(
+                e.name.startswith(fileio.TMP_PREFIX) for e in os.scandir(d))
             if ready:
                 p.send_signal(sig)
-                del pending[k]
+                del pending[(cmd, sig)]
         time.sleep(0.002)
+    for p, _ in pending.values():
+        p.kill()
     assert not pending, f"never ready: {sorted(pending)}"
-    expected = {signal.SIGINT: 130, signal.SIGTERM: 143, signal.SIGKILL: -9}[sig]
-    for k, p, d in (("fit", fit, fit_dir), ("scan", scan, scan_dir)):
+    for (cmd, sig), (p, d) in runs.items():
         _, err = p.communicate(timeout=90)
-        assert p.returncode == expected, (k, p.returncode, err[-2000:])
-        assert "Traceback" not in err, (k, err[-2000:])
+        expected = {signal.SIGINT: 130, signal.SIGTERM: 143, signal.SIGKILL: -9}[sig]
+        assert p.returncode == expected, (cmd, sig.name, p.returncode, err[-2000:])
+        assert "Traceback" not in err, (cmd, sig.name, err[-2000:])
         if sig != signal.SIGKILL:
-            assert err.count("\n") == 1 and err.startswith("error: interrupted"), (k, err)
-            assert os.listdir(d) == [], (k, os.listdir(d))
-        assert [p.name for p in d.glob("*") if not p.name.startswith(".")] == [], (k, os.listdir(d))
-    if sig == signal.SIGKILL:  # its hidden temporary is left; the next run writing there sweeps it
-        assert [e for e in os.listdir(scan_dir) if e.startswith(fileio.TMP_PREFIX)]
-        nxt = _cli("lips", "--contours", str(spk / "contours.json"), "-o", str(scan_dir / "lips.ply"), cwd=tmp_path)
-        assert nxt.wait(timeout=60) == 0
-        assert os.listdir(scan_dir) == ["lips.ply"]
+            assert err.count("\n") == 1 and err.startswith("error: interrupted"), (cmd, sig.name, err)
+            assert os.listdir(d) == [], (cmd, sig.name, os.listdir(d))
+        assert [q.name for q in d.glob("*") if not q.name.startswith(".")] == [], (cmd, sig.name, os.listdir(d))
+    # the killed scan left its hidden temporary; the next run writing there sweeps it
+    d = runs[("scan", signal.SIGKILL)][1]
+    assert [e for e in os.listdir(d) if e.startswith(fileio.TMP_PREFIX)]
+    nxt = _cli("lips", "--contours", str(spk / "contours.json"), "-o", str(d / "lips.ply"), cwd=tmp_path)
+    assert nxt.wait(timeout=60) == 0
+    assert os.listdir(d) == ["lips.ply"]
 
 
 # --------------------------------------------------------------------------- several outputs: all or none
