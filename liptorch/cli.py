@@ -64,8 +64,9 @@ def check_vec3(name: str, v: tuple[float, float, float], *, nonzero: bool = Fals
 
 #: Expression weights `ict --expr` accepts: ARKit blendshape weights, 0 (neutral) … 1 (full).
 EXPR_RANGE = (0.0, 1.0)
-#: Largest posture count of `synth --postures` (each is a whole synthetic face).
-MAX_POSTURES = 5000
+#: Largest posture count of `synth --postures`: each is a whole synthetic face of about 10^5 vertices
+#: (1.2 MB float32), so 500 are 0.6 GB.
+MAX_POSTURES = 500
 #: Largest range noise of `scan --noise-mm` and `synth --noise-mm` (mm).
 MAX_NOISE_MM = 10.0
 

@@ -81,7 +81,7 @@ def save_speaker(path: str | os.PathLike, speaker: Speaker) -> None:
 
 
 #: Largest speaker file read (bytes) and its largest declared uncompressed content.
-MAX_FILE_BYTES = 1 << 30
+MAX_FILE_BYTES = 512 << 20
 #: Largest |value| of the fitted section parameters (normalised control points, about 1).
 MAX_PARAM = 100.0
 #: Largest texture image kept in a speaker file (pixels per side).

@@ -310,6 +310,7 @@ def _cases(base: Path, work: Path) -> list[tuple[str, list[str], dict[str, bytes
         cases.append((f"lips-args-{'_'.join(arg)}", ["lips", "--contours", str(c), *arg, "-o", "{OUT}/existing.ply"], {}))
     # synth
     for name, args in {"postures_-1": ["--postures", "-1"], "postures_huge": ["--postures", "100000000"],
+                       "postures_501": ["--postures", "501"],
                        "postures_1e9_text": ["--postures", "1e9"], "noise_1e9": ["--noise-mm", "1e9"],
                        "noise_nan": ["--noise-mm", "nan"], "noise_negative": ["--noise-mm", "-1"],
                        "seed_-1": ["--seed", "-1"]}.items():
