@@ -225,10 +225,16 @@ def contours_from_dict(doc: dict, source: str = "contours") -> Contours:
     if "texture" in doc:
         tex = doc["texture"]
         try:
-            lo, hi = (math.radians(float(v)) for v in tex["theta_range_deg"])
+            lo_deg, hi_deg = (float(v) for v in tex["theta_range_deg"])
             zlo, zhi = (float(v) * scale for v in tex["z_range_mm"])
-        except (KeyError, TypeError, ValueError) as exc:
-            raise ContourError(f"texture: expected theta_range_deg and z_range_mm pairs, got {tex!r} ({exc})") from None
+        except (KeyError, TypeError, ValueError, OverflowError) as exc:
+            raise ContourError(f"texture: expected theta_range_deg and z_range_mm pairs, got {str(tex)[:80]} "
+                               f"({exc})") from None
+        if not (all(math.isfinite(v) for v in (lo_deg, hi_deg, zlo, zhi)) and -360 <= lo_deg and hi_deg <= 360
+                and max(abs(zlo), abs(zhi)) <= MAX_COORD_MM):
+            raise ContourError(f"texture: expected θ within ±360° and z within ±{MAX_COORD_MM:g} mm, got "
+                               f"θ {tex['theta_range_deg']}, z {tex['z_range_mm']}")
+        lo, hi = math.radians(lo_deg), math.radians(hi_deg)
         if not (hi > lo and zhi > zlo):
             raise ContourError(f"texture: expected increasing ranges, got θ {tex['theta_range_deg']}, z {tex['z_range_mm']}")
         texture = TextureMap((lo, hi), (zlo, zhi))

@@ -176,6 +176,8 @@ CONTOUR_CASES = {
     "inner_swapped_open": json.dumps(dict(analytic_contours_doc(gap=8.0),
                                           inner_upper=analytic_contours_doc(gap=8.0)["inner_lower"],
                                           inner_lower=analytic_contours_doc(gap=8.0)["inner_upper"])).encode(),
+    "texture_inf": json.dumps(_doc(texture={"theta_range_deg": [-1e999, 1e999], "z_range_mm": [-100, 100]})).encode(),
+    "texture_list": json.dumps(_doc(texture=[1, 2])).encode(),
     "points_dicts": json.dumps(_doc(outer_lower=[{"x": 1}] * 5)).encode(),
     "format_missing": json.dumps({k: v for k, v in _doc().items() if k != "format"}).encode(),
 }
