@@ -326,6 +326,11 @@ def load_range_image(path: str | os.PathLike) -> RangeImage:
         origin = np.asarray(origin, dtype=np.float64)
     except (TypeError, ValueError):
         raise ScanError(f"axis_origin: expected 3 numbers, got {origin!r}") from None
+    theta = np.asarray(data["theta"], dtype=np.float64)
+    if theta.size and not (np.isfinite(theta).all() and theta.min() >= -2 * math.pi and theta.max() <= 2 * math.pi
+                           and theta.max() - theta.min() <= 2 * math.pi):
+        raise ScanError(f"range image {path.name}: theta must be radians within one turn (±2π, spanning at most "
+                        f"2π), got {float(np.nanmin(theta)):.6g} … {float(np.nanmax(theta)):.6g}")
     image = RangeImage(r=data["r"].astype(np.float64) * scale, theta=data["theta"],
                        z=data["z"].astype(np.float64) * scale, axis_origin=origin * scale,
                        axis_direction=direction, front=front)

@@ -223,6 +223,7 @@ def _range_cases(base: Path) -> dict[str, bytes]:
         "r_1e300": _npz_bytes(**dict(arrays, r=np.full_like(arrays["r"], 1e300))),
         "units_absurd": _npz_bytes(**dict(arrays, units=np.array("parsec"))),
         "axis_zero": _npz_bytes(**dict(arrays, axis_direction=np.zeros(3))),
+        "theta_degrees": _npz_bytes(**dict(arrays, theta=np.degrees(arrays["theta"]))),
         "r_strings": _npz_bytes(**dict(arrays, r=np.array([["a", "b"], ["c", "d"]]))),
     }
 
