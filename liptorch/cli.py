@@ -11,6 +11,7 @@ import logging
 import math
 import signal
 import sys
+import warnings
 import time
 from pathlib import Path
 
@@ -63,8 +64,9 @@ def check_vec3(name: str, v: tuple[float, float, float], *, nonzero: bool = Fals
 
 #: Expression weights `ict --expr` accepts: ARKit blendshape weights, 0 (neutral) … 1 (full).
 EXPR_RANGE = (0.0, 1.0)
-#: Largest posture count of `synth --postures` (each is a whole synthetic face).
-MAX_POSTURES = 5000
+#: Largest posture count of `synth --postures`: each is a whole synthetic face of about 10^5 vertices
+#: (1.2 MB float32), so 500 are 0.6 GB.
+MAX_POSTURES = 500
 #: Largest range noise of `scan --noise-mm` and `synth --noise-mm` (mm).
 MAX_NOISE_MM = 10.0
 
@@ -94,7 +96,7 @@ def _summary(mesh, path) -> None:
 
 
 def cmd_synth(a) -> None:
-    from .fileio import check_output_dir, check_output_file
+    from .fileio import check_output_dir, check_output_file, output_folder
     from .synth import SpeakerParams, make_speaker, write_speaker
 
     out = check_output_dir(a.output, arg="-o")
@@ -109,11 +111,12 @@ def cmd_synth(a) -> None:
     if a.postures:  # made before anything is written: an error leaves no partial speaker
         from .synth import synth_postures
         postures = synth_postures(a.seed, a.postures)
-    paths = write_speaker(speaker, out, noise_mm=a.noise_mm)
-    if postures is not None:
-        from .postures import save_postures
-        save_postures(postures, out / "postures.npz")
-        paths = {**paths, "postures": out / "postures.npz"}
+    with output_folder(out):  # all files or none
+        paths = write_speaker(speaker, out, noise_mm=a.noise_mm)
+        if postures is not None:
+            from .postures import save_postures
+            save_postures(postures, out / "postures.npz")
+            paths = {**paths, "postures": out / "postures.npz"}
     for k, p in paths.items():
         print(f"{k}: {p}")
 
@@ -153,7 +156,7 @@ def cmd_scan(a) -> None:
 
 
 def cmd_ict(a) -> None:
-    from .fileio import check_output_dir, check_output_file
+    from .fileio import check_output_dir, check_output_file, output_folder
     from .ict import ICTModel, write_ict
 
     if (a.npz is None) == (a.facekit is None):
@@ -171,7 +174,8 @@ def cmd_ict(a) -> None:
             raise ConfigError(f"--expr: expected each expression once, got {name!r} twice")
         expressions[name] = w
     model = ICTModel.from_npz(a.npz) if a.npz else ICTModel.from_facekit(a.facekit)
-    paths = write_ict(model, out, seed=a.seed, expressions=expressions)
+    with output_folder(out):  # all files or none
+        paths = write_ict(model, out, seed=a.seed, expressions=expressions)
     for k, p in paths.items():
         print(f"{k}: {p}")
 
@@ -285,7 +289,10 @@ def main(argv: list[str] | None = None) -> int:
         args = parser.parse_args(argv)
         level = [logging.WARNING, logging.INFO, logging.DEBUG][min(args.verbose, 2)]
         logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
-        args.func(args)
+        with warnings.catch_warnings():
+            if not args.verbose:  # numpy's overflow/invalid-value warnings on absurd input: the error says it
+                warnings.simplefilter("ignore", RuntimeWarning)
+            args.func(args)
     except LiptorchError as exc:
         if signalled() is None:
             print(f"error: {exc}", file=sys.stderr)

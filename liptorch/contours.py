@@ -50,6 +50,8 @@ MIN_RADIUS_MM = 5.0
 MIN_LIP_HEIGHT_MM = 1.0
 #: How far (mm, in r_ref·θ) an outer contour may run back toward the corner it came from.
 MAX_BACKTRACK_MM = 3.0
+#: How far (mm, median over the mouth) inner_upper may lie below inner_lower (pressed lips).
+MAX_INNER_OVERLAP_MM = 3.0
 #: Smallest θ extent of an inner contour, as a fraction of the mouth's (an inner contour of one point).
 MIN_INNER_SPAN = 0.3
 
@@ -154,6 +156,11 @@ def _array(doc: dict, key: str, where: str) -> np.ndarray:
     return a
 
 
+def _show(a) -> list:
+    """At most 6 numbers of an array of any shape, for a message."""
+    return np.asarray(a).ravel()[:6].tolist()
+
+
 def _check_coords(name: str, a: np.ndarray) -> None:
     big = float(np.abs(a).max()) if a.size else 0.0
     if big > MAX_COORD_MM:
@@ -191,10 +198,10 @@ def contours_from_dict(doc: dict, source: str = "contours") -> Contours:
     direction = _array(axis, "direction", "axis")
     for name, v in (("axis.origin", origin), ("axis.direction", direction)):
         if v.shape != (3,) or not np.isfinite(v).all():
-            raise ContourError(f"{name}: expected 3 finite numbers, got {v.tolist()[:6]}")
+            raise ContourError(f"{name}: expected 3 finite numbers, got {_show(v)}")
     _check_coords("axis.origin", origin)
     if not np.abs(direction).max() > 1e-9:
-        raise ContourError(f"axis.direction: expected a non-zero vector, got {direction.tolist()}")
+        raise ContourError(f"axis.direction: expected a non-zero vector, got {_show(direction)}")
     _check_coords("axis.direction", direction)
     direction = direction / np.abs(direction).max()
     polys = {}
@@ -205,9 +212,9 @@ def contours_from_dict(doc: dict, source: str = "contours") -> Contours:
     if "front" in axis:
         front = _array(axis, "front", "axis")
         if front.shape != (3,) or not np.isfinite(front).all():
-            raise ContourError(f"axis.front: expected 3 finite numbers, got {front.tolist()[:6]}")
+            raise ContourError(f"axis.front: expected 3 finite numbers, got {_show(front)}")
         if not np.abs(front).max() > 1e-9:
-            raise ContourError(f"axis.front: expected a non-zero vector, got {front.tolist()}")
+            raise ContourError(f"axis.front: expected a non-zero vector, got {_show(front)}")
         _check_coords("axis.front", front)
         front = front / np.abs(front).max()
     if front is None:
@@ -218,10 +225,16 @@ def contours_from_dict(doc: dict, source: str = "contours") -> Contours:
     if "texture" in doc:
         tex = doc["texture"]
         try:
-            lo, hi = (math.radians(float(v)) for v in tex["theta_range_deg"])
+            lo_deg, hi_deg = (float(v) for v in tex["theta_range_deg"])
             zlo, zhi = (float(v) * scale for v in tex["z_range_mm"])
-        except (KeyError, TypeError, ValueError) as exc:
-            raise ContourError(f"texture: expected theta_range_deg and z_range_mm pairs, got {tex!r} ({exc})") from None
+        except (KeyError, TypeError, ValueError, OverflowError) as exc:
+            raise ContourError(f"texture: expected theta_range_deg and z_range_mm pairs, got {str(tex)[:80]} "
+                               f"({exc})") from None
+        if not (all(math.isfinite(v) for v in (lo_deg, hi_deg, zlo, zhi)) and -360 <= lo_deg and hi_deg <= 360
+                and max(abs(zlo), abs(zhi)) <= MAX_COORD_MM):
+            raise ContourError(f"texture: expected θ within ±360° and z within ±{MAX_COORD_MM:g} mm, got "
+                               f"θ {tex['theta_range_deg']}, z {tex['z_range_mm']}")
+        lo, hi = math.radians(lo_deg), math.radians(hi_deg)
         if not (hi > lo and zhi > zlo):
             raise ContourError(f"texture: expected increasing ranges, got θ {tex['theta_range_deg']}, z {tex['z_range_mm']}")
         texture = TextureMap((lo, hi), (zlo, zhi))
@@ -349,6 +362,15 @@ def validate(polys: dict, frame: CylinderFrame) -> None:
             i = int(np.argmax(out))
             raise ContourError(f"{k}: expected to lie inside the outer contour in (θ, z), got point {i} "
                                f"{out[i]:.2f} mm outside")
+        lip = float((zu_i - c[:, 2]).max() if k == "inner_upper" else (c[:, 2] - zl_i).max())
+        if not lip >= MIN_LIP_HEIGHT_MM:
+            raise ContourError(f"{k}: expected the visible lip at least {MIN_LIP_HEIGHT_MM:g} mm high between it and "
+                               f"the outer contour, got at most {lip:.3g} mm (the inner contour on the outer one?)")
+    ciu, cil = _cyl(frame, polys["inner_upper"]), _cyl(frame, polys["inner_lower"])
+    gap = float(np.median(z_at(ciu)[core] - z_at(cil)[core]))
+    if gap < -MAX_INNER_OVERLAP_MM:
+        raise ContourError(f"inner_upper: expected to lie above inner_lower (they may overlap by at most "
+                           f"{MAX_INNER_OVERLAP_MM:g} mm), got it {-gap:.3g} mm below (inner contours swapped?)")
 
 
 def _segments_cross(q: np.ndarray) -> tuple[int, int] | None:
@@ -375,7 +397,8 @@ def _check_outer_shape(key: str, c: np.ndarray, r_ref: float) -> None:
     """An outer contour (cylindrical (N, 3), canonical orientation) must run from corner to corner
     without turning back or crossing itself in the (r_ref·θ, z) plane (a shuffled or folded one)."""
     q = np.stack([c[:, 1] * r_ref, c[:, 2]], 1)
-    q = resample_polyline(torch.as_tensor(np.concatenate([q, np.zeros((len(q), 1))], 1)), 64).numpy()[:, :2]
+    if len(q) > 512:  # the crossing test is quadratic: dense contours are judged at 512 points
+        q = resample_polyline(torch.as_tensor(np.concatenate([q, np.zeros((len(q), 1))], 1)), 512).numpy()[:, :2]
     back = float((np.maximum.accumulate(q[:, 0]) - q[:, 0]).max())
     if back > MAX_BACKTRACK_MM:
         raise ContourError(f"{key}: expected to run from one mouth corner to the other, got it turning back "

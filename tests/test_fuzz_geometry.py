@@ -129,6 +129,16 @@ def _crossing(doc):
     return p
 
 
+def _folded(doc):
+    """A Z-shaped fold: forward to 60 %, back to 40 % (0.15 mm higher), forward again (0.3 mm higher);
+    it never crosses itself, so only the turning-back check refuses it."""
+    ou = doc["outer_upper"]
+    n = len(ou)
+    i, j = int(0.6 * n), int(0.4 * n)
+    back = [[p[0], p[1] + 0.15, p[2]] for p in reversed(ou[j:i])]
+    return ou[:i] + back + [[p[0], p[1] + 0.3, p[2]] for p in ou[j:]]
+
+
 def _collinear(_doc_):
     line = [[x, 0.0, 80.0] for x in np.linspace(-25, 25, 20).tolist()]
     return line
@@ -153,12 +163,21 @@ CONTOUR_CASES = {
     "axis_nan": json.dumps(_doc(axis={"origin": [0, math.nan, 0], "direction": [0, 1, 0]})).encode(),
     "axis_origin_1e30": json.dumps(_doc(axis={"origin": [1e30, 0, 0], "direction": [0, 1, 0]})).encode(),
     "axis_string": json.dumps(_doc(axis={"origin": "here", "direction": [0, 1, 0]})).encode(),
+    "front_scalar": json.dumps(_doc(axis={"origin": [0, 0, 0], "direction": [0, 1, 0], "front": 5})).encode(),
+    "direction_scalar": json.dumps(_doc(axis={"origin": [0, 0, 0], "direction": 1})).encode(),
     "front_parallel": json.dumps(_doc(axis={"origin": [0, 0, 0], "direction": [0, 1, 0], "front": [0, 2, 0]})).encode(),
     "shuffled_outer": json.dumps(_doc(outer_upper=_shuffled)).encode(),
     "self_crossing_outer": json.dumps(_doc(outer_upper=_crossing)).encode(),
+    "folded_outer": json.dumps(_doc(outer_upper=_folded)).encode(),
     "collinear_all": json.dumps(_doc(**{k: _collinear for k in
                                         ("outer_upper", "outer_lower", "inner_upper", "inner_lower")})).encode(),
     "inner_one_point": json.dumps(_doc(inner_upper=lambda d: [d["inner_upper"][len(d["inner_upper"]) // 2]] * 5)).encode(),
+    "inner_on_outer": json.dumps(_doc(inner_upper=lambda d: d["outer_upper"], inner_lower=lambda d: d["outer_lower"])).encode(),
+    "inner_swapped_open": json.dumps(dict(analytic_contours_doc(gap=8.0),
+                                          inner_upper=analytic_contours_doc(gap=8.0)["inner_lower"],
+                                          inner_lower=analytic_contours_doc(gap=8.0)["inner_upper"])).encode(),
+    "texture_inf": json.dumps(_doc(texture={"theta_range_deg": [-1e999, 1e999], "z_range_mm": [-100, 100]})).encode(),
+    "texture_list": json.dumps(_doc(texture=[1, 2])).encode(),
     "points_dicts": json.dumps(_doc(outer_lower=[{"x": 1}] * 5)).encode(),
     "format_missing": json.dumps({k: v for k, v in _doc().items() if k != "format"}).encode(),
 }
@@ -204,6 +223,7 @@ def _range_cases(base: Path) -> dict[str, bytes]:
         "r_1e300": _npz_bytes(**dict(arrays, r=np.full_like(arrays["r"], 1e300))),
         "units_absurd": _npz_bytes(**dict(arrays, units=np.array("parsec"))),
         "axis_zero": _npz_bytes(**dict(arrays, axis_direction=np.zeros(3))),
+        "theta_degrees": _npz_bytes(**dict(arrays, theta=np.degrees(arrays["theta"]))),
         "r_strings": _npz_bytes(**dict(arrays, r=np.array([["a", "b"], ["c", "d"]]))),
     }
 
@@ -251,6 +271,8 @@ def _speaker_cases(base: Path, payload_target: Path) -> dict[str, bytes]:
         "nan_params": changed(params=nan_params),
         "nan_contour": changed(contours=nan_contour),
         "zero_axis": changed(axis=lambda d: dict(d["axis"], direction=torch.zeros(3, dtype=torch.float64))),
+        "params_1e30": changed(params=torch.full(good["params"].shape, 1e30, dtype=torch.float64)),
+        "config_nan": changed(config=lambda d: dict(d["config"], blend_x=math.nan)),
         "params_shape": changed(params=torch.zeros(3, 6, dtype=torch.float64)),
         "params_dtype_bool": changed(params=torch.ones(good["params"].shape, dtype=torch.bool)),
         "params_list": changed(params=[[0.0] * 6] * 62),
@@ -291,6 +313,7 @@ def _cases(base: Path, work: Path) -> list[tuple[str, list[str], dict[str, bytes
         cases.append((f"lips-args-{'_'.join(arg)}", ["lips", "--contours", str(c), *arg, "-o", "{OUT}/existing.ply"], {}))
     # synth
     for name, args in {"postures_-1": ["--postures", "-1"], "postures_huge": ["--postures", "100000000"],
+                       "postures_501": ["--postures", "501"],
                        "postures_1e9_text": ["--postures", "1e9"], "noise_1e9": ["--noise-mm", "1e9"],
                        "noise_nan": ["--noise-mm", "nan"], "noise_negative": ["--noise-mm", "-1"],
                        "seed_-1": ["--seed", "-1"]}.items():
@@ -428,45 +451,82 @@ def _cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGKILL], ids=lambda s: s.name)
-def test_signals_mid_run_leave_no_finished_file(base, tmp_path, sig):
+def test_signals_mid_run_leave_no_finished_file(base, tmp_path):
     """fit (Nelder–Mead, many seconds: signalled once it has worked 3.5 s of CPU) and scan (signalled
-    while it writes its output): no output file, SIGINT/SIGTERM print one line and exit 130/143, no
-    traceback; a killed run's temporary is swept by the next run writing there."""
+    while it writes its output), each under SIGINT, SIGTERM and SIGKILL, all six at once: no output
+    file; SIGINT/SIGTERM print one line and exit 130/143, no traceback; a killed run's temporary is
+    swept by the next run writing there."""
     from liptorch import fileio
 
     spk = base / "spk"
-    fit_dir, scan_dir = tmp_path / "fit", tmp_path / "scan"
-    fit_dir.mkdir()
-    scan_dir.mkdir()
-    fit = _cli("fit", "--scan", str(spk / "scan.ply"), "--contours", str(spk / "contours.json"),
-               "--optimizer", "nelder-mead", "-o", str(fit_dir / "s.pt"), "--report", str(fit_dir / "fit.json"),
-               cwd=tmp_path)
-    scan = _cli("scan", str(spk / "gt.ply"), "-o", str(scan_dir / "scan.ply"), "--dtheta-deg", "0.3",
-                "--dz-mm", "0.3", cwd=tmp_path)
-    pending = {"fit": fit, "scan": scan}
-    deadline = time.monotonic() + 60
+    runs = {}
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
+        for cmd in ("fit", "scan"):
+            d = tmp_path / f"{cmd}-{sig.name}"
+            d.mkdir()
+            if cmd == "fit":
+                p = _cli("fit", "--scan", str(spk / "scan.ply"), "--contours", str(spk / "contours.json"),
+                         "--optimizer", "nelder-mead", "-o", str(d / "s.pt"), "--report", str(d / "fit.json"),
+                         cwd=tmp_path)
+            else:
+                p = _cli("scan", str(spk / "gt.ply"), "-o", str(d / "scan.ply"), "--dtheta-deg", "0.3",
+                         "--dz-mm", "0.3", cwd=tmp_path)
+            runs[(cmd, sig)] = (p, d)
+    pending = dict(runs)
+    deadline = time.monotonic() + 90
     while pending and time.monotonic() < deadline:
-        for k, p in list(pending.items()):
-            assert p.poll() is None, f"{k} finished before it could be signalled"
-            ready = _cpu_s(p.pid) > 3.5 if k == "fit" else any(
-                e.name.startswith(fileio.TMP_PREFIX) for e in os.scandir(scan_dir))
+        for (cmd, sig), (p, d) in list(pending.items()):
+            assert p.poll() is None, f"{cmd} finished before it could be signalled with {sig.name}"
+            ready = _cpu_s(p.pid) > 3.5 if cmd == "fit" else any(
+                e.name.startswith(fileio.TMP_PREFIX) for e in os.scandir(d))
             if ready:
                 p.send_signal(sig)
-                del pending[k]
+                del pending[(cmd, sig)]
         time.sleep(0.002)
+    for p, _ in pending.values():
+        p.kill()
     assert not pending, f"never ready: {sorted(pending)}"
-    expected = {signal.SIGINT: 130, signal.SIGTERM: 143, signal.SIGKILL: -9}[sig]
-    for k, p, d in (("fit", fit, fit_dir), ("scan", scan, scan_dir)):
+    for (cmd, sig), (p, d) in runs.items():
         _, err = p.communicate(timeout=90)
-        assert p.returncode == expected, (k, p.returncode, err[-2000:])
-        assert "Traceback" not in err, (k, err[-2000:])
+        expected = {signal.SIGINT: 130, signal.SIGTERM: 143, signal.SIGKILL: -9}[sig]
+        assert p.returncode == expected, (cmd, sig.name, p.returncode, err[-2000:])
+        assert "Traceback" not in err, (cmd, sig.name, err[-2000:])
         if sig != signal.SIGKILL:
-            assert err.count("\n") == 1 and err.startswith("error: interrupted"), (k, err)
-            assert os.listdir(d) == [], (k, os.listdir(d))
-        assert [p.name for p in d.glob("*") if not p.name.startswith(".")] == [], (k, os.listdir(d))
-    if sig == signal.SIGKILL:  # its hidden temporary is left; the next run writing there sweeps it
-        assert [e for e in os.listdir(scan_dir) if e.startswith(fileio.TMP_PREFIX)]
-        nxt = _cli("lips", "--contours", str(spk / "contours.json"), "-o", str(scan_dir / "lips.ply"), cwd=tmp_path)
-        assert nxt.wait(timeout=60) == 0
-        assert os.listdir(scan_dir) == ["lips.ply"]
+            assert err.count("\n") == 1 and err.startswith("error: interrupted"), (cmd, sig.name, err)
+            assert os.listdir(d) == [], (cmd, sig.name, os.listdir(d))
+        assert [q.name for q in d.glob("*") if not q.name.startswith(".")] == [], (cmd, sig.name, os.listdir(d))
+    # the killed scan left its hidden temporary; the next run writing there sweeps it
+    d = runs[("scan", signal.SIGKILL)][1]
+    assert [e for e in os.listdir(d) if e.startswith(fileio.TMP_PREFIX)]
+    nxt = _cli("lips", "--contours", str(spk / "contours.json"), "-o", str(d / "lips.ply"), cwd=tmp_path)
+    assert nxt.wait(timeout=60) == 0
+    assert os.listdir(d) == ["lips.ply"]
+
+
+# --------------------------------------------------------------------------- several outputs: all or none
+def test_fit_whose_last_output_fails_writes_none(base, tmp_path, monkeypatch, capsys):
+    from liptorch import fitplot
+    from liptorch.errors import RenderError
+
+    def broken_plot(path, *args, **kwargs):
+        raise RenderError("plot: the figure could not be drawn")
+
+    monkeypatch.setattr(fitplot, "plot_fit", broken_plot)
+    spk = base / "spk"
+    rc = main(["fit", "--scan", str(spk / "scan.ply"), "--contours", str(spk / "contours.json"),
+               "-o", str(tmp_path / "s.pt"), "--report", str(tmp_path / "fit.json"), "--plot", str(tmp_path / "fit.png")])
+    assert rc == 2 and capsys.readouterr().err.startswith("error: plot:")
+    assert _listing(tmp_path) == []  # the speaker file and the report were not left behind
+
+
+def test_synth_whose_last_output_fails_writes_none(tmp_path, monkeypatch, capsys):
+    from liptorch import postures
+    from liptorch.errors import FrameInputError
+
+    def broken_save(ps, path):
+        raise FrameInputError("postures: could not be saved")
+
+    monkeypatch.setattr(postures, "save_postures", broken_save)
+    assert main(["synth", "--seed", "2", "--postures", "2", "-o", str(tmp_path / "a" / "spk")]) == 2
+    assert capsys.readouterr().err.startswith("error: postures:")
+    assert _listing(tmp_path) == []  # nor the folders it created
