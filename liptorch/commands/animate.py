@@ -27,11 +27,10 @@ def run(a) -> None:
 
     from ..animate import LipAnimator, run_animation
     from ..errors import ConfigError
-    from ..fileio import write_text_atomic
+    from ..fileio import check_output_file, output_group, write_text_atomic
     from ..frames import arkit_sequence, check_coeffs, load_coeffs
     from ..framesfile import pack_frames, save_frames
     from ..motion import load_motion
-    from ..fileio import check_output_file
     from ..rates import MAX_FRAMES, parse_fps
     from ..speaker import load_speaker
 
@@ -59,9 +58,10 @@ def run(a) -> None:
     with tqdm(total=len(coeffs), unit="frame", desc="animate", disable=None) as bar:
         lips, corrected, report = run_animation(animator, coeffs, progress=bar.update)
     ff = pack_frames(speaker, motion, lips, seq.coeffs, seq.fps, seq.time, corrected, texture=speaker.texture)
-    save_frames(ff, out)
-    if a.report:
-        write_text_atomic(a.report, json.dumps(report, indent=1))
+    with output_group():  # frames file and report appear together or not at all
+        save_frames(ff, out)
+        if a.report:
+            write_text_atomic(a.report, json.dumps(report, indent=1))
     print(f"wrote {a.output}: {report['frames']} frames at {seq.fps} fps, {report['contact_frames']} with lip contact "
           f"(max penetration {report['max_penetration_before_mm']:.2f} mm → {report['max_penetration_after_mm']:.2f} mm), "
           f"{report['frames_per_s']:.0f} frames/s ({report['backend']})")
