@@ -364,6 +364,13 @@ def test_animate_refuses_mismatched_models_and_outputs(rig, out, capsys, tmp_pat
                    capsys, out, "not found")
 
 
+def test_long_output_names_that_fit_are_written(rig, tmp_path, capsys):
+    """A 251-byte output name fits the file system (255 bytes) although NAME.npz does not."""
+    o = tmp_path / ("f" * 247 + ".npz")
+    assert main([str(a) for a in _animate(rig, "--coeffs", rig["dir"] / "seq.npz", "-o", o)]) == 0
+    assert o.is_file() and sorted(p.name for p in tmp_path.iterdir()) == [o.name]
+
+
 def test_text_with_bom_or_utf16_is_accepted(rig, tmp_path, capsys):
     c = rig["coeffs"]
     t = np.arange(T) / FPS
@@ -499,9 +506,8 @@ def test_stimuli_bad_rows_fail_alone(rig, tmp_path, capsys, gl):
     assert list(idx) == [long, "clash", n250, "good"]
     assert idx[long]["status"] == "error" and "255 bytes" in idx[long]["error"]
     assert idx["clash"]["status"] == "error" and "existing folder" in idx["clash"]["error"]
-    # 250 characters fit the file system; whether the temporary does depends on the writer
-    assert idx[n250]["status"] == "ok" or "\n" not in idx[n250]["error"]
-    assert idx["good"]["status"] == "ok" and (o / "good.mp4").is_file()
+    for name in (n250, "good"):  # 250 characters (254 bytes with .mp4) fit the file system
+        assert idx[name]["status"] == "ok" and (o / f"{name}.mp4").is_file()
     assert not [p.name for p in o.iterdir() if ".tmp-" in p.name]
 
 
