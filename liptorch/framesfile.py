@@ -67,9 +67,11 @@ import numpy as np
 
 from .errors import FrameInputError
 from .fileio import atomic_path
+from .frames import check_coeffs, check_time_fps
+from .rates import MAX_FRAMES, parse_fps
+from .npzsafe import check_array, check_format, check_index_range, check_keys, open_npz
 from .postures import (
-    PATH_KEYS, check_array, check_format, check_index_range, check_keys, check_paths,
-    check_regions, open_npz, regions_arrays, regions_from_arrays,
+    PATH_KEYS, check_mouth_width, check_paths, check_regions, regions_arrays, regions_from_arrays,
 )
 
 log = logging.getLogger(__name__)
@@ -164,23 +166,12 @@ class FramesFile:
 # validation
 # --------------------------------------------------------------------------------------------
 
+#: Largest |coordinate| (mm) of the lips, the mean face and a frame's face motion.
+MAX_COORD_MM = 1e5
+
+
 def _fps_pair(source: str, value: Any) -> Fraction:
-    if isinstance(value, Fraction):
-        f = value
-    elif isinstance(value, numbers.Integral) and not isinstance(value, bool):
-        f = Fraction(int(value))
-    else:
-        a = np.asarray(value)
-        if a.shape != (2,) or not np.issubdtype(a.dtype, np.integer):
-            raise FrameInputError(f"{source}: fps must be an int64 pair [numerator, denominator], "
-                                  f"got shape {a.shape} dtype {a.dtype}")
-        if int(a[1]) <= 0 or int(a[0]) <= 0:
-            raise FrameInputError(f"{source}: fps must be a positive [numerator, denominator], "
-                                  f"got {a.tolist()}")
-        f = Fraction(int(a[0]), int(a[1]))
-    if not 0 < f <= 1000:
-        raise FrameInputError(f"{source}: fps must lie in (0, 1000], got {f}")
-    return f
+    return parse_fps(value, f"{source}: fps", FrameInputError)
 
 
 def _range_pair(source: str, name: str, value: Any) -> tuple[float, float]:
@@ -224,6 +215,7 @@ def validate_frames(ff: FramesFile, source: str | None = None) -> FramesFile:
         i = int(np.flatnonzero(~(np.diff(time) > 0))[0])
         raise FrameInputError(f"{src}: time must be strictly increasing, got {time[i]!r} then "
                               f"{time[i + 1]!r} at frame {i + 1}")
+    check_time_fps(src, time, fps)
     coeffs = check_array(src, "coeffs", ff.coeffs, (t, None))
     p = coeffs.shape[1]
     if p < 1:
@@ -232,12 +224,25 @@ def validate_frames(ff: FramesFile, source: str | None = None) -> FramesFile:
     mean = check_array(src, "face_mean", ff.face_mean, (None, 3))
     nv = mean.shape[0]
     comps = check_array(src, "face_components", ff.face_components, (p, nv, 3))
+    # units / magnitude sanity: a face in mm, lips and per-frame faces within MAX_COORD_MM
+    for name, arr in (("lips", lips), ("face_mean", mean)):
+        worst = float(np.abs(arr).max()) if arr.size else 0.0
+        if worst > MAX_COORD_MM:
+            raise FrameInputError(f"{src}: {name} has a coordinate of {worst:.6g} mm, expected "
+                                  f"at most {MAX_COORD_MM:g} mm from the origin")
+    reach = np.abs(coeffs.astype(np.float64)) @ np.abs(
+        comps.reshape(p, -1).astype(np.float64)).max(axis=1)
+    if reach.size and not float(reach.max()) <= MAX_COORD_MM:
+        k = int(np.argmax(np.nan_to_num(reach, nan=np.inf)))
+        raise FrameInputError(f"{src}: coeffs of frame {k} move the face by up to "
+                              f"{float(reach[k]):.6g} mm, expected at most {MAX_COORD_MM:g} mm")
     face_faces = check_array(src, "face_faces", ff.face_faces, (None, 3), "int")
     if len(face_faces) < 1:
         raise FrameInputError(f"{src}: face_faces must hold at least 1 triangle, got 0")
     check_index_range(src, "face_faces", face_faces, nv)
     paths = check_paths(src, {k: ff.paths.get(k) if k in ff.paths else np.zeros(0, np.int32)
                               for k in PATH_KEYS}, nv)
+    check_mouth_width(src, "face_mean", mean, paths["outer_upper"])
     regions = {str(k): (int(a), int(b)) for k, (a, b) in dict(ff.regions).items()}
     check_regions(src, np.asarray(ff.face_region, dtype=np.int64), regions, nv)
     axis = check_array(src, "axis", ff.axis, (3, 3))
@@ -316,10 +321,11 @@ def load_frames(path: str | os.PathLike) -> FramesFile:
         if given and len(given) != len(TEXTURE_KEYS):
             raise FrameInputError(f"{source}: {list(TEXTURE_KEYS)} must come together, got only "
                                   f"{given}")
-        try:
-            values = {k: data[k] for k in data.files}
-        except (ValueError, OSError, EOFError) as exc:
-            raise FrameInputError(f"{source}: an array could not be read ({exc})") from None
+        shape = data.shape("lips")
+        if len(shape) >= 1 and shape[0] > MAX_FRAMES:
+            raise FrameInputError(f"{source}: lips holds {shape[0]} frames, more than the limit "
+                                  f"of {MAX_FRAMES} frames")
+        values = {k: data[k] for k in data.files}
     regions = regions_from_arrays(source, values["regions"], values["region_names"])
     fr = check_array(source, "face_region", values["face_region"], (2,), "int")
     ff = FramesFile(
@@ -340,8 +346,6 @@ def load_frames(path: str | os.PathLike) -> FramesFile:
 # --------------------------------------------------------------------------------------------
 
 def _as_fraction(fps: Any) -> Fraction:
-    from .video import parse_fps
-
     return parse_fps(fps)
 
 
@@ -424,6 +428,7 @@ def build_frames(speaker, motion, coeffs, fps, time=None, texture: np.ndarray | 
         raise FrameInputError("coeffs: expected finite numbers, got NaN/inf")
     if isinstance(chunk, bool) or not isinstance(chunk, numbers.Integral) or chunk < 1:
         raise FrameInputError(f"chunk: expected an integer >= 1, got {chunk!r}")
+    check_coeffs("coeffs", c, motion)
     animator = LipAnimator.from_speaker(speaker, motion, chunk=int(chunk))
     lips, corrected, _ = run_animation(animator, c, progress=progress)
     return pack_frames(speaker, motion, lips, c.numpy(), fps, time, corrected, texture=texture)

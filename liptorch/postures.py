@@ -47,6 +47,9 @@ import numpy as np
 
 from .errors import ConfigError, FrameInputError
 from .fileio import atomic_path
+from .npzsafe import (  # noqa: F401  (re-exported: the validators used to live here)
+    check_array, check_format, check_index_range, check_keys, open_npz,
+)
 
 log = logging.getLogger(__name__)
 
@@ -61,6 +64,10 @@ __all__ = [
 ]
 
 POSTURES_FORMAT = "liptorch-postures/1"
+#: Largest ``verts`` array of a posture set (float32): 2 GiB, e.g. 8342 postures of the
+#: 21,451-vertex ICT face (a posture file must stay readable within the npz cap of
+#: :mod:`liptorch.npzsafe`).
+MAX_POSTURES_BYTES = 2 << 30
 PATH_KEYS = ("outer_upper", "outer_lower", "inner_upper", "inner_lower")
 ICT_EXTRA_KEYS = ("neutral", "expression_modes", "expression_names")
 
@@ -200,6 +207,10 @@ def ict_postures(model, seed: int | None, count: int, rng_seed: int | None = Non
 
     if isinstance(count, bool) or not isinstance(count, numbers.Integral) or count < 1:
         raise ConfigError(f"count: expected an integer >= 1, got {count!r}")
+    if count * model.n_vertices * 12 > MAX_POSTURES_BYTES:
+        raise ConfigError(f"count: expected at most {MAX_POSTURES_BYTES // (12 * model.n_vertices)} "
+                          f"postures of the {model.n_vertices}-vertex face (the "
+                          f"{MAX_POSTURES_BYTES >> 30} GiB limit of a posture set), got {count}")
     if isinstance(chunk, bool) or not isinstance(chunk, numbers.Integral) or chunk < 1:
         raise ConfigError(f"chunk: expected an integer >= 1, got {chunk!r}")
     count = int(count)
@@ -235,56 +246,9 @@ def ict_postures(model, seed: int | None, count: int, rng_seed: int | None = Non
 
 
 # --------------------------------------------------------------------------------------------
-# validation helpers (shared with liptorch.motion)
+# validation helpers of the posture paths and regions (shared with liptorch.motion);
+# the generic npz validators are in liptorch.npzsafe
 # --------------------------------------------------------------------------------------------
-
-def _shape_text(shape) -> str:
-    parts = ["*" if s is None else str(s) for s in shape]
-    return "(" + ", ".join(parts) + ("," if len(parts) == 1 else "") + ")"
-
-
-def check_array(source: str, name: str, arr, shape: tuple, kind: str = "float",
-                finite: bool = True) -> np.ndarray:
-    """Check ``arr`` against ``shape`` (None = any size) and ``kind`` ("float", "int", "str").
-
-    Raises a one-line :class:`FrameInputError` naming ``source`` and ``name``.
-    """
-    a = np.asarray(arr)
-    if a.ndim != len(shape) or any(s is not None and s != d for s, d in zip(shape, a.shape)):
-        raise FrameInputError(f"{source}: {name} must have shape {_shape_text(shape)}, "
-                              f"got {a.shape}")
-    ok = {"float": np.issubdtype(a.dtype, np.floating) or np.issubdtype(a.dtype, np.integer),
-          "int": np.issubdtype(a.dtype, np.integer),
-          "str": np.issubdtype(a.dtype, np.str_)}[kind]
-    if not ok:
-        raise FrameInputError(f"{source}: {name} must have {kind} dtype, got {a.dtype}")
-    if kind == "float" and finite and a.size and not np.all(np.isfinite(a)):
-        bad = np.argwhere(~np.isfinite(a))[0]
-        raise FrameInputError(f"{source}: {name} must be finite, got {a[tuple(bad)]} at "
-                              f"index {tuple(int(i) for i in bad)}")
-    return a
-
-
-def check_index_range(source: str, name: str, idx: np.ndarray, n: int) -> None:
-    if idx.size and (idx.min() < 0 or idx.max() >= n):
-        raise FrameInputError(f"{source}: {name} must index vertices 0..{n - 1}, "
-                              f"got {int(idx.min())}..{int(idx.max())}")
-
-
-def check_format(source: str, data: Mapping, expected: str) -> None:
-    if "format" not in data:
-        raise FrameInputError(f"{source}: format must be {expected!r}, got no format key")
-    fmt = np.asarray(data["format"])
-    got = str(fmt) if fmt.ndim == 0 else repr(fmt.tolist())
-    if got != expected:
-        raise FrameInputError(f"{source}: format must be {expected!r}, got {got!r}")
-
-
-def check_keys(source: str, files, required) -> None:
-    missing = [k for k in required if k not in files]
-    if missing:
-        raise FrameInputError(f"{source}: missing keys {missing}, found {sorted(files)}")
-
 
 def check_paths(source: str, paths: Mapping[str, np.ndarray], n_vertices: int) -> dict:
     """Validate the four contour paths; returns them as ``{key: (n,) int64}``."""
@@ -321,7 +285,7 @@ def check_ict_extras(source: str, values: Mapping, n_vertices: int):
     expression_names list[str])``.
     """
     present = [k for k in ICT_EXTRA_KEYS if values.get(k) is not None
-               and not (k == "expression_names" and len(values[k]) == 0)]
+               and not (k == "expression_names" and np.asarray(values[k]).size == 0)]
     if not present:
         return None, None, []
     if len(present) != len(ICT_EXTRA_KEYS):
@@ -337,6 +301,27 @@ def check_ict_extras(source: str, values: Mapping, n_vertices: int):
     return neutral.astype(np.float32), modes.astype(np.float32), names
 
 
+#: Mouth widths (distance of the two mouth corners) a face in millimetres has.
+MOUTH_WIDTH_MM = (10.0, 150.0)
+
+
+def check_mouth_width(source: str, name: str, verts: np.ndarray, outer_upper: np.ndarray) -> None:
+    """Units sanity: the mouth width of every face ``verts: (P, V, 3)`` or ``(V, 3)`` mm (the
+    distance of the corner vertices, the ends of ``outer_upper``) must lie in
+    :data:`MOUTH_WIDTH_MM`; a face in metres or centimetres, or scaled, is refused."""
+    v = verts[None] if verts.ndim == 2 else verts
+    a, b = int(outer_upper[0]), int(outer_upper[-1])
+    width = np.linalg.norm(v[:, a].astype(np.float64) - v[:, b].astype(np.float64), axis=-1)
+    lo, hi = MOUTH_WIDTH_MM
+    bad = ~((width >= lo) & (width <= hi))
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        where = f" of posture {i}" if verts.ndim == 3 else ""
+        raise FrameInputError(f"{source}: {name}{where} has a mouth {width[i]:.6g} mm wide "
+                              f"(corner vertices {a} and {b}), expected {lo:g} to {hi:g} mm: "
+                              f"not in millimetres?")
+
+
 def regions_arrays(regions: Mapping[str, tuple[int, int]]) -> tuple[np.ndarray, np.ndarray]:
     names = list(regions)
     ranges = np.array([regions[n] for n in names], dtype=np.int64).reshape(-1, 2)
@@ -349,20 +334,6 @@ def regions_from_arrays(source: str, ranges, names) -> dict[str, tuple[int, int]
     if len(n) != len(r):
         raise FrameInputError(f"{source}: region_names must have {len(r)} entries, got {len(n)}")
     return {name: (int(a), int(b)) for name, (a, b) in zip(n, r)}
-
-
-def open_npz(path: str | os.PathLike, what: str):
-    """``np.load`` of an npz file without pickles; a missing / unreadable file is a FrameInputError."""
-    path = Path(path)
-    if not path.is_file():
-        raise FrameInputError(f"{what} file {path}: not found")
-    try:
-        data = np.load(path, allow_pickle=False)
-    except (OSError, ValueError, EOFError) as exc:
-        raise FrameInputError(f"{what} file {path}: not a readable npz ({exc})") from None
-    if not isinstance(data, np.lib.npyio.NpzFile):
-        raise FrameInputError(f"{what} file {path}: expected an .npz archive, got a single array")
-    return data
 
 
 # --------------------------------------------------------------------------------------------
@@ -380,11 +351,14 @@ def validate_postures(ps: PostureSet, source: str = "postures") -> PostureSet:
     check_index_range(source, "faces", faces, n_v)
     axis = check_array(source, "axis", ps.axis, (3, 3))
     paths = check_paths(source, ps.paths, n_v)
+    check_mouth_width(source, "verts", verts, paths["outer_upper"])
     ew = check_array(source, "expr_weights", ps.expr_weights, (n_p, None))
     check_regions(source, ps.face_region, ps.regions, n_v)
     neutral, modes, names = check_ict_extras(
         source, {"neutral": ps.neutral, "expression_modes": ps.expression_modes,
                  "expression_names": ps.expression_names}, n_v)
+    if neutral is not None:
+        check_mouth_width(source, "neutral", neutral, paths["outer_upper"])
     if modes is not None and ew.shape[1] not in (0, modes.shape[0]):
         raise FrameInputError(f"{source}: expr_weights must have {modes.shape[0]} columns (one per "
                               f"expression name) or 0, got {ew.shape[1]}")
@@ -434,6 +408,6 @@ def load_postures(path: str | os.PathLike) -> PostureSet:
         **{k: values[k] for k in PATH_KEYS}, expr_weights=values["expr_weights"],
         face_region=(int(fr[0]), int(fr[1])), regions=regions,
         neutral=values.get("neutral"), expression_modes=values.get("expression_modes"),
-        expression_names=[str(s) for s in values["expression_names"]]
+        expression_names=[str(s) for s in np.asarray(values["expression_names"]).reshape(-1)]
         if "expression_names" in values else [])
     return validate_postures(ps, source)
