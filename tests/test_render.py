@@ -348,13 +348,12 @@ def test_background_only_frame_raises(gl):
 
 
 def test_gl_error_names_the_frame(gl):
-    from OpenGL import GL
-
     parts, verts = make_scene()
     with FaceRenderer(parts, settings("front")) as r:
         r.render(verts, frame=0)
-        r._renderer._platform.make_current()
-        GL.glDeleteBuffers(1, [r._states[0].primitive._buffers[0]])  # sabotage the VBO
+        # sabotage the VBO: a buffer name GL never generated (binding it is GL_INVALID_OPERATION in
+        # a core profile, whatever else this process allocated; a deleted name may be reused)
+        r._states[0].primitive._buffers[0] = 0x7FFFFFF0
         with pytest.raises(RenderError, match=r"render \(frame 5\): OpenGL error"):
             r.render(verts, frame=5)
 
