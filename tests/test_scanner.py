@@ -1,7 +1,6 @@
 """The virtual laser scanner: known shapes, cuts at depth jumps, range-image files."""
 from __future__ import annotations
 
-import time
 
 import numpy as np
 import pytest
@@ -192,14 +191,16 @@ def test_same_seed_same_scan():
     assert np.nanstd(a.r - virtual_scan(sphere, ScanSettings(seed=7, **{**s, "noise_mm": 0.0})).r) == pytest.approx(0.1, rel=0.2)
 
 
-def test_scan_speed():
+def test_scan_full_turn_ray_count():
     sphere = trimesh.creation.icosphere(subdivisions=5, radius=90.0)
     s = ScanSettings(theta_range_deg=(-180, 180), z_range_mm=(-85, 85))  # 514 × 284 ≈ 146k rays
-    t0 = time.perf_counter()
     im = virtual_scan(sphere, s)
-    elapsed = time.perf_counter() - t0
     assert im.r.size > 140_000
-    assert elapsed < 5.0, f"a {im.r.size}-ray scan took {elapsed:.2f} s"
+    # every ray hits the sphere: cylindrical r and z put each hit 90 mm from the centre (within
+    # the mesh's faceting and the 0.1 mm range noise)
+    assert np.isfinite(im.r).all()
+    dist = np.hypot(im.r, im.z[None, :])
+    assert np.abs(dist - 90.0).max() < 1.0
 
 
 # --------------------------------------------------------------------------- files

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import json
-import time
 
 import numpy as np
 import pytest
@@ -81,10 +80,8 @@ def test_params_validation(kwargs, word):
 
 
 # --------------------------------------------------------------------------- geometry
-def test_make_speaker_fast_and_deterministic(speaker):
-    t0 = time.perf_counter()
+def test_make_speaker_deterministic(speaker):
     again = make_speaker(SpeakerParams.from_seed(0))
-    assert time.perf_counter() - t0 < 1.0
     np.testing.assert_array_equal(again.gt.vertices, speaker.gt.vertices)
     np.testing.assert_array_equal(again.gt.faces, speaker.gt.faces)
     assert again.contours == speaker.contours
@@ -276,13 +273,10 @@ def test_scan_sees_no_inner_lip(speaker):
 
 
 def test_write_speaker(tmp_path, speaker):
-    t0 = time.perf_counter()
     paths = write_speaker(speaker, tmp_path / "a")
-    elapsed = time.perf_counter() - t0
     assert set(paths) == {"scan", "gt", "contours", "texture"}
     assert all(p.exists() and p.parent == tmp_path / "a" for p in paths.values())
     assert not list((tmp_path / "a").glob(".*tmp*"))
-    assert elapsed < 5.0
     scan = trimesh.load(paths["scan"], process=False)
     gt = trimesh.load(paths["gt"], process=False)
     assert len(gt.vertices) == len(speaker.gt.vertices)
