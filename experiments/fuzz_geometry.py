@@ -211,6 +211,9 @@ def listing(d: Path) -> list[str]:
     return sorted(p.relative_to(d).as_posix() for p in d.rglob("*"))
 
 
+OUTCOMES: dict[str, int] = {}
+
+
 def run_case(argv: list[str], out: Path, protect: dict[str, bytes]) -> str | None:
     before = listing(out)
     err = io.StringIO()
@@ -223,6 +226,7 @@ def run_case(argv: list[str], out: Path, protect: dict[str, bytes]) -> str | Non
     except BaseException as exc:  # noqa: BLE001 - the fuzz reports whatever escapes main
         return f"TRACEBACK {type(exc).__name__}: {str(exc)[:200]}\n{traceback.format_exc()[-1500:]}"
     text = err.getvalue()
+    OUTCOMES[f"{argv[0]} exit {rc}"] = OUTCOMES.get(f"{argv[0]} exit {rc}", 0) + 1
     if rc not in (0, 2):
         return f"exit {rc}: {text[-300:]!r}"
     if rc == 2:
@@ -401,6 +405,7 @@ def main_fuzz() -> int:
                 print("    " + "\n    ".join(problem.splitlines()[-6:]), flush=True)
         else:
             shutil.rmtree(d, ignore_errors=True)
+    print("outcomes:", ", ".join(f"{k}: {v}" for k, v in sorted(OUTCOMES.items())))
     print(f"{len(findings)} findings in {args.n} cases (kept in {root})")
     return 1 if findings else 0
 

@@ -237,9 +237,12 @@ def sweep_stale(folder: str | os.PathLike) -> list[Path]:
 
 def _written(tmp: Path) -> Path:
     """The file the writer produced for ``tmp`` (``np.savez`` may have appended ``.npz``)."""
-    alt = tmp.with_name(tmp.name + ".npz")
-    if alt.is_file() and (not tmp.exists() or (tmp.is_file() and tmp.stat().st_size == 0)):
-        return alt
+    try:
+        alt = tmp.with_name(tmp.name + ".npz")
+        if alt.is_file() and (not tmp.exists() or (tmp.is_file() and tmp.stat().st_size == 0)):
+            return alt
+    except OSError:  # a name at the file system's limit has no room for ".npz": nothing was appended
+        pass
     return tmp
 
 
