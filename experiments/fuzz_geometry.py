@@ -266,6 +266,7 @@ def main_fuzz() -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--only", default="")
     ap.add_argument("--mem-gb", type=float, default=6.0)
+    ap.add_argument("--keep-accepted", action="store_true", help="keep (and list) the cases that exited 0")
     args = ap.parse_args()
     resource.setrlimit(resource.RLIMIT_AS, (int(args.mem_gb * (1 << 30)),) * 2)
     rng = np.random.default_rng(args.seed)
@@ -294,6 +295,7 @@ def main_fuzz() -> int:
         kinds = [k for k in kinds if k in args.only.split(",")]
     findings = []
     ict_arrays = None
+    accepted = 0
     for i in range(args.n):
         kind = str(rng.choice(kinds))
         d = root / f"case{i:05d}"
@@ -403,8 +405,11 @@ def main_fuzz() -> int:
             print(f"[{i}] {kind}: {problem.splitlines()[0]}\n    argv: {' '.join(argv)[:300]}", flush=True)
             if "TRACEBACK" in problem:
                 print("    " + "\n    ".join(problem.splitlines()[-6:]), flush=True)
+        elif args.keep_accepted and sum(v for k, v in OUTCOMES.items() if k.endswith("exit 0")) > accepted:
+            print(f"[{i}] accepted {kind}: {' '.join(argv)[:200]}", flush=True)
         else:
             shutil.rmtree(d, ignore_errors=True)
+        accepted = sum(v for k, v in OUTCOMES.items() if k.endswith("exit 0"))
     print("outcomes:", ", ".join(f"{k}: {v}" for k, v in sorted(OUTCOMES.items())))
     print(f"{len(findings)} findings in {args.n} cases (kept in {root})")
     return 1 if findings else 0
