@@ -211,6 +211,9 @@ def listing(d: Path) -> list[str]:
     return sorted(p.relative_to(d).as_posix() for p in d.rglob("*"))
 
 
+OUTCOMES: dict[str, int] = {}
+
+
 def run_case(argv: list[str], out: Path, protect: dict[str, bytes]) -> str | None:
     before = listing(out)
     err = io.StringIO()
@@ -223,6 +226,7 @@ def run_case(argv: list[str], out: Path, protect: dict[str, bytes]) -> str | Non
     except BaseException as exc:  # noqa: BLE001 - the fuzz reports whatever escapes main
         return f"TRACEBACK {type(exc).__name__}: {str(exc)[:200]}\n{traceback.format_exc()[-1500:]}"
     text = err.getvalue()
+    OUTCOMES[f"{argv[0]} exit {rc}"] = OUTCOMES.get(f"{argv[0]} exit {rc}", 0) + 1
     if rc not in (0, 2):
         return f"exit {rc}: {text[-300:]!r}"
     if rc == 2:
@@ -262,6 +266,7 @@ def main_fuzz() -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--only", default="")
     ap.add_argument("--mem-gb", type=float, default=6.0)
+    ap.add_argument("--keep-accepted", action="store_true", help="keep (and list) the cases that exited 0")
     args = ap.parse_args()
     resource.setrlimit(resource.RLIMIT_AS, (int(args.mem_gb * (1 << 30)),) * 2)
     rng = np.random.default_rng(args.seed)
@@ -290,6 +295,7 @@ def main_fuzz() -> int:
         kinds = [k for k in kinds if k in args.only.split(",")]
     findings = []
     ict_arrays = None
+    accepted = 0
     for i in range(args.n):
         kind = str(rng.choice(kinds))
         d = root / f"case{i:05d}"
@@ -399,8 +405,12 @@ def main_fuzz() -> int:
             print(f"[{i}] {kind}: {problem.splitlines()[0]}\n    argv: {' '.join(argv)[:300]}", flush=True)
             if "TRACEBACK" in problem:
                 print("    " + "\n    ".join(problem.splitlines()[-6:]), flush=True)
+        elif args.keep_accepted and sum(v for k, v in OUTCOMES.items() if k.endswith("exit 0")) > accepted:
+            print(f"[{i}] accepted {kind}: {' '.join(argv)[:200]}", flush=True)
         else:
             shutil.rmtree(d, ignore_errors=True)
+        accepted = sum(v for k, v in OUTCOMES.items() if k.endswith("exit 0"))
+    print("outcomes:", ", ".join(f"{k}: {v}" for k, v in sorted(OUTCOMES.items())))
     print(f"{len(findings)} findings in {args.n} cases (kept in {root})")
     return 1 if findings else 0
 
