@@ -5,7 +5,7 @@ Input: an ICT speaker (identity seed 3) fitted to its virtual scan, a 12-compone
 component's standard deviation, so lips open, close and press into each other).
 
 Both backends of the module run side by side: ``torch`` (the PyTorch reference, batched tensor
-ops) and ``native`` (the fused C kernel of liptorch.native, the default on the CPU).  Printed:
+ops) and ``native`` (the fused C kernel of liptorch.animation.native, the default on the CPU).  Printed:
 frames/s for T = 1 000, 10 000, 100 000 of lips only and with contact detection and correction
 (median of --repeats), the Python-loop baselines (the module called frame by frame, with each
 backend) and the ratios, and the peak resident memory of a streamed run against T (each T in its
@@ -31,14 +31,14 @@ ICT = ROOT / ".." / "shared" / "data" / "ict" / "ict_face_dev.npz"
 
 
 def build_rig(dtype=torch.float32, chunk=2048):
-    from liptorch.animate import LipAnimator
-    from liptorch.contours import contours_from_dict
-    from liptorch.fit import fit_speaker
-    from liptorch.ict import ICTModel, face_mesh, ict_contours, mouth_scan_settings
-    from liptorch.model import LipConfig
-    from liptorch.motion import fit_motion
-    from liptorch.postures import ict_postures
-    from liptorch.scanner import scan_mesh
+    from liptorch.animation.animator import LipAnimator
+    from liptorch.geometry.contours import contours_from_dict
+    from liptorch.fitting.fit import fit_speaker
+    from liptorch.sources.ict import ICTModel, face_mesh, ict_contours, mouth_scan_settings
+    from liptorch.geometry.model import LipConfig
+    from liptorch.motion.pca import fit_motion
+    from liptorch.motion.postures import ict_postures
+    from liptorch.sources.scanner import scan_mesh
 
     model = ICTModel.from_npz(ICT)
     w = model.identity_weights(3)
@@ -102,7 +102,7 @@ def loop_rate(animator, co, n: int) -> float:
 
 
 def main() -> None:
-    from liptorch import native
+    from liptorch.animation import native
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", default="1000,10000,100000")

@@ -37,10 +37,10 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from fit_accuracy import DATA, code_version, ict_faces, synthetic_faces  # noqa: E402
 
-from liptorch.contours import contours_from_dict  # noqa: E402
+from liptorch.geometry.contours import contours_from_dict  # noqa: E402
 from liptorch.errors import ContourError, ScanError  # noqa: E402
-from liptorch.fit import FitSettings, fit_speaker  # noqa: E402
-from liptorch.model import LipConfig  # noqa: E402
+from liptorch.fitting.fit import FitSettings, fit_speaker  # noqa: E402
+from liptorch.geometry.model import LipConfig  # noqa: E402
 
 
 def _load() -> str:

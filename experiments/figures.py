@@ -7,15 +7,15 @@ read from ``../shared/data/ict/ict_face_dev.npz`` relative to the repository roo
 copied).  Every figure uses the same camera: three-quarter view (45 deg toward the speaker's
 left, 10 deg above), framed on the outer lip contour, so the inside of the mouth shows.
 
-* fig4.png  the virtual laser range scan around the lips (liptorch.scanner, 0.7 deg x 0.6 mm,
+* fig4.png  the virtual laser range scan around the lips (liptorch.sources.scanner, 0.7 deg x 0.6 mm,
   0.1 mm noise): shaded (left) and wireframe (right, hidden lines removed), closer than the
   others so the scan's grid shows;
 * fig5.png  the face mesh with its own lips (the ICT mesh as it is; its lip region in lip colour);
 * fig6.png  the face without its lips + the basic lip model (outer contours only, seed 2.1);
 * fig7.png  + thickness correction (planes turned to the inner contour, seed 2.2);
-* fig8.png  + speaker adaptation (liptorch.fit.fit_speaker on the virtual scan, seed 3).
+* fig8.png  + speaker adaptation (liptorch.fitting.fit.fit_speaker on the virtual scan, seed 3).
 
-Figures 6-8 are composed with liptorch.compose.Composer exactly as the stimulus renderer does
+Figures 6-8 are composed with liptorch.media.compose.Composer exactly as the stimulus renderer does
 (lip region cut out of the face, the lip model stitched in at the outer contour).
 """
 from __future__ import annotations
@@ -30,10 +30,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from liptorch.compose import Colors, Composer  # noqa: E402
-from liptorch.fileio import atomic_path  # noqa: E402
-from liptorch.framesfile import FramesFile, validate_frames  # noqa: E402
-from liptorch.render import FaceRenderer, RenderPart, RenderSettings, select_backend  # noqa: E402
+from liptorch.media.compose import Colors, Composer  # noqa: E402
+from liptorch.io.outputs import atomic_path  # noqa: E402
+from liptorch.media.framesfile import FramesFile, validate_frames  # noqa: E402
+from liptorch.media.renderer import FaceRenderer, RenderPart, RenderSettings, select_backend  # noqa: E402
 
 DATA = (ROOT / ".." / "shared" / "data" / "ict" / "ict_face_dev.npz").resolve()
 IDENTITY, EXPRESSIONS = 3, {"jawOpen": 0.3}
@@ -102,12 +102,12 @@ def main() -> None:
 
     import torch
 
-    from liptorch.contours import contours_from_dict
-    from liptorch.fit import fit_speaker
-    from liptorch.ict import ICTModel, face_mesh, ict_contours, lip_region_mask, mouth_scan_settings
-    from liptorch.model import LipConfig, LipModel
-    from liptorch.postures import PATH_KEYS
-    from liptorch.scanner import scan_mesh
+    from liptorch.geometry.contours import contours_from_dict
+    from liptorch.fitting.fit import fit_speaker
+    from liptorch.sources.ict import ICTModel, face_mesh, ict_contours, lip_region_mask, mouth_scan_settings
+    from liptorch.geometry.model import LipConfig, LipModel
+    from liptorch.motion.postures import PATH_KEYS
+    from liptorch.sources.scanner import scan_mesh
 
     if not DATA.is_file():
         sys.exit(f"error: ICT data not found at {DATA}")

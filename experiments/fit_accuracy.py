@@ -45,11 +45,11 @@ import trimesh
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from liptorch.contours import contours_from_dict  # noqa: E402
+from liptorch.geometry.contours import contours_from_dict  # noqa: E402
 from liptorch.errors import ContourError, ScanError  # noqa: E402
-from liptorch.fit import FitSettings, fit_speaker  # noqa: E402
-from liptorch.model import STAGES, LipConfig, LipModel  # noqa: E402
-from liptorch.scanner import scan_mesh  # noqa: E402
+from liptorch.fitting.fit import FitSettings, fit_speaker  # noqa: E402
+from liptorch.geometry.model import STAGES, LipConfig, LipModel  # noqa: E402
+from liptorch.sources.scanner import scan_mesh  # noqa: E402
 
 DATA = ROOT / ".." / "shared" / "data" / "ict" / "ict_face_dev.npz"
 
@@ -119,7 +119,7 @@ def _submesh(mesh: trimesh.Trimesh, vmask: np.ndarray) -> trimesh.Trimesh:
 
 def ict_faces(n: int, seed: int, scan_seed0: int = 0):
     """Yield n ICT faces (or (label, error) for faces that cannot be built)."""
-    from liptorch.ict import ICTModel, face_mesh, ict_contours, lip_region_mask, mouth_scan_settings
+    from liptorch.sources.ict import ICTModel, face_mesh, ict_contours, lip_region_mask, mouth_scan_settings
 
     model = ICTModel.from_npz(DATA.resolve())
     lips = lip_region_mask(model)
@@ -136,7 +136,7 @@ def ict_faces(n: int, seed: int, scan_seed0: int = 0):
 
 
 def synthetic_faces(n: int, seed: int):
-    from liptorch.synth import SpeakerParams, default_scan_settings, make_speaker
+    from liptorch.sources.synth import SpeakerParams, default_scan_settings, make_speaker
 
     seeds = [seed + k for k in range(n)]
     for s in seeds:

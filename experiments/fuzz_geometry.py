@@ -243,7 +243,7 @@ def run_case(argv: list[str], out: Path, protect: dict[str, bytes]) -> str | Non
 
 def check_output(kind: str, path: Path) -> str | None:
     """A successful run's output must read back with finite numbers."""
-    from liptorch.meshio import read_lip_ply
+    from liptorch.io.meshes import read_lip_ply
 
     try:
         if kind == "lipply" and path.suffix == ".ply":

@@ -47,8 +47,8 @@ class DemoSettings:
     sheet_tile: tuple[int, int] = (320, 240)
 
     def __post_init__(self):
-        from .synth import _parse_syllables
-        from .video import parse_fps
+        from .sources.synth import _parse_syllables
+        from .media.video import parse_fps
 
         if not isinstance(self.output, (str, os.PathLike)):
             raise ConfigError(f"output: expected a video path, got {type(self.output).__name__}")
@@ -78,19 +78,19 @@ def run_demo(s: DemoSettings) -> Iterator[str]:
     """Run the demo; yields one summary line per stage."""
     import soundfile
 
-    from .animate import LipAnimator, run_animation
-    from .contours import contours_from_dict
-    from .fileio import atomic_path, write_text_atomic
-    from .fit import fit_speaker
-    from .fitplot import plot_fit
-    from .framesfile import pack_frames, save_frames
-    from .meshio import lip_mesh_arrays, write_lip_mesh
-    from .model import LipConfig
-    from .motion import fit_motion
-    from .scanio import load_scan
-    from .speaker import Speaker, save_speaker
-    from .synth import SpeakerParams, articulation_faces, make_speaker, syllable_track, synth_postures, write_speaker
-    from .video import synthetic_audio
+    from .animation.animator import LipAnimator, run_animation
+    from .geometry.contours import contours_from_dict
+    from .io.outputs import atomic_path, write_text_atomic
+    from .fitting.fit import fit_speaker
+    from .fitting.plot import plot_fit
+    from .media.framesfile import pack_frames, save_frames
+    from .io.meshes import lip_mesh_arrays, write_lip_mesh
+    from .geometry.model import LipConfig
+    from .motion.pca import fit_motion
+    from .fitting.scanio import load_scan
+    from .fitting.speaker import Speaker, save_speaker
+    from .sources.synth import SpeakerParams, articulation_faces, make_speaker, syllable_track, synth_postures, write_speaker
+    from .media.video import synthetic_audio
 
     out = Path(s.output)
     work = out.parent / "demo"
@@ -148,7 +148,7 @@ def run_demo(s: DemoSettings) -> Iterator[str]:
         yield f"done in {time.perf_counter() - t_all:.1f} s (rendering skipped)"
         return
 
-    from .stimulus import VideoSettings, render_video
+    from .media.stimuli import VideoSettings, render_video
 
     w, h = s.size
     t0 = time.perf_counter()
@@ -168,8 +168,8 @@ def contact_sheet(ff, path: Path, bursts, times: np.ndarray, columns: int = 4, t
     tw, th = tile
     from PIL import Image, ImageDraw
 
-    from .fileio import atomic_path
-    from .stimulus import VideoSettings, render_video
+    from .io.outputs import atomic_path
+    from .media.stimuli import VideoSettings, render_video
 
     picks = []
     for start, _ in bursts:
@@ -179,7 +179,7 @@ def contact_sheet(ff, path: Path, bursts, times: np.ndarray, columns: int = 4, t
     import tempfile
 
     with tempfile.TemporaryDirectory() as tmp:
-        from .framesfile import subset_frames
+        from .media.framesfile import subset_frames
 
         sub = subset_frames(ff, picks)
         render_video(sub, None, VideoSettings(width=tw, height=th, camera="front", framing="mouth",

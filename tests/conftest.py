@@ -23,7 +23,7 @@ def require_ict() -> Path:
 def require_native():
     """The native animation kernel; skipped only where there is no C compiler (a failure under
     CI=true, and wherever a compiler is found but the build fails)."""
-    from liptorch import native
+    from liptorch.animation import native
 
     k = native.load()
     if k is None:
@@ -37,12 +37,12 @@ def require_native():
 def ict_animation_rig(seed: int, postures: int = 40, components: int = 12) -> dict:
     """An ICT identity fitted to its virtual scan, and the motion PCA of its postures: model,
     identity weights w, contours, fit, motion."""
-    from liptorch.contours import contours_from_dict
-    from liptorch.fit import fit_speaker
-    from liptorch.ict import ICTModel, face_mesh, ict_contours, mouth_scan_settings
-    from liptorch.motion import fit_motion
-    from liptorch.postures import ict_postures
-    from liptorch.scanner import scan_mesh
+    from liptorch.geometry.contours import contours_from_dict
+    from liptorch.fitting.fit import fit_speaker
+    from liptorch.sources.ict import ICTModel, face_mesh, ict_contours, mouth_scan_settings
+    from liptorch.motion.pca import fit_motion
+    from liptorch.motion.postures import ict_postures
+    from liptorch.sources.scanner import scan_mesh
 
     model = ICTModel.from_npz(require_ict())
     w = model.identity_weights(seed)
@@ -102,7 +102,7 @@ def contours_doc():
 def gl():
     """The offscreen OpenGL backend; skipped where there is none, but a failure under CI=true."""
     from liptorch.errors import RenderError
-    from liptorch.render import select_backend
+    from liptorch.media.renderer import select_backend
 
     try:
         return select_backend()

@@ -3,9 +3,9 @@ import numpy as np
 import pytest
 import torch
 
-from liptorch.animate import N_GROUPS, LipAnimator, run_animation
+from liptorch.animation.animator import N_GROUPS, LipAnimator, run_animation
 from liptorch.errors import ConfigError
-from liptorch.model import LipConfig, generate
+from liptorch.geometry.model import LipConfig, generate
 
 from conftest import ict_animation_rig, require_native
 

@@ -7,8 +7,8 @@ import pytest
 import torch
 
 from liptorch.cli import main
-from liptorch.frames import ARKIT_NAMES
-from liptorch.framesfile import load_frames
+from liptorch.motion.sequences import ARKIT_NAMES
+from liptorch.media.framesfile import load_frames
 
 from conftest import require_ict
 
@@ -28,7 +28,7 @@ def files(tmp_path_factory):
 
 
 def test_animate_coeffs(files, capsys):
-    from liptorch.motion import load_motion
+    from liptorch.motion.pca import load_motion
 
     motion = load_motion(files / "motion.npz")
     rng = np.random.default_rng(0)
@@ -91,11 +91,11 @@ def test_synthetic_speaker_recovered_within_noise():
     scan noise (0.1 mm), and the fit beats thickness correction alone by far."""
     import trimesh
 
-    from liptorch.contours import contours_from_dict
-    from liptorch.fit import fit_speaker
-    from liptorch.model import LipModel
-    from liptorch.scanner import scan_mesh
-    from liptorch.synth import SpeakerParams, default_scan_settings, make_speaker
+    from liptorch.geometry.contours import contours_from_dict
+    from liptorch.fitting.fit import fit_speaker
+    from liptorch.geometry.model import LipModel
+    from liptorch.sources.scanner import scan_mesh
+    from liptorch.sources.synth import SpeakerParams, default_scan_settings, make_speaker
 
     spk = make_speaker(SpeakerParams.from_seed(4))
     scan = scan_mesh(spk.gt, default_scan_settings(spk, noise_mm=0.1))

@@ -3,7 +3,7 @@ import pytest
 import torch
 from scipy.interpolate import BSpline
 
-from liptorch import bspline, curves
+from liptorch.geometry import bspline, curves
 
 
 def test_basis_matches_de_boor_and_scipy():

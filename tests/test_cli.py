@@ -6,7 +6,7 @@ import pytest
 import trimesh
 
 from liptorch.cli import main
-from liptorch.meshio import read_lip_ply
+from liptorch.io.meshes import read_lip_ply
 
 from conftest import require_ict
 
@@ -50,10 +50,10 @@ def test_synth_scan_and_fit_chain(tmp_path):
                  "--texture", str(out / "texture.png"), "-o", str(tmp_path / "s.pt")]) == 0
     from PIL import Image
 
-    from liptorch.contours import load_contours
-    from liptorch.model import LipConfig
-    from liptorch.scanio import load_scan
-    from liptorch.speaker import load_speaker
+    from liptorch.geometry.contours import load_contours
+    from liptorch.geometry.model import LipConfig
+    from liptorch.fitting.scanio import load_scan
+    from liptorch.fitting.speaker import load_speaker
 
     sp = load_speaker(tmp_path / "s.pt")
     assert sp.config == LipConfig() and tuple(sp.params.shape) == (62, 6)

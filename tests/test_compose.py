@@ -1,4 +1,4 @@
-"""liptorch.framesfile + liptorch.compose: the frames file, the stitched face + lips mesh, and
+"""liptorch.media.framesfile + liptorch.media.compose: the frames file, the stitched face + lips mesh, and
 rendering it (mouth changes, no gaps, no empty frames).
 
 The frames file is built from an ICT speaker: a motion model fitted to ICT postures, the
@@ -26,14 +26,14 @@ def build_ict_frames(jaw=JAW, fps=25, identity=3, postures=30, components=8):
     """A small FramesFile of an ICT speaker (no texture) and the pieces it was made from."""
     import torch
 
-    from liptorch.contours import contours_from_dict
-    from liptorch.frames import arkit_to_coeffs
-    from liptorch.framesfile import build_frames
-    from liptorch.ict import ICTModel, ict_contours
-    from liptorch.model import LipConfig, default_params
-    from liptorch.motion import fit_motion
-    from liptorch.postures import ict_postures
-    from liptorch.speaker import Speaker
+    from liptorch.geometry.contours import contours_from_dict
+    from liptorch.motion.sequences import arkit_to_coeffs
+    from liptorch.media.framesfile import build_frames
+    from liptorch.sources.ict import ICTModel, ict_contours
+    from liptorch.geometry.model import LipConfig, default_params
+    from liptorch.motion.pca import fit_motion
+    from liptorch.motion.postures import ict_postures
+    from liptorch.fitting.speaker import Speaker
 
     model = ICTModel.from_npz(require_ict())
     ps = ict_postures(model, identity, postures)
@@ -56,7 +56,7 @@ def ict():
 def _textured_face_only(ff):
     """The face region alone (no mouth socket, teeth ...), no region names, with a texture:
     the layout of a synthetic speaker (the mouth gets the pouch)."""
-    from liptorch.framesfile import validate_frames
+    from liptorch.media.framesfile import validate_frames
 
     a, b = ff.face_region
     keep = ((ff.face_faces >= a) & (ff.face_faces < b)).all(1)
@@ -72,7 +72,7 @@ def _textured_face_only(ff):
 # ---- frames file -----------------------------------------------------------------------------
 
 def test_frames_file_roundtrip(tmp_path, ict):
-    from liptorch.framesfile import FRAMES_FORMAT, load_frames, save_frames
+    from liptorch.media.framesfile import FRAMES_FORMAT, load_frames, save_frames
 
     ff = ict["ff"]
     assert ff.lips.shape == (len(JAW), 992, 3) and ff.lips.dtype == np.float32
@@ -99,7 +99,7 @@ def test_frames_file_roundtrip(tmp_path, ict):
     ref = ict["motion"].faces_from_coeffs(ict["coeffs"][OPEN:OPEN + 1])[0].numpy()
     np.testing.assert_allclose(face, ref, atol=1e-3)
     # a subset: the chosen frames in order, re-timed as consecutive frames
-    from liptorch.framesfile import subset_frames
+    from liptorch.media.framesfile import subset_frames
 
     sub = subset_frames(ff, [OPEN, 0, OPEN])
     np.testing.assert_array_equal(sub.lips, ff.lips[[OPEN, 0, OPEN]])
@@ -115,7 +115,7 @@ def test_frames_file_roundtrip(tmp_path, ict):
 
 
 def test_frames_file_validation_errors(tmp_path, ict):
-    from liptorch.framesfile import load_frames, save_frames
+    from liptorch.media.framesfile import load_frames, save_frames
 
     good = save_frames(ict["ff"], tmp_path / "good.npz")
     lips = np.load(good)["lips"]
@@ -157,7 +157,7 @@ def _edge_set(edges):
 
 
 def test_stitched_mesh_has_no_gap(ict):
-    from liptorch.compose import Composer, boundary_edges
+    from liptorch.media.compose import Composer, boundary_edges
 
     ff = ict["ff"]
     comp = Composer(ff)
@@ -212,7 +212,7 @@ def test_stitched_mesh_has_no_gap(ict):
 
 
 def test_pouch_and_texture_without_regions(ict):
-    from liptorch.compose import Composer, boundary_edges, cylindrical_uv
+    from liptorch.media.compose import Composer, boundary_edges, cylindrical_uv
 
     ff = _textured_face_only(ict["ff"])
     comp = Composer(ff)
@@ -238,7 +238,7 @@ def test_pouch_and_texture_without_regions(ict):
 
 
 def test_sparse_paths_are_joined_along_edges_and_bad_ones_reported(ict):
-    from liptorch.compose import Composer, boundary_edges
+    from liptorch.media.compose import Composer, boundary_edges
 
     ff = ict["ff"]
     full = Composer(ff).topology
@@ -271,14 +271,14 @@ def test_synthetic_speaker_with_texture(gl):
     import torch
     from scipy.ndimage import binary_fill_holes
 
-    from liptorch.compose import Composer, boundary_edges
-    from liptorch.contours import contours_from_dict
-    from liptorch.framesfile import build_frames
-    from liptorch.model import LipConfig, default_params
-    from liptorch.motion import fit_motion
-    from liptorch.render import FaceRenderer, RenderSettings
-    from liptorch.speaker import Speaker
-    from liptorch.synth import SpeakerParams, make_speaker, synth_postures
+    from liptorch.media.compose import Composer, boundary_edges
+    from liptorch.geometry.contours import contours_from_dict
+    from liptorch.media.framesfile import build_frames
+    from liptorch.geometry.model import LipConfig, default_params
+    from liptorch.motion.pca import fit_motion
+    from liptorch.media.renderer import FaceRenderer, RenderSettings
+    from liptorch.fitting.speaker import Speaker
+    from liptorch.sources.synth import SpeakerParams, make_speaker, synth_postures
 
     syn = make_speaker(SpeakerParams.from_seed(0))
     ps = synth_postures(0, 8)
@@ -308,8 +308,8 @@ def test_synthetic_speaker_with_texture(gl):
 def test_render_mouth_changes_and_no_gaps(gl, ict):
     from scipy.ndimage import binary_fill_holes
 
-    from liptorch.compose import Composer
-    from liptorch.render import FaceRenderer, RenderSettings
+    from liptorch.media.compose import Composer
+    from liptorch.media.renderer import FaceRenderer, RenderSettings
 
     ff = ict["ff"]
     comp = Composer(ff)

@@ -6,7 +6,7 @@ import math
 import pytest
 import torch
 
-from liptorch.contours import contours_from_dict, load_contours, resample_polyline, save_contours
+from liptorch.geometry.contours import contours_from_dict, load_contours, resample_polyline, save_contours
 from liptorch.errors import ContourError, LiptorchError
 
 
@@ -33,7 +33,7 @@ def test_reversed_polylines_are_reversed_back(contours_doc, caplog):
     doc = copy.deepcopy(contours_doc)
     doc["outer_lower"] = doc["outer_lower"][::-1]
     doc["inner_upper"] = doc["inner_upper"][::-1]
-    with caplog.at_level(logging.INFO, logger="liptorch.contours"):
+    with caplog.at_level(logging.INFO, logger="liptorch.geometry.contours"):
         c = contours_from_dict(doc)
     ref = contours_from_dict(contours_doc)
     torch.testing.assert_close(c.outer_lower, ref.outer_lower)

@@ -86,7 +86,7 @@ def test_demo_contact_sheet_and_report(demo):
     assert np.abs(closed - opened).max(-1).mean() > 3  # the mouth opens between them
 
     rep = json.loads((work / "contact.json").read_text())
-    from liptorch.framesfile import load_frames
+    from liptorch.media.framesfile import load_frames
 
     ff = load_frames(work / "frames.npz")
     assert rep["frames"] == ff.n_frames == math.ceil((0.6 + 0.4 * len(SYLLABLES.split())) * FPS)
@@ -96,8 +96,8 @@ def test_demo_contact_sheet_and_report(demo):
     assert rep["backend"] in ("native", "torch") and rep["groups"] == 4
     assert ff.fps == FPS and np.allclose(ff.time, np.arange(ff.n_frames) / FPS)
 
-    from liptorch.meshio import read_lip_ply
-    from liptorch.speaker import load_speaker
+    from liptorch.io.meshes import read_lip_ply
+    from liptorch.fitting.speaker import load_speaker
 
     sp = load_speaker(work / "speaker.pt")
     assert sp.report["covered_sections"] == 62 and sp.report["residual_rms_mm_median"] < 0.3

@@ -8,8 +8,8 @@ import time
 import numpy as np
 import pytest
 
-from liptorch import fileio
-from liptorch.fileio import OutputPathError, atomic_path, check_output_dir, check_output_file
+from liptorch.io import outputs as fileio
+from liptorch.io.outputs import OutputPathError, atomic_path, check_output_dir, check_output_file
 
 
 def _listing(d):
@@ -154,7 +154,7 @@ def test_dotdot_through_a_missing_folder_finds_the_file_in_the_way(tmp_path):
 
 
 def test_an_output_group_writes_all_files_or_none(tmp_path):
-    from liptorch.fileio import output_group, write_text_atomic
+    from liptorch.io.outputs import output_group, write_text_atomic
 
     out = tmp_path / "new"
     with pytest.raises(RuntimeError):

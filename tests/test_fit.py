@@ -7,19 +7,19 @@ import torch
 import trimesh
 
 from liptorch.cli import main
-from liptorch.contours import contours_from_dict
+from liptorch.geometry.contours import contours_from_dict
 from liptorch.errors import ScanError, SpeakerFileError
-from liptorch.fit import FitSettings, build_problem, fit_speaker, optimize_autograd, optimize_nelder_mead, seed_residual
-from liptorch.model import LipModel
-from liptorch.scanner import scan_mesh
-from liptorch.speaker import Speaker, load_speaker, save_speaker
+from liptorch.fitting.fit import FitSettings, build_problem, fit_speaker, optimize_autograd, optimize_nelder_mead, seed_residual
+from liptorch.geometry.model import LipModel
+from liptorch.sources.scanner import scan_mesh
+from liptorch.fitting.speaker import Speaker, load_speaker, save_speaker
 
 from conftest import require_ict
 
 
 @pytest.fixture(scope="module")
 def ict_case():
-    from liptorch.ict import ICTModel, face_mesh, ict_contours, mouth_scan_settings
+    from liptorch.sources.ict import ICTModel, face_mesh, ict_contours, mouth_scan_settings
 
     model = ICTModel.from_npz(require_ict())
     verts = model.face(model.identity_weights(3), {"jawOpen": 0.15})
@@ -63,7 +63,7 @@ def test_autograd_never_worse_than_nelder_mead(ict_case, ict_fit):
     sel = np.zeros_like(t.valid)
     sel[[1, 9, 20, 30, 41, 45, 51, 58]] = True
     sub = type(t)(t.points, t.valid & sel, t.curves)
-    from liptorch.model import LipConfig
+    from liptorch.geometry.model import LipConfig
 
     prob, _ = build_problem(sub, g["p_o"], g["e_d"], g["e_h"], g["depth"], g["height"], ict_fit.start, LipConfig().layout)
     ours = optimize_autograd(prob, FitSettings(w_smooth=0.0, w_prior=0.0))
@@ -102,7 +102,7 @@ def test_scan_errors(ict_case):
 
 
 def test_speaker_file_roundtrip_and_versions(tmp_path, ict_case, ict_fit):
-    from liptorch.model import LipConfig
+    from liptorch.geometry.model import LipConfig
 
     path = tmp_path / "s.pt"
     save_speaker(path, Speaker(ict_case["contours"], LipConfig(), ict_fit.params, ict_fit.start, ict_fit.report))
@@ -153,7 +153,7 @@ def test_cli_fit_export_end_to_end(tmp_path, ict_case, capsys):
     _check_fit_plot(tmp_path / "fit.png")
     for stage in ("basic", "thickness", "adapted"):
         assert main(["export", str(tmp_path / "speaker.pt"), "--stage", stage, "-o", str(tmp_path / f"{stage}.ply")]) == 0
-    from liptorch.meshio import read_lip_ply
+    from liptorch.io.meshes import read_lip_ply
 
     a = read_lip_ply(tmp_path / "adapted.ply")
     assert set(np.unique(a["region"])) == {0, 1} and a["section"].max() == 61

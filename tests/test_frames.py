@@ -1,4 +1,4 @@
-"""Tests of liptorch.frames: coefficient files, Live Link Face CSV, ARKit -> ICT -> PCA."""
+"""Tests of liptorch.motion.sequences: coefficient files, Live Link Face CSV, ARKit -> ICT -> PCA."""
 from __future__ import annotations
 
 import logging
@@ -10,12 +10,12 @@ import torch
 
 from conftest import require_ict
 from liptorch.errors import FrameInputError
-from liptorch.frames import (
+from liptorch.motion.sequences import (
     ARKIT_EXTRA_COLUMNS, ARKIT_NAMES, FrameSequence, arkit_ict_names, arkit_sequence,
     arkit_to_coeffs, arkit_to_ict, fps_from_rate, load_arkit_csv, load_coeffs,
 )
-from liptorch.ict import ICT_EXPRESSION_NAMES
-from liptorch.motion import fit_motion
+from liptorch.sources.ict import ICT_EXPRESSION_NAMES
+from liptorch.motion.pca import fit_motion
 from test_postures import one_line_error, toy_postures
 
 P = 4
@@ -279,7 +279,7 @@ def test_arkit_name_mapping():
 def test_arkit_to_ict(caplog):
     names = ["MouthSmileLeft", "JawOpen", "TongueOut", "BrowInnerUp"]
     w = np.array([[0.5, 0.2, 0.9, 0.3], [0.1, 0.0, 0.0, 0.7]], np.float32)
-    with caplog.at_level(logging.INFO, logger="liptorch.frames"):
+    with caplog.at_level(logging.INFO, logger="liptorch.motion.sequences"):
         out = arkit_to_ict(w, names)
     assert len([r for r in caplog.records if "TongueOut" in r.getMessage()]) == 1
     ict = list(ICT_EXPRESSION_NAMES)
@@ -299,7 +299,7 @@ def test_arkit_to_ict(caplog):
 
 @pytest.fixture(scope="module")
 def ict_model():
-    from liptorch.ict import ICTModel
+    from liptorch.sources.ict import ICTModel
 
     return ICTModel.from_npz(require_ict())
 
@@ -318,7 +318,7 @@ def test_ict_left_is_speakers_left(ict_model):
 
 @pytest.fixture(scope="module")
 def ict_motion(ict_model):
-    from liptorch.postures import ict_postures
+    from liptorch.motion.postures import ict_postures
 
     return fit_motion(ict_postures(ict_model, 3, 24), components=12)
 

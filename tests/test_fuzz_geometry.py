@@ -456,7 +456,7 @@ def test_signals_mid_run_leave_no_finished_file(base, tmp_path):
     while it writes its output), each under SIGINT, SIGTERM and SIGKILL, all six at once: no output
     file; SIGINT/SIGTERM print one line and exit 130/143, no traceback; a killed run's temporary is
     swept by the next run writing there."""
-    from liptorch import fileio
+    from liptorch.io import outputs as fileio
 
     spk = base / "spk"
     runs = {}
@@ -505,7 +505,7 @@ def test_signals_mid_run_leave_no_finished_file(base, tmp_path):
 
 # --------------------------------------------------------------------------- several outputs: all or none
 def test_fit_whose_last_output_fails_writes_none(base, tmp_path, monkeypatch, capsys):
-    from liptorch import fitplot
+    from liptorch.fitting import plot as fitplot
     from liptorch.errors import RenderError
 
     def broken_plot(path, *args, **kwargs):
@@ -520,7 +520,7 @@ def test_fit_whose_last_output_fails_writes_none(base, tmp_path, monkeypatch, ca
 
 
 def test_synth_whose_last_output_fails_writes_none(tmp_path, monkeypatch, capsys):
-    from liptorch import postures
+    from liptorch.motion import postures
     from liptorch.errors import FrameInputError
 
     def broken_save(ps, path):

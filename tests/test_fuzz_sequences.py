@@ -25,7 +25,7 @@ import numpy as np
 import pytest
 
 from liptorch.cli import main
-from liptorch.frames import ARKIT_NAMES
+from liptorch.motion.sequences import ARKIT_NAMES
 
 from conftest import ROOT, analytic_contours_doc, require_ict
 
@@ -40,15 +40,15 @@ def rig(tmp_path_factory):
     import soundfile
     import torch
 
-    from liptorch.contours import contours_from_dict
-    from liptorch.frames import arkit_to_coeffs
-    from liptorch.framesfile import build_frames, save_frames
-    from liptorch.ict import ICTModel, ict_contours
-    from liptorch.model import LipConfig, default_params
-    from liptorch.motion import fit_motion, save_motion
-    from liptorch.postures import ict_postures, save_postures
-    from liptorch.speaker import Speaker, save_speaker
-    from liptorch.video import synthetic_audio
+    from liptorch.geometry.contours import contours_from_dict
+    from liptorch.motion.sequences import arkit_to_coeffs
+    from liptorch.media.framesfile import build_frames, save_frames
+    from liptorch.sources.ict import ICTModel, ict_contours
+    from liptorch.geometry.model import LipConfig, default_params
+    from liptorch.motion.pca import fit_motion, save_motion
+    from liptorch.motion.postures import ict_postures, save_postures
+    from liptorch.fitting.speaker import Speaker, save_speaker
+    from liptorch.media.video import synthetic_audio
 
     d = tmp_path_factory.mktemp("fuzz")
     model = ICTModel.from_npz(require_ict())
@@ -448,7 +448,7 @@ def test_render_refuses_bad_arguments(rig, out, capsys, tmp_path):
 def test_render_2997_fps_is_ntsc(rig, tmp_path, capsys, gl):
     from fractions import Fraction
 
-    from liptorch.video import probe
+    from liptorch.media.video import probe
 
     o = tmp_path / "x.mp4"
     assert main(["render", str(rig["dir"] / "frames.npz"), "--fps", "29.97", "-o", str(o),

@@ -1,4 +1,4 @@
-"""Tests of liptorch.ict on the real ICT Face Model Light: its mouth, cropped from
+"""Tests of liptorch.sources.ict on the real ICT Face Model Light: its mouth, cropped from
 ict_face_dev.npz into tests/data/ict_mouth.npz (tests/data/README.md)."""
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ import trimesh
 
 from conftest import require_ict
 from liptorch.errors import ConfigError, LiptorchError, ScanError
-from liptorch.ict import (
+from liptorch.sources.ict import (
     CONTOUR_FORMAT, ICTModel, LIP_LANDMARK_SEQUENCES, face_mesh, ict_contours, lip_masks,
     lip_region_mask, read_obj, scanner_axis, write_ict,
 )

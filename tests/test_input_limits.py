@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from liptorch.errors import ConfigError, FrameInputError
-from liptorch.frames import TIME_FPS_TOL, load_coeffs
-from liptorch.postures import MOUTH_WIDTH_MM, check_mouth_width
+from liptorch.motion.sequences import TIME_FPS_TOL, load_coeffs
+from liptorch.motion.postures import MOUTH_WIDTH_MM, check_mouth_width
 
 from conftest import require_ict
 from test_fuzz_sequences import rig, rewrite  # noqa: F401  (the module fixture)
@@ -42,7 +42,7 @@ def test_mouth_width_limits(width, ok):
 
 @pytest.mark.parametrize("rms, ok", [(99.0, True), (101.0, False)])
 def test_component_rms_limit(rig, tmp_path, rms, ok):  # noqa: F811
-    from liptorch.motion import MAX_COMPONENT_RMS_MM, load_motion
+    from liptorch.motion.pca import MAX_COMPONENT_RMS_MM, load_motion
 
     good = rig["dir"] / "motion.npz"
     n_v = load_motion(good).n_vertices
@@ -57,7 +57,7 @@ def test_component_rms_limit(rig, tmp_path, rms, ok):  # noqa: F811
 
 @pytest.mark.parametrize("scale, ok", [(0.99, True), (1.01, False)])
 def test_frames_coordinate_limit(rig, scale, ok):  # noqa: F811
-    from liptorch.framesfile import MAX_COORD_MM, load_frames, validate_frames
+    from liptorch.media.framesfile import MAX_COORD_MM, load_frames, validate_frames
 
     ff = load_frames(rig["dir"] / "frames.npz")
     lips = ff.lips.copy()
@@ -71,7 +71,7 @@ def test_frames_coordinate_limit(rig, scale, ok):  # noqa: F811
 
 @pytest.mark.parametrize("rate, ok", [(3999, False), (4000, True)])
 def test_audio_rate_limit(tmp_path, rate, ok):
-    from liptorch.video import _load_audio
+    from liptorch.media.video import _load_audio
 
     n = 400
     path = tmp_path / "a.wav"
@@ -87,8 +87,8 @@ def test_audio_rate_limit(tmp_path, rate, ok):
 
 
 def test_posture_count_limit():
-    from liptorch.ict import ICTModel
-    from liptorch.postures import MAX_POSTURES_BYTES, ict_postures
+    from liptorch.sources.ict import ICTModel
+    from liptorch.motion.postures import MAX_POSTURES_BYTES, ict_postures
 
     model = ICTModel.from_npz(require_ict())
     limit = MAX_POSTURES_BYTES // (12 * model.n_vertices)

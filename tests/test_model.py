@@ -3,12 +3,12 @@ import numpy as np
 import pytest
 import torch
 
-from liptorch.contours import contours_from_dict, resample_polyline
+from liptorch.geometry.contours import contours_from_dict, resample_polyline
 from liptorch.errors import ConfigError
-from liptorch.model import LipConfig, LipModel, default_params, generate
-from liptorch.sections import depth_profile, q_coords
-from liptorch.surface import vertex_normals
-from liptorch.thickness import nearest_on_polyline
+from liptorch.geometry.model import LipConfig, LipModel, default_params, generate
+from liptorch.geometry.sections import depth_profile, q_coords
+from liptorch.geometry.surface import vertex_normals
+from liptorch.geometry.thickness import nearest_on_polyline
 
 from conftest import analytic_contours_doc
 
@@ -20,11 +20,11 @@ def contours(contours_doc):
 
 def _real_contours(source: str):
     if source.startswith("synth"):
-        from liptorch.synth import SpeakerParams, make_speaker
+        from liptorch.sources.synth import SpeakerParams, make_speaker
 
         return contours_from_dict(make_speaker(SpeakerParams.from_seed(int(source[5:]))).contours)
     from conftest import require_ict
-    from liptorch.ict import ict_contours
+    from liptorch.sources.ict import ict_contours
 
     model = _ict_model(require_ict())
     seed, expr = {"ict0": (0, {}), "ict7": (7, {"jawOpen": 0.25}), "ict4": (4, {"mouthSmile": 0.5})}[source]
@@ -35,7 +35,7 @@ _ICT = {}
 
 
 def _ict_model(path):
-    from liptorch.ict import ICTModel
+    from liptorch.sources.ict import ICTModel
 
     if path not in _ICT:
         _ICT[path] = ICTModel.from_npz(path)

@@ -1,4 +1,4 @@
-"""Tests of liptorch.motion: the PCA motion model, its file, and `liptorch motion`."""
+"""Tests of liptorch.motion.pca: the PCA motion model, its file, and `liptorch motion`."""
 from __future__ import annotations
 
 import logging
@@ -10,8 +10,8 @@ import torch
 from conftest import require_ict, rewrite_npz
 from liptorch.cli import main
 from liptorch.errors import ConfigError, FrameInputError
-from liptorch.motion import MOTION_FORMAT, MotionModel, fit_motion, load_motion, save_motion
-from liptorch.postures import PATH_KEYS, save_postures
+from liptorch.motion.pca import MOTION_FORMAT, MotionModel, fit_motion, load_motion, save_motion
+from liptorch.motion.postures import PATH_KEYS, save_postures
 from test_postures import one_line_error, toy_postures
 
 N = 12
@@ -29,8 +29,8 @@ def toy_model(toy) -> MotionModel:
 
 @pytest.fixture(scope="module")
 def ict_set():
-    from liptorch.ict import ICTModel
-    from liptorch.postures import ict_postures
+    from liptorch.sources.ict import ICTModel
+    from liptorch.motion.postures import ict_postures
 
     return ict_postures(ICTModel.from_npz(require_ict()), 3, 24)
 
@@ -93,7 +93,7 @@ def test_bad_component_count(toy, k):
 
 def test_rank_deficient_postures_still_orthonormal(caplog):
     ps = toy_postures(n=N, n_v=80, rank=3)
-    with caplog.at_level(logging.WARNING, logger="liptorch.motion"):
+    with caplog.at_level(logging.WARNING, logger="liptorch.motion.pca"):
         m = fit_motion(ps, components=N - 1)
     assert "carry no variance" in caplog.text
     c = m.components.reshape(N - 1, -1).double()

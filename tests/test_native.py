@@ -1,4 +1,4 @@
-"""The native animation kernel (liptorch/csrc/lipanim.c) against the PyTorch reference."""
+"""The native animation kernel (liptorch/animation/csrc/lipanim.c) against the PyTorch reference."""
 from __future__ import annotations
 
 import ctypes
@@ -10,10 +10,10 @@ import sys
 import pytest
 import torch
 
-from liptorch import native
-from liptorch.animate import LipAnimator
+from liptorch.animation import native
+from liptorch.animation.animator import LipAnimator
 from liptorch.errors import ConfigError
-from liptorch.model import LipConfig, default_params
+from liptorch.geometry.model import LipConfig, default_params
 
 from conftest import ict_animation_rig, require_native
 
@@ -48,9 +48,9 @@ def ict_rig():
 
 @pytest.fixture(scope="module")
 def synth_rig():
-    from liptorch.contours import contours_from_dict
-    from liptorch.motion import fit_motion
-    from liptorch.synth import SpeakerParams, make_speaker, synth_postures
+    from liptorch.geometry.contours import contours_from_dict
+    from liptorch.motion.pca import fit_motion
+    from liptorch.sources.synth import SpeakerParams, make_speaker, synth_postures
 
     motion = fit_motion(synth_postures(1, 30), 8)
     contours = contours_from_dict(make_speaker(SpeakerParams.from_seed(1)).contours)
@@ -193,7 +193,7 @@ def test_unavailable_kernel_falls_back(ict_rig, tmp_path, monkeypatch, caplog):
     monkeypatch.setenv("LIPTORCH_CACHE_DIR", str(tmp_path / "cache"))
     native.reset()
     try:
-        with caplog.at_level(logging.WARNING, logger="liptorch.native"):
+        with caplog.at_level(logging.WARNING, logger="liptorch.animation.native"):
             res = an(co)
         assert "no C compiler" in caplog.text and "PyTorch path" in caplog.text
         an.backend = "torch"
@@ -233,12 +233,12 @@ def test_build_into_cache_is_atomic(tmp_path):
 
 ASAN_SCRIPT = r'''
 import ctypes, sys, torch
-from liptorch import native
-from liptorch.animate import LipAnimator
-from liptorch.contours import contours_from_dict
-from liptorch.model import LipConfig, default_params
-from liptorch.motion import fit_motion
-from liptorch.synth import SpeakerParams, make_speaker, synth_postures
+from liptorch.animation import native
+from liptorch.animation.animator import LipAnimator
+from liptorch.geometry.contours import contours_from_dict
+from liptorch.geometry.model import LipConfig, default_params
+from liptorch.motion.pca import fit_motion
+from liptorch.sources.synth import SpeakerParams, make_speaker, synth_postures
 
 lib = ctypes.CDLL(sys.argv[1])
 lib.lipanim_run.restype = ctypes.c_int
@@ -380,10 +380,10 @@ def test_layout_mismatch_detected(monkeypatch, caplog):
     monkeypatch.setattr(native, "_Rig", wrong["swapped"])
     native.reset()
     try:
-        with caplog.at_level(logging.WARNING, logger="liptorch.native"):
+        with caplog.at_level(logging.WARNING, logger="liptorch.animation.native"):
             assert native.load() is None
         why = native.unavailable_reason()
-        assert "\n" not in why and why.startswith("the library's Rig layout does not match liptorch.native._Rig (")
+        assert "\n" not in why and why.startswith("the library's Rig layout does not match liptorch.animation.native._Rig (")
         assert "Rig field 18: expected tol" in why and "using the PyTorch path" in caplog.text
     finally:
         monkeypatch.undo()

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from liptorch.errors import FrameInputError, ScanError
-from liptorch.npzsafe import MAX_RATIO, check_array, load_npz, open_npz
+from liptorch.io.npzsafe import MAX_RATIO, check_array, load_npz, open_npz
 
 
 def _good(path, **arrays):

@@ -1,4 +1,4 @@
-"""Tests of liptorch.postures: ICT posture sets and the liptorch-postures/1 file."""
+"""Tests of liptorch.motion.postures: ICT posture sets and the liptorch-postures/1 file."""
 from __future__ import annotations
 
 import numpy as np
@@ -7,7 +7,7 @@ import pytest
 from conftest import require_ict, rewrite_npz
 from liptorch.cli import main
 from liptorch.errors import ConfigError, FrameInputError
-from liptorch.postures import (
+from liptorch.motion.postures import (
     MOUTH_EXPRESSIONS, PATH_KEYS, POSTURES_FORMAT, PostureSet, ict_postures, load_postures,
     save_postures,
 )
@@ -18,7 +18,7 @@ SEED = 3
 
 @pytest.fixture(scope="module")
 def model():
-    from liptorch.ict import ICTModel
+    from liptorch.sources.ict import ICTModel
 
     return ICTModel.from_npz(require_ict())
 

@@ -1,11 +1,11 @@
-"""The one fps rule (liptorch.rates.parse_fps), used by inputs and media alike."""
+"""The one fps rule (liptorch.io.rates.parse_fps), used by inputs and media alike."""
 from fractions import Fraction
 
 import numpy as np
 import pytest
 
 from liptorch.errors import ConfigError, FrameInputError
-from liptorch.rates import parse_fps
+from liptorch.io.rates import parse_fps
 
 
 @pytest.mark.parametrize("value, want", [

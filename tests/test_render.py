@@ -1,4 +1,4 @@
-"""liptorch.render: golden images per camera, determinism, in-place vertex updates, errors.
+"""liptorch.media.renderer: golden images per camera, determinism, in-place vertex updates, errors.
 
 Golden images live in tests/golden/render_<camera>.png (160x120) and compose_mouth.png (200x150).  Regenerate them only with
 ``LIPTORCH_UPDATE_GOLDEN=1``; a missing golden file fails the test.  Without a working EGL/OSMesa
@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from liptorch.errors import ConfigError, RenderError
-from liptorch.render import (FaceRenderer, RenderPart, RenderSettings, select_backend,
+from liptorch.media.renderer import (FaceRenderer, RenderPart, RenderSettings, select_backend,
                              vertex_normals)
 
 GOLDEN = Path(__file__).resolve().parent / "golden"
@@ -130,7 +130,7 @@ def load_golden(name: str) -> np.ndarray:
 def compare_golden(name: str, img: np.ndarray) -> None:
     from PIL import Image
 
-    from liptorch.fileio import atomic_path
+    from liptorch.io.outputs import atomic_path
 
     if UPDATE:
         with atomic_path(GOLDEN / f"{name}.png") as tmp:
@@ -181,12 +181,12 @@ def synth_frames():
     """One open-mouth frame of the built-in synthetic speaker (with its texture)."""
     import torch
 
-    from liptorch.contours import contours_from_dict
-    from liptorch.framesfile import build_frames
-    from liptorch.model import LipConfig, default_params
-    from liptorch.motion import fit_motion
-    from liptorch.speaker import Speaker
-    from liptorch.synth import SpeakerParams, make_speaker, synth_postures
+    from liptorch.geometry.contours import contours_from_dict
+    from liptorch.media.framesfile import build_frames
+    from liptorch.geometry.model import LipConfig, default_params
+    from liptorch.motion.pca import fit_motion
+    from liptorch.fitting.speaker import Speaker
+    from liptorch.sources.synth import SpeakerParams, make_speaker, synth_postures
 
     syn = make_speaker(SpeakerParams.from_seed(0))
     ps = synth_postures(0, 8)
@@ -201,7 +201,7 @@ CW, CH = 200, 150  # the composed-face golden
 
 
 def _mouth_settings(comp) -> RenderSettings:
-    """What :func:`liptorch.stimulus.render_video` uses for ``framing="mouth"``, front camera."""
+    """What :func:`liptorch.media.stimuli.render_video` uses for ``framing="mouth"``, front camera."""
     center, radius = comp.framing("mouth")
     return RenderSettings(width=CW, height=CH, camera="front", target_center=center, target_radius=radius)
 
@@ -215,8 +215,8 @@ def test_golden_composed_mouth(gl, synth_frames, tmp_path):
 
     from PIL import Image
 
-    from liptorch.compose import Colors, Composer
-    from liptorch.stimulus import VideoSettings, render_video
+    from liptorch.media.compose import Colors, Composer
+    from liptorch.media.stimuli import VideoSettings, render_video
 
     render_video(synth_frames, None, VideoSettings(width=CW, height=CH, framing="mouth", png_dir=tmp_path / "png"))
     img = np.asarray(Image.open(tmp_path / "png" / "frame_000000.png").convert("RGB"))
@@ -453,7 +453,7 @@ def test_backend_already_imported_with_other_platform():
         import json
         import OpenGL, OpenGL.GL  # picks PYOPENGL_PLATFORM=glx
         from liptorch.errors import RenderError
-        from liptorch.render import backend_info, select_backend
+        from liptorch.media.renderer import backend_info, select_backend
         try:
             select_backend("egl")
             print("OK", json.dumps(backend_info().as_dict()))
@@ -474,7 +474,7 @@ def test_backend_already_imported_with_other_platform():
 
 
 def test_backend_reports_renderer(gl):
-    from liptorch.render import backend_info
+    from liptorch.media.renderer import backend_info
 
     info = backend_info()
     assert info.backend == gl and info.renderer and info.version[0].isdigit()
@@ -488,7 +488,7 @@ def test_backend_missing_gives_install_hint():
         import sys
         sys.modules["OpenGL"] = None  # as if PyOpenGL / the GL libraries were absent
         from liptorch.errors import RenderError
-        from liptorch.render import select_backend
+        from liptorch.media.renderer import select_backend
         try:
             select_backend()
         except RenderError as e:
@@ -510,7 +510,7 @@ def test_backend_fallback_failures_each_give_their_reason(tmp_path):
         "import os\nraise ImportError('simulated: no ' + os.environ['PYOPENGL_PLATFORM'])\n")
     res = _run_py("""
         from liptorch.errors import RenderError
-        from liptorch.render import select_backend
+        from liptorch.media.renderer import select_backend
         try:
             select_backend()
         except RenderError as e:
@@ -525,7 +525,7 @@ def test_backend_fallback_failures_each_give_their_reason(tmp_path):
 
 
 def test_render_to_video(gl, tmp_path):
-    from liptorch.video import VideoWriter, probe
+    from liptorch.media.video import VideoWriter, probe
 
     parts, verts = make_scene()
     with FaceRenderer(parts, settings("three-quarter")) as r, \

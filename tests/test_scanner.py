@@ -7,7 +7,7 @@ import pytest
 import trimesh
 
 from liptorch.errors import ConfigError, ScanError
-from liptorch.scanner import (
+from liptorch.sources.scanner import (
     DEFAULT_MAX_JUMP_MM, RangeImage, ScanSettings, load_range_image, scan_mesh, virtual_scan,
 )
 

@@ -8,16 +8,16 @@ from fractions import Fraction
 import numpy as np
 import pytest
 
-from liptorch.compose import Colors
+from liptorch.media.compose import Colors
 from liptorch.demo import DemoSettings
 from liptorch.errors import ConfigError
-from liptorch.fit import FitSettings
-from liptorch.model import LipConfig
-from liptorch.render import RenderSettings
-from liptorch.scanner import ScanSettings
-from liptorch.stimulus import StimuliSettings, VideoSettings
-from liptorch.synth import Articulation, SpeakerParams
-from liptorch.targets import TargetSettings
+from liptorch.fitting.fit import FitSettings
+from liptorch.geometry.model import LipConfig
+from liptorch.media.renderer import RenderSettings
+from liptorch.sources.scanner import ScanSettings
+from liptorch.media.stimuli import StimuliSettings, VideoSettings
+from liptorch.sources.synth import Articulation, SpeakerParams
+from liptorch.fitting.targets import TargetSettings
 
 NAN, INF = float("nan"), float("inf")
 
@@ -112,7 +112,7 @@ BAD = [
     (RenderSettings, "rim", True, "expected a finite number in [0, 4], got True"),
     (RenderSettings, "shading", "flat", "expected one of ('smooth', 'unlit')"),
     (RenderSettings, "antialias", 1, "expected True or False, got 1"),
-    # VideoSettings (fps: parsed by liptorch.video.parse_fps, tested with it), StimuliSettings
+    # VideoSettings (fps: parsed by liptorch.media.video.parse_fps, tested with it), StimuliSettings
     (VideoSettings, "width", 1, "expected an integer in 2..8192, got 1"),
     (VideoSettings, "height", 480.0, "expected an integer in 2..8192"),
     (VideoSettings, "camera", "top", "expected one of ('front', 'three-quarter', 'profile')"),
@@ -135,7 +135,7 @@ BAD = [
     (DemoSettings, "seed", -1, "expected an integer in [0, "),
     (DemoSettings, "syllables", "ka", "expected space-separated syllables"),
     (DemoSettings, "syllables", "", "expected at least one syllable"),
-    (DemoSettings, "fps", 0, "expected"),  # the message is liptorch.video.parse_fps's
+    (DemoSettings, "fps", 0, "expected"),  # the message is liptorch.media.video.parse_fps's
     (DemoSettings, "fps", "fast", "expected"),
     (DemoSettings, "postures", 2, "expected an integer in [3, 5000], got 2"),
     (DemoSettings, "postures", 10**7, "expected an integer in [3, 5000]"),
@@ -145,7 +145,7 @@ BAD = [
     (DemoSettings, "size", (8, 8), "expected an integer in [16, 4096], got 8"),
     (DemoSettings, "sheet_tile", (320.0, 240), "expected an integer in [16, 4096], got 320.0"),
     (DemoSettings, "render", 1, "expected True or False, got 1"),
-    # SpeakerParams (ranges in liptorch.synth._RANGES), Articulation
+    # SpeakerParams (ranges in liptorch.sources.synth._RANGES), Articulation
     (SpeakerParams, "seed", -1, "expected an integer >= 0, got -1"),
     (SpeakerParams, "seed", True, "expected an integer >= 0, got True"),
     (SpeakerParams, "mouth_width_mm", 5.0, "expected a number in [20, 90], got 5.0"),
@@ -175,7 +175,7 @@ BAD = [
 
 CLASSES = (LipConfig, FitSettings, TargetSettings, ScanSettings, RenderSettings, VideoSettings, StimuliSettings,
            DemoSettings, SpeakerParams, Articulation, Colors)
-NOT_HERE = {(VideoSettings, "fps")}  # parsed by liptorch.video.parse_fps (tests/test_video.py)
+NOT_HERE = {(VideoSettings, "fps")}  # parsed by liptorch.media.video.parse_fps (tests/test_video.py)
 
 
 @pytest.mark.parametrize("cls, name, value, expect", BAD,
@@ -219,7 +219,7 @@ def test_values_normalised():
 def test_density_limit_is_where_sections_fold():
     """|a| < 1 is exactly where x = u + a·sin(2πu)/(2π) stays increasing: just inside, the
     sections are in order; at a > 1 (allowed before) they fold back."""
-    from liptorch.sections import SectionLayout
+    from liptorch.geometry.sections import SectionLayout
 
     inside = LipConfig(upper_density=0.999, lower_density=-0.999).layout
     for lay in (inside,):
@@ -233,8 +233,8 @@ def test_density_limit_is_where_sections_fold():
 def test_turn_iters_zero_is_a_config_error_everywhere():
     """turn_iters = 0 used to raise UnboundLocalError in thickness.turn_toward; a config changed
     after it was checked is caught there too."""
-    from liptorch.contours import contours_from_dict
-    from liptorch.model import LipModel
+    from liptorch.geometry.contours import contours_from_dict
+    from liptorch.geometry.model import LipModel
 
     from conftest import analytic_contours_doc
 
@@ -263,7 +263,7 @@ def test_lipconfig_fields_set_later_are_checked():
 def test_scan_grid_that_would_allocate_gigabytes_is_refused():
     """A fine grid over a known z range is refused when the settings are made (with the mesh's
     own z range, virtual_scan checks it before casting)."""
-    from liptorch.scanner import MAX_RAYS
+    from liptorch.sources.scanner import MAX_RAYS
 
     with pytest.raises(ConfigError, match=r"^dtheta_deg, dz_mm: expected a range image of at most 4000000 rays, "
                                           r"got 20001 θ steps × 20001 z steps"):
@@ -289,8 +289,8 @@ def test_render_pixel_limit():
 ])
 def test_animator_settings(kw, expect):
     """LipAnimator's own settings (the native rig copies them into its C struct)."""
-    from liptorch.animate import LipAnimator
-    from liptorch.model import default_params
+    from liptorch.animation.animator import LipAnimator
+    from liptorch.geometry.model import default_params
 
     cfg = LipConfig()
     with pytest.raises(ConfigError, match=expect):

@@ -28,10 +28,10 @@ def data(tmp_path_factory, gl):
     """frames.npz, speaker.pt, motion.npz, coeffs.npz and two WAVs in one folder."""
     import soundfile
 
-    from liptorch.framesfile import save_frames
-    from liptorch.motion import save_motion
-    from liptorch.speaker import save_speaker
-    from liptorch.video import synthetic_audio
+    from liptorch.media.framesfile import save_frames
+    from liptorch.motion.pca import save_motion
+    from liptorch.fitting.speaker import save_speaker
+    from liptorch.media.video import synthetic_audio
 
     d = tmp_path_factory.mktemp("stim")
     ict = build_ict_frames()
@@ -63,7 +63,7 @@ def _decode_frames(path):
 
 
 def _onset_s(path, thresh=0.1):
-    from liptorch.video import read_audio
+    from liptorch.media.video import read_audio
 
     samples, rate, start = read_audio(path)
     hit = np.flatnonzero(np.abs(samples).max(axis=1) > thresh)
@@ -73,7 +73,7 @@ def _onset_s(path, thresh=0.1):
 # ---- liptorch render -------------------------------------------------------------------------
 
 def test_cli_render_audio_offset_and_pngs(data, tmp_path, capsys):
-    from liptorch.video import probe
+    from liptorch.media.video import probe
 
     out = tmp_path / "out.mp4"
     pngs = tmp_path / "pngs"
@@ -101,7 +101,7 @@ def test_cli_render_audio_offset_and_pngs(data, tmp_path, capsys):
 
 
 def test_cli_render_mov_resampled_and_negative_offset(data, tmp_path):
-    from liptorch.video import probe
+    from liptorch.media.video import probe
 
     out = tmp_path / "out.mov"
     rc = main(["render", str(data["dir"] / "frames.npz"), "-o", str(out), "--audio",
@@ -119,7 +119,7 @@ def test_cli_render_mov_resampled_and_negative_offset(data, tmp_path):
 
 
 def test_output_frame_map():
-    from liptorch.stimulus import output_frame_map
+    from liptorch.media.stimuli import output_frame_map
 
     t = np.arange(6) / 25
     np.testing.assert_array_equal(output_frame_map(t, Fraction(25), Fraction(25)), np.arange(6))
@@ -135,7 +135,7 @@ def test_output_frame_map():
 
 
 def test_render_error_names_the_frame_and_leaves_nothing(data, tmp_path, capsys):
-    from liptorch.stimulus import VideoSettings, render_video
+    from liptorch.media.stimuli import VideoSettings, render_video
 
     ff = data["ff"]
     lips = ff.lips.copy()
@@ -193,7 +193,7 @@ def _index(out):
 
 
 def test_stimuli_manifest_bad_rows_fail_alone_and_rerun_skips(data, tmp_path, capsys):
-    from liptorch.video import probe
+    from liptorch.media.video import probe
 
     d = data["dir"]
     (d / "junk.npz").write_bytes(b"junk")
@@ -263,7 +263,7 @@ def test_stimuli_manifest_bad_rows_fail_alone_and_rerun_skips(data, tmp_path, ca
 
 
 def test_stopped_run_resumes(data, tmp_path, monkeypatch):
-    import liptorch.stimulus as stimulus
+    import liptorch.media.stimuli as stimulus
 
     d = data["dir"]
     rows = [(f"r{i}", "frames.npz", "", "", "", "a.wav", "av", "") for i in range(3)]

@@ -10,8 +10,8 @@ from scipy.interpolate import make_lsq_spline
 from scipy.spatial import cKDTree
 
 from liptorch.errors import ConfigError
-from liptorch.scanner import ScanSettings, virtual_scan
-from liptorch.synth import SpeakerParams, SynthSpeaker, default_scan_settings, make_speaker, write_speaker
+from liptorch.sources.scanner import ScanSettings, virtual_scan
+from liptorch.sources.synth import SpeakerParams, SynthSpeaker, default_scan_settings, make_speaker, write_speaker
 
 
 @pytest.fixture(scope="module")
@@ -126,7 +126,7 @@ def test_contour_file_format(speaker):
     assert doc["axis"] == {"origin": [0.0, 0.0, 0.0], "direction": [0.0, 1.0, 0.0], "front": [0.0, 0.0, 1.0]}
     assert set(doc["texture"]) == {"theta_range_deg", "z_range_mm"}
     assert doc["texture"] == speaker.texture_map
-    from liptorch.contours import contours_from_dict
+    from liptorch.geometry.contours import contours_from_dict
 
     contours_from_dict(doc)  # passes the loader's own validation
 
@@ -286,7 +286,7 @@ def test_write_speaker(tmp_path, speaker):
     assert hidden == 0 and wall > 20
     d, _ = cKDTree(speaker.gt.vertices).query(scan.vertices)
     assert np.median(d) < 1.0
-    from liptorch.contours import load_contours
+    from liptorch.geometry.contours import load_contours
 
     load_contours(paths["contours"])
     from PIL import Image

@@ -1,4 +1,4 @@
-"""liptorch.video: frame timing, audio sync (AAC priming, offsets), MOV/PCM, atomic output."""
+"""liptorch.media.video: frame timing, audio sync (AAC priming, offsets), MOV/PCM, atomic output."""
 from __future__ import annotations
 
 from fractions import Fraction
@@ -9,7 +9,7 @@ import pytest
 import soundfile
 
 from liptorch.errors import ConfigError, RenderError
-from liptorch.video import (VideoWriter, parse_fps, probe, read_audio, synthetic_audio,
+from liptorch.media.video import (VideoWriter, parse_fps, probe, read_audio, synthetic_audio,
                             write_png_sequence)
 
 W, H = 64, 48
@@ -45,7 +45,7 @@ def test_parse_fps():
     assert parse_fps("30000/1001") == Fraction(30000, 1001)
     assert parse_fps(Fraction(60)) == 60
     assert parse_fps(30.0) == 30
-    assert parse_fps(29.97) == Fraction(30000, 1001)  # the one rule of liptorch.rates
+    assert parse_fps(29.97) == Fraction(30000, 1001)  # the one rule of liptorch.io.rates
     for bad in ("abc", "30/0", 0, -5, True, None, 1001):
         with pytest.raises(ConfigError, match="fps"):
             parse_fps(bad)
@@ -257,7 +257,7 @@ def test_failed_constructor_cleans_up(tmp_path, caplog):
     cases = [dict(path=tmp_path / "afile" / "v.mp4"), dict(path=tmp_path / "v.mp4", audio=str(bad_wav)),
              dict(path=tmp_path / "v.mp4", audio_offset_ms=float("nan")),
              dict(path=tmp_path / "v.mp4", fps="1e-9")]
-    with caplog.at_level(logging.WARNING, logger="liptorch.video"):
+    with caplog.at_level(logging.WARNING, logger="liptorch.media.video"):
         for kw in cases:
             path = kw.pop("path")
             with pytest.raises(LiptorchError):

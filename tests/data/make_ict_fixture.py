@@ -3,7 +3,7 @@
 The tests need real lip geometry with an inside of the mouth, but not the whole 11 MB head.  This
 script crops the packed ICT model (``ict_face_dev.npz``) or an ICT-FaceKit checkout to what the
 tests use and writes it in the key layout of ``ict_face_dev.npz``, so that
-:meth:`liptorch.ict.ICTModel.from_npz` loads it as it is::
+:meth:`liptorch.sources.ict.ICTModel.from_npz` loads it as it is::
 
     python tests/data/make_ict_fixture.py --npz ../shared/data/ict/ict_face_dev.npz
     python tests/data/make_ict_fixture.py --facekit path/to/ICT-FaceKit \\
@@ -12,10 +12,10 @@ tests use and writes it in the key layout of ``ict_face_dev.npz``, so that
 What is kept (see ``tests/data/README.md``):
 
 * ``face``: every face vertex that the virtual scan of the mouth can see
-  (:func:`liptorch.ict.mouth_scan_settings`: θ ±60°, z ±40 mm about the lips' scanner axis) on
+  (:func:`liptorch.sources.ict.mouth_scan_settings`: θ ±60°, z ±40 mm about the lips' scanner axis) on
   identities 0..``--poses-identities``-1 as the crop poses them (their first
   ``--identity-modes`` weights), each neutral and with one kept
-  :data:`liptorch.postures.MOUTH_EXPRESSIONS` blendshape at its maximum (jawOpen 0.6),
+  :data:`liptorch.motion.postures.MOUTH_EXPRESSIONS` blendshape at its maximum (jawOpen 0.6),
   widened by ``--margin-deg`` (5) / ``--margin-mm`` (15, so that the renderer's framing of
   the mouth shows no edge of the crop): every face triangle that meets that window
   (by its (θ, z) bounding box) with its three corners.  That holds the lips with their lip paths
@@ -31,8 +31,8 @@ What is kept (see ``tests/data/README.md``):
 * ``head_neck`` and the unnamed eye sockets are dropped (nothing of them is near the mouth).
 * the first ``--identity-modes`` (10) identity modes (``ICTModel.identity_weights(seed)`` then
   draws that many numbers, the first ones of the full model's draw: the same person, truncated),
-  and the 21 expression modes that :func:`liptorch.postures.ict_postures` mixes
-  (:data:`~liptorch.postures.MOUTH_EXPRESSIONS` and ``mouthClose``; ``--expressions`` to choose
+  and the 21 expression modes that :func:`liptorch.motion.postures.ict_postures` mixes
+  (:data:`~liptorch.motion.postures.MOUTH_EXPRESSIONS` and ``mouthClose``; ``--expressions`` to choose
   others).
 
 Vertices are renumbered region by region in their original order, so the regions are
@@ -60,9 +60,9 @@ if str(ROOT) not in sys.path:  # run from a checkout without installing liptorch
     sys.path.insert(0, str(ROOT))
 
 from liptorch.errors import ConfigError, LiptorchError  # noqa: E402
-from liptorch.fileio import atomic_path  # noqa: E402
-from liptorch.ict import ICTModel  # noqa: E402
-from liptorch.postures import MOUTH_EXPRESSIONS  # noqa: E402
+from liptorch.io.outputs import atomic_path  # noqa: E402
+from liptorch.sources.ict import ICTModel  # noqa: E402
+from liptorch.motion.postures import MOUTH_EXPRESSIONS  # noqa: E402
 
 OUT = HERE / "ict_mouth.npz"
 #: key order of ict_face_dev.npz (its README), then the fixture's extra key
@@ -70,7 +70,7 @@ KEYS = ("faces", "neutral", "identity_modes", "identity_names", "expression_mode
         "expression_names", "landmarks68", "regions", "region_names", "units",
         "source_vertex_ids")
 KEEP_REGIONS = ("face", "mouth_socket", "gums_tongue", "teeth")
-SCAN_THETA_DEG = 60.0  # liptorch.ict.mouth_scan_settings
+SCAN_THETA_DEG = 60.0  # liptorch.sources.ict.mouth_scan_settings
 SCAN_Z_MM = 40.0
 ZIP_DATE = (1980, 1, 1, 0, 0, 0)
 DELTA_STEP_CM = 2.0 ** -12  # 2.4 µm, see to_float16
@@ -201,7 +201,7 @@ def write_npz(path: Path, arrays: dict[str, np.ndarray]) -> Path:
 
 
 def default_expressions(model: ICTModel) -> list[str]:
-    """The blendshapes that :func:`liptorch.postures.ict_postures` mixes, in model order."""
+    """The blendshapes that :func:`liptorch.motion.postures.ict_postures` mixes, in model order."""
     used = {*MOUTH_EXPRESSIONS, "mouthClose"}
     return [n for n in model.expression_names if n in used]
 

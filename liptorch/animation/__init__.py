@@ -1,0 +1,1 @@
+"""Animation: the lip animator and its native C kernel."""

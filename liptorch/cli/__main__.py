@@ -1,0 +1,6 @@
+"""``python -m liptorch.cli``: the same as the ``liptorch`` command."""
+import sys
+
+from . import main
+
+sys.exit(main())

@@ -1,0 +1,67 @@
+"""``liptorch animate``: per-frame lips of a fitted speaker from PCA-predicted contours."""
+from __future__ import annotations
+
+import json
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("animate", help="regenerate the lips for every frame of a sequence")
+    p.add_argument("speaker", help="speaker file from `liptorch fit`")
+    p.add_argument("motion", help="motion model from `liptorch motion`")
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--coeffs", help="coefficient sequence (.npz with coeffs and fps, or CSV time,c0..)")
+    src.add_argument("--arkit", help="ARKit / Live Link Face CSV (ICT-based speakers)")
+    p.add_argument("--arkit-fps", default="60", help="timecode frame rate of the ARKit CSV")
+    p.add_argument("-o", "--output", required=True, help="frames.npz")
+    p.add_argument("--report", help="contact.json")
+    p.add_argument("--no-contact", action="store_true", help="skip contact detection and correction")
+    p.add_argument("--chunk", type=int, default=2048, help="frames per batch (1..100000)")
+    p.add_argument("--backend", choices=("auto", "native", "torch"), default="auto",
+                   help="auto: the native C kernel where it applies (CPU), else PyTorch")
+    p.set_defaults(func=run)
+
+
+def run(a) -> None:
+    import torch
+    from tqdm import tqdm
+
+    from ..animation.animator import LipAnimator, run_animation
+    from ..errors import ConfigError
+    from ..io.outputs import check_output_file, output_group, write_text_atomic
+    from ..motion.sequences import arkit_sequence, check_coeffs, load_coeffs
+    from ..media.framesfile import pack_frames, save_frames
+    from ..motion.pca import load_motion
+    from ..io.rates import MAX_FRAMES, parse_fps
+    from ..fitting.speaker import load_speaker
+
+    # every output and argument is checked before any work
+    out = check_output_file(a.output, arg="-o/--output", suffixes=(".npz",))
+    if a.report is not None:
+        rep = check_output_file(a.report, arg="--report")
+        if rep.resolve() == out.resolve():
+            raise ConfigError(f"--report: expected another file than -o/--output, got {a.report}")
+    if not 1 <= a.chunk <= MAX_FRAMES:
+        raise ConfigError(f"--chunk: expected 1 to {MAX_FRAMES} frames per batch, got {a.chunk}")
+    arkit_fps = parse_fps(a.arkit_fps, "--arkit-fps") if a.arkit else None
+    speaker = load_speaker(a.speaker)
+    motion = load_motion(a.motion)
+    if a.coeffs:
+        seq = load_coeffs(a.coeffs, motion.n_components)
+        source = f"coefficient file {a.coeffs}"
+    else:
+        seq = arkit_sequence(motion, a.arkit, fps=arkit_fps)
+        source = f"ARKit file {a.arkit} (as motion coefficients)"
+    check_coeffs(source, seq.coeffs, motion)
+    animator = LipAnimator.from_speaker(speaker, motion, chunk=a.chunk, contact=not a.no_contact,
+                                       backend=a.backend)
+    coeffs = torch.as_tensor(seq.coeffs, dtype=torch.float32)
+    with tqdm(total=len(coeffs), unit="frame", desc="animate", disable=None) as bar:
+        lips, corrected, report = run_animation(animator, coeffs, progress=bar.update)
+    ff = pack_frames(speaker, motion, lips, seq.coeffs, seq.fps, seq.time, corrected, texture=speaker.texture)
+    with output_group():  # frames file and report appear together or not at all
+        save_frames(ff, out)
+        if a.report:
+            write_text_atomic(a.report, json.dumps(report, indent=1))
+    print(f"wrote {a.output}: {report['frames']} frames at {seq.fps} fps, {report['contact_frames']} with lip contact "
+          f"(max penetration {report['max_penetration_before_mm']:.2f} mm → {report['max_penetration_after_mm']:.2f} mm), "
+          f"{report['frames_per_s']:.0f} frames/s ({report['backend']})")

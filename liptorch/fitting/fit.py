@@ -1,0 +1,375 @@
+"""Speaker adaptation (seed 3.2): fit the section control points to the scan, all sections at once.
+
+Unknowns: the six in-plane coordinates (a1, b1, a2, b2, a3, b3) of the three interior control
+points of every covered section (P_o and P_b stay fixed), in the section-local units of
+:mod:`liptorch.geometry.curves`, in the planes of the thickness correction.
+
+Objective (mm²), summed over covered sections s::
+
+    E = Σ_s mean_m |C_s(t_sm) − T_sm|²                       seed objective (fixed correspondences)
+      + w_curve Σ_s mean_m dist(T_sm, C_s)²                   point-to-curve term
+      + w_smooth Σ_(s,s') |D (p_s − p_s')|²                   neighbouring sections (same lip)
+      + w_prior Σ_s |D (p_s − p⁰_s)|²                          keep an inside of the mouth
+
+where t_sm = t*_s · m / (M_v − 1) are the model's visible samples (t* the extreme point), T_sm the
+targets, D = diag(d, h, d, h, d, h) turns normalised coordinates into mm, and p⁰ the
+thickness-corrected defaults.  The scan only constrains the visible part; the prior and the
+smoothness term are what keep the inside of the mouth anatomically shaped.
+
+Solver: with the sample parameters t_sm frozen, the seed residual is linear in the control
+points, so one batched least-squares solve (normal equations, 3 × 3 per coordinate and section)
+gives the start; L-BFGS (torch autograd, strong-Wolfe line search) then minimises E with the
+true t*(p).  The baseline ``nelder-mead`` runs scipy's Nelder–Mead per section on the seed
+objective from the same start with fminsearch's defaults (TolX = TolFun = 1e-4, at most
+200 × 6 iterations and evaluations).
+"""
+from __future__ import annotations
+
+import contextlib
+import logging
+import time
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+import torch
+import trimesh
+
+from ..geometry import bspline, curves
+from ..geometry.contours import Contours
+from ..geometry.cylinder import CylinderFrame
+from ..errors import ConfigError, ScanError
+from ..settings import check_choice, check_float, check_int
+from .scanio import check_scan
+from ..geometry.model import LipConfig, default_params, section_planes
+from .targets import TargetSettings, Targets, extract_targets, q_function
+
+log = logging.getLogger(__name__)
+OPTIMIZERS = ("autograd", "nelder-mead")
+
+
+@dataclass
+class FitSettings:
+    optimizer: str = "autograd"
+    w_curve: float = 0.0
+    w_smooth: float = 0.002
+    w_prior: float = 0.0002
+    lm_iters: int = 20
+    lbfgs_iters: int = 30
+    targets: TargetSettings = field(default_factory=TargetSettings)
+
+    def __post_init__(self):
+        self.optimizer = check_choice("optimizer", self.optimizer, OPTIMIZERS)
+        for k in ("w_curve", "w_smooth", "w_prior"):  # relative to the data term (weight 1)
+            setattr(self, k, check_float(k, getattr(self, k), 0.0, 1000.0))
+        self.lm_iters = check_int("lm_iters", self.lm_iters, 0, 10000)  # 0: the linear start only
+        self.lbfgs_iters = check_int("lbfgs_iters", self.lbfgs_iters, 0, 10000)
+        if not isinstance(self.targets, TargetSettings):
+            raise ConfigError(f"targets: expected a TargetSettings, got {type(self.targets).__name__}")
+
+
+@dataclass
+class FitResult:
+    """params: (S, 6) fitted; start: (S, 6) thickness parameters; targets: the seed's targets;
+    residual_rms_mm: (S,) seed objective per section (NaN where uncovered); report: dict;
+    geometry: the section planes the fit used."""
+
+    params: torch.Tensor
+    start: torch.Tensor
+    targets: Targets
+    residual_rms_mm: np.ndarray
+    report: dict
+    geometry: dict = field(default_factory=dict)  # p_o, e_d, e_h (S, 3); depth, height (S,) numpy
+
+
+@dataclass
+class SectionProblem:
+    """The normalised fitting problem of the covered sections (C of them).
+
+    target_ab: (C, M_v, 2) targets in (a, b) units; scale: (C, 2) = (d, h) mm; start: (C, 6);
+    prev, next: (C,) neighbour indices among the covered sections (self where none).
+    """
+
+    target_ab: torch.Tensor
+    scale: torch.Tensor
+    start: torch.Tensor
+    prev: torch.Tensor
+    next: torch.Tensor
+
+
+def seed_residual(params: torch.Tensor, prob: SectionProblem) -> torch.Tensor:
+    """(C, 6) → (C, M_v, 2) mm residuals of the model's visible samples against the targets."""
+    mv = prob.target_ab.shape[1]
+    t_star = curves.extreme_t(params)
+    t = t_star.unsqueeze(-1) * torch.linspace(0, 1, mv, dtype=params.dtype, device=params.device)
+    ab = curves.curve_points(params, t)
+    return (ab - prob.target_ab) * prob.scale.unsqueeze(1)
+
+
+def _curve_distance(params: torch.Tensor, prob: SectionProblem, n: int = 48) -> torch.Tensor:
+    """(C, M_v) mm: distance of each target to the densely sampled visible curve (+10 %)."""
+    t_star = curves.extreme_t(params).detach()
+    t = (t_star.unsqueeze(-1) * 1.1).clamp(max=1.0) * torch.linspace(0, 1, n, dtype=params.dtype, device=params.device)
+    ab = curves.curve_points(params, t) * prob.scale.unsqueeze(1)  # (C, n, 2)
+    tg = prob.target_ab * prob.scale.unsqueeze(1)
+    a, b = ab[:, :-1], ab[:, 1:]
+    ab_ = b - a
+    rel = tg.unsqueeze(2) - a.unsqueeze(1)  # (C, Mv, n-1, 2)
+    u = ((rel * ab_.unsqueeze(1)).sum(-1) / (ab_ * ab_).sum(-1).clamp_min(1e-12).unsqueeze(1)).clamp(0, 1)
+    d2 = ((rel - u.unsqueeze(-1) * ab_.unsqueeze(1)) ** 2).sum(-1)
+    return torch.sqrt(d2.min(-1).values + 1e-12)
+
+
+def objective(params: torch.Tensor, prob: SectionProblem, s: FitSettings) -> torch.Tensor:
+    r = seed_residual(params, prob)
+    e = (r * r).sum(-1).mean(-1).sum()
+    if s.w_curve:
+        e = e + s.w_curve * (_curve_distance(params, prob) ** 2).mean(-1).sum()
+    D = prob.scale.repeat(1, 3)  # (C, 6) = (d, h, d, h, d, h)
+    if s.w_smooth:
+        diff = (params - params[prob.next]) * D
+        e = e + s.w_smooth * (diff * diff).sum()
+    if s.w_prior:
+        dp = (params - prob.start) * D
+        e = e + s.w_prior * (dp * dp).sum()
+    return e
+
+
+def linear_start(prob: SectionProblem, w_prior: float) -> torch.Tensor:
+    """Batched least squares with the sample parameters frozen at the start's t*."""
+    p0 = prob.start
+    mv = prob.target_ab.shape[1]
+    t = curves.extreme_t(p0).unsqueeze(-1) * torch.linspace(0, 1, mv, dtype=p0.dtype, device=p0.device)
+    N = bspline.basis(t)  # (C, Mv, 5)
+    A = N[..., 1:4]  # unknown control points 1..3
+    out = p0.clone()
+    for k, fixed_end in ((0, 1.0), (1, 0.0)):  # a: P_b = (1, 0); b: 0 at both ends
+        rhs = prob.target_ab[..., k] - N[..., 4] * fixed_end  # (C, Mv)
+        lam = w_prior * mv  # the same relative prior weight as in the objective
+        AtA = A.transpose(1, 2) @ A + lam * torch.eye(3, dtype=A.dtype, device=A.device)
+        Atb = (A.transpose(1, 2) @ rhs.unsqueeze(-1)).squeeze(-1) + lam * p0[:, k::2]
+        out[:, k::2] = torch.linalg.solve(AtA, Atb)
+    return out
+
+
+def build_problem(targets: Targets, p_o, e_d, e_h, depth, height, start: torch.Tensor,
+                  layout) -> tuple[SectionProblem, np.ndarray]:
+    """Normalise the covered sections' targets.  p_o, e_d, e_h: (S, 3) tensors; depth, height: (S,)."""
+    idx = np.flatnonzero(targets.valid)
+    dt = start.dtype
+    T = torch.as_tensor(targets.points[idx], dtype=dt)
+    rel = T - p_o[idx].unsqueeze(1)
+    ab = torch.stack([(rel * e_d[idx].unsqueeze(1)).sum(-1) / depth[idx, None],
+                      (rel * e_h[idx].unsqueeze(1)).sum(-1) / height[idx, None]], -1)
+    pos = -np.ones(len(targets.valid), np.int64)
+    pos[idx] = np.arange(len(idx))
+    prev_all, next_all = (t.numpy() for t in layout.neighbours())
+    nxt = np.array([pos[next_all[s]] if pos[next_all[s]] >= 0 else pos[s] for s in idx])
+    prv = np.array([pos[prev_all[s]] if pos[prev_all[s]] >= 0 else pos[s] for s in idx])
+    prob = SectionProblem(ab, torch.stack([depth[idx], height[idx]], -1), start[idx].clone(),
+                          torch.as_tensor(prv), torch.as_tensor(nxt))
+    return prob, idx
+
+
+def _regular_rows(params: torch.Tensor, prob: SectionProblem, s: FitSettings) -> torch.Tensor:
+    """(C, 12) mm residual rows of the prior and (block-Jacobi) smoothness terms."""
+    D = prob.scale.repeat(1, 3)
+    rows = [s.w_prior ** 0.5 * (params - prob.start) * D]
+    if s.w_smooth:
+        nb = 0.5 * (params[prob.next] + params[prob.prev]).detach()
+        rows.append((2 * s.w_smooth) ** 0.5 * (params - nb) * D)
+    return torch.cat(rows, -1)
+
+
+def _tile(prob: SectionProblem, n: int) -> SectionProblem:
+    """The problem repeated n times along the section axis (for batched Jacobians)."""
+    C = len(prob.start)
+    return SectionProblem(prob.target_ab.repeat(n, 1, 1), prob.scale.repeat(n, 1), prob.start.repeat(n, 1),
+                          prob.prev.repeat(n) + C * torch.arange(n).repeat_interleave(C),
+                          prob.next.repeat(n) + C * torch.arange(n).repeat_interleave(C))
+
+
+def optimize_autograd(prob: SectionProblem, s: FitSettings) -> torch.Tensor:
+    """Batched Levenberg–Marquardt from two starts per section; the better one is kept.
+
+    The starts are the linear least-squares solution and the thickness-corrected parameters (the
+    baseline's start), run together as one batch of 2·C sections, so the fit explores the
+    baseline's basin too at little extra cost.
+    """
+    C = len(prob.start)
+    both = _tile(prob, 2)
+    x0 = torch.cat([linear_start(prob, s.w_prior), prob.start])
+    x = _levenberg_marquardt(both, x0, s)
+    with torch.no_grad():
+        r = seed_residual(x, both)
+        f = (r * r).sum(-1).mean(-1) + (_regular_rows(x, both, s) ** 2).sum(-1)
+    best = (f[C:] < f[:C])
+    x = torch.where(best[:, None], x[C:], x[:C])
+    if s.w_curve and s.lbfgs_iters:
+        x = _lbfgs_polish(prob, x, s)
+    return x
+
+
+def _levenberg_marquardt(prob: SectionProblem, x: torch.Tensor, s: FitSettings) -> torch.Tensor:
+    """Batched Levenberg–Marquardt over all sections, Jacobians by autograd.
+
+    Sections' seed residuals are independent, so all Jacobians come from ONE reverse pass: the
+    parameters are replicated once per residual row (2·M_v copies) and copy j only feeds row j.
+    The prior's rows are linear; the smoothness rows are linearised around the neighbours'
+    current values (block Jacobi), which keeps every section's normal equations 6 × 6.
+    """
+    C, mv = len(x), prob.target_ab.shape[1]
+    n_rows = 2 * mv
+    tiled = _tile(prob, n_rows)
+    D = prob.scale.repeat(1, 3)
+    reg_J = [s.w_prior ** 0.5 * D] + ([(2 * s.w_smooth) ** 0.5 * D] if s.w_smooth else [])
+    reg_J = torch.cat([torch.diag_embed(d) for d in reg_J], 1)  # (C, 6 or 12, 6)
+
+    def rows(p):
+        return torch.cat([seed_residual(p, prob).reshape(C, -1) / mv ** 0.5, _regular_rows(p, prob, s)], -1)
+
+    def seed_jacobian(p):
+        rep = p.detach().expand(n_rows, C, 6).clone().requires_grad_(True)
+        res = seed_residual(rep.reshape(-1, 6), tiled).reshape(n_rows, C, n_rows)
+        torch.diagonal(res, dim1=0, dim2=2).sum().backward()
+        return rep.grad.permute(1, 0, 2) / mv ** 0.5  # (C, 2·Mv, 6)
+
+    mu = torch.full((C,), 1e-3, dtype=x.dtype, device=x.device)
+    r = rows(x)
+    f = (r * r).sum(-1)
+    for _ in range(s.lm_iters):
+        J = torch.cat([seed_jacobian(x), reg_J], 1)
+        JtJ = J.transpose(1, 2) @ J
+        g = (J.transpose(1, 2) @ r.unsqueeze(-1)).squeeze(-1)
+        A = JtJ + mu[:, None, None] * torch.diag_embed(torch.diagonal(JtJ, dim1=1, dim2=2) + 1e-9)
+        x_new = x + torch.linalg.solve(A, -g)
+        with torch.no_grad():
+            r_new = rows(x_new)
+        f_new = (r_new * r_new).sum(-1)
+        ok = f_new < f
+        gain = ((f - f_new) / f.clamp_min(1e-18)).clamp_min(0)
+        x = torch.where(ok[:, None], x_new, x)
+        r = torch.where(ok[:, None], r_new, r)
+        f = torch.where(ok, f_new, f)
+        mu = torch.where(ok, mu * 0.3, mu * 10).clamp(1e-9, 1e6)
+        if bool((ok & (gain < 1e-7) | ~ok & (mu > 1e4)).all()):
+            break
+    return x.detach()
+
+
+def _lbfgs_polish(prob: SectionProblem, x: torch.Tensor, s: FitSettings) -> torch.Tensor:
+    """L-BFGS on the full objective (with the point-to-curve term)."""
+    x = x.detach().requires_grad_(True)
+    opt = torch.optim.LBFGS([x], lr=1.0, max_iter=s.lbfgs_iters, tolerance_grad=1e-9, tolerance_change=1e-12,
+                            history_size=20, line_search_fn="strong_wolfe")
+
+    def closure():
+        opt.zero_grad()
+        e = objective(x, prob, s)
+        e.backward()
+        return e
+
+    opt.step(closure)
+    return x.detach()
+
+
+def optimize_nelder_mead(prob: SectionProblem, progress=None) -> torch.Tensor:
+    """Per-section Nelder–Mead on the seed objective (fminsearch defaults), from the same start.
+
+    ``progress(1)`` is called after each section (it takes tens of seconds in all)."""
+    from scipy.optimize import minimize
+
+    out = prob.start.clone()
+    for c in range(len(prob.start)):
+        sub = SectionProblem(prob.target_ab[c:c + 1], prob.scale[c:c + 1], prob.start[c:c + 1],
+                             torch.zeros(1, dtype=torch.long), torch.zeros(1, dtype=torch.long))
+
+        def f(v: np.ndarray) -> float:
+            r = seed_residual(torch.as_tensor(v, dtype=prob.start.dtype)[None], sub)
+            return float((r * r).sum(-1).mean())
+
+        res = minimize(f, prob.start[c].numpy(), method="Nelder-Mead",
+                       options={"xatol": 1e-4, "fatol": 1e-4, "maxiter": 1200, "maxfev": 1200})
+        out[c] = torch.as_tensor(res.x, dtype=out.dtype)
+        if progress is not None:
+            progress(1)
+    return out
+
+
+def _rms(r: torch.Tensor) -> np.ndarray:
+    """(C, M_v, 2) residuals → (C,) RMS point distance, mm."""
+    return torch.sqrt((r * r).sum(-1).mean(-1)).numpy()
+
+
+def fit_speaker(scan: trimesh.Trimesh, contours: Contours, config: LipConfig | None = None,
+                settings: FitSettings | None = None, progress=None) -> FitResult:
+    """Fit the lip model of one face (contours with no leading dims) to its scan.
+
+    ``progress(n)``: called as Nelder–Mead finishes sections (the autograd fit takes well under
+    a second and does not report)."""
+    config = config or LipConfig()
+    settings = settings or FitSettings()
+    with _torch_threads(1):  # hundreds of tiny kernels: intra-op threads only add overhead
+        return _fit(scan, contours, config, settings, progress)
+
+
+@contextlib.contextmanager
+def _torch_threads(n: int):
+    old = torch.get_num_threads()
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(old)
+
+
+def _fit(scan: trimesh.Trimesh, contours: Contours, config: LipConfig, settings: FitSettings,
+         progress=None) -> FitResult:
+    check_scan(scan)
+    c64 = contours.to(dtype=torch.float64)
+    t0 = time.perf_counter()
+    with torch.no_grad():
+        _, geo, p_thick, q_i = section_planes(c64, config, default_params(config), "thickness")
+    g = {k: getattr(geo, k)[0] for k in ("p_o", "e_d", "e_h", "depth", "height")}
+    frame = CylinderFrame(geo.frame.origin[0], geo.frame.up[0], geo.frame.front[0])
+    mv = config.visible_samples
+    targets = extract_targets(scan, g["p_o"].numpy(), g["e_d"].numpy(), g["e_h"].numpy(), q_i[0].numpy(),
+                              q_function(frame, float(geo.r_ref[0])), mv, settings.targets)
+    targets_s = time.perf_counter() - t0
+    if not targets.valid.any():
+        raise ScanError(f"scan: expected surface on the lips, got no section of the {len(targets.valid)} "
+                        f"reaching from the outer to the inner contour: the scan does not cover the mouth")
+    start = p_thick[0]
+    params = start.clone()
+    residual = np.full(len(start), np.nan)
+    t1 = time.perf_counter()
+    prob, idx = build_problem(targets, g["p_o"], g["e_d"], g["e_h"], g["depth"], g["height"], start, config.layout)
+    if settings.optimizer == "autograd":
+        fitted = optimize_autograd(prob, settings)
+    else:
+        fitted = optimize_nelder_mead(prob, progress)
+    optimize_s = time.perf_counter() - t1
+    params[idx] = fitted
+    with torch.no_grad():
+        residual[idx] = _rms(seed_residual(fitted, prob))
+        start_rms = _rms(seed_residual(prob.start, prob))
+    start_full = np.full(len(start), np.nan)
+    start_full[idx] = start_rms
+    uncovered = np.flatnonzero(~targets.valid).tolist()
+    report = {
+        "optimizer": settings.optimizer,
+        "targets_s": targets_s,
+        "optimize_s": optimize_s,
+        "residual_rms_mm": [None if not np.isfinite(v) else float(v) for v in residual],
+        "uncovered_sections": uncovered,
+        "sections": int(len(start)),
+        "covered_sections": int(targets.valid.sum()),
+        "residual_rms_mm_median": float(np.nanmedian(residual)),
+        "residual_rms_mm_thickness_median": float(np.median(start_rms)),
+        "residual_rms_mm_start": [None if not np.isfinite(v) else float(v) for v in start_full],
+        "settings": {k: v for k, v in asdict(settings).items() if k != "targets"},
+    }
+    log.info("fit (%s): %d/%d sections, targets %.3f s, optimisation %.3f s, median residual %.3f mm",
+             settings.optimizer, report["covered_sections"], len(start), targets_s, optimize_s,
+             report["residual_rms_mm_median"])
+    return FitResult(params, start, targets, residual, report,
+                     {k: v.numpy() for k, v in g.items()})

@@ -1,0 +1,1 @@
+"""Media: the frames file, face/lip composition, rendering, video writing and stimuli."""

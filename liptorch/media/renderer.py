@@ -1,0 +1,684 @@
+"""Offscreen rendering of lip / face meshes with pyrender (the only module that imports OpenGL).
+
+Design, in short:
+
+* **Backend** — :func:`~liptorch.media.backend.select_backend` picks the OpenGL platform (``egl`` or
+  ``osmesa``) by making a context and reading ``GL_RENDERER`` back (see
+  :mod:`liptorch.media.backend`); pyrender is imported lazily, after it.
+* **One renderer, one scene per video** — :class:`FaceRenderer` builds one
+  ``pyrender.OffscreenRenderer``, one ``Scene`` with one ``Mesh`` (one primitive per
+  :class:`RenderPart`, so the draw order is the list order and deterministic) and one camera.
+* **Per frame only vertex data changes** — positions and per-vertex colours are written into the
+  primitive's existing OpenGL vertex buffer with a single ``glBufferSubData`` (see
+  :meth:`FaceRenderer._upload`); no pyrender object is created per frame.
+* **Lighting on the CPU, cheap shader on the GPU** — pyrender's physically based shader costs
+  ~90 ms a frame for a 40k-triangle face on llvmpipe.  We compute Lambert + ambient + a little
+  Blinn-Phong specular and rim light per vertex (numpy, area-weighted vertex normals through a
+  sparse vertex-face matrix built once) and render with ``RenderFlags.FLAT``, whose fragment
+  shader is ``clamp(base_color_factor * texture(uv) * color_0)``: exactly "lit vertex colour,
+  times the texture when there is one", interpolated across each triangle (Gouraud shading).
+
+Coordinates are millimetres, y up; the face looks along +z.  Camera poses follow the OpenGL
+convention used by pyrender: a 4x4 camera-to-world matrix, the camera looking along its -z.
+"""
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+from typing import Any, Sequence
+
+import numpy as np
+import scipy.sparse
+
+from ..errors import ConfigError, RenderError
+from ..settings import check_float
+from .backend import BACKENDS, _gl_errors, backend_info, current_backend, select_backend
+
+log = logging.getLogger(__name__)
+
+__all__ = [
+    "BACKENDS",
+    "FaceRenderer",
+    "backend_info",
+    "RenderPart",
+    "RenderSettings",
+    "camera_pose",
+    "current_backend",
+    "select_backend",
+    "vertex_normals",
+    "vertex_normals_matrix",
+]
+
+_NAMED_CAMERAS = {"front": 0.0, "three-quarter": 45.0, "profile": 90.0}
+_SHADING_MODES = ("smooth", "unlit")
+MAX_PIXELS = 7680 * 4320
+_SKIN = (0.80, 0.55, 0.50)
+
+# --------------------------------------------------------------------------------------------
+# Settings and topology
+# --------------------------------------------------------------------------------------------
+
+def _vec3(name: str, value: Any) -> np.ndarray:
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.shape != (3,) or not np.all(np.isfinite(arr)):
+        raise ConfigError(f"{name}: expected 3 finite numbers, got {value!r}")
+    return arr
+
+
+@dataclass
+class RenderSettings:
+    """How to render: image size, camera, framing, lights, shading.
+
+    camera: ``"front"``, ``"three-quarter"`` (45 deg about the vertical y axis, towards +x, the
+        speaker's left), ``"profile"`` (90 deg), a number (azimuth in degrees about y), or a (4, 4)
+        camera-to-world pose (OpenGL convention: the camera looks along its -z, y up), used as is.
+    elevation_deg: raises named / azimuth cameras above the target (degrees).
+    yfov_deg: vertical field of view.
+    background: RGB in [0, 1].
+    target_center: (3,) mm, the point every named camera looks at; None = centre of the bounding
+        box of the first rendered frame (then fixed for the whole video, so the view never jitters).
+    target_radius: mm, radius of the sphere that must fit in the frame; None = from the first frame.
+    distance_mm: camera distance from the target; None = just fit the target sphere
+        (``margin * radius / sin(half the smaller field of view)``).
+    key_light: (3,) direction towards the key light, in camera coordinates (x right, y up,
+        z towards the viewer) when ``light_space == "camera"``, else in world coordinates.
+    key_intensity, ambient: Lambert term ``ambient + key_intensity * max(n.l, 0)``.
+    specular, shininess: Blinn-Phong highlight added on top (white).
+    rim: strength of a soft rim light ``rim * (1 - n.v)^3`` (white).
+    shading: ``"smooth"`` (per-vertex lighting, Gouraud-interpolated) or ``"unlit"`` (base colours
+        only, e.g. for masks).
+    antialias: 4x multisampling (pyrender's default).  On llvmpipe it roughly doubles the GPU part
+        of a frame; False renders single-sampled (jagged edges, ~1.6x faster).
+    """
+
+    width: int = 640
+    height: int = 480
+    camera: Any = "front"
+    elevation_deg: float = 0.0
+    yfov_deg: float = 30.0
+    background: tuple[float, float, float] = (0.22, 0.22, 0.25)
+    target_center: tuple[float, float, float] | None = None
+    target_radius: float | None = None
+    distance_mm: float | None = None
+    margin: float = 1.0
+    key_light: tuple[float, float, float] = (0.35, 0.45, 1.0)
+    light_space: str = "camera"
+    key_intensity: float = 0.72
+    ambient: float = 0.28
+    specular: float = 0.10
+    shininess: float = 24.0
+    rim: float = 0.06
+    shading: str = "smooth"
+    antialias: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ("width", "height"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not 1 <= v <= 8192:
+                raise ConfigError(f"{name}: expected an integer in 1..8192, got {v!r}")
+        if self.width * self.height > MAX_PIXELS:  # 4x multisampled RGBA + depth: about 1 GB there
+            raise ConfigError(f"width × height: expected at most {MAX_PIXELS} pixels (7680 × 4320), "
+                              f"got {self.width} × {self.height}")
+        self.yfov_deg = check_float("yfov_deg", self.yfov_deg, 1.0, 150.0)
+        bg = np.asarray(self.background, dtype=np.float64)
+        if (bg.shape != (3,) or not np.all((bg >= 0) & (bg <= 1))
+                or any(isinstance(v, bool) for v in np.ravel(np.asarray(self.background, dtype=object)))):
+            raise ConfigError(f"background: expected 3 numbers in [0, 1], got {self.background!r}")
+        if isinstance(self.camera, str):
+            if self.camera not in _NAMED_CAMERAS:
+                raise ConfigError(f"camera: expected one of {tuple(_NAMED_CAMERAS)}, a number "
+                                  f"(azimuth deg) or a 4x4 pose, got {self.camera!r}")
+        elif isinstance(self.camera, (int, float)) and not isinstance(self.camera, bool):
+            if not math.isfinite(self.camera):
+                raise ConfigError(f"camera: expected a finite azimuth, got {self.camera!r}")
+        else:
+            pose = np.asarray(self.camera, dtype=np.float64)
+            if pose.shape != (4, 4) or not np.all(np.isfinite(pose)):
+                raise ConfigError(f"camera: expected a (4, 4) finite pose, got shape "
+                                  f"{pose.shape}")
+            rot = pose[:3, :3]
+            if (not np.allclose(rot.T @ rot, np.eye(3), atol=1e-4)
+                    or np.linalg.det(rot) < 0 or not np.allclose(pose[3], [0, 0, 0, 1])):
+                raise ConfigError("camera: expected a rigid camera-to-world pose (orthonormal "
+                                  "rotation, det +1, last row 0 0 0 1), got another 4x4 matrix")
+        self.elevation_deg = check_float("elevation_deg", self.elevation_deg, -89.0, 89.0)
+        if self.target_center is not None:
+            _vec3("target_center", self.target_center)
+        for name in ("target_radius", "distance_mm"):
+            v = getattr(self, name)
+            if v is not None and (isinstance(v, bool) or not (isinstance(v, (int, float)) and v > 0 and math.isfinite(v))):
+                raise ConfigError(f"{name}: expected a positive number of mm or None, got {v!r}")
+        self.margin = check_float("margin", self.margin, 0.2, 10.0)
+        kl = _vec3("key_light", self.key_light)
+        if np.linalg.norm(kl) < 1e-9:
+            raise ConfigError(f"key_light: expected a non-zero direction, got {self.key_light!r}")
+        if self.light_space not in ("camera", "world"):
+            raise ConfigError(f"light_space: expected 'camera' or 'world', "
+                              f"got {self.light_space!r}")
+        for name in ("key_intensity", "ambient", "specular", "rim"):
+            setattr(self, name, check_float(name, getattr(self, name), 0.0, 4.0))
+        self.shininess = check_float("shininess", self.shininess, 1.0, 512.0)
+        if not isinstance(self.antialias, bool):
+            raise ConfigError(f"antialias: expected True or False, got {self.antialias!r}")
+        if self.shading not in _SHADING_MODES:
+            raise ConfigError(f"shading: expected one of {_SHADING_MODES}, got {self.shading!r}")
+
+    @property
+    def background_u8(self) -> np.ndarray:
+        """(3,) uint8: the background as it appears in rendered images."""
+        return np.round(np.asarray(self.background, dtype=np.float64) * 255).astype(np.uint8)
+
+
+@dataclass
+class RenderPart:
+    """The static topology and appearance of one mesh part (face, lips, teeth, tongue ...).
+
+    faces: (F, 3) int, vertex indices of triangles (counter-clockwise seen from outside).
+    colors: (3,) per-part or (V, 3) per-vertex base colour, float in [0, 1] or uint8; None = a
+        skin tone, or white when the part has a texture (the texture then gives the colour).
+    uvs: (V, 2) float texture coordinates, OBJ convention (u right, v up, (0, 0) the image's
+        bottom-left corner); required with ``texture``.
+    texture: (H, W, 3) uint8 RGB image, multiplied with the lit vertex colour.
+    n_verts: number of vertices V; None = from per-vertex colours / uvs, else ``faces.max() + 1``.
+    double_sided: draw back faces too (open surfaces seen from behind, e.g. the inside of the lips);
+        their normals are flipped towards the viewer for lighting.
+    """
+
+    faces: Any
+    colors: Any = None
+    uvs: Any = None
+    texture: Any = None
+    n_verts: int | None = None
+    double_sided: bool = False
+    name: str = "part"
+
+
+@dataclass
+class _PartState:
+    part: RenderPart
+    faces: np.ndarray          # (F, 3) int64
+    base: np.ndarray           # (V, 3) float32 base colour
+    vf: scipy.sparse.csr_matrix  # (V, F) incidence: vertex normal = vf @ face normal
+    corners: tuple              # faces[:, 0], [:, 1], [:, 2] as contiguous intp arrays
+    buf: np.ndarray            # (V, stride) float32 interleaved vertex data, as on the GPU
+    color_col: int             # first column of color_0 in buf
+    primitive: Any = None
+    uploads: int = field(default=0)
+
+
+def _as_numpy(x: Any) -> np.ndarray:
+    if hasattr(x, "detach"):  # torch tensor, without importing torch here
+        x = x.detach().cpu().numpy()
+    return np.asarray(x)
+
+
+def _colors(name: str, colors: Any, n_verts: int) -> np.ndarray:
+    arr = np.asarray(colors)
+    if arr.dtype.kind in "iu":
+        if arr.size and (arr.min() < 0 or arr.max() > 255):
+            raise ConfigError(f"{name}: expected integer colours in 0..255, got values in "
+                              f"{arr.min()}..{arr.max()}")
+        arr = arr.astype(np.float32) / 255.0
+    elif arr.dtype.kind == "f":
+        if arr.size and not (np.all(np.isfinite(arr)) and arr.min() >= 0 and arr.max() <= 1):
+            raise ConfigError(f"{name}: expected float colours in [0, 1], got values in "
+                              f"{np.nanmin(arr)}..{np.nanmax(arr)}")
+        arr = arr.astype(np.float32)
+    else:
+        raise ConfigError(f"{name}: expected float or uint8 RGB colours, got dtype {arr.dtype}")
+    if arr.shape == (3,):
+        return np.tile(arr, (n_verts, 1))
+    if arr.shape != (n_verts, 3):
+        raise ConfigError(f"{name}: expected shape (3,) or ({n_verts}, 3), got {arr.shape}")
+    return np.ascontiguousarray(arr)
+
+
+def vertex_normals_matrix(faces: np.ndarray, n_verts: int) -> scipy.sparse.csr_matrix:
+    """(V, F) sparse matrix M with M[v, f] = 1 when triangle f uses vertex v.
+
+    ``M @ cross(e1, e2)`` sums the un-normalised face normals (length = 2 x area) around each
+    vertex: area-weighted vertex normals in one sparse product.
+    """
+    f = faces.shape[0]
+    rows = faces.reshape(-1)
+    cols = np.repeat(np.arange(f), 3)
+    data = np.ones(rows.shape[0], dtype=np.float32)
+    return scipy.sparse.csr_matrix((data, (rows, cols)), shape=(n_verts, f), dtype=np.float32)
+
+
+def _corners(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The three corner index columns of (F, 3) faces as contiguous intp arrays.
+
+    ``np.take(verts, contiguous_intp, axis=0)`` is ~6x faster than ``verts[faces[:, 0]]`` (a
+    strided int64 index): this matters at 40k triangles x 30 frames/s.
+    """
+    return tuple(np.ascontiguousarray(faces[:, i], dtype=np.intp) for i in range(3))
+
+
+def vertex_normals(verts: np.ndarray, faces: np.ndarray,
+                   vf: scipy.sparse.csr_matrix | None = None,
+                   corners: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+    """Area-weighted unit vertex normals. verts: (V, 3) float, faces: (F, 3) int -> (V, 3) float32.
+
+    ``vf`` (:func:`vertex_normals_matrix`) and ``corners`` (the face columns as contiguous intp
+    arrays) can be passed in precomputed.  Vertices used by no triangle (or only degenerate ones)
+    get a zero normal.
+    """
+    verts = np.asarray(verts, dtype=np.float32)
+    if vf is None:
+        vf = vertex_normals_matrix(faces, verts.shape[0])
+    c0, c1, c2 = corners if corners is not None else _corners(faces)
+    a = np.take(verts, c0, axis=0)
+    e1 = np.take(verts, c1, axis=0)
+    e1 -= a
+    e2 = np.take(verts, c2, axis=0)
+    e2 -= a
+    fn = np.cross(e1, e2)  # (F, 3), length = 2 x triangle area: the area weighting
+    vn = np.asarray(vf @ fn, dtype=np.float32)
+    norm = np.sqrt(np.einsum("ij,ij->i", vn, vn))
+    vn /= np.maximum(norm, 1e-20)[:, None]
+    return vn
+
+
+def _look_at(eye: np.ndarray, target: np.ndarray, up=(0.0, 1.0, 0.0)) -> np.ndarray:
+    z = eye - target
+    z = z / np.linalg.norm(z)
+    x = np.cross(np.asarray(up, dtype=np.float64), z)
+    x = x / np.linalg.norm(x)
+    y = np.cross(z, x)
+    pose = np.eye(4)
+    pose[:3, 0], pose[:3, 1], pose[:3, 2], pose[:3, 3] = x, y, z, eye
+    return pose
+
+
+def camera_pose(settings: RenderSettings, center: np.ndarray, radius: float) -> np.ndarray:
+    """(4, 4) camera-to-world pose for ``settings.camera`` looking at the framing target."""
+    if not isinstance(settings.camera, (str, int, float)):
+        return np.asarray(settings.camera, dtype=np.float64)
+    az = _NAMED_CAMERAS[settings.camera] if isinstance(settings.camera, str) else settings.camera
+    az, el = math.radians(float(az)), math.radians(float(settings.elevation_deg))
+    dist = _camera_distance(settings, radius)
+    direction = np.array([math.sin(az) * math.cos(el), math.sin(el), math.cos(az) * math.cos(el)])
+    return _look_at(center + dist * direction, center)
+
+
+def _camera_distance(settings: RenderSettings, radius: float) -> float:
+    if settings.distance_mm is not None:
+        return float(settings.distance_mm)
+    half_y = math.radians(settings.yfov_deg) / 2
+    half_x = math.atan(math.tan(half_y) * settings.width / settings.height)
+    return settings.margin * radius / math.sin(min(half_x, half_y))
+
+
+# --------------------------------------------------------------------------------------------
+# Renderer
+# --------------------------------------------------------------------------------------------
+
+class FaceRenderer:
+    """Renders frames of a fixed-topology, multi-part mesh; one instance per video.
+
+    ``with FaceRenderer(parts, settings) as r: img = r.render([verts_part0, ...], frame=k)``
+
+    parts: list of :class:`RenderPart` (static topology, colours, textures).
+    settings: :class:`RenderSettings`.
+    backend: passed to :func:`select_backend` (None = default with fallback).
+    """
+
+    def __init__(self, parts: Sequence[RenderPart], settings: RenderSettings | None = None,
+                 backend: str | None = None):
+        self.settings = settings if settings is not None else RenderSettings()
+        if isinstance(parts, RenderPart):
+            parts = [parts]
+        if len(parts) == 0:
+            raise ConfigError("parts: expected at least one RenderPart, got an empty list")
+        self._states = [self._prepare_part(i, p) for i, p in enumerate(parts)]
+        self._renderer = None
+        self._closed = False
+        self._frames = 0
+        self.backend = select_backend(backend)
+
+        import pyrender  # lazily: OpenGL only after select_backend
+
+        self._pyrender = pyrender
+        s = self.settings
+        self._bg_u8 = s.background_u8
+        self._bg_bytes = np.broadcast_to(self._bg_u8, (s.height, s.width, 3)).tobytes()
+        self._scene = pyrender.Scene(bg_color=(*map(float, s.background), 1.0),
+                                     ambient_light=(0.0, 0.0, 0.0))
+        prims = [self._make_primitive(st) for st in self._states]
+        self.mesh = pyrender.Mesh(primitives=prims, name="liptorch-face")
+        self._mesh_node = self._scene.add(self.mesh, name="liptorch-face")
+        self._camera = pyrender.PerspectiveCamera(yfov=math.radians(s.yfov_deg),
+                                                  aspectRatio=s.width / s.height)
+        self._camera_node = self._scene.add(self._camera, pose=np.eye(4), name="camera")
+        self._framed = False
+        self._eye = np.zeros(3)
+        self._light_world = np.zeros(3)
+        try:
+            self._renderer = pyrender.OffscreenRenderer(s.width, s.height)
+        except _gl_errors() as exc:
+            raise RenderError(f"renderer: could not create a {s.width}x{s.height} offscreen "
+                              f"{self.backend} context: {type(exc).__name__}: {exc}") from exc
+        from OpenGL.error import Error as GLError
+
+        try:
+            self._install_fast_paths()
+        except GLError as exc:
+            self.close()
+            raise RenderError(f"renderer: configuring the offscreen framebuffer failed: "
+                              f"{exc}") from exc
+
+    def _install_fast_paths(self) -> None:
+        """Instance-local tweaks of pyrender's offscreen framebuffer path (EGL; guarded).
+
+        1. Skip the per-frame depth readback: pyrender's ``Renderer._read_main_framebuffer``
+           resolves the 4x MSAA colour *and* depth buffers, reads both back and converts depth to
+           metric units in numpy.  We never use depth, so on this renderer instance it is
+           replaced by the same colour resolve + ``glReadPixels`` alone.
+        2. ``antialias=False``: the multisample renderbuffers are re-allocated with 0 samples
+           (same framebuffer object, still complete), which halves llvmpipe's raster cost.
+        If this pyrender lacks the internals relied on, the stock path stays (slower, same image).
+        """
+        inner = getattr(self._renderer, "_renderer", None)
+        needed = ("_read_main_framebuffer", "_configure_main_framebuffer", "_main_fb",
+                  "_main_fb_ms", "_main_cb_ms", "_main_db_ms", "_main_fb_dims")
+        if (inner is None or not all(hasattr(inner, a) for a in needed)
+                or not self._renderer._platform.supports_framebuffers()):
+            if not self.settings.antialias:
+                log.warning("antialias=False is not supported by this pyrender / backend; "
+                            "rendering with its default multisampling")
+            log.info("keeping pyrender's stock colour+depth readback")
+            return
+        from OpenGL import GL
+
+        s = self.settings
+        self._renderer._platform.make_current()
+        inner.viewport_width, inner.viewport_height = s.width, s.height
+        inner._configure_main_framebuffer()
+        if not s.antialias:
+            for rb, fmt in ((inner._main_cb_ms, GL.GL_RGBA), (inner._main_db_ms,
+                                                               GL.GL_DEPTH_COMPONENT24)):
+                GL.glBindRenderbuffer(GL.GL_RENDERBUFFER, rb)
+                GL.glRenderbufferStorageMultisample(GL.GL_RENDERBUFFER, 0, fmt, s.width, s.height)
+            GL.glBindRenderbuffer(GL.GL_RENDERBUFFER, 0)
+
+        def read_color_only(scene, flags):
+            width, height = inner._main_fb_dims
+            GL.glBindFramebuffer(GL.GL_READ_FRAMEBUFFER, inner._main_fb_ms)
+            GL.glBindFramebuffer(GL.GL_DRAW_FRAMEBUFFER, inner._main_fb)
+            GL.glBlitFramebuffer(0, 0, width, height, 0, 0, width, height,
+                                 GL.GL_COLOR_BUFFER_BIT, GL.GL_LINEAR)
+            GL.glBindFramebuffer(GL.GL_READ_FRAMEBUFFER, inner._main_fb)
+            data = GL.glReadPixels(0, 0, width, height, GL.GL_RGB, GL.GL_UNSIGNED_BYTE)
+            color = np.frombuffer(data, dtype=np.uint8).reshape(height, width, 3)[::-1]
+            return color, None
+
+        inner._read_main_framebuffer = read_color_only
+
+    # ---- construction helpers ---------------------------------------------------------------
+
+    @staticmethod
+    def _prepare_part(i: int, part: RenderPart) -> _PartState:
+        if not isinstance(part, RenderPart):
+            raise ConfigError(f"parts[{i}]: expected a RenderPart, got {type(part).__name__}")
+        faces = _as_numpy(part.faces)
+        if (faces.ndim != 2 or faces.shape[1] != 3 or faces.shape[0] == 0
+                or faces.dtype.kind not in "iu"):
+            raise ConfigError(f"parts[{i}].faces: expected a non-empty (F, 3) integer array, got "
+                              f"shape {faces.shape} dtype {faces.dtype}")
+        faces = faces.astype(np.int64)
+        if part.colors is None:
+            part_colors = (1.0, 1.0, 1.0) if part.texture is not None else _SKIN
+        else:
+            part_colors = part.colors
+        colors = np.asarray(part_colors)
+        uvs = None if part.uvs is None else _as_numpy(part.uvs)
+        n = part.n_verts
+        if n is not None and (isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1):
+            raise ConfigError(f"parts[{i}].n_verts: expected a positive integer or None, got {n!r}")
+        if n is None:
+            if colors.ndim == 2:
+                n = colors.shape[0]
+            elif uvs is not None and uvs.ndim == 2:
+                n = uvs.shape[0]
+            else:
+                n = int(faces.max()) + 1
+        if faces.min() < 0 or faces.max() >= n:
+            raise ConfigError(f"parts[{i}].faces: expected indices in 0..{n - 1}, got "
+                              f"{faces.min()}..{faces.max()}")
+        base = _colors(f"parts[{i}].colors", part_colors, n)
+        cols = 3
+        if (part.texture is None) != (uvs is None):
+            raise ConfigError(f"parts[{i}]: expected uvs and texture together, got "
+                              f"uvs={'set' if uvs is not None else None} "
+                              f"texture={'set' if part.texture is not None else None}")
+        if part.texture is not None:
+            tex = np.asarray(part.texture)
+            if (tex.ndim != 3 or tex.shape[2] != 3 or tex.dtype != np.uint8
+                    or min(tex.shape[:2]) < 1):
+                raise ConfigError(f"parts[{i}].texture: expected an (H, W, 3) uint8 image, got "
+                                  f"shape {tex.shape} dtype {tex.dtype}")
+            if uvs.shape != (n, 2) or not np.all(np.isfinite(uvs)):
+                raise ConfigError(f"parts[{i}].uvs: expected a finite ({n}, 2) array, got shape "
+                                  f"{uvs.shape}")
+            cols += 2
+        # Interleaved layout of pyrender's vertex buffer for a primitive that has positions,
+        # (texcoord_0,) color_0 and nothing else: [x y z (u v) r g b a] per vertex, float32.
+        buf = np.zeros((n, cols + 4), dtype=np.float32)
+        if uvs is not None:
+            buf[:, 3:5] = uvs
+        buf[:, cols:cols + 3] = base
+        buf[:, cols + 3] = 1.0
+        return _PartState(part=part, faces=faces, base=base,
+                          vf=vertex_normals_matrix(faces, n), corners=_corners(faces), buf=buf,
+                          color_col=cols)
+
+    def _make_primitive(self, st: _PartState):
+        pr = self._pyrender
+        part = st.part
+        if part.texture is not None:
+            sampler = pr.Sampler(magFilter=pr.GLTF.LINEAR, minFilter=pr.GLTF.LINEAR_MIPMAP_LINEAR,
+                                 wrapS=pr.GLTF.CLAMP_TO_EDGE, wrapT=pr.GLTF.CLAMP_TO_EDGE)
+            texture = pr.Texture(source=np.ascontiguousarray(part.texture), source_channels="RGB",
+                                 sampler=sampler)
+        else:
+            texture = None
+        material = pr.MetallicRoughnessMaterial(baseColorFactor=(1.0, 1.0, 1.0, 1.0),
+                                                baseColorTexture=texture, alphaMode="OPAQUE",
+                                                doubleSided=bool(part.double_sided))
+        prim = pr.Primitive(positions=st.buf[:, 0:3],
+                            texcoord_0=None if texture is None else st.buf[:, 3:5],
+                            color_0=st.buf[:, st.color_col:],
+                            indices=st.faces.astype(np.uint32), material=material)
+        st.primitive = prim
+        return prim
+
+    # ---- framing and lighting ------------------------------------------------------------------
+
+    def _frame_camera(self, verts: list[np.ndarray]) -> None:
+        s = self.settings
+        allv = np.concatenate(verts, axis=0).astype(np.float64)
+        if s.target_center is not None:
+            center = np.asarray(s.target_center, dtype=np.float64)
+        else:
+            center = 0.5 * (allv.min(axis=0) + allv.max(axis=0))
+        if s.target_radius is not None:
+            radius = float(s.target_radius)
+        else:
+            radius = float(np.sqrt(((allv - center) ** 2).sum(axis=1).max()))
+            if radius <= 0:
+                raise RenderError("verts: the first frame has zero extent; cannot frame the "
+                                  "camera (set target_center and target_radius)")
+        pose = camera_pose(s, center, radius)
+        dist = float(np.linalg.norm(pose[:3, 3] - center))
+        # Depth range around the target sphere: near/far ratio stays modest -> good depth precision.
+        far_r = max(radius, float(np.sqrt(((allv - pose[:3, 3]) ** 2).sum(axis=1).max())) - dist)
+        self._camera.znear = max(dist - 4.0 * far_r, dist * 0.02, 1e-3)
+        self._camera.zfar = dist + 4.0 * far_r
+        self._scene.set_pose(self._camera_node, pose)
+        self.camera_pose = pose
+        self.target_center, self.target_radius = center, radius
+        self._eye = pose[:3, 3].astype(np.float32)
+        kl = np.asarray(s.key_light, dtype=np.float64)
+        kl = kl / np.linalg.norm(kl)
+        if s.light_space == "camera":
+            kl = pose[:3, :3] @ kl
+        self._light_world = kl.astype(np.float32)
+        self._framed = True
+        log.debug("camera at %s looking at %s (radius %.1f mm)", pose[:3, 3], center, radius)
+
+    def _shade(self, st: _PartState, v: np.ndarray) -> np.ndarray:
+        """(V, 3) float32 lit colour of one part (written into the colour columns of st.buf)."""
+        s = self.settings
+        if s.shading == "unlit":
+            return st.base
+        n = vertex_normals(v, st.faces, st.vf, st.corners)
+        view = self._eye[None, :] - v                      # (V, 3) towards the camera
+        view /= np.sqrt(np.einsum("ij,ij->i", view, view))[:, None]
+        ndv = np.einsum("ij,ij->i", n, view)
+        if st.part.double_sided:
+            flip = ndv < 0
+            n[flip] *= -1.0
+            np.abs(ndv, out=ndv)
+        light = self._light_world
+        ndl = n @ light
+        shade = np.maximum(ndl, 0.0)
+        shade *= s.key_intensity
+        shade += s.ambient
+        out = st.base * shade[:, None]
+        extra = np.zeros_like(shade)
+        if s.specular > 0:
+            h = view
+            h += light[None, :]                            # Blinn half vector (view reused)
+            h /= np.maximum(np.sqrt(np.einsum("ij,ij->i", h, h)), 1e-20)[:, None]
+            ndh = np.maximum(np.einsum("ij,ij->i", n, h), 0.0)
+            ndh **= s.shininess
+            ndh[ndl <= 0] = 0.0
+            extra += s.specular * ndh
+        if s.rim > 0:
+            rim = 1.0 - np.clip(ndv, 0.0, 1.0)
+            extra += s.rim * rim * rim * rim
+        out += extra[:, None]
+        return out
+
+    # ---- per-frame ---------------------------------------------------------------------------
+
+    def _check_verts(self, part_verts: Sequence[Any], where: str) -> list[np.ndarray]:
+        if isinstance(part_verts, np.ndarray) or hasattr(part_verts, "detach"):
+            if len(self._states) == 1 and np.ndim(part_verts) == 2:
+                part_verts = [part_verts]
+        if len(part_verts) != len(self._states):
+            raise RenderError(f"part_verts{where}: expected a list of {len(self._states)} "
+                              f"(V_i, 3) arrays, got {len(part_verts)} items")
+        out = []
+        for i, (raw, st) in enumerate(zip(part_verts, self._states)):
+            v = _as_numpy(raw)
+            n = st.buf.shape[0]
+            if v.shape != (n, 3):
+                raise RenderError(f"part_verts[{i}]{where}: expected shape ({n}, 3), got {v.shape}")
+            v = np.asarray(v, dtype=np.float32)
+            if not np.all(np.isfinite(v)):
+                bad = int((~np.isfinite(v)).any(axis=1).sum())
+                raise RenderError(f"part_verts[{i}]{where}: expected finite coordinates, got "
+                                  f"{bad} vertices with NaN/inf")
+            out.append(v)
+        return out
+
+    def _upload(self, st: _PartState) -> None:
+        """Put st.buf into the primitive's vertex buffer.
+
+        How pyrender lays out vertex data (``Primitive._add_to_context``): ONE interleaved
+        GL_ARRAY_BUFFER (``_buffers[0]``) holding ``hstack(positions, normals, tangents,
+        texcoord_0, texcoord_1, color_0)`` of the attributes that are present, float32, with
+        attribute pointers into it; a second buffer holds instance poses and a third the indices.
+        Our primitives have only positions, (texcoord_0,) and color_0, so ``st.buf`` *is* that
+        buffer, byte for byte.  Before the first draw the VBO does not exist yet: we set the
+        primitive's arrays and pyrender uploads them inside ``render`` (``_add_to_context``).
+        After that the cheapest correct update is one ``glBufferSubData`` of the whole interleaved
+        array into the existing buffer: no new VAO/VBO, no re-created index buffer, no shader or
+        texture rebinding, and no pyrender object churn (deleting and re-adding the primitive
+        would re-upload the indices and the texture every frame).  Size and layout never change,
+        so the VAO's attribute pointers stay valid.  The primitive's CPU-side ``positions`` are
+        kept in step (pyrender uses them for bounds); its ``color_0`` is left at the first
+        frame's values (only read at upload).
+        """
+        prim = st.primitive
+        if prim._vaid is None:  # not on the GPU yet: pyrender uploads these at the next render
+            prim.positions = st.buf[:, 0:3]
+            if st.part.texture is not None:
+                prim.texcoord_0 = st.buf[:, 3:5]
+            prim.color_0 = st.buf[:, st.color_col:]
+            return
+        from OpenGL import GL
+
+        vbo = prim._buffers[0]
+        GL.glBindBuffer(GL.GL_ARRAY_BUFFER, vbo)
+        GL.glBufferSubData(GL.GL_ARRAY_BUFFER, 0, st.buf.nbytes, st.buf)
+        GL.glBindBuffer(GL.GL_ARRAY_BUFFER, 0)
+        prim._positions = np.ascontiguousarray(st.buf[:, 0:3])
+        prim._bounds = None
+        st.uploads += 1
+
+    def render(self, part_verts: Sequence[Any], frame: int | None = None) -> np.ndarray:
+        """Render one frame. part_verts: list of (V_i, 3) float arrays (mm), one per part, in the
+        order of ``parts`` (numpy or torch). Returns the (H, W, 3) uint8 RGB image.
+
+        Raises RenderError (naming ``frame`` when given) on bad vertex data, on any OpenGL error,
+        and when the image is background only (mesh outside the view: never a silent bad frame).
+        """
+        where = "" if frame is None else f" (frame {frame})"
+        if self._closed or self._renderer is None:
+            raise RenderError(f"render{where}: the FaceRenderer is closed")
+        verts = self._check_verts(part_verts, where)
+        if not self._framed:
+            self._frame_camera(verts)
+        from OpenGL import GL
+        from OpenGL.error import Error as GLError
+
+        try:
+            self._renderer._platform.make_current()
+            for st, v in zip(self._states, verts):
+                st.buf[:, 0:3] = v
+                st.buf[:, st.color_col:st.color_col + 3] = self._shade(st, v)
+                self._upload(st)
+            result = self._renderer.render(self._scene, flags=self._pyrender.RenderFlags.FLAT)
+            color = result[0]
+            self._renderer._platform.make_current()
+            err = GL.glGetError()
+            if err != GL.GL_NO_ERROR:
+                raise RenderError(f"render{where}: OpenGL error 0x{int(err):04x} after drawing")
+        except GLError as exc:
+            raise RenderError(f"render{where}: OpenGL error: {exc}") from exc
+        img = np.ascontiguousarray(color[:, :, :3])
+        if img.shape != (self.settings.height, self.settings.width, 3):
+            raise RenderError(f"render{where}: expected an image of shape "
+                              f"{(self.settings.height, self.settings.width, 3)}, got {img.shape}")
+        if img.tobytes() == self._bg_bytes:  # memcmp, exits at the first foreground pixel
+            raise RenderError(f"render{where}: the image is background only (mesh outside the "
+                              f"view or degenerate); check the vertices and the camera framing")
+        self._frames += 1
+        return img
+
+    @property
+    def frames_rendered(self) -> int:
+        return self._frames
+
+    def close(self) -> None:
+        """Free the OpenGL context and buffers (idempotent)."""
+        if self._renderer is not None:
+            try:
+                self._renderer.delete()
+            finally:
+                self._renderer = None
+        self._closed = True
+
+    def __enter__(self) -> "FaceRenderer":
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+    def __del__(self) -> None:
+        if getattr(self, "_renderer", None) is not None:
+            log.warning("FaceRenderer was not closed; use it as a context manager")

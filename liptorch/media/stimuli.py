@@ -1,0 +1,689 @@
+"""Stimulus videos for audio-visual speech perception studies: one video per frames file
+(:func:`render_video`) and batches from a manifest (:func:`make_stimuli`).
+
+Timing
+------
+Video frame ``j`` is shown at ``j / fps`` s (:mod:`liptorch.media.video`).  With the file's own rate
+(``VideoSettings.fps`` None) video frame ``j`` is animation frame ``j``.  With another rate the
+animation is **resampled by nearest time**: video frame ``j`` (at ``t_j = j / fps`` after the
+first frame) shows the animation frame ``k`` whose ``time[k] − time[0]`` is nearest to ``t_j``
+(the earlier one on a tie), for ``j = 0 .. round(T · fps / fps_file) − 1`` (the same duration;
+frames are repeated or dropped, never interpolated, so every shown mouth is a real model
+frame).  The audio's sample 0 plays at ``audio_offset_ms`` after video frame 0 (positive: the
+audio lags), exactly as :class:`liptorch.media.video.VideoWriter` lays it out.
+
+Manifest (``liptorch stimuli manifest.csv -o DIR``)
+---------------------------------------------------
+A CSV file with exactly this header (all columns present, in this order)::
+
+    name,frames,speaker,motion,coeffs,audio,condition,camera
+
+One row per video.  Paths are relative to the manifest's folder.
+
+* ``name``: the output is ``DIR/<name>.mp4``; letters, digits, ``._-`` only, unique.
+* ``frames``: a ``liptorch-frames/1`` file (:mod:`liptorch.media.framesfile`); **or**
+  ``speaker`` (a speaker ``.pt``) + ``motion`` (a ``liptorch-motion/1`` ``.npz``) + ``coeffs``
+  (a coefficient ``.npz``/``.csv``, :func:`liptorch.motion.sequences.load_coeffs`): then the lips are
+  animated on the fly with :class:`liptorch.animation.animator.LipAnimator` (with the texture the speaker
+  file carries, if any).  Exactly one of the two ways.
+* ``audio``: a WAV file (any rate, mono or stereo).  Required unless ``condition`` is
+  ``video-only`` or ``dub:...``; when given it must exist.
+* ``condition``:
+
+  - ``av``: the animation with its audio, in sync;
+  - ``audio-only``: the audio with a **static face**: animation frame 0 (the rest posture before
+    the utterance) held for the whole duration; same camera, size and lighting as ``av``, so
+    conditions differ in the motion only.  (Not a black frame: a black screen changes the
+    luminance and the attention of the viewer between conditions.)
+  - ``video-only``: the animation with no audio track;
+  - ``offset:<ms>``: the audio lags the video by ``<ms>`` milliseconds (negative: leads);
+  - ``dub:<wav>``: the animation with another WAV (path relative to the manifest) instead of the
+    row's audio, starting in sync (McGurk stimuli: visual /ga/ with audio /ba/).
+* ``camera``: ``front``, ``three-quarter``, ``profile``, or empty for the run's default.
+
+Outputs: ``DIR/<name>.mp4`` per row, and ``DIR/index.csv`` with the columns
+``name,file,condition,duration_s,frames,fps,audio_offset_ms,sha256,status,error,inputs_sha256``:
+``file`` the video's name relative to DIR, ``duration_s`` = frames / fps, ``fps`` as
+``num/den``, ``sha256`` of the video, ``status`` ``ok`` or ``error`` (then ``error`` holds the
+row's one-line message and the other fields are empty), ``inputs_sha256`` a checksum of the
+row's fields, the render settings and the bytes of every input file.  index.csv is rewritten
+atomically after every row.  A row is **skipped** (reported as done) when index.csv says
+``ok``, its video exists, the video's sha256 equals the recorded one and the inputs checksum is
+unchanged, so a stopped run resumes where it stopped and a changed row or input is re-made.
+A bad row (missing audio, unknown condition, bad frames file, ...) fails alone with its
+one-line error; the other rows are still made.  An older video of a row that now fails is
+deleted, so no stale stimulus sits beside an ``error`` entry.
+"""
+from __future__ import annotations
+
+import csv
+import hashlib
+import io
+import logging
+import math
+import os
+import re
+import time
+from contextlib import ExitStack
+from dataclasses import dataclass, field, replace
+from fractions import Fraction
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from ..errors import ConfigError, LiptorchError, RenderError
+from ..io.outputs import write_text_atomic
+from .framesfile import FramesFile, build_frames, load_frames
+from ..io.outputs import TMP_PREFIX, check_output_dir, check_output_file, sweep_stale
+from ..io.rates import MAX_FRAMES
+from ..io.text import read_text
+
+log = logging.getLogger(__name__)
+
+__all__ = [
+    "CAMERAS", "INDEX_COLUMNS", "MANIFEST_COLUMNS", "IndexRow", "ManifestRow", "StimuliResult",
+    "StimuliSettings", "VideoResult", "VideoSettings", "make_stimuli", "output_frame_map",
+    "parse_condition", "read_index", "read_manifest", "render_video",
+]
+
+CAMERAS = ("front", "three-quarter", "profile")
+MANIFEST_COLUMNS = ("name", "frames", "speaker", "motion", "coeffs", "audio", "condition",
+                    "camera")
+INDEX_COLUMNS = ("name", "file", "condition", "duration_s", "frames", "fps", "audio_offset_ms",
+                 "sha256", "status", "error", "inputs_sha256")
+_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
+
+
+# --------------------------------------------------------------------------------------------
+# one video
+# --------------------------------------------------------------------------------------------
+
+X264_PRESETS = ("ultrafast", "superfast", "veryfast", "faster", "fast", "medium", "slow", "slower", "veryslow")
+
+
+@dataclass
+class VideoSettings:
+    """How :func:`render_video` renders and encodes one video.
+
+    width, height: pixels (even, for H.264).  camera: ``front`` / ``three-quarter`` /
+    ``profile`` (or anything :class:`liptorch.media.renderer.RenderSettings` accepts).  framing:
+    ``"face"`` (the whole scanned face) or ``"mouth"`` (a close-up), from the mean face so the
+    view never moves.  fps: output rate (None = the file's; another rate resamples by nearest
+    time, see the module docstring).  audio: a WAV path or ``(samples, rate)``; None = no audio
+    track.  audio_offset_ms: when the audio's sample 0 plays after video frame 0 (> 0: lags).
+    png_dir: also write every frame as ``png_dir/frame_000000.png`` ... (replacing an older
+    sequence there once the render succeeded).  static_frame: show this animation frame in every
+    video frame (the audio-only condition), None = animate.  antialias, crf, preset: see
+    :class:`~liptorch.media.renderer.RenderSettings` and :class:`~liptorch.media.video.VideoWriter`.
+    """
+
+    width: int = 640
+    height: int = 480
+    camera: Any = "front"
+    framing: str = "face"
+    fps: Any = None
+    audio: Any = None
+    audio_offset_ms: float = 0.0
+    png_dir: str | os.PathLike | None = None
+    static_frame: int | None = None
+    antialias: bool = True
+    crf: int = 18
+    preset: str = "veryfast"
+    elevation_deg: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("width", "height"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not 2 <= v <= 8192:
+                raise ConfigError(f"{name}: expected an integer in 2..8192, got {v!r}")
+        from .renderer import MAX_PIXELS, RenderSettings
+        from ..settings import check_bool, check_choice, check_float, check_int
+
+        if self.width * self.height > MAX_PIXELS:
+            raise ConfigError(f"width × height: expected at most {MAX_PIXELS} pixels (7680 × 4320), "
+                              f"got {self.width} × {self.height}")
+        if self.framing not in ("face", "mouth"):
+            raise ConfigError(f"framing: expected 'face' or 'mouth', got {self.framing!r}")
+        # a minute either way: more is no asynchrony condition, and the silence padding grows
+        self.audio_offset_ms = check_float("audio_offset_ms", self.audio_offset_ms, -60000.0, 60000.0)
+        self.elevation_deg = check_float("elevation_deg", self.elevation_deg, -89.0, 89.0)
+        RenderSettings(camera=self.camera)  # the camera as RenderSettings checks it
+        self.antialias = check_bool("antialias", self.antialias)
+        self.crf = check_int("crf", self.crf, 0, 51)
+        self.preset = check_choice("preset", self.preset, X264_PRESETS)
+        if not (self.audio is None or isinstance(self.audio, (str, os.PathLike))
+                or (isinstance(self.audio, tuple) and len(self.audio) == 2)):
+            raise ConfigError(f"audio: expected None, a WAV path or a (samples, rate) tuple, "
+                              f"got {type(self.audio).__name__}")
+        if not (self.png_dir is None or isinstance(self.png_dir, (str, os.PathLike))):
+            raise ConfigError(f"png_dir: expected None or a directory path, got {type(self.png_dir).__name__}")
+        if self.static_frame is not None and (isinstance(self.static_frame, bool) or not
+                                              isinstance(self.static_frame, (int, np.integer))
+                                              or self.static_frame < 0):
+            raise ConfigError(f"static_frame: expected None or a frame index >= 0, "
+                              f"got {self.static_frame!r}")
+        if self.fps is not None:
+            from .video import parse_fps
+
+            self.fps = parse_fps(self.fps)
+
+
+@dataclass
+class VideoResult:
+    """What :func:`render_video` made: ``path`` (None with PNGs only), ``frames`` written,
+    ``fps``, ``duration_s`` (frames / fps), ``audio_offset_ms`` (None without audio),
+    ``source_frames`` (T), ``render_s`` wall time and ``render_fps`` frames per second of
+    rendering + encoding, ``png_paths``."""
+
+    path: Path | None
+    frames: int
+    fps: Fraction
+    duration_s: float
+    audio_offset_ms: float | None
+    source_frames: int
+    render_s: float
+    render_fps: float
+    png_paths: list[Path] = field(default_factory=list)
+
+
+def output_frame_map(time: np.ndarray, fps_in: Fraction, fps_out: Fraction) -> np.ndarray:
+    """Animation frame shown in each video frame: ``(N,) int64`` (module docstring).
+
+    ``time: (T,)`` s of the animation frames; ``N = T`` when the rates are equal (the identity),
+    else ``round(T · fps_out / fps_in)`` video frames resampled by nearest time.
+    """
+    t = np.asarray(time, dtype=np.float64) - float(time[0])
+    n_in = len(t)
+    if fps_out == fps_in:
+        return np.arange(n_in, dtype=np.int64)
+    n_out = max(1, round(Fraction(n_in) * fps_out / fps_in))
+    if n_out > MAX_FRAMES:
+        raise ConfigError(f"fps: {fps_out} fps makes {n_out} video frames of the {n_in} "
+                          f"animation frames at {fps_in} fps, more than the limit of {MAX_FRAMES}")
+    tj = np.arange(n_out, dtype=np.float64) * (fps_out.denominator / fps_out.numerator)
+    right = np.clip(np.searchsorted(t, tj, side="left"), 0, n_in - 1)
+    left = np.clip(right - 1, 0, n_in - 1)
+    tie = 1e-6 * float(fps_out.denominator / fps_out.numerator)  # float noise in the times
+    take_left = np.abs(tj - t[left]) <= np.abs(t[right] - tj) + tie
+    return np.where(take_left, left, right).astype(np.int64)
+
+
+def _as_frames(frames_file) -> FramesFile:
+    if isinstance(frames_file, FramesFile):
+        return frames_file
+    if isinstance(frames_file, (str, os.PathLike)):
+        return load_frames(frames_file)
+    raise ConfigError(f"frames_file: expected a FramesFile or a path, got "
+                      f"{type(frames_file).__name__}")
+
+
+def _replace_png_dir(tmp_dir: Path, target: Path, n: int) -> list[Path]:
+    """Move ``tmp_dir/frame_*.png`` into ``target`` and drop older frames beyond ``n``."""
+    target.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for k in range(n):
+        name = f"frame_{k:06d}.png"
+        os.replace(tmp_dir / name, target / name)
+        paths.append(target / name)
+    keep = set(paths)
+    for old in target.glob("frame_*.png"):
+        if old not in keep:
+            old.unlink()
+    tmp_dir.rmdir()
+    return paths
+
+
+def render_video(frames_file: FramesFile | str | os.PathLike, out_path: str | os.PathLike | None,
+                 settings: VideoSettings | None = None,
+                 progress: Callable[[int], None] | None = None) -> VideoResult:
+    """Render a frames file to ``out_path`` (``.mp4`` H.264 + AAC, or ``.mov`` H.264 + PCM).
+
+    ``frames_file``: a :class:`~liptorch.media.framesfile.FramesFile` or its path.  ``out_path`` may be
+    None when ``settings.png_dir`` is set (PNGs only).  ``progress(n)`` is called after every
+    ``n`` frames.  A :class:`RenderError` (naming the frame) stops the video: nothing appears at
+    ``out_path`` (atomic output) and a PNG sequence is not touched either.
+    """
+    import shutil
+    import tempfile
+
+    from .compose import Composer
+    from .renderer import FaceRenderer, RenderSettings
+    from .video import VideoWriter
+
+    s = settings if settings is not None else VideoSettings()
+    if not isinstance(s, VideoSettings):
+        raise ConfigError(f"settings: expected a VideoSettings, got {type(s).__name__}")
+    if out_path is None and s.png_dir is None:
+        raise ConfigError("out_path: expected a .mp4/.mov path (or settings.png_dir), got None")
+    if s.width % 2 or s.height % 2:
+        raise ConfigError(f"size: expected an even width and height for H.264, got "
+                          f"{s.width}x{s.height}")
+    if out_path is not None:
+        check_output_file(out_path, arg="out_path", suffixes=(".mp4", ".mov"))
+    if s.png_dir is not None:
+        check_output_dir(s.png_dir, arg="png_dir")
+        if out_path is not None and Path(s.png_dir).resolve() == Path(out_path).resolve():
+            raise ConfigError(f"png_dir: expected another path than the video, got {s.png_dir}")
+    ff = _as_frames(frames_file)
+    fps_out = s.fps if s.fps is not None else ff.fps
+    frame_map = output_frame_map(ff.time, ff.fps, fps_out)
+    if s.static_frame is not None:
+        if s.static_frame >= ff.n_frames:
+            raise ConfigError(f"static_frame: expected a frame in 0..{ff.n_frames - 1}, "
+                              f"got {s.static_frame}")
+        frame_map = np.full(len(frame_map), s.static_frame, dtype=np.int64)
+    resampled = s.static_frame is not None or fps_out != ff.fps
+    composer = Composer(ff)
+    center, radius = composer.framing(s.framing)
+    rs = RenderSettings(width=s.width, height=s.height, camera=s.camera, target_center=center,
+                        target_radius=radius, antialias=s.antialias,
+                        elevation_deg=s.elevation_deg)
+    n = len(frame_map)
+    if n > MAX_FRAMES:
+        raise ConfigError(f"fps: {fps_out} fps makes {n} video frames of the {ff.n_frames} "
+                          f"animation frames, more than the limit of {MAX_FRAMES}")
+    duration = float(Fraction(n) / fps_out)
+    if s.audio is not None and out_path is not None and s.audio_offset_ms / 1000.0 >= duration:
+        raise ConfigError(f"audio_offset_ms: {s.audio_offset_ms:g} ms starts the audio at or "
+                          f"after the end of the {duration:.3f} s video")
+    from PIL import Image
+
+    t0 = time.perf_counter()
+    with ExitStack() as stack:
+        png_tmp = None
+        if s.png_dir is not None:  # a hidden temporary folder (fileio's), removed on any failure
+            parent = Path(s.png_dir).parent
+            parent.mkdir(parents=True, exist_ok=True)
+            sweep_stale(parent)
+            png_tmp = Path(tempfile.mkdtemp(prefix=f"{TMP_PREFIX}{os.getpid()}-", dir=parent))
+            stack.callback(shutil.rmtree, png_tmp, True)
+        renderer = stack.enter_context(FaceRenderer(composer.parts(), rs))
+        writer = None
+        if out_path is not None:  # closed (or, on an exception, aborted) before the renderer
+            writer = stack.enter_context(
+                VideoWriter(out_path, fps=fps_out, audio=s.audio,
+                            audio_offset_ms=s.audio_offset_ms, crf=s.crf, preset=s.preset,
+                            duration_s=duration))
+        last_k, img = -1, None
+        for j, k in enumerate(frame_map.tolist()):
+            if k != last_k:
+                try:
+                    img = renderer.render(composer.frame_verts(k), frame=k)
+                except RenderError as exc:
+                    if not resampled:
+                        raise
+                    raise RenderError(f"video frame {j} (animation frame {k}): "
+                                      f"{exc}") from exc
+                last_k = k
+            if writer is not None:
+                writer.write(img)
+            if png_tmp is not None:
+                Image.fromarray(img).save(png_tmp / f"frame_{j:06d}.png", format="PNG")
+            if progress is not None:
+                progress(1)
+        if writer is not None:
+            writer.close()  # the video is in place before the PNGs replace an older sequence
+        pngs = _replace_png_dir(png_tmp, Path(s.png_dir), n) if png_tmp is not None else []
+    dt = time.perf_counter() - t0
+    result = VideoResult(path=None if out_path is None else Path(out_path), frames=n, fps=fps_out,
+                         duration_s=float(Fraction(n) / fps_out),
+                         audio_offset_ms=None if s.audio is None or out_path is None
+                         else float(s.audio_offset_ms),
+                         source_frames=ff.n_frames, render_s=dt, render_fps=n / max(dt, 1e-9),
+                         png_paths=pngs)
+    log.info("rendered %d frames (%s fps) in %.2f s (%.1f frames/s) to %s", n, fps_out, dt,
+             result.render_fps, out_path if out_path is not None else s.png_dir)
+    return result
+
+
+# --------------------------------------------------------------------------------------------
+# manifests
+# --------------------------------------------------------------------------------------------
+
+@dataclass
+class ManifestRow:
+    """One manifest row as written (strings; empty = not given) and its 1-based CSV line."""
+
+    name: str
+    frames: str
+    speaker: str
+    motion: str
+    coeffs: str
+    audio: str
+    condition: str
+    camera: str
+    line: int = 0
+    problem: str = ""
+
+
+@dataclass
+class IndexRow:
+    """One row of ``index.csv`` (see the module docstring); numbers as their CSV text."""
+
+    name: str
+    file: str = ""
+    condition: str = ""
+    duration_s: str = ""
+    frames: str = ""
+    fps: str = ""
+    audio_offset_ms: str = ""
+    sha256: str = ""
+    status: str = ""
+    error: str = ""
+    inputs_sha256: str = ""
+
+    def as_list(self) -> list[str]:
+        return [getattr(self, c) for c in INDEX_COLUMNS]
+
+
+@dataclass
+class StimuliSettings:
+    """Settings of a manifest run: ``video`` is the template :class:`VideoSettings` of every
+    row (its camera is the default for rows with an empty camera; audio, offset, png_dir and
+    static_frame are set per row)."""
+
+    video: VideoSettings = field(default_factory=VideoSettings)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.video, VideoSettings):
+            raise ConfigError(f"video: expected a VideoSettings, got {type(self.video).__name__}")
+
+
+@dataclass
+class StimuliResult:
+    """``rows``: the index rows in manifest order; ``made``, ``skipped``, ``failed``: names."""
+
+    rows: list[IndexRow]
+    made: list[str]
+    skipped: list[str]
+    failed: list[str]
+    index_path: Path
+
+
+def read_manifest(path: str | os.PathLike) -> list[ManifestRow]:
+    """Parse a manifest CSV (header exactly :data:`MANIFEST_COLUMNS`).  A bad header or an
+    unreadable file is a ConfigError (the whole run fails); row contents are checked per row."""
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError(f"manifest: expected an existing CSV file, got {str(p)!r}")
+    text = read_text(p, f"manifest {p}", ConfigError)
+    reader = csv.reader(io.StringIO(text, newline=""))
+    try:
+        header = next(reader)
+        records = list(reader)
+    except StopIteration:
+        raise ConfigError(f"manifest {p}: expected the header {','.join(MANIFEST_COLUMNS)}, "
+                          f"got an empty file") from None
+    except csv.Error as exc:
+        raise ConfigError(f"manifest {p}: not readable as CSV (line {reader.line_num}: "
+                          f"{exc})") from None
+    header = [h.strip() for h in header]
+    if tuple(header) != MANIFEST_COLUMNS:
+        raise ConfigError(f"manifest {p}: expected the header {','.join(MANIFEST_COLUMNS)}, "
+                          f"got {','.join(header)}")
+    rows = []
+    for line, rec in enumerate(records, start=2):
+        if not rec or all(not c.strip() for c in rec):
+            continue
+        vals = [c.strip() for c in rec]
+        problem = ""
+        if len(vals) > len(MANIFEST_COLUMNS):
+            problem = (f"line {line}: expected {len(MANIFEST_COLUMNS)} columns "
+                       f"({','.join(MANIFEST_COLUMNS)}), got {len(vals)}")
+        vals = (vals + [""] * len(MANIFEST_COLUMNS))[:len(MANIFEST_COLUMNS)]
+        rows.append(ManifestRow(*vals, line=line, problem=problem))
+    return rows
+
+
+def parse_condition(text: str) -> tuple[str, float | None, str | None]:
+    """``(kind, offset_ms, dub_path)`` of a condition string; ConfigError when unknown."""
+    c = text.strip()
+    if c in ("av", "audio-only", "video-only"):
+        return c, None, None
+    if c.startswith("offset:"):
+        v = c[len("offset:"):].strip()
+        try:
+            ms = float(v)
+        except ValueError:
+            ms = float("nan")
+        if not math.isfinite(ms):
+            raise ConfigError(f"condition: expected offset:<ms> with a finite number of "
+                              f"milliseconds, got {text!r}")
+        return "offset", ms, None
+    if c.startswith("dub:"):
+        wav = c[len("dub:"):].strip()
+        if not wav:
+            raise ConfigError(f"condition: expected dub:<wav file>, got {text!r}")
+        return "dub", None, wav
+    raise ConfigError(f"condition: expected av, audio-only, video-only, offset:<ms> or "
+                      f"dub:<wav>, got {text!r}")
+
+
+def read_index(path: str | os.PathLike) -> dict[str, IndexRow]:
+    """The rows of an existing ``index.csv`` by name (empty when missing or of another
+    layout: then every row is made again)."""
+    p = Path(path)
+    if not p.is_file():
+        return {}
+    try:
+        rows = list(csv.reader(io.StringIO(read_text(p, f"index {p}", ConfigError),
+                                           newline="")))
+    except (ConfigError, csv.Error) as exc:
+        log.info("index %s unreadable (%s): every row will be made again", p, exc)
+        return {}
+    if not rows or tuple(rows[0]) != INDEX_COLUMNS:
+        log.info("index %s has another header: every row will be made again", p)
+        return {}
+    out = {}
+    for rec in rows[1:]:
+        if len(rec) == len(INDEX_COLUMNS):
+            out[rec[0]] = IndexRow(*rec)
+    return out
+
+
+def _write_index(path: Path, rows: Sequence[IndexRow]) -> None:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(INDEX_COLUMNS)
+    for r in rows:
+        w.writerow(r.as_list())
+    write_text_atomic(path, buf.getvalue())
+
+
+def _sha256_file(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+@dataclass
+class _Plan:
+    """A row turned into what to do."""
+
+    frames: Path | None
+    speaker: Path | None
+    motion: Path | None
+    coeffs: Path | None
+    audio: Path | None
+    kind: str
+    offset_ms: float
+    camera: Any
+    inputs: list[Path]
+
+
+def _plan(row: ManifestRow, base: Path, default_camera: Any) -> _Plan:
+    """Validate one row (ConfigError / FrameInputError with a one-line message)."""
+    if row.problem:
+        raise ConfigError(row.problem)
+
+    def path(col: str, value: str) -> Path | None:
+        if not value:
+            return None
+        p = Path(value)
+        p = p if p.is_absolute() else base / p
+        if not p.is_file():
+            raise ConfigError(f"{col}: expected an existing file, got {value!r} "
+                              f"(looked for {p})")
+        return p
+
+    kind, offset, dub = parse_condition(row.condition)
+    via_frames = bool(row.frames)
+    via_speaker = any((row.speaker, row.motion, row.coeffs))
+    if via_frames == via_speaker:
+        raise ConfigError("frames: expected either a frames file or speaker+motion+coeffs, got "
+                          + ("both" if via_frames else "neither"))
+    if via_speaker and not all((row.speaker, row.motion, row.coeffs)):
+        missing = [c for c in ("speaker", "motion", "coeffs") if not getattr(row, c)]
+        raise ConfigError(f"{missing[0]}: expected speaker, motion and coeffs together, got "
+                          f"{missing[0]} empty")
+    frames = path("frames", row.frames)
+    speaker = path("speaker", row.speaker)
+    motion = path("motion", row.motion)
+    coeffs = path("coeffs", row.coeffs)
+    audio = path("audio", row.audio)
+    if kind == "dub":
+        audio = path("condition", dub)
+    elif kind in ("av", "audio-only", "offset") and audio is None:
+        raise ConfigError(f"audio: expected a WAV file for condition {row.condition!r}, got none")
+    if kind == "video-only":
+        audio = None
+    camera = row.camera or default_camera
+    if row.camera and row.camera not in CAMERAS:
+        raise ConfigError(f"camera: expected one of {', '.join(CAMERAS)} (or empty), got "
+                          f"{row.camera!r}")
+    inputs = [p for p in (frames, speaker, motion, coeffs, audio) if p is not None]
+    return _Plan(frames, speaker, motion, coeffs, audio, kind,
+                 0.0 if offset is None else offset, camera, inputs)
+
+
+def _inputs_hash(row: ManifestRow, plan: _Plan, video: VideoSettings) -> str:
+    h = hashlib.sha256()
+    fields_ = [row.name, row.frames, row.speaker, row.motion, row.coeffs, row.audio,
+               row.condition, str(plan.camera), f"{video.width}x{video.height}",
+               str(video.fps), video.framing, str(video.antialias), str(video.crf),
+               video.preset, str(video.elevation_deg)]
+    h.update("\x1f".join(fields_).encode())
+    for p in plan.inputs:
+        h.update(b"\x1e" + _sha256_file(p).encode())
+    return h.hexdigest()
+
+
+def _load_row_frames(plan: _Plan) -> FramesFile:
+    if plan.frames is not None:
+        return load_frames(plan.frames)
+    from ..motion.sequences import load_coeffs
+    from ..motion.pca import load_motion
+    from ..fitting.speaker import load_speaker
+
+    speaker = load_speaker(plan.speaker)
+    motion = load_motion(plan.motion)
+    seq = load_coeffs(plan.coeffs, motion.n_components)
+    return build_frames(speaker, motion, seq.coeffs, seq.fps, seq.time)
+
+
+def make_stimuli(manifest: str | os.PathLike, out_dir: str | os.PathLike,
+                 settings: StimuliSettings | None = None,
+                 on_row: Callable[[IndexRow, str], None] | None = None,
+                 progress_factory: Callable[[str, int], Any] | None = None) -> StimuliResult:
+    """Make every row of ``manifest`` into ``out_dir`` (see the module docstring).
+
+    ``on_row(index_row, what)`` is called after each row with ``what`` in ``made``,
+    ``skipped``, ``error``.  ``progress_factory(name, total_frames)`` (optional) returns a
+    per-row progress callable ``(n) -> None`` (and may have a ``close()``).  Returns a
+    :class:`StimuliResult`; rows that failed are in ``failed`` (the run itself does not raise
+    for them).
+    """
+    s = settings if settings is not None else StimuliSettings()
+    man = Path(manifest)
+    out = check_output_dir(out_dir, arg="out_dir")
+    index_path = check_output_file(out / "index.csv", arg="out_dir: index.csv")
+    rows = read_manifest(man)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"out_dir: cannot create {out} ({exc.strerror or exc})") from None
+    old = read_index(index_path)
+    names = [r.name for r in rows]
+    done: dict[str, IndexRow] = {}
+    made, skipped, failed = [], [], []
+    seen: set[str] = set()
+
+    def write_index() -> None:
+        current = []
+        for n in dict.fromkeys(names):
+            if n in done:
+                current.append(done[n])
+            elif n in old:
+                current.append(old[n])
+        _write_index(index_path, current)
+
+    for row in rows:
+        entry = IndexRow(name=row.name, condition=row.condition)
+        what = "error"
+        try:
+            if not _NAME.match(row.name):
+                raise ConfigError(f"name: expected letters, digits and ._- (a file name), got "
+                                  f"{row.name!r}")
+            if row.name in seen:
+                raise ConfigError(f"name: expected unique names, got {row.name!r} twice")
+            seen.add(row.name)
+            plan = _plan(row, man.parent, s.video.camera)
+            target = out / f"{row.name}.mp4"
+            inputs = _inputs_hash(row, plan, s.video)
+            prev = old.get(row.name)
+            if (prev is not None and prev.status == "ok" and prev.inputs_sha256 == inputs
+                    and target.is_file() and prev.sha256 == _sha256_file(target)):
+                entry = prev
+                what = "skipped"
+            else:
+                ff = _load_row_frames(plan)
+                vs = replace(s.video, camera=plan.camera,
+                             audio=None if plan.audio is None else str(plan.audio),
+                             audio_offset_ms=plan.offset_ms if plan.kind == "offset" else 0.0,
+                             png_dir=None, static_frame=0 if plan.kind == "audio-only" else None)
+                fps_out = vs.fps if vs.fps is not None else ff.fps
+                n_out = len(output_frame_map(ff.time, ff.fps, fps_out))
+                bar = progress_factory(row.name, n_out) if progress_factory else None
+                try:
+                    res = render_video(ff, target, vs, progress=bar)
+                finally:
+                    if bar is not None and hasattr(bar, "close"):
+                        bar.close()
+                entry = IndexRow(
+                    name=row.name, file=target.name, condition=row.condition,
+                    duration_s=f"{res.duration_s:.6f}", frames=str(res.frames),
+                    fps=f"{res.fps.numerator}/{res.fps.denominator}",
+                    audio_offset_ms="" if res.audio_offset_ms is None
+                    else f"{res.audio_offset_ms:g}",
+                    sha256=_sha256_file(target), status="ok", error="", inputs_sha256=inputs)
+                what = "made"
+        except (LiptorchError, OSError) as exc:  # a bad row fails alone, with its reason
+            reason = (str(exc) if isinstance(exc, LiptorchError) else
+                      f"{type(exc).__name__}: {' '.join(str(exc).split())}")
+            entry = IndexRow(name=row.name, condition=row.condition, status="error",
+                             error=reason)
+            log.info("row %s (line %d) failed: %s", row.name, row.line, reason)
+            stale = out / f"{row.name}.mp4"
+            try:
+                if _NAME.match(row.name) and row.name not in done and stale.is_file():
+                    stale.unlink()  # never leave an old stimulus behind a row that now fails
+                    log.info("removed the old %s of the failed row", stale)
+            except OSError as err:
+                log.info("could not remove the old %s of the failed row: %s", stale, err)
+        if what == "error":
+            failed.append(row.name)
+            if row.name not in done:  # a duplicate name must not hide the first row's result
+                done[row.name] = entry
+        else:
+            (made if what == "made" else skipped).append(row.name)
+            done[row.name] = entry
+        write_index()
+        if on_row is not None:
+            on_row(entry, what)
+    write_index()
+    ordered = [done[n] for n in dict.fromkeys(names) if n in done]
+    return StimuliResult(rows=ordered, made=made, skipped=skipped, failed=failed,
+                         index_path=index_path)

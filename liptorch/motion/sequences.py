@@ -1,0 +1,603 @@
+"""Frame inputs of an animation: PCA coefficient sequences and ARKit (Live Link Face) captures.
+
+Shapes: T frames, P PCA components of the motion model, E ICT expression blendshapes.
+
+Coefficient files (:func:`load_coeffs`)
+---------------------------------------
+* ``.npz`` with ``coeffs`` (T, P) float, ``fps`` (a number, a string such as ``"30000/1001"``
+  or an integer pair ``[numerator, denominator]``) and optionally ``time`` (T,) float seconds
+  (default ``frame / fps``).  No other keys.
+* ``.csv`` with a header ``time,c0,c1,...,c{P-1}`` (any column order), ``time`` in seconds.
+  The frame rate is inferred from the time steps: the median step, refined as the mean of the
+  steps within 25 % of it (so dropped frames and millisecond rounding do not bias it); a rate
+  within 0.05 % of 24, 25, 30, 30000/1001, 50, 60 or 60000/1001 fps is taken as that rate,
+  any other as ``Fraction(round(1000 / dt), 1000)``.
+
+ARKit captures (:func:`load_arkit_csv`)
+---------------------------------------
+Live Link Face CSV: ``Timecode,BlendShapeCount,EyeBlinkLeft,...,TongueOut`` (the 52 ARKit
+blendshapes, :data:`ARKIT_NAMES`), optionally followed by the head and eye rotations
+(``HeadYaw``, ..., ``RightEyeRoll``, ignored).  Timecodes are ``HH:MM:SS:FF`` or
+``HH:MM:SS:FF.fff`` (frame number FF plus a fraction of a frame), non-drop-frame, counted at the
+timecode rate: the ``fps`` argument (default 60), or with ``fps=None`` the smallest of
+24, 25, 30, 48, 50, 60, 100, 120 above the largest frame number seen, which needs the frame
+field to wrap (the seconds field to change) at least once.  A frame at timecode rate ``fps``
+with nominal rate ``n = round(fps)`` lies at ``(((HH·60 + MM)·60 + SS)·n + FF + .fff) / fps``
+seconds; times are relative to the first row (a wrap past midnight is undone).
+
+Left and right: Live Link's ``...Left`` is the subject's own left, which is ICT's ``_L`` (in
+the ICT model x is the speaker's left and ``mouthSmile_L`` moves the +x mouth corner), so
+``MouthSmileLeft -> mouthSmile_L``.  ``MouthLeft``/``MouthRight`` and ``JawLeft``/``JawRight``
+are movements, not sides: they map to ``mouthLeft``, ``mouthRight``, ``jawLeft``, ``jawRight``.
+``BrowInnerUp`` and ``CheekPuff`` drive both ICT halves; ``TongueOut`` has no ICT shape.
+"""
+from __future__ import annotations
+
+import csv
+import io
+import logging
+import math
+import numbers
+import os
+import re
+from dataclasses import dataclass
+from fractions import Fraction
+from pathlib import Path
+from typing import Iterator, Sequence
+
+import numpy as np
+import torch
+
+from ..errors import ConfigError, FrameInputError
+from ..io.rates import MAX_FPS, MAX_FRAMES, MIN_FPS, parse_fps
+
+log = logging.getLogger(__name__)
+
+__all__ = [
+    "ARKIT_NAMES",
+    "ARKIT_EXTRA_COLUMNS",
+    "STANDARD_FPS",
+    "FrameSequence",
+    "fps_from_rate",
+    "check_coeffs",
+    "check_time_fps",
+    "load_coeffs",
+    "load_arkit_csv",
+    "arkit_ict_names",
+    "arkit_to_ict",
+    "arkit_to_coeffs",
+    "arkit_sequence",
+]
+
+#: The 52 ARKit blendshapes in Live Link Face's CSV order.
+ARKIT_NAMES: tuple[str, ...] = (
+    "EyeBlinkLeft", "EyeLookDownLeft", "EyeLookInLeft", "EyeLookOutLeft", "EyeLookUpLeft",
+    "EyeSquintLeft", "EyeWideLeft", "EyeBlinkRight", "EyeLookDownRight", "EyeLookInRight",
+    "EyeLookOutRight", "EyeLookUpRight", "EyeSquintRight", "EyeWideRight", "JawForward",
+    "JawRight", "JawLeft", "JawOpen", "MouthClose", "MouthFunnel", "MouthPucker", "MouthRight",
+    "MouthLeft", "MouthSmileLeft", "MouthSmileRight", "MouthFrownLeft", "MouthFrownRight",
+    "MouthDimpleLeft", "MouthDimpleRight", "MouthStretchLeft", "MouthStretchRight",
+    "MouthRollLower", "MouthRollUpper", "MouthShrugLower", "MouthShrugUpper", "MouthPressLeft",
+    "MouthPressRight", "MouthLowerDownLeft", "MouthLowerDownRight", "MouthUpperUpLeft",
+    "MouthUpperUpRight", "BrowDownLeft", "BrowDownRight", "BrowInnerUp", "BrowOuterUpLeft",
+    "BrowOuterUpRight", "CheekPuff", "CheekSquintLeft", "CheekSquintRight", "NoseSneerLeft",
+    "NoseSneerRight", "TongueOut",
+)
+#: Live Link Face columns after the blendshapes: head and eye rotations (ignored).
+ARKIT_EXTRA_COLUMNS: tuple[str, ...] = (
+    "HeadYaw", "HeadPitch", "HeadRoll", "LeftEyeYaw", "LeftEyePitch", "LeftEyeRoll",
+    "RightEyeYaw", "RightEyePitch", "RightEyeRoll",
+)
+#: Frame rates a coefficient file's rate snaps to.
+STANDARD_FPS: tuple[Fraction, ...] = (
+    Fraction(24), Fraction(25), Fraction(30), Fraction(30000, 1001), Fraction(50), Fraction(60),
+    Fraction(60000, 1001),
+)
+_SNAP_REL = 5e-4                  # 30 and 30000/1001 are 1e-3 apart
+_TIMECODE_RATES = (24, 25, 30, 48, 50, 60, 100, 120)
+_TIMECODE = re.compile(r"^(\d{1,2}):(\d{2}):(\d{2})[:;](\d{1,3})(\.\d+)?$")
+_COEFF_COL = re.compile(r"^c(\d+)$")
+
+
+# --------------------------------------------------------------------------------------------
+# frame rates
+# --------------------------------------------------------------------------------------------
+
+def fps_from_rate(rate: float) -> Fraction:
+    """A frame rate in frames/s as a Fraction: the standard rate within 0.05 % if any
+    (:data:`STANDARD_FPS`), else ``Fraction(round(rate * 1000), 1000)``."""
+    rate = float(rate)
+    best = min(STANDARD_FPS, key=lambda f: abs(rate / float(f) - 1.0))
+    if abs(rate / float(best) - 1.0) < _SNAP_REL:
+        return best
+    return Fraction(round(rate * 1000), 1000)
+
+
+def _parse_fps(value, source: str) -> Fraction:
+    """fps from a number, a ``"num/den"`` string, a Fraction or an integer pair
+    (:func:`liptorch.io.rates.parse_fps`)."""
+    name = "fps" if source == "fps" else f"{source}: fps"
+    return parse_fps(value, name, FrameInputError)
+
+
+def _step_s(time: np.ndarray) -> float:
+    """The frame step of ``time`` (T >= 2): the median step, refined as the mean of the steps
+    within 25 % of it (dropped frames and millisecond rounding do not bias it)."""
+    steps = np.diff(time)
+    med = float(np.median(steps))
+    regular = steps[np.abs(steps - med) <= 0.25 * med]
+    return float(regular.mean()) if regular.size else med
+
+
+def _time_unit_hint(time: np.ndarray, dt: float) -> str:
+    if len(time) >= 2 and np.all(time == np.round(time)) and float(np.median(np.diff(time))) == 1:
+        return " (frame numbers? time must be in seconds)"
+    if 1.0 / dt < MIN_FPS and 1000.0 / dt >= MIN_FPS:
+        return " (milliseconds? time must be in seconds)"
+    return ""
+
+
+def _fps_from_times(time: np.ndarray, source: str) -> Fraction:
+    if len(time) < 2:
+        raise FrameInputError(f"{source}: fps cannot be inferred from {len(time)} frame(s); "
+                              f"expected at least 2 rows or an fps argument")
+    dt = _step_s(time)
+    rate = 1.0 / dt
+    hint = _time_unit_hint(time, dt)
+    if hint or not MIN_FPS <= rate <= MAX_FPS:
+        raise FrameInputError(f"{source}: time steps of {dt:.6g} s give {rate:.6g} fps, expected "
+                              f"{MIN_FPS} to {MAX_FPS} fps{hint}")
+    return parse_fps(fps_from_rate(rate), f"{source}: fps inferred from time", FrameInputError)
+
+
+#: Largest relative difference between the rate of a sequence's time steps and its fps.
+TIME_FPS_TOL = 0.01
+
+
+def check_time_fps(source: str, time: np.ndarray, fps: Fraction) -> None:
+    """Refuse a ``time: (T,)`` s whose steps disagree with ``fps`` by more than
+    :data:`TIME_FPS_TOL` (e.g. time in milliseconds or frame numbers), naming both."""
+    if len(time) < 2:
+        return
+    dt = _step_s(np.asarray(time, dtype=np.float64))
+    implied = 1.0 / dt if dt > 0 else math.inf
+    if not abs(implied / float(fps) - 1.0) <= TIME_FPS_TOL:
+        raise FrameInputError(f"{source}: time steps of {dt:.6g} s ({implied:.6g} fps) disagree "
+                              f"with fps {fps} (steps of {float(1 / fps):.6g} s)"
+                              f"{_time_unit_hint(np.asarray(time), dt)}")
+
+
+#: Largest |coefficient| accepted, in standard deviations of its motion-PCA component.
+COEFF_MAX_SIGMA = 100.0
+#: ARKit / Live Link weights lie in [0, 1]; values this far outside are refused.
+ARKIT_TOL = 0.1
+
+
+def check_coeffs(source: str, coeffs, motion) -> None:
+    """Refuse ``coeffs: (T, P)`` beyond :data:`COEFF_MAX_SIGMA` standard deviations of
+    ``motion``'s components (``sqrt(explained_variance)``), naming the component and frame."""
+    c = coeffs.detach().cpu().numpy() if hasattr(coeffs, "detach") else np.asarray(coeffs)
+    sd = np.sqrt(np.maximum(np.asarray(motion.explained_variance, dtype=np.float64), 0.0))
+    floor = 1e-6 * float(sd.max()) if sd.size and sd.max() > 0 else 1e-12
+    limit = COEFF_MAX_SIGMA * np.maximum(sd, floor)
+    if c.ndim != 2 or c.shape[1] != len(limit):
+        raise FrameInputError(f"{source}: expected coefficients of shape (T, {len(limit)}), got "
+                              f"{tuple(c.shape)}")
+    bad = ~(np.abs(c.astype(np.float64)) <= limit)
+    if bad.any():
+        i, j = (int(x) for x in np.argwhere(bad)[0])
+        raise FrameInputError(f"{source}: frame {i} component c{j} is {float(c[i, j]):.6g}, "
+                              f"expected |c{j}| <= {COEFF_MAX_SIGMA:g} standard deviations of "
+                              f"the motion model ({float(limit[j]):.6g})")
+
+
+# --------------------------------------------------------------------------------------------
+# coefficient sequences
+# --------------------------------------------------------------------------------------------
+
+@dataclass
+class FrameSequence:
+    """PCA coefficients of an animation.
+
+    ``coeffs: (T, P) float32``, ``fps: Fraction`` frames per second, ``time: (T,) float64``
+    seconds (strictly increasing).
+    """
+
+    coeffs: np.ndarray
+    fps: Fraction
+    time: np.ndarray
+
+    @property
+    def n_frames(self) -> int:
+        return int(self.coeffs.shape[0])
+
+    @property
+    def n_components(self) -> int:
+        return int(self.coeffs.shape[1])
+
+    @property
+    def duration(self) -> float:
+        """Seconds from the first frame to the end of the last one."""
+        return float(self.time[-1] - self.time[0]) + float(1 / self.fps)
+
+    def chunks(self, size: int = 10_000) -> Iterator[tuple[int, torch.Tensor]]:
+        """``(start, coeffs[start:start + size] as a (t, P) float32 tensor)`` for chunked
+        evaluation of long sequences (:meth:`liptorch.motion.pca.MotionModel.contours_from_coeffs`)."""
+        if isinstance(size, bool) or not isinstance(size, numbers.Integral) or size < 1:
+            raise ConfigError(f"size: expected an integer >= 1, got {size!r}")
+        for start in range(0, self.n_frames, int(size)):
+            yield start, torch.from_numpy(self.coeffs[start:start + int(size)])
+
+
+def _check_finite(source: str, values: np.ndarray, columns: Sequence[str], first_line=None):
+    """values: (T, C); raises naming the first non-finite frame and column."""
+    bad = ~np.isfinite(values)
+    if bad.any():
+        i, j = (int(x) for x in np.argwhere(bad)[0])
+        where = f"frame {i}" + (f" (line {first_line + i})" if first_line is not None else "")
+        raise FrameInputError(f"{source}: {where} column {columns[j]} must be finite, "
+                              f"got {values[i, j]}")
+
+
+def _check_time(source: str, time: np.ndarray, first_line=None) -> None:
+    steps = np.diff(time)
+    if steps.size and not np.all(steps > 0):
+        i = int(np.argmax(~(steps > 0))) + 1
+        where = f"frame {i}" + (f" (line {first_line + i})" if first_line is not None else "")
+        raise FrameInputError(f"{source}: time must increase strictly, got {time[i]!r} at {where} "
+                              f"after {time[i - 1]!r}")
+
+
+def _check_count(source: str, got: int, expected: int) -> None:
+    if got != expected:
+        raise FrameInputError(f"{source}: expected {expected} coefficients per frame (the motion "
+                              f"model's components), got {got}")
+
+
+def _read_csv(path: Path, source: str) -> tuple[list[str], list[list[str]], list[int]]:
+    """Header and data rows (blank lines skipped) with their 1-based line numbers."""
+    from ..io.text import read_text
+
+    text = read_text(path, source)
+    reader = csv.reader(io.StringIO(text, newline=""))
+    rows, lines = [], []
+    header = None
+    try:
+        for row in reader:
+            if not row or all(not c.strip() for c in row):
+                continue
+            if header is None:
+                header = [c.strip() for c in row]
+                continue
+            if len(rows) >= MAX_FRAMES:
+                raise FrameInputError(f"{source}: more than {MAX_FRAMES} frames (rows), the limit "
+                                      f"of a sequence file")
+            rows.append(row)
+            lines.append(reader.line_num)
+    except csv.Error as exc:
+        raise FrameInputError(f"{source}: cannot be read as CSV (line {reader.line_num}: "
+                              f"{exc})") from None
+    if header is None:
+        raise FrameInputError(f"{source}: expected a header line, got an empty file")
+    dup = sorted({c for c in header if header.count(c) > 1})
+    if dup:
+        raise FrameInputError(f"{source}: columns must be unique, got {dup} more than once")
+    for row, line in zip(rows, lines):
+        if len(row) != len(header):
+            raise FrameInputError(f"{source}: line {line} must have {len(header)} fields like the "
+                                  f"header, got {len(row)}")
+    return header, rows, lines
+
+
+def _numbers(source: str, rows: list[list[str]], lines: list[int], cols: list[int],
+             header: list[str], dtype=np.float64) -> np.ndarray:
+    """The ``cols`` of ``rows`` as a (T, len(cols)) array; a bad cell is a FrameInputError."""
+    try:
+        return np.array([[row[j] for j in cols] for row in rows], dtype=dtype).reshape(len(rows), len(cols))
+    except ValueError:
+        for row, line in zip(rows, lines):
+            for j in cols:
+                try:
+                    float(row[j])
+                except ValueError:
+                    raise FrameInputError(f"{source}: line {line} column {header[j]} must be a "
+                                          f"number, got {row[j]!r}") from None
+        raise  # pragma: no cover - numpy refused what float() accepts
+
+
+def _load_coeffs_csv(path: Path, n_components: int, source: str):
+    header, rows, lines = _read_csv(path, source)
+    coeff_cols = {int(m.group(1)): j for j, c in enumerate(header) if (m := _COEFF_COL.match(c))}
+    unknown = [c for c in header if c != "time" and not _COEFF_COL.match(c)]
+    if unknown:
+        raise FrameInputError(f"{source}: unknown columns {unknown}; expected time and "
+                              f"c0..c{n_components - 1}")
+    if "time" not in header:
+        raise FrameInputError(f"{source}: expected a time column (seconds), got columns {header}")
+    _check_count(source, len(coeff_cols), n_components)
+    if sorted(coeff_cols) != list(range(n_components)):
+        raise FrameInputError(f"{source}: coefficient columns must be c0..c{n_components - 1}, "
+                              f"got {[header[j] for j in sorted(coeff_cols.values())]}")
+    if not rows:
+        raise FrameInputError(f"{source}: expected at least 1 frame, got an empty sequence")
+    names = ["time"] + [f"c{i}" for i in range(n_components)]
+    cols = [header.index("time")] + [coeff_cols[i] for i in range(n_components)]
+    values = _numbers(source, rows, lines, cols, header)
+    _check_finite(source, values, names, first_line=lines[0])
+    time = values[:, 0].copy()
+    _check_time(source, time, first_line=lines[0])
+    return values[:, 1:], None, time
+
+
+def _load_coeffs_npz(path: Path, n_components: int, source: str):
+    from ..io.npzsafe import open_npz
+
+    with open_npz(path, "coefficient") as data:
+        unknown = [k for k in data.files if k not in ("coeffs", "fps", "time")]
+        if unknown:
+            raise FrameInputError(f"{source}: unknown keys {unknown}; expected coeffs, fps and "
+                                  f"optionally time")
+        if "coeffs" not in data.files:
+            raise FrameInputError(f"{source}: missing key coeffs (T, {n_components})")
+        shape = data.shape("coeffs")
+        if len(shape) >= 1 and shape[0] > MAX_FRAMES:
+            raise FrameInputError(f"{source}: coeffs holds {shape[0]} frames, more than the "
+                                  f"limit of {MAX_FRAMES} frames of a sequence file")
+        coeffs = data["coeffs"]
+        fps = data["fps"] if "fps" in data.files else None
+        time = data["time"] if "time" in data.files else None
+    if coeffs.ndim != 2:
+        raise FrameInputError(f"{source}: coeffs must have shape (T, {n_components}), "
+                              f"got {coeffs.shape}")
+    if not (np.issubdtype(coeffs.dtype, np.floating) or np.issubdtype(coeffs.dtype, np.integer)):
+        raise FrameInputError(f"{source}: coeffs must be numbers, got dtype {coeffs.dtype}")
+    _check_count(source, coeffs.shape[1], n_components)
+    if coeffs.shape[0] == 0:
+        raise FrameInputError(f"{source}: expected at least 1 frame, got an empty sequence")
+    _check_finite(source, coeffs.astype(np.float64), [f"c{i}" for i in range(n_components)])
+    if time is not None:
+        if time.shape != (coeffs.shape[0],) or not (np.issubdtype(time.dtype, np.floating)
+                                                    or np.issubdtype(time.dtype, np.integer)):
+            raise FrameInputError(f"{source}: time must be {coeffs.shape[0]} numbers (one per "
+                                  f"frame), got shape {time.shape} dtype {time.dtype}")
+        time = time.astype(np.float64)
+        _check_finite(source, time[:, None], ["time"])
+        _check_time(source, time)
+    return coeffs, fps, time
+
+
+def load_coeffs(path: str | os.PathLike, n_components: int, fps=None) -> FrameSequence:
+    """Read a coefficient sequence (``.npz`` or ``.csv``, see the module docstring).
+
+    ``n_components``: P of the motion model the coefficients are for.  ``fps`` (optional)
+    overrides the file's rate (npz) or the inferred one (CSV); without it an npz must have
+    ``fps``.  Every malformed input is a one-line :class:`FrameInputError`.
+    """
+    path = Path(path)
+    source = f"coefficient file {path}"
+    if isinstance(n_components, bool) or not isinstance(n_components, numbers.Integral) \
+            or n_components < 1:
+        raise ConfigError(f"n_components: expected an integer >= 1, got {n_components!r}")
+    n_components = int(n_components)
+    if not path.is_file():
+        raise FrameInputError(f"{source}: not found")
+    suffix = path.suffix.lower()
+    if suffix == ".csv":
+        coeffs, file_fps, time = _load_coeffs_csv(path, n_components, source)
+    elif suffix == ".npz":
+        coeffs, file_fps, time = _load_coeffs_npz(path, n_components, source)
+    else:
+        raise FrameInputError(f"{source}: expected a .npz or .csv file, got suffix {path.suffix!r}")
+    if fps is not None:
+        rate = _parse_fps(fps, "fps")
+    elif file_fps is not None:
+        rate = _parse_fps(file_fps, source)
+    elif suffix == ".csv":
+        rate = _fps_from_times(time, source)
+    else:
+        raise FrameInputError(f"{source}: missing key fps (frames per second) and no fps argument")
+    if time is not None:
+        check_time_fps(source, time, rate)
+    big = ~(np.abs(coeffs) <= np.finfo(np.float32).max)
+    if big.any():
+        i, j = (int(x) for x in np.argwhere(big)[0])
+        raise FrameInputError(f"{source}: frame {i} component c{j} is {float(coeffs[i, j]):.6g}, "
+                              f"beyond the float32 range of coefficients")
+    if time is None:
+        time = np.arange(coeffs.shape[0], dtype=np.float64) * (rate.denominator / rate.numerator)
+    seq = FrameSequence(coeffs=np.ascontiguousarray(coeffs, dtype=np.float32), fps=rate, time=time)
+    log.info("read %s: %d frames of %d coefficients at %s fps", path, seq.n_frames,
+             n_components, rate)
+    return seq
+
+
+# --------------------------------------------------------------------------------------------
+# ARKit / Live Link Face
+# --------------------------------------------------------------------------------------------
+
+def load_arkit_csv(path: str | os.PathLike, fps=60
+                   ) -> tuple[np.ndarray, list[str], Fraction, np.ndarray]:
+    """Read a Live Link Face CSV capture.
+
+    Returns ``(weights (T, 52) float32, names, fps, time (T,) float64 s)``: ``names`` the 52
+    ARKit blendshape names in the file's column order (``weights`` columns), ``fps`` the
+    timecode rate (the argument, or inferred with ``fps=None``; see the module docstring) and
+    ``time`` relative to the first row.  Head and eye rotation columns are ignored.
+    """
+    path = Path(path)
+    source = f"ARKit file {path}"
+    if not path.is_file():
+        raise FrameInputError(f"{source}: not found")
+    header, rows, lines = _read_csv(path, source)
+    if not header or header[0] != "Timecode":
+        raise FrameInputError(f"{source}: first column must be Timecode, got "
+                              f"{header[0] if header else None!r}")
+    known = set(ARKIT_NAMES)
+    rest = [c for c in header[1:] if c != "BlendShapeCount"]
+    unknown = [c for c in rest if c not in known and c not in ARKIT_EXTRA_COLUMNS]
+    if unknown:
+        raise FrameInputError(f"{source}: unknown columns {unknown}; expected Timecode, "
+                              f"BlendShapeCount, the 52 ARKit blendshapes and head/eye rotations")
+    missing = [n for n in ARKIT_NAMES if n not in header]
+    if missing:
+        raise FrameInputError(f"{source}: missing ARKit blendshape columns {missing}")
+    if not rows:
+        raise FrameInputError(f"{source}: expected at least 1 frame, got an empty sequence")
+    names = [c for c in header if c in known]
+    cols = [header.index(n) for n in names]
+    weights = _numbers(source, rows, lines, cols, header)
+    _check_finite(source, weights, names, first_line=lines[0])
+    bad = ~((weights >= -ARKIT_TOL) & (weights <= 1.0 + ARKIT_TOL))
+    if bad.any():
+        i, j = (int(x) for x in np.argwhere(bad)[0])
+        raise FrameInputError(f"{source}: frame {i} (line {lines[i]}) column {names[j]} is "
+                              f"{weights[i, j]:.6g}, expected an ARKit weight in [0, 1] "
+                              f"(± {ARKIT_TOL:g})")
+
+    stamps = []
+    for row, line in zip(rows, lines):
+        m = _TIMECODE.match(row[0].strip())
+        if not m:
+            raise FrameInputError(f"{source}: line {line} Timecode must be HH:MM:SS:FF or "
+                                  f"HH:MM:SS:FF.fff, got {row[0]!r}")
+        h, mi, s, ff = (int(m.group(i)) for i in range(1, 5))
+        sub = float(m.group(5)) if m.group(5) else 0.0
+        if mi > 59 or s > 59 or h > 23:
+            raise FrameInputError(f"{source}: line {line} Timecode must have HH < 24, MM and "
+                                  f"SS < 60, got {row[0]!r}")
+        stamps.append((h * 3600 + mi * 60 + s, ff, sub, line))
+    secs = np.array([st[0] for st in stamps], dtype=np.int64)
+    ffs = np.array([st[1] for st in stamps], dtype=np.int64)
+    subs = np.array([st[2] for st in stamps], dtype=np.float64)
+    if fps is None:
+        if not np.any(np.diff(secs) != 0):
+            raise FrameInputError(f"{source}: fps cannot be inferred: the Timecode frame field "
+                                  f"never wraps in {len(rows)} rows; expected an fps argument")
+        top = int(ffs.max())
+        rates = [r for r in _TIMECODE_RATES if r > top]
+        if not rates:
+            raise FrameInputError(f"{source}: fps cannot be inferred: Timecode frame numbers up "
+                                  f"to {top} exceed {_TIMECODE_RATES[-1]} fps")
+        rate = Fraction(rates[0])
+    else:
+        rate = _parse_fps(fps, "fps")
+    nominal = max(1, round(float(rate)))
+    if ffs.max() >= nominal:
+        i = int(np.argmax(ffs >= nominal))
+        raise FrameInputError(f"{source}: line {stamps[i][3]} Timecode frame field must be < "
+                              f"{nominal} at {rate} fps, got {int(ffs[i])}")
+    frames = (secs * nominal + ffs).astype(np.float64) + subs
+    frames -= frames[0]
+    day = 86400 * nominal
+    back = np.diff(frames) < -day / 2           # wrapped past midnight
+    if back.any():
+        frames[1:] += np.cumsum(back) * day
+    time = frames * (rate.denominator / rate.numerator)
+    _check_time(source, time, first_line=lines[0])
+    log.info("read %s: %d frames of %d blendshapes, timecode at %s fps, %.2f s", path, len(rows),
+             len(names), rate, float(time[-1]))
+    return weights.astype(np.float32), names, rate, time
+
+
+def _float_array(x, name: str) -> np.ndarray:
+    try:
+        return np.asarray(x, dtype=np.float32)
+    except (TypeError, ValueError):
+        raise FrameInputError(f"{name}: expected an array of numbers, got "
+                              f"{type(x).__name__}") from None
+
+
+def arkit_ict_names(name: str, ict_names: Sequence[str]) -> list[str]:
+    """The ICT expression names that one ARKit / Live Link name drives (maybe none).
+
+    ``JawOpen -> [jawOpen]``, ``MouthSmileLeft -> [mouthSmile_L]``, ``MouthLeft -> [mouthLeft]``,
+    ``BrowInnerUp -> [browInnerUp_L, browInnerUp_R]``, ``TongueOut -> []``.  An ICT name passes
+    through unchanged.  Live Link "Left" is the subject's left = ICT ``_L``.
+    """
+    ict = set(ict_names)
+    if name in ict:
+        return [name]
+    base = name[:1].lower() + name[1:]
+    if base in ict:                     # jawOpen, mouthLeft (a movement, not a side), ...
+        return [base]
+    for side, suffix in (("Left", "_L"), ("Right", "_R")):
+        if base.endswith(side) and base[: -len(side)] + suffix in ict:
+            return [base[: -len(side)] + suffix]
+    if base + "_L" in ict and base + "_R" in ict:
+        return [base + "_L", base + "_R"]
+    return []
+
+
+def arkit_to_ict(weights, names: Sequence[str], ict_names: Sequence[str] | None = None):
+    """ARKit weights ``(T, len(names))`` -> ICT expression weights ``(T, E)``.
+
+    ``names``: the column names of ``weights`` (Live Link CamelCase, as from
+    :func:`load_arkit_csv`); ``ict_names``: the E ICT expression names of the output columns
+    (default :data:`liptorch.sources.ict.ICT_EXPRESSION_NAMES`; pass ``motion.expression_names``).
+    Mapping by :func:`arkit_ict_names`; names without an ICT counterpart are dropped (one log
+    line).  An ICT name driven by several columns gets their sum.  A numpy input gives a float32
+    array, a tensor input a tensor of its dtype and device.
+    """
+    from ..sources.ict import ICT_EXPRESSION_NAMES
+
+    ict_names = list(ICT_EXPRESSION_NAMES if ict_names is None else ict_names)
+    names = [str(n) for n in names]
+    is_torch = isinstance(weights, torch.Tensor)
+    w = weights if is_torch else _float_array(weights, "weights")
+    if w.ndim != 2 or w.shape[1] != len(names):
+        raise FrameInputError(f"weights: expected shape (T, {len(names)}) (one column per name), "
+                              f"got {tuple(w.shape)}")
+    col = {n: j for j, n in enumerate(ict_names)}
+    mapping = np.zeros((len(names), len(ict_names)), dtype=np.float32)
+    dropped = []
+    for i, n in enumerate(names):
+        targets = arkit_ict_names(n, ict_names)
+        if not targets:
+            dropped.append(n)
+        for t in targets:
+            mapping[i, col[t]] = 1.0
+    if dropped:
+        log.info("ARKit names without an ICT expression, dropped: %s", ", ".join(dropped))
+    if is_torch:
+        dtype = w.dtype if w.is_floating_point() else torch.float32
+        return w.to(dtype) @ torch.as_tensor(mapping, dtype=dtype, device=w.device)
+    return w @ mapping
+
+
+def arkit_to_coeffs(motion, weights_ict):
+    """ICT expression weights ``(T, E)`` (in ``motion.expression_names`` order) -> motion
+    coefficients ``(T, P)``: the projection onto the PCA of the speaker's faces
+    ``neutral + Σ_j e_j expression_modes[j]``.
+
+    The projection is linear, so it is applied as ``offset + e @ matrix`` with the operator
+    of :meth:`MotionModel.expression_operator` (computed once in float64): no per-frame face
+    is built, and cost and memory are ``T × (E + P)`` (100,000 frames in a few ms).  The result
+    equals ``motion.project(faces)`` of those faces.  A tensor input keeps its dtype and
+    device; a numpy input gives a CPU float32 tensor.
+    """
+    if not motion.has_expression_modes:
+        raise FrameInputError("motion model: has no ICT expression modes (neutral, "
+                              "expression_modes); expected a model fitted to ICT postures")
+    n_e = len(motion.expression_names)
+    w = weights_ict if isinstance(weights_ict, torch.Tensor) else torch.as_tensor(
+        _float_array(weights_ict, "weights_ict"))
+    if not w.is_floating_point():
+        w = w.to(torch.float32)
+    if w.ndim != 2 or w.shape[1] != n_e:
+        raise FrameInputError(f"weights_ict: expected shape (T, {n_e}) (one column per ICT "
+                              f"expression of the motion model), got {tuple(w.shape)}")
+    finite = torch.isfinite(w)
+    if not bool(finite.all()):
+        i, j = (int(x) for x in (~finite).nonzero()[0])
+        raise FrameInputError(f"weights_ict: frame {i} column {motion.expression_names[j]} must "
+                              f"be finite, got {float(w[i, j])}")
+    offset, matrix = motion.expression_operator(dtype=w.dtype, device=w.device)
+    return torch.addmm(offset, w, matrix)
+
+
+def arkit_sequence(motion, path: str | os.PathLike, fps=60) -> FrameSequence:
+    """A Live Link Face CSV as a :class:`FrameSequence` of ``motion``'s coefficients."""
+    weights, names, rate, time = load_arkit_csv(path, fps=fps)
+    ict = arkit_to_ict(weights, names, motion.expression_names)
+    coeffs = arkit_to_coeffs(motion, torch.from_numpy(np.ascontiguousarray(ict)))
+    return FrameSequence(coeffs=coeffs.numpy().astype(np.float32), fps=rate, time=time)

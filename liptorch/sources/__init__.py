@@ -1,0 +1,1 @@
+"""Data sources: the virtual range scanner, the ICT Face Model and the synthetic speaker."""
