@@ -3,7 +3,7 @@
 #   make install      .venv with exactly the versions in requirements.lock (hash-checked), then
 #                     liptorch itself (editable, no dependencies), then the native kernel
 #   make demo         the built-in synthetic speaker end to end (installs first if needed)
-#   make test         the test suite (what CI runs, via .ci/run)
+#   make test         the import layers (lint-imports), then the test suite (what CI runs, via .ci/run)
 #   make test-latest  .venv-latest with the newest release of every dependency, and the suite there
 #   make lock         regenerate requirements.lock from pyproject.toml (run test-latest first)
 PYTHON ?= python3
@@ -36,6 +36,7 @@ demo: $(STAMP)
 	$(VENV)/bin/liptorch demo -o renders/demo.mp4
 
 test: $(STAMP)
+	$(VENV)/bin/lint-imports  # the stages import downward only (pyproject.toml)
 	$(PY) -m pytest -q -n 2 tests
 
 # The newest release of every dependency (torch stays the CPU build), the whole suite there.
@@ -46,6 +47,7 @@ test-latest:
 	$(LATEST)/bin/python -m pip install --quiet --upgrade --upgrade-strategy eager \
 	    -c $(LATEST)/torch-constraint.txt $(PIP_ARGS) -e ".[test]"
 	$(LATEST)/bin/python .ci/lockcheck.py --diff requirements.lock
+	$(LATEST)/bin/lint-imports
 	$(LATEST)/bin/python -m pytest -q -n 2 tests
 
 # Regenerate the lock with uv (kept in its own tool venv, so .venv holds only the lock).

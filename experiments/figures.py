@@ -106,7 +106,7 @@ def main() -> None:
     from liptorch.fitting.fit import fit_speaker
     from liptorch.sources.ict import ICTModel, face_mesh, ict_contours, lip_region_mask, mouth_scan_settings
     from liptorch.geometry.model import LipConfig, LipModel
-    from liptorch.motion.postures import PATH_KEYS
+    from liptorch.io.postureset import PATH_KEYS
     from liptorch.sources.scanner import scan_mesh
 
     if not DATA.is_file():

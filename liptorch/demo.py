@@ -84,8 +84,8 @@ def run_demo(s: DemoSettings) -> Iterator[str]:
     from .fitting.fit import fit_speaker
     from .fitting.plot import plot_fit
     from .media.framesfile import pack_frames, save_frames
-    from .io.meshes import lip_mesh_arrays, write_lip_mesh
-    from .geometry.model import LipConfig
+    from .io.meshes import write_lip_mesh
+    from .geometry.model import LipConfig, lip_mesh_arrays
     from .motion.pca import fit_motion
     from .fitting.scanio import load_scan
     from .fitting.speaker import Speaker, save_speaker

@@ -520,7 +520,7 @@ def test_fit_whose_last_output_fails_writes_none(base, tmp_path, monkeypatch, ca
 
 
 def test_synth_whose_last_output_fails_writes_none(tmp_path, monkeypatch, capsys):
-    from liptorch.motion import postures
+    from liptorch.io import postureset as postures
     from liptorch.errors import FrameInputError
 
     def broken_save(ps, path):

@@ -46,7 +46,8 @@ def rig(tmp_path_factory):
     from liptorch.sources.ict import ICTModel, ict_contours
     from liptorch.geometry.model import LipConfig, default_params
     from liptorch.motion.pca import fit_motion, save_motion
-    from liptorch.motion.postures import ict_postures, save_postures
+    from liptorch.io.postureset import save_postures
+    from liptorch.motion.postures import ict_postures
     from liptorch.fitting.speaker import Speaker, save_speaker
     from liptorch.media.video import synthetic_audio
 

@@ -10,7 +10,7 @@ import pytest
 
 from liptorch.errors import ConfigError, FrameInputError
 from liptorch.motion.sequences import TIME_FPS_TOL, load_coeffs
-from liptorch.motion.postures import MOUTH_WIDTH_MM, check_mouth_width
+from liptorch.io.postureset import MOUTH_WIDTH_MM, check_mouth_width
 
 from conftest import require_ict
 from test_fuzz_sequences import rig, rewrite  # noqa: F401  (the module fixture)
@@ -88,7 +88,8 @@ def test_audio_rate_limit(tmp_path, rate, ok):
 
 def test_posture_count_limit():
     from liptorch.sources.ict import ICTModel
-    from liptorch.motion.postures import MAX_POSTURES_BYTES, ict_postures
+    from liptorch.io.postureset import MAX_POSTURES_BYTES
+    from liptorch.motion.postures import ict_postures
 
     model = ICTModel.from_npz(require_ict())
     limit = MAX_POSTURES_BYTES // (12 * model.n_vertices)

@@ -7,10 +7,8 @@ import pytest
 from conftest import require_ict, rewrite_npz
 from liptorch.cli import main
 from liptorch.errors import ConfigError, FrameInputError
-from liptorch.motion.postures import (
-    MOUTH_EXPRESSIONS, PATH_KEYS, POSTURES_FORMAT, PostureSet, ict_postures, load_postures,
-    save_postures,
-)
+from liptorch.io.postureset import PATH_KEYS, POSTURES_FORMAT, PostureSet, load_postures, save_postures
+from liptorch.motion.postures import MOUTH_EXPRESSIONS, ict_postures
 
 COUNT = 24
 SEED = 3

@@ -13,8 +13,9 @@ def add_parser(sub) -> None:
 def run(a) -> None:
     from ._common import _summary
     from ..io.outputs import check_output_file
-    from ..io.meshes import LIP_MESH_SUFFIXES, lip_mesh_arrays, write_lip_mesh
+    from ..io.meshes import LIP_MESH_SUFFIXES, write_lip_mesh
     from ..fitting.speaker import load_speaker
+    from ..geometry.model import lip_mesh_arrays
 
     out = check_output_file(a.output, arg="-o", suffixes=LIP_MESH_SUFFIXES)
     speaker = load_speaker(a.speaker)  # NaN params or contours, a zero axis: refused here

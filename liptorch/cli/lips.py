@@ -17,8 +17,8 @@ def add_parser(sub) -> None:
 def run(a) -> None:
     from ..geometry.contours import load_contours
     from ..io.outputs import check_output_file
-    from ..io.meshes import LIP_MESH_SUFFIXES, lip_mesh_arrays, write_lip_mesh
-    from ..geometry.model import LipConfig, LipModel
+    from ..io.meshes import LIP_MESH_SUFFIXES, write_lip_mesh
+    from ..geometry.model import LipConfig, LipModel, lip_mesh_arrays
 
     out = check_output_file(a.output, arg="-o", suffixes=LIP_MESH_SUFFIXES)
     check_number("--depth-mm", a.depth_mm, 0.0, 100.0, lo_open=True)

@@ -17,7 +17,7 @@ def add_parser(sub) -> None:
 def run(a) -> None:
     from ..motion.pca import fit_motion, save_motion
     from ..io.outputs import check_output_file
-    from ..motion.postures import load_postures
+    from ..io.postureset import load_postures
 
     check_output_file(a.output, arg="-o/--output", suffixes=(".npz",))
     t0 = time.perf_counter()

@@ -22,7 +22,8 @@ def run(a) -> None:
     from ..errors import ConfigError
     from ..sources.ict import ICTModel
     from ..io.outputs import check_output_file
-    from ..motion.postures import MAX_POSTURES_BYTES, ict_postures, save_postures
+    from ..io.postureset import MAX_POSTURES_BYTES, save_postures
+    from ..motion.postures import ict_postures
 
     check_output_file(a.output, arg="-o/--output", suffixes=(".npz",))
     if a.count < 1:

@@ -33,7 +33,7 @@ def run(a) -> None:
     with output_folder(out):  # all files or none
         paths = write_speaker(speaker, out, noise_mm=a.noise_mm)
         if postures is not None:
-            from ..motion.postures import save_postures
+            from ..io.postureset import save_postures
             save_postures(postures, out / "postures.npz")
             paths = {**paths, "postures": out / "postures.npz"}
     for k, p in paths.items():

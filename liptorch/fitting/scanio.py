@@ -56,7 +56,7 @@ def load_scan(path: str | os.PathLike, units: str = "mm") -> trimesh.Trimesh:
     if not isinstance(units, str) or units not in UNITS:
         raise ScanError(f"units: expected one of {sorted(UNITS)}, got {units!r}")
     if path.suffix.lower() == ".npz":
-        from ..sources.scanner import load_range_image
+        from ..io.rangeimage import load_range_image
 
         if not path.exists():
             raise ScanError(f"scan: file not found: {path}")

@@ -17,16 +17,17 @@ from __future__ import annotations
 import functools
 from dataclasses import asdict, dataclass, field, replace
 
+import numpy as np
 import torch
 from torch import nn
 
 from . import curves
 from .contours import Contours, resample_polyline
 from .cylinder import CylinderFrame
-from ..errors import ConfigError, ContourError
+from ..errors import ConfigError, ContourError, LiptorchError
 from ..settings import check_bool, check_float, check_floats, check_int
 from .sections import LOWER, SectionGeometry, SectionLayout, section_geometry
-from .surface import build_faces, uvs, vertex_labels, vertices
+from .surface import build_faces, uvs, vertex_labels, vertex_normals, vertices
 from .thickness import correspondences, extreme_point, turn_toward
 
 STAGES = ("basic", "thickness", "adapted")
@@ -257,3 +258,18 @@ class LipModel(nn.Module):
         """contours: polylines (..., N, 3) mm → :class:`LipMesh` with verts (..., V, 3)."""
         params = self.params if stage == "adapted" else self.default_params
         return generate(contours, params, self.config, stage, self.topology)
+
+
+def lip_mesh_arrays(mesh, index: int | None = None) -> dict[str, np.ndarray]:
+    """Numpy arrays of a :class:`LipMesh` for :func:`liptorch.io.meshes.write_lip_mesh` (one face:
+    ``index`` picks a batch item): verts (V, 3), normals (V, 3), uv (V, 2), t (V,), faces (F, 3), labels."""
+    verts, uv, t = mesh.verts, mesh.uv, mesh.t
+    if index is not None:
+        verts, uv, t = verts[index], uv[index], t[index]
+    if verts.dim() != 2:
+        raise LiptorchError(f"mesh: expected one face (V, 3) to write, got shape {tuple(verts.shape)}")
+    with torch.no_grad():
+        normals = vertex_normals(verts[None], mesh.faces.to(verts.device))[0]
+    f = lambda a: a.detach().cpu().numpy()  # noqa: E731
+    return {"verts": f(verts), "normals": f(normals), "uv": f(uv), "t": f(t), "faces": f(mesh.faces),
+            "region": f(mesh.region), "lip": f(mesh.lip), "section": f(mesh.section)}

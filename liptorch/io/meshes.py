@@ -22,23 +22,6 @@ _FLOATS = ("x", "y", "z", "nx", "ny", "nz", "u", "v", "t")
 _VERTEX_DTYPE = np.dtype([*((k, "<f4") for k in _FLOATS), ("region", "u1"), ("lip", "u1"), ("section", "<i4")])
 
 
-def lip_mesh_arrays(mesh, index: int | None = None) -> dict[str, np.ndarray]:
-    """Numpy arrays of a :class:`~liptorch.geometry.model.LipMesh` (one face: ``index`` picks a batch item)."""
-    from ..geometry.surface import vertex_normals
-    import torch
-
-    verts, uv, t = mesh.verts, mesh.uv, mesh.t
-    if index is not None:
-        verts, uv, t = verts[index], uv[index], t[index]
-    if verts.dim() != 2:
-        raise LiptorchError(f"mesh: expected one face (V, 3) to write, got shape {tuple(verts.shape)}")
-    with torch.no_grad():
-        normals = vertex_normals(verts[None], mesh.faces.to(verts.device))[0]
-    f = lambda a: a.detach().cpu().numpy()  # noqa: E731
-    return {"verts": f(verts), "normals": f(normals), "uv": f(uv), "t": f(t), "faces": f(mesh.faces),
-            "region": f(mesh.region), "lip": f(mesh.lip), "section": f(mesh.section)}
-
-
 def write_lip_ply(path: str | os.PathLike, arrays: dict[str, np.ndarray]) -> None:
     """Write the arrays of :func:`lip_mesh_arrays` as a binary PLY, atomically."""
     V, F = len(arrays["verts"]), len(arrays["faces"])

@@ -70,7 +70,7 @@ from ..io.outputs import atomic_path
 from ..motion.sequences import check_coeffs, check_time_fps
 from ..io.rates import MAX_FRAMES, parse_fps
 from ..io.npzsafe import check_array, check_format, check_index_range, check_keys, open_npz
-from ..motion.postures import (
+from ..io.postureset import (
     PATH_KEYS, check_mouth_width, check_paths, check_regions, regions_arrays, regions_from_arrays,
 )
 

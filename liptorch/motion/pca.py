@@ -40,9 +40,8 @@ import torch
 from ..errors import ConfigError, FrameInputError
 from ..io.outputs import atomic_path
 from ..io.npzsafe import check_array, check_format, check_index_range, check_keys, open_npz
-from .postures import (
-    PATH_KEYS, PostureSet, check_ict_extras, check_mouth_width, check_paths, check_regions,
-    regions_arrays,
+from ..io.postureset import (
+    PATH_KEYS, PostureSet, check_ict_extras, check_mouth_width, check_paths, check_regions, regions_arrays,
     regions_from_arrays, validate_postures,
 )
 

@@ -1005,7 +1005,7 @@ def synth_postures(seed: int, count: int, rng_seed: int | None = None):
     synthetic mesh (lips, their inside and the mouth cavity are interleaved with the face in the
     grid order), so ``face_region`` and ``regions["face"]`` are all vertices.
     """
-    from ..motion.postures import PATH_KEYS, PostureSet, validate_postures
+    from ..io.postureset import PATH_KEYS, PostureSet, validate_postures
 
     params = SpeakerParams.from_seed(seed)
     if isinstance(count, bool) or not isinstance(count, numbers.Integral) or count < 1:
@@ -1078,7 +1078,7 @@ def syllable_track(text: str = "ba ma pa", fps=Fraction(30), params: SpeakerPara
     syllable ``(start, stop)`` s of the release burst + vowel: from the instant the lips part
     (the opening crosses 0 during the release) to halfway back to rest.
     """
-    from ..media.video import parse_fps
+    from ..io.rates import parse_fps
 
     sylls = _parse_syllables(text)
     fps = parse_fps(fps)

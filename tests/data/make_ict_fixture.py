@@ -62,7 +62,7 @@ if str(ROOT) not in sys.path:  # run from a checkout without installing liptorch
 from liptorch.errors import ConfigError, LiptorchError  # noqa: E402
 from liptorch.io.outputs import atomic_path  # noqa: E402
 from liptorch.sources.ict import ICTModel  # noqa: E402
-from liptorch.motion.postures import MOUTH_EXPRESSIONS  # noqa: E402
+from liptorch.motion.postures import MOUTH_EXPRESSIONS
 
 OUT = HERE / "ict_mouth.npz"
 #: key order of ict_face_dev.npz (its README), then the fixture's extra key
