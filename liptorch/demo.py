@@ -47,7 +47,7 @@ class DemoSettings:
     sheet_tile: tuple[int, int] = (320, 240)
 
     def __post_init__(self):
-        from .sources.synth import _parse_syllables
+        from .sources.synth.syllables import _parse_syllables
         from .media.video import parse_fps
 
         if not isinstance(self.output, (str, os.PathLike)):

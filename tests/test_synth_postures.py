@@ -11,9 +11,9 @@ from liptorch.errors import ConfigError
 from liptorch.motion.pca import fit_motion
 from liptorch.io.postureset import PATH_KEYS, check_paths, load_postures, save_postures
 from liptorch.sources.synth import (
-    ARTICULATION_NAMES, CONSONANTS, Articulation, SpeakerParams, articulation_faces, make_speaker, synth_face,
-    synth_postures, syllable_track,
+    ARTICULATION_NAMES, Articulation, SpeakerParams, articulation_faces, make_speaker, synth_face, synth_postures, syllable_track,
 )
+from liptorch.sources.synth.syllables import CONSONANTS
 
 ARTS = [
     Articulation(),
