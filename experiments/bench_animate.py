@@ -34,7 +34,8 @@ def build_rig(dtype=torch.float32, chunk=2048):
     from liptorch.animation.animator import LipAnimator
     from liptorch.geometry.contours import contours_from_dict
     from liptorch.fitting.fit import fit_speaker
-    from liptorch.sources.ict import ICTModel, face_mesh, ict_contours, mouth_scan_settings
+    from liptorch.sources.ict import ICTModel, face_mesh, ict_contours
+    from liptorch.sources.ict.faces import mouth_scan_settings
     from liptorch.geometry.model import LipConfig
     from liptorch.motion.pca import fit_motion
     from liptorch.motion.postures import ict_postures

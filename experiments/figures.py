@@ -104,7 +104,8 @@ def main() -> None:
 
     from liptorch.geometry.contours import contours_from_dict
     from liptorch.fitting.fit import fit_speaker
-    from liptorch.sources.ict import ICTModel, face_mesh, ict_contours, lip_region_mask, mouth_scan_settings
+    from liptorch.sources.ict import ICTModel, face_mesh, ict_contours, lip_region_mask
+    from liptorch.sources.ict.faces import mouth_scan_settings
     from liptorch.geometry.model import LipConfig, LipModel
     from liptorch.io.postureset import PATH_KEYS
     from liptorch.sources.scanner import scan_mesh

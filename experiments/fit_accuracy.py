@@ -119,7 +119,8 @@ def _submesh(mesh: trimesh.Trimesh, vmask: np.ndarray) -> trimesh.Trimesh:
 
 def ict_faces(n: int, seed: int, scan_seed0: int = 0):
     """Yield n ICT faces (or (label, error) for faces that cannot be built)."""
-    from liptorch.sources.ict import ICTModel, face_mesh, ict_contours, lip_region_mask, mouth_scan_settings
+    from liptorch.sources.ict import ICTModel, face_mesh, ict_contours, lip_region_mask
+    from liptorch.sources.ict.faces import mouth_scan_settings
 
     model = ICTModel.from_npz(DATA.resolve())
     lips = lip_region_mask(model)

@@ -39,7 +39,8 @@ def ict_animation_rig(seed: int, postures: int = 40, components: int = 12) -> di
     identity weights w, contours, fit, motion."""
     from liptorch.geometry.contours import contours_from_dict
     from liptorch.fitting.fit import fit_speaker
-    from liptorch.sources.ict import ICTModel, face_mesh, ict_contours, mouth_scan_settings
+    from liptorch.sources.ict import ICTModel, face_mesh, ict_contours
+    from liptorch.sources.ict.faces import mouth_scan_settings
     from liptorch.motion.pca import fit_motion
     from liptorch.motion.postures import ict_postures
     from liptorch.sources.scanner import scan_mesh

@@ -19,7 +19,8 @@ from conftest import require_ict
 
 @pytest.fixture(scope="module")
 def ict_case():
-    from liptorch.sources.ict import ICTModel, face_mesh, ict_contours, mouth_scan_settings
+    from liptorch.sources.ict import ICTModel, face_mesh, ict_contours
+    from liptorch.sources.ict.faces import mouth_scan_settings
 
     model = ICTModel.from_npz(require_ict())
     verts = model.face(model.identity_weights(3), {"jawOpen": 0.15})

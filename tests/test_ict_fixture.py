@@ -14,7 +14,8 @@ import numpy as np
 import pytest
 
 from conftest import ROOT, require_ict
-from liptorch.sources.ict import ICTModel, face_mesh, ict_contours, lip_masks, mouth_scan_settings
+from liptorch.sources.ict import ICTModel, face_mesh, ict_contours, lip_masks
+from liptorch.sources.ict.faces import mouth_scan_settings
 from liptorch.sources.scanner import virtual_scan
 
 DATA = ROOT / "tests" / "data"

@@ -1,41 +1,5 @@
-"""The ICT Face Model Light as a source of real lip geometry with a known inside of the mouth.
+"""ICT Face Model: :class:`ICTModel` (loading, identity and expression blendshapes, lip paths)."""
 
-A laser range scanner sees only the outside of the lips.  The ICT face model (USC ICT-FaceKit,
-MIT licence) has a full mouth: the lips roll into a mouth socket with gums, tongue and teeth, so
-a posed ICT face gives both a realistic "scan" (the ``face`` region) and the ground truth of the
-inner lip surface that a scanner cannot see.
-
-Loading
--------
-* :meth:`ICTModel.from_npz` reads the packed ``ict_face_dev.npz`` of this project
-  (see ``shared/data/ict/README.md``).
-* :meth:`ICTModel.from_facekit` reads an original ICT-FaceKit checkout (its ``FaceXModel/``
-  OBJ files).  The OBJ files carry geometry only; landmarks and region ranges come from, in
-  order: a ``template=`` packed npz (or :class:`ICTModel`), the checkout's own
-  ``FaceXModel/vertex_indices.json`` (``idx_to_landmark_verts``; it has no region ranges), and
-  finally the conventions of the packed npz (:data:`ICT_LIGHT_LANDMARKS68`,
-  :data:`ICT_LIGHT_REGIONS`), used only when the vertex count fits them.  Note: the public
-  ``vertex_indices.json`` describes the full 26,719-vertex model and its landmark numbers do not
-  land on the lips of the packed 21,451-vertex geometry, so pass ``template=`` whenever the
-  topology is the one of the packed npz.
-
-Units: the model keeps its arrays as loaded (float32, centimetres, ``units == "cm"``); every
-function that returns a posed face returns **millimetres** (float64), the unit of liptorch.
-The face looks along +z, y is up, x is the speaker's left.
-
-Lip contours
-------------
-The Multi-PIE landmarks 48..67 are joined by shortest paths along edges of the ``face``
-region of the *neutral* mesh (Dijkstra, edge length weights).  The vertex index paths are
-computed once per model and evaluated on any posed face:
-
-* ``outer_upper``: 48 -> 49..53 -> 54, ``outer_lower``: 48 -> 59..55 -> 54 (both from the
-  speaker's right corner, -x, to the left corner; they share their first and last vertex);
-* ``inner_upper``: 60 -> 61..63 -> 64, ``inner_lower``: 60 -> 67..65 -> 64.
-
-In the ICT mesh the inner landmarks sit on the lip margin where the upper and lower lips meet
-(the front of the mouth slit, about 0.8 mm apart at the middle of the neutral face).
-"""
 from __future__ import annotations
 
 import difflib
@@ -49,132 +13,17 @@ from typing import Mapping, Sequence
 
 import numpy as np
 import scipy.sparse as sp
-import trimesh
 from scipy.sparse.csgraph import connected_components, dijkstra
 
-from ..errors import ConfigError, ScanError
-from ..io.outputs import atomic_path
+from ...errors import ConfigError, ScanError
+from .obj import (
+    CM_TO_MM, ICT_EXPRESSION_NAMES, ICT_LIGHT_LANDMARKS68, ICT_LIGHT_REGIONS, LIP_LANDMARK_SEQUENCES,
+    read_obj,
+)
 
 log = logging.getLogger(__name__)
 
-__all__ = [
-    "ICTModel",
-    "ICT_EXPRESSION_NAMES",
-    "ICT_LIGHT_LANDMARKS68",
-    "ICT_LIGHT_REGIONS",
-    "LIP_LANDMARK_SEQUENCES",
-    "CONTOUR_FORMAT",
-    "read_obj",
-    "scanner_axis",
-    "ict_contours",
-    "face_mesh",
-    "lip_region_mask",
-    "lip_masks",
-    "write_ict",
-]
-
-CM_TO_MM = 10.0
-CONTOUR_FORMAT = "liptorch-contours/1"
-CONTOUR_KEYS = ("outer_upper", "outer_lower", "inner_upper", "inner_lower")
-
-#: Landmark order of each lip contour path (Multi-PIE numbering).
-LIP_LANDMARK_SEQUENCES: dict[str, tuple[int, ...]] = {
-    "outer_upper": (48, 49, 50, 51, 52, 53, 54),
-    "outer_lower": (48, 59, 58, 57, 56, 55, 54),
-    "inner_upper": (60, 61, 62, 63, 64),
-    "inner_lower": (60, 67, 66, 65, 64),
-}
-
-#: The 53 ARKit blendshape names of ICT-FaceKit, in the order of its ``vertex_indices.json``.
-ICT_EXPRESSION_NAMES: tuple[str, ...] = (
-    "browDown_L", "browDown_R", "browInnerUp_L", "browInnerUp_R", "browOuterUp_L",
-    "browOuterUp_R", "cheekPuff_L", "cheekPuff_R", "cheekSquint_L", "cheekSquint_R",
-    "eyeBlink_L", "eyeBlink_R", "eyeLookDown_L", "eyeLookDown_R", "eyeLookIn_L",
-    "eyeLookIn_R", "eyeLookOut_L", "eyeLookOut_R", "eyeLookUp_L", "eyeLookUp_R",
-    "eyeSquint_L", "eyeSquint_R", "eyeWide_L", "eyeWide_R", "jawForward", "jawLeft",
-    "jawOpen", "jawRight", "mouthClose", "mouthDimple_L", "mouthDimple_R", "mouthFrown_L",
-    "mouthFrown_R", "mouthFunnel", "mouthLeft", "mouthLowerDown_L", "mouthLowerDown_R",
-    "mouthPress_L", "mouthPress_R", "mouthPucker", "mouthRight", "mouthRollLower",
-    "mouthRollUpper", "mouthShrugLower", "mouthShrugUpper", "mouthSmile_L", "mouthSmile_R",
-    "mouthStretch_L", "mouthStretch_R", "mouthUpperUp_L", "mouthUpperUp_R", "noseSneer_L",
-    "noseSneer_R",
-)
-
-#: Multi-PIE 68 landmark vertex indices of the packed ICT Face Model Light (21,451 vertices).
-ICT_LIGHT_LANDMARKS68: tuple[int, ...] = (
-    1225, 1888, 1052, 367, 1719, 1722, 2199, 1447, 966, 3661, 4390, 3927, 3924, 2608, 3272,
-    4088, 3443, 268, 493, 1914, 2044, 1401, 3615, 4240, 4114, 2734, 2509, 978, 4527, 4942,
-    4857, 1140, 2075, 1147, 4269, 3360, 1507, 1542, 1537, 1528, 1518, 1511, 3742, 3751, 3756,
-    3721, 3725, 3732, 5708, 5695, 2081, 0, 4275, 6200, 6213, 6346, 6461, 5518, 5957, 5841,
-    5702, 5711, 5533, 6216, 6207, 6470, 5517, 5966,
-)
-
-#: [start, stop) vertex ranges of the ICT Face Model Light regions (vertices 13294..14061
-#: are the eye sockets, which have no region name here).
-ICT_LIGHT_REGIONS: dict[str, tuple[int, int]] = {
-    "face": (0, 9409),
-    "head_neck": (9409, 11248),
-    "mouth_socket": (11248, 13294),
-    "gums_tongue": (14062, 17039),
-    "teeth": (17039, 21451),
-}
-
-
-# --------------------------------------------------------------------------------------------
-# OBJ reading
-# --------------------------------------------------------------------------------------------
-
-def read_obj(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
-    """Read the geometry of a Wavefront OBJ file, keeping the vertex order of its ``v`` lines.
-
-    Returns ``(verts, faces)``: ``verts (V, 3) float32`` as written in the file and
-    ``faces (F, 3) int64``; polygons (the ICT quads) are split into a triangle fan
-    ``(a, b, c), (a, c, d)``.  Texture and normal indices are ignored.
-
-    trimesh's OBJ loader is not used on purpose: with ``process=False`` it still re-orders and
-    duplicates vertices when faces carry texture coordinates (and returns a Scene for files with
-    several ``o`` objects), which would break the one-topology correspondence of the shapes.
-    """
-    path = Path(path)
-    try:
-        text = path.read_text(errors="replace")
-    except OSError as exc:
-        raise ScanError(f"OBJ file {path}: cannot be read ({exc.strerror or exc})") from exc
-    verts: list[list[float]] = []
-    tris: list[tuple[int, int, int]] = []
-    for lineno, line in enumerate(text.splitlines(), 1):
-        if line.startswith("v "):
-            parts = line.split()
-            if len(parts) < 4:
-                raise ScanError(f"OBJ file {path} line {lineno}: expected 'v x y z', got {line!r}")
-            try:
-                verts.append([float(parts[1]), float(parts[2]), float(parts[3])])
-            except ValueError as exc:
-                raise ScanError(
-                    f"OBJ file {path} line {lineno}: expected 3 numbers, got {line!r}") from exc
-        elif line.startswith("f "):
-            parts = line.split()[1:]
-            if len(parts) < 3:
-                raise ScanError(
-                    f"OBJ file {path} line {lineno}: expected a face of >= 3 vertices, got {line!r}")
-            try:
-                idx = [int(p.split("/", 1)[0]) for p in parts]
-            except ValueError as exc:
-                raise ScanError(
-                    f"OBJ file {path} line {lineno}: bad vertex index in {line!r}") from exc
-            nv = len(verts)
-            idx = [i - 1 if i > 0 else nv + i for i in idx]  # 1-based; negative = relative
-            for k in range(1, len(idx) - 1):
-                tris.append((idx[0], idx[k], idx[k + 1]))
-    if not verts:
-        raise ScanError(f"OBJ file {path}: expected vertices ('v' lines), found none")
-    v = np.asarray(verts, dtype=np.float32)
-    f = np.asarray(tris, dtype=np.int64).reshape(-1, 3)
-    if f.size and (f.min() < 0 or f.max() >= len(v)):
-        raise ScanError(
-            f"OBJ file {path}: face vertex indices must lie in 1..{len(v)}, "
-            f"found {int(f.min()) + 1}..{int(f.max()) + 1}")
-    return v, f
+__all__ = ["ICTModel"]
 
 
 # --------------------------------------------------------------------------------------------
@@ -269,7 +118,7 @@ class ICTModel:
         path = Path(path)
         if not path.is_file():
             raise ScanError(f"ICT model file {path}: not found")
-        from ..io.npzsafe import open_npz
+        from ...io.npzsafe import open_npz
 
         # checked before reading (no pickles, declared sizes, zip bombs, truncated files)
         with open_npz(path, "ICT model", max_bytes=2 << 30, error=ScanError) as data:
@@ -645,137 +494,3 @@ class ICTModel:
         m = np.zeros(self.n_vertices, dtype=bool)
         m[uniq[count == 1].ravel()] = True
         return m
-
-
-# --------------------------------------------------------------------------------------------
-# module functions
-# --------------------------------------------------------------------------------------------
-
-def _check_verts(model: ICTModel, verts_mm) -> np.ndarray:
-    v = np.asarray(verts_mm, dtype=np.float64)
-    if v.shape != (model.n_vertices, 3) or not np.all(np.isfinite(v)):
-        raise ConfigError(f"verts_mm: expected finite numbers of shape ({model.n_vertices}, 3), "
-                          f"got {v.shape}")
-    return v
-
-
-def scanner_axis(model: ICTModel, verts_mm) -> dict:
-    """The scanner axis of an ICT face: ``{"origin": [0, y_mouth, 0], "direction": [0, 1, 0],
-    "front": [0, 0, 1]}`` in mm, ``y_mouth`` the mean y of the outer lip landmarks 48..59.
-
-    ``verts_mm: (V, 3) float`` a posed face in millimetres.
-    """
-    v = _check_verts(model, verts_mm)
-    y_mouth = float(v[model.landmarks68[48:60], 1].mean())
-    return {"origin": [0.0, y_mouth, 0.0], "direction": [0.0, 1.0, 0.0],
-            "front": [0.0, 0.0, 1.0]}
-
-
-def mouth_scan_settings(contours_doc: dict, noise_mm: float = 0.1, seed: int = 0):
-    """Virtual-scan settings for the mouth of an ICT face: the contour file's scanner axis,
-    θ ±60° and z ±40 mm about it (the lips with margin), 0.7° × 0.6 mm, ``noise_mm`` range noise.
-    ``contours_doc``: the dict of :func:`ict_contours`."""
-    from .scanner import ScanSettings
-
-    return ScanSettings(axis_origin=tuple(contours_doc["axis"]["origin"]), noise_mm=noise_mm, seed=seed,
-                        theta_range_deg=(-60, 60), z_range_mm=(-40, 40))
-
-
-def ict_contours(model: ICTModel, verts_mm) -> dict:
-    """The lip contours of a posed face in the contour-file format (``liptorch-contours/1``).
-
-    ``verts_mm: (V, 3) float`` in millimetres.  Returns ``{"format", "units": "mm", "axis",
-    "outer_upper", "outer_lower", "inner_upper", "inner_lower"}``, each contour a list of
-    ``[x, y, z]`` (directions as in :meth:`ICTModel.lip_paths`); JSON-serialisable.
-    """
-    v = _check_verts(model, verts_mm)
-    paths = model.lip_paths()
-    out = {"format": CONTOUR_FORMAT, "units": "mm", "axis": scanner_axis(model, v)}
-    for key in CONTOUR_KEYS:
-        out[key] = v[paths[key]].tolist()
-    return out
-
-
-def face_mesh(model: ICTModel, verts_mm, regions: Sequence[str] | str = ("face",)
-              ) -> trimesh.Trimesh:
-    """A trimesh of the chosen regions of a posed face (mm).
-
-    ``verts_mm: (V, 3) float``; ``regions`` a sequence of region names (default ``("face",)``,
-    what a laser scanner sees) or ``"all"`` for the whole model (every vertex and triangle,
-    including the unnamed eye sockets: the ground truth with the inside of the mouth).
-    The mesh holds the vertices of the chosen regions in model order (so for ``("face",)``,
-    mesh vertex i is model vertex i) and the triangles whose vertices all lie in them;
-    ``mesh.metadata["ict_vertex_ids"]`` maps mesh vertices to model vertices.
-    """
-    v = _check_verts(model, verts_mm)
-    if isinstance(regions, str):
-        if regions != "all":
-            regions = (regions,)
-    if regions == "all":
-        ids = np.arange(model.n_vertices)
-        faces = model.faces
-    else:
-        names = list(regions)
-        if not names:
-            raise ConfigError(f"regions: expected 'all' or region names from "
-                              f"{sorted(model.regions)}, got none")
-        ids = np.unique(np.concatenate([model.region_vertices(n) for n in names]))
-        faces = model._region_faces(names)
-        remap = np.full(model.n_vertices, -1, dtype=np.int64)
-        remap[ids] = np.arange(len(ids))
-        faces = remap[faces]
-    mesh = trimesh.Trimesh(vertices=v[ids], faces=faces, process=False)
-    mesh.metadata["ict_vertex_ids"] = ids
-    return mesh
-
-
-def lip_region_mask(model: ICTModel) -> np.ndarray:
-    """``(V,) bool``: face-region vertices of the lips.
-
-    Flood fill on the face-region mesh from the inner contour, bounded by the outer contour
-    path (whose vertices are included): the red of the lips plus the part that rolls into the
-    mouth up to where the mouth socket starts.
-    """
-    return model._lip_masks()["lips"]
-
-
-def lip_masks(model: ICTModel) -> dict[str, np.ndarray]:
-    """Split :func:`lip_region_mask` into ``{"visible": (V,) bool, "inside": (V,) bool}``.
-
-    ``visible``: between the outer and the inner contour, both contours included (what a
-    scanner can see of a closed mouth).  ``inside``: beyond the inner contour, into the mouth
-    (the side of the inner contour that reaches the face region's boundary with the mouth
-    socket).  The two are disjoint and together give the lip region.
-    """
-    m = model._lip_masks()
-    return {"visible": m["visible"], "inside": m["inside"]}
-
-
-def write_ict(model: ICTModel, out_dir: str | os.PathLike, seed: int | None = None,
-              expressions: Mapping[str, float] | None = None) -> dict[str, Path]:
-    """Write one posed ICT face to ``out_dir``; returns ``{"face", "gt", "contours"}`` paths.
-
-    ``face.ply``: the face region (the simulated scan), ``gt.ply``: all regions (ground truth
-    with the inside of the mouth), ``contours.json``: :func:`ict_contours`.  All in mm, each
-    written atomically.  ``seed`` picks the identity (:meth:`ICTModel.identity_weights`),
-    ``expressions`` as for :meth:`ICTModel.face`.
-    """
-    out = Path(out_dir)
-    verts = model.face(model.identity_weights(seed), expressions)
-    paths = {"face": out / "face.ply", "gt": out / "gt.ply", "contours": out / "contours.json"}
-    meshes = {}
-    for key, regions in (("face", ("face",)), ("gt", "all")):
-        meshes[key] = face_mesh(model, verts, regions)
-        meshes[key].metadata.pop("ict_vertex_ids", None)
-    contours = ict_contours(model, verts)
-    from ..geometry.contours import contours_from_dict
-
-    contours_from_dict(contours, source="ICT contours")  # refused before anything is written
-    text = json.dumps(contours, indent=1)
-    for key, mesh in meshes.items():
-        with atomic_path(paths[key]) as tmp:
-            mesh.export(tmp)
-    with atomic_path(paths["contours"]) as tmp:
-        tmp.write_text(text + "\n")
-    log.info("wrote ICT face (seed=%s, expressions=%s) to %s", seed, dict(expressions or {}), out)
-    return paths
