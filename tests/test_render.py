@@ -453,7 +453,8 @@ def test_backend_already_imported_with_other_platform():
         import json
         import OpenGL, OpenGL.GL  # picks PYOPENGL_PLATFORM=glx
         from liptorch.errors import RenderError
-        from liptorch.media.renderer import backend_info, select_backend
+        from liptorch.media.backend import backend_info
+        from liptorch.media.renderer import select_backend
         try:
             select_backend("egl")
             print("OK", json.dumps(backend_info().as_dict()))
@@ -474,7 +475,7 @@ def test_backend_already_imported_with_other_platform():
 
 
 def test_backend_reports_renderer(gl):
-    from liptorch.media.renderer import backend_info
+    from liptorch.media.backend import backend_info
 
     info = backend_info()
     assert info.backend == gl and info.renderer and info.version[0].isdigit()

@@ -137,7 +137,8 @@ class VideoSettings:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not 2 <= v <= 8192:
                 raise ConfigError(f"{name}: expected an integer in 2..8192, got {v!r}")
-        from .renderer import MAX_PIXELS, RenderSettings
+        from .scene import MAX_PIXELS
+        from .renderer import RenderSettings
         from ..settings import check_bool, check_choice, check_float, check_int
 
         if self.width * self.height > MAX_PIXELS:
