@@ -90,7 +90,7 @@ def run_demo(s: DemoSettings) -> Iterator[str]:
     from .fitting.scanio import load_scan
     from .fitting.speaker import Speaker, save_speaker
     from .sources.synth import SpeakerParams, articulation_faces, make_speaker, syllable_track, synth_postures, write_speaker
-    from .media.video import synthetic_audio
+    from .media.testsignal import synthetic_audio
 
     out = Path(s.output)
     work = out.parent / "demo"

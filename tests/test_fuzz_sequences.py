@@ -49,7 +49,7 @@ def rig(tmp_path_factory):
     from liptorch.io.postureset import save_postures
     from liptorch.motion.postures import ict_postures
     from liptorch.fitting.speaker import Speaker, save_speaker
-    from liptorch.media.video import synthetic_audio
+    from liptorch.media.testsignal import synthetic_audio
 
     d = tmp_path_factory.mktemp("fuzz")
     model = ICTModel.from_npz(require_ict())

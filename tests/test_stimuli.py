@@ -31,7 +31,7 @@ def data(tmp_path_factory, gl):
     from liptorch.media.framesfile import save_frames
     from liptorch.motion.pca import save_motion
     from liptorch.fitting.speaker import save_speaker
-    from liptorch.media.video import synthetic_audio
+    from liptorch.media.testsignal import synthetic_audio
 
     d = tmp_path_factory.mktemp("stim")
     ict = build_ict_frames()

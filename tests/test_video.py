@@ -9,8 +9,8 @@ import pytest
 import soundfile
 
 from liptorch.errors import ConfigError, RenderError
-from liptorch.media.video import (VideoWriter, parse_fps, probe, read_audio, synthetic_audio,
-                            write_png_sequence)
+from liptorch.media.video import VideoWriter, parse_fps, probe, read_audio, write_png_sequence
+from liptorch.media.testsignal import synthetic_audio
 
 W, H = 64, 48
 
