@@ -53,6 +53,7 @@ Per frame, :meth:`Composer.frame_verts` rebuilds the face from the coefficients
 (``face_mean + coeffs[k] @ face_components``, batched over ``chunk`` frames in one matrix
 product) and gathers every part's vertices.
 """
+
 from __future__ import annotations
 
 import logging
@@ -60,18 +61,19 @@ from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
-import scipy.sparse as sp
-from scipy.sparse.csgraph import connected_components
 
 from ..errors import ConfigError, FrameInputError
+from ..geometry.sections import SectionLayout
 from .framesfile import FramesFile
 from .renderer import RenderPart
-from ..geometry.sections import SectionLayout
+from .seams import (
+    _arc, _loops, _project_arc, _wind, boundary_edges, cylindrical_uv, densify_paths,
+    lip_region_triangles, zipper,
+)
 
 log = logging.getLogger(__name__)
 
-__all__ = ["Composer", "CompositionTopology", "Colors", "compose_topology", "densify_paths",
-           "lip_region_triangles", "zipper", "boundary_edges", "cylindrical_uv"]
+__all__ = ["Composer", "CompositionTopology", "Colors", "compose_topology"]
 
 
 @dataclass(frozen=True)
@@ -95,229 +97,6 @@ class Colors:
 
         for f in fields(self):
             object.__setattr__(self, f.name, check_floats(f.name, getattr(self, f.name), 3, 0.0, 1.0))
-
-
-# --------------------------------------------------------------------------------------------
-# mesh helpers
-# --------------------------------------------------------------------------------------------
-
-def _edges(faces: np.ndarray) -> np.ndarray:
-    """(3F, 2) directed edges a->b, b->c, c->a."""
-    return np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
-
-
-def boundary_edges(faces: np.ndarray) -> np.ndarray:
-    """Undirected edges ``(K, 2)`` (sorted pairs, sorted) used by exactly one triangle."""
-    f = np.asarray(faces, dtype=np.int64)
-    if f.size == 0:
-        return np.zeros((0, 2), dtype=np.int64)
-    n = int(f.max()) + 1
-    keys, count = np.unique(_edge_keys(_edges(f), n), return_counts=True)
-    once = keys[count == 1]
-    return np.stack([once // n, once % n], 1)
-
-
-def _edge_keys(pairs: np.ndarray, n: int) -> np.ndarray:
-    p = np.sort(np.asarray(pairs, dtype=np.int64), axis=1)
-    return p[:, 0] * n + p[:, 1]
-
-
-def densify_paths(faces: np.ndarray, face_region: tuple[int, int], verts: np.ndarray,
-                  paths: dict[str, np.ndarray], keys=("outer_upper", "outer_lower")
-                  ) -> dict[str, np.ndarray]:
-    """``paths`` with every consecutive pair of ``keys`` paths that is not a mesh edge joined by
-    the shortest path along face-region edges (lengths on ``verts (Vf, 3)``).
-
-    Contour paths of a synthetic speaker take every few mesh columns; ICT paths already follow
-    edges and come back unchanged.  A pair with no face-region path between them within
-    4 × their distance (+ 5 mm) is a FrameInputError.
-    """
-    from scipy.sparse.csgraph import dijkstra
-
-    faces = np.asarray(faces, dtype=np.int64)
-    n = len(verts)
-    lo, hi = face_region
-    sub = faces[((faces >= lo) & (faces < hi)).all(axis=1)]
-    uk = np.unique(_edge_keys(_edges(sub), n))
-    e = np.stack([uk // n, uk % n], 1)
-    ekeys = set(uk.tolist())
-    out = {k: np.asarray(v, dtype=np.int64) for k, v in paths.items()}
-    graph = None
-    for key in keys:
-        p = out[key]
-        pairs = np.sort(np.stack([p[:-1], p[1:]], 1), axis=1)
-        missing = [i for i, (a, b) in enumerate(pairs.tolist()) if a * n + b not in ekeys]
-        if not missing:
-            continue
-        if graph is None:
-            w = np.maximum(np.linalg.norm(verts[e[:, 0]] - verts[e[:, 1]], axis=1), 1e-9)
-            graph = sp.coo_matrix((np.r_[w, w], (np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]])),
-                                  shape=(n, n)).tocsr()
-        pieces = [p[:1]]
-        todo = set(missing)
-        for i in range(len(p) - 1):
-            a, b = int(p[i]), int(p[i + 1])
-            if i not in todo:
-                pieces.append(np.array([b]))
-                continue
-            limit = 4.0 * float(np.linalg.norm(verts[a] - verts[b])) + 5.0
-            dist, pred = dijkstra(graph, directed=False, indices=a, limit=limit,
-                                  return_predecessors=True)
-            if not np.isfinite(dist[b]):
-                raise FrameInputError(f"{key}: path vertices {a} and {b} must be joined by edges "
-                                      f"of the face-region mesh (within {limit:.1f} mm), they "
-                                      f"are not")
-            seg = [b]
-            while seg[-1] != a:
-                seg.append(int(pred[seg[-1]]))
-            pieces.append(np.asarray(seg[::-1][1:], dtype=np.int64))
-        out[key] = np.concatenate(pieces)
-        log.debug("%s: %d path vertices densified to %d along mesh edges", key, len(p),
-                  len(out[key]))
-    return out
-
-
-def lip_region_triangles(faces: np.ndarray, face_region: tuple[int, int],
-                         paths: dict[str, np.ndarray], n_vertices: int) -> np.ndarray:
-    """``(Ff,) bool``: the face-region triangles inside the outer lip contour.
-
-    Flood fill over triangles of the face region (all three corners in ``face_region``) that
-    share an edge, never crossing an edge of ``outer_upper`` / ``outer_lower``, from the
-    triangles that touch ``inner_upper`` / ``inner_lower``.  Raises FrameInputError when the
-    outer paths do not follow mesh edges or when the fill leaks past the outer contour.
-    """
-    faces = np.asarray(faces, dtype=np.int64)
-    lo, hi = face_region
-    in_face = ((faces >= lo) & (faces < hi)).all(axis=1)
-    fidx = np.flatnonzero(in_face)
-    sub = faces[fidx]
-    n = n_vertices
-    keys = _edge_keys(_edges(sub), n)                       # (3F',) per triangle side
-    tri_of = np.tile(np.arange(len(sub)), 3)
-    outer = np.concatenate([np.stack([p[:-1], p[1:]], 1)
-                            for p in (paths["outer_upper"], paths["outer_lower"])])
-    okeys = _edge_keys(outer, n)
-    present = np.isin(okeys, keys)
-    if not present.all():
-        a, b = outer[np.flatnonzero(~present)[0]]
-        raise FrameInputError(f"outer contour paths: consecutive vertices {int(a)} and {int(b)} "
-                              f"must be joined by an edge of the face-region mesh, they are not")
-    blocked = np.isin(keys, okeys)
-    order = np.argsort(keys, kind="stable")
-    ks, ts, bs = keys[order], tri_of[order], blocked[order]
-    same = (ks[1:] == ks[:-1]) & ~bs[1:]
-    rows, cols = ts[:-1][same], ts[1:][same]
-    adj = sp.coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(len(sub), len(sub)))
-    _, label = connected_components(adj, directed=False)
-    inner = np.zeros(n, dtype=bool)
-    inner[np.concatenate([paths["inner_upper"], paths["inner_lower"]])] = True
-    seeds = inner[sub].any(axis=1)
-    if not seeds.any():
-        raise FrameInputError("inner contour paths: expected them on triangles of the face "
-                              "region, found none")
-    inside = np.isin(label, np.unique(label[seeds]))
-    if inside.sum() > 0.5 * len(sub):
-        raise FrameInputError(f"lip region: the flood fill from the inner contour leaked past the "
-                              f"outer contour ({int(inside.sum())} of {len(sub)} face triangles); "
-                              f"expected the outer paths to close around the mouth")
-    out = np.zeros(len(faces), dtype=bool)
-    out[fidx[inside]] = True
-    return out
-
-
-def _arc(points: np.ndarray) -> np.ndarray:
-    """(N, 3) polyline -> (N,) normalised arc length in [0, 1]."""
-    seg = np.linalg.norm(np.diff(points, axis=0), axis=1)
-    s = np.concatenate([[0.0], np.cumsum(seg)])
-    return s / max(s[-1], 1e-12)
-
-
-def _project_arc(points: np.ndarray, poly: np.ndarray) -> np.ndarray:
-    """Normalised arc-length position along ``poly (N, 3)`` of the closest point to each of
-    ``points (K, 3)``; monotone-repaired (a running maximum) so the order follows the input."""
-    a, b = poly[:-1], poly[1:]
-    ab = b - a
-    ll = np.maximum((ab * ab).sum(-1), 1e-24)
-    t = np.clip(((points[:, None] - a[None]) * ab[None]).sum(-1) / ll[None], 0, 1)
-    d = np.linalg.norm(points[:, None] - (a[None] + t[..., None] * ab[None]), axis=-1)
-    seg = np.argmin(d, axis=1)
-    seglen = np.sqrt(ll)
-    cum = np.concatenate([[0.0], np.cumsum(seglen)])
-    s = (cum[seg] + t[np.arange(len(points)), seg] * seglen[seg]) / max(cum[-1], 1e-12)
-    return np.maximum.accumulate(s)
-
-
-def zipper(a_ids: np.ndarray, a_s: np.ndarray, b_ids: np.ndarray, b_s: np.ndarray) -> np.ndarray:
-    """Triangles ``(len(a) + len(b) - 2, 3)`` of a strip between two chains.
-
-    ``a_ids``/``b_ids``: vertex ids of the chains, both running the same way; ``a_s``/``b_s``:
-    their increasing parameters (e.g. normalised arc length).  Each triangle is ``(a_i, a_i+1,
-    b_j)`` or ``(a_i, b_j+1, b_j)`` (consistently wound), advancing the chain whose next
-    parameter is smaller.
-    """
-    na, nb = len(a_ids), len(b_ids)
-    out = []
-    i = j = 0
-    while i < na - 1 or j < nb - 1:
-        if j == nb - 1 or (i < na - 1 and a_s[i + 1] <= b_s[j + 1]):
-            out.append((a_ids[i], a_ids[i + 1], b_ids[j]))
-            i += 1
-        else:
-            out.append((a_ids[i], b_ids[j + 1], b_ids[j]))
-            j += 1
-    return np.asarray(out, dtype=np.int64).reshape(-1, 3)
-
-
-def _wind(strip: np.ndarray, chain: np.ndarray, mesh: np.ndarray) -> np.ndarray:
-    """``strip`` (from :func:`zipper` with ``chain`` as its first chain) wound so that it
-    traverses the chain's edges opposite to ``mesh`` (a consistently oriented join)."""
-    a, b = int(chain[0]), int(chain[1])
-    e = _edges(mesh)
-    if ((e[:, 0] == a) & (e[:, 1] == b)).any():  # the mesh runs a -> b: the strip must not
-        return strip[:, [1, 0, 2]]
-    return strip
-
-
-def _loops(edges: np.ndarray) -> list[np.ndarray]:
-    """Chain undirected edges ``(K, 2)`` into closed loops of vertex ids (degree-2 vertices
-    only; anything else raises FrameInputError)."""
-    nbrs: dict[int, list[int]] = {}
-    for a, b in edges.tolist():
-        nbrs.setdefault(a, []).append(b)
-        nbrs.setdefault(b, []).append(a)
-    bad = [v for v, n in nbrs.items() if len(n) != 2]
-    if bad:
-        raise FrameInputError(f"mouth rim: expected simple boundary loops, got vertex {bad[0]} "
-                              f"with {len(nbrs[bad[0]])} boundary edges")
-    seen: set[int] = set()
-    loops = []
-    for start in nbrs:
-        if start in seen:
-            continue
-        loop = [start]
-        seen.add(start)
-        prev, cur = start, nbrs[start][0]
-        while cur != start:
-            loop.append(cur)
-            seen.add(cur)
-            a, b = nbrs[cur]
-            prev, cur = cur, (b if a == prev else a)
-        loops.append(np.asarray(loop, dtype=np.int64))
-    return loops
-
-
-def cylindrical_uv(points: np.ndarray, axis: np.ndarray, theta_range: tuple[float, float],
-                   z_range: tuple[float, float]) -> np.ndarray:
-    """Texture coordinates ``(N, 2) float32`` of ``points (N, 3)`` mm: ``u = (θ − lo)/(hi − lo)``,
-    ``v = (z − lo)/(hi − lo)``; ``axis (3, 3)`` rows origin, direction, front (as in the frames
-    file)."""
-    o, up, front = (np.asarray(axis[i], dtype=np.float64) for i in range(3))
-    side = np.cross(up, front)
-    d = np.asarray(points, dtype=np.float64) - o
-    theta = np.arctan2(d @ side, d @ front)
-    z = d @ up
-    (tlo, thi), (zlo, zhi) = theta_range, z_range
-    return np.stack([(theta - tlo) / (thi - tlo), (z - zlo) / (zhi - zlo)], 1).astype(np.float32)
 
 
 # --------------------------------------------------------------------------------------------
