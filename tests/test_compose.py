@@ -27,7 +27,7 @@ def build_ict_frames(jaw=JAW, fps=25, identity=3, postures=30, components=8):
     import torch
 
     from liptorch.geometry.contours import contours_from_dict
-    from liptorch.motion.sequences import arkit_to_coeffs
+    from liptorch.motion.arkit import arkit_to_coeffs
     from liptorch.media.framesfile import build_frames
     from liptorch.sources.ict import ICTModel, ict_contours
     from liptorch.geometry.model import LipConfig, default_params

@@ -11,8 +11,10 @@ import torch
 from conftest import require_ict
 from liptorch.errors import FrameInputError
 from liptorch.motion.sequences import (
-    ARKIT_EXTRA_COLUMNS, ARKIT_NAMES, FrameSequence, arkit_ict_names, arkit_sequence,
-    arkit_to_coeffs, arkit_to_ict, fps_from_rate, load_arkit_csv, load_coeffs,
+    ARKIT_EXTRA_COLUMNS, ARKIT_NAMES, FrameSequence, fps_from_rate, load_coeffs,
+)
+from liptorch.motion.arkit import (
+    arkit_ict_names, arkit_sequence, arkit_to_coeffs, arkit_to_ict, load_arkit_csv,
 )
 from liptorch.sources.ict import ICT_EXPRESSION_NAMES
 from liptorch.motion.pca import fit_motion

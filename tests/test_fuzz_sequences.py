@@ -41,7 +41,7 @@ def rig(tmp_path_factory):
     import torch
 
     from liptorch.geometry.contours import contours_from_dict
-    from liptorch.motion.sequences import arkit_to_coeffs
+    from liptorch.motion.arkit import arkit_to_coeffs
     from liptorch.media.framesfile import build_frames, save_frames
     from liptorch.sources.ict import ICTModel, ict_contours
     from liptorch.geometry.model import LipConfig, default_params

@@ -28,7 +28,8 @@ def run(a) -> None:
     from ..animation.animator import LipAnimator, run_animation
     from ..errors import ConfigError
     from ..io.outputs import check_output_file, output_group, write_text_atomic
-    from ..motion.sequences import arkit_sequence, check_coeffs, load_coeffs
+    from ..motion.arkit import arkit_sequence
+    from ..motion.sequences import check_coeffs, load_coeffs
     from ..media.framesfile import pack_frames, save_frames
     from ..motion.pca import load_motion
     from ..io.rates import MAX_FRAMES, parse_fps

@@ -31,6 +31,7 @@ the ICT model x is the speaker's left and ``mouthSmile_L`` moves the +x mouth co
 are movements, not sides: they map to ``mouthLeft``, ``mouthRight``, ``jawLeft``, ``jawRight``.
 ``BrowInnerUp`` and ``CheekPuff`` drive both ICT halves; ``TongueOut`` has no ICT shape.
 """
+
 from __future__ import annotations
 
 import csv
@@ -53,21 +54,8 @@ from ..io.rates import MAX_FPS, MAX_FRAMES, MIN_FPS, parse_fps
 
 log = logging.getLogger(__name__)
 
-__all__ = [
-    "ARKIT_NAMES",
-    "ARKIT_EXTRA_COLUMNS",
-    "STANDARD_FPS",
-    "FrameSequence",
-    "fps_from_rate",
-    "check_coeffs",
-    "check_time_fps",
-    "load_coeffs",
-    "load_arkit_csv",
-    "arkit_ict_names",
-    "arkit_to_ict",
-    "arkit_to_coeffs",
-    "arkit_sequence",
-]
+__all__ = ["ARKIT_NAMES", "ARKIT_EXTRA_COLUMNS", "STANDARD_FPS", "FrameSequence", "fps_from_rate", "check_coeffs", "check_time_fps", "load_coeffs"]
+
 
 #: The 52 ARKit blendshapes in Live Link Face's CSV order.
 ARKIT_NAMES: tuple[str, ...] = (
@@ -83,19 +71,31 @@ ARKIT_NAMES: tuple[str, ...] = (
     "BrowOuterUpRight", "CheekPuff", "CheekSquintLeft", "CheekSquintRight", "NoseSneerLeft",
     "NoseSneerRight", "TongueOut",
 )
+
+
 #: Live Link Face columns after the blendshapes: head and eye rotations (ignored).
 ARKIT_EXTRA_COLUMNS: tuple[str, ...] = (
     "HeadYaw", "HeadPitch", "HeadRoll", "LeftEyeYaw", "LeftEyePitch", "LeftEyeRoll",
     "RightEyeYaw", "RightEyePitch", "RightEyeRoll",
 )
+
+
 #: Frame rates a coefficient file's rate snaps to.
 STANDARD_FPS: tuple[Fraction, ...] = (
     Fraction(24), Fraction(25), Fraction(30), Fraction(30000, 1001), Fraction(50), Fraction(60),
     Fraction(60000, 1001),
 )
+
+
 _SNAP_REL = 5e-4                  # 30 and 30000/1001 are 1e-3 apart
+
+
 _TIMECODE_RATES = (24, 25, 30, 48, 50, 60, 100, 120)
+
+
 _TIMECODE = re.compile(r"^(\d{1,2}):(\d{2}):(\d{2})[:;](\d{1,3})(\.\d+)?$")
+
+
 _COEFF_COL = re.compile(r"^c(\d+)$")
 
 
@@ -169,6 +169,8 @@ def check_time_fps(source: str, time: np.ndarray, fps: Fraction) -> None:
 
 #: Largest |coefficient| accepted, in standard deviations of its motion-PCA component.
 COEFF_MAX_SIGMA = 100.0
+
+
 #: ARKit / Live Link weights lie in [0, 1]; values this far outside are refused.
 ARKIT_TOL = 0.1
 
@@ -409,195 +411,3 @@ def load_coeffs(path: str | os.PathLike, n_components: int, fps=None) -> FrameSe
     log.info("read %s: %d frames of %d coefficients at %s fps", path, seq.n_frames,
              n_components, rate)
     return seq
-
-
-# --------------------------------------------------------------------------------------------
-# ARKit / Live Link Face
-# --------------------------------------------------------------------------------------------
-
-def load_arkit_csv(path: str | os.PathLike, fps=60
-                   ) -> tuple[np.ndarray, list[str], Fraction, np.ndarray]:
-    """Read a Live Link Face CSV capture.
-
-    Returns ``(weights (T, 52) float32, names, fps, time (T,) float64 s)``: ``names`` the 52
-    ARKit blendshape names in the file's column order (``weights`` columns), ``fps`` the
-    timecode rate (the argument, or inferred with ``fps=None``; see the module docstring) and
-    ``time`` relative to the first row.  Head and eye rotation columns are ignored.
-    """
-    path = Path(path)
-    source = f"ARKit file {path}"
-    if not path.is_file():
-        raise FrameInputError(f"{source}: not found")
-    header, rows, lines = _read_csv(path, source)
-    if not header or header[0] != "Timecode":
-        raise FrameInputError(f"{source}: first column must be Timecode, got "
-                              f"{header[0] if header else None!r}")
-    known = set(ARKIT_NAMES)
-    rest = [c for c in header[1:] if c != "BlendShapeCount"]
-    unknown = [c for c in rest if c not in known and c not in ARKIT_EXTRA_COLUMNS]
-    if unknown:
-        raise FrameInputError(f"{source}: unknown columns {unknown}; expected Timecode, "
-                              f"BlendShapeCount, the 52 ARKit blendshapes and head/eye rotations")
-    missing = [n for n in ARKIT_NAMES if n not in header]
-    if missing:
-        raise FrameInputError(f"{source}: missing ARKit blendshape columns {missing}")
-    if not rows:
-        raise FrameInputError(f"{source}: expected at least 1 frame, got an empty sequence")
-    names = [c for c in header if c in known]
-    cols = [header.index(n) for n in names]
-    weights = _numbers(source, rows, lines, cols, header)
-    _check_finite(source, weights, names, first_line=lines[0])
-    bad = ~((weights >= -ARKIT_TOL) & (weights <= 1.0 + ARKIT_TOL))
-    if bad.any():
-        i, j = (int(x) for x in np.argwhere(bad)[0])
-        raise FrameInputError(f"{source}: frame {i} (line {lines[i]}) column {names[j]} is "
-                              f"{weights[i, j]:.6g}, expected an ARKit weight in [0, 1] "
-                              f"(± {ARKIT_TOL:g})")
-
-    stamps = []
-    for row, line in zip(rows, lines):
-        m = _TIMECODE.match(row[0].strip())
-        if not m:
-            raise FrameInputError(f"{source}: line {line} Timecode must be HH:MM:SS:FF or "
-                                  f"HH:MM:SS:FF.fff, got {row[0]!r}")
-        h, mi, s, ff = (int(m.group(i)) for i in range(1, 5))
-        sub = float(m.group(5)) if m.group(5) else 0.0
-        if mi > 59 or s > 59 or h > 23:
-            raise FrameInputError(f"{source}: line {line} Timecode must have HH < 24, MM and "
-                                  f"SS < 60, got {row[0]!r}")
-        stamps.append((h * 3600 + mi * 60 + s, ff, sub, line))
-    secs = np.array([st[0] for st in stamps], dtype=np.int64)
-    ffs = np.array([st[1] for st in stamps], dtype=np.int64)
-    subs = np.array([st[2] for st in stamps], dtype=np.float64)
-    if fps is None:
-        if not np.any(np.diff(secs) != 0):
-            raise FrameInputError(f"{source}: fps cannot be inferred: the Timecode frame field "
-                                  f"never wraps in {len(rows)} rows; expected an fps argument")
-        top = int(ffs.max())
-        rates = [r for r in _TIMECODE_RATES if r > top]
-        if not rates:
-            raise FrameInputError(f"{source}: fps cannot be inferred: Timecode frame numbers up "
-                                  f"to {top} exceed {_TIMECODE_RATES[-1]} fps")
-        rate = Fraction(rates[0])
-    else:
-        rate = _parse_fps(fps, "fps")
-    nominal = max(1, round(float(rate)))
-    if ffs.max() >= nominal:
-        i = int(np.argmax(ffs >= nominal))
-        raise FrameInputError(f"{source}: line {stamps[i][3]} Timecode frame field must be < "
-                              f"{nominal} at {rate} fps, got {int(ffs[i])}")
-    frames = (secs * nominal + ffs).astype(np.float64) + subs
-    frames -= frames[0]
-    day = 86400 * nominal
-    back = np.diff(frames) < -day / 2           # wrapped past midnight
-    if back.any():
-        frames[1:] += np.cumsum(back) * day
-    time = frames * (rate.denominator / rate.numerator)
-    _check_time(source, time, first_line=lines[0])
-    log.info("read %s: %d frames of %d blendshapes, timecode at %s fps, %.2f s", path, len(rows),
-             len(names), rate, float(time[-1]))
-    return weights.astype(np.float32), names, rate, time
-
-
-def _float_array(x, name: str) -> np.ndarray:
-    try:
-        return np.asarray(x, dtype=np.float32)
-    except (TypeError, ValueError):
-        raise FrameInputError(f"{name}: expected an array of numbers, got "
-                              f"{type(x).__name__}") from None
-
-
-def arkit_ict_names(name: str, ict_names: Sequence[str]) -> list[str]:
-    """The ICT expression names that one ARKit / Live Link name drives (maybe none).
-
-    ``JawOpen -> [jawOpen]``, ``MouthSmileLeft -> [mouthSmile_L]``, ``MouthLeft -> [mouthLeft]``,
-    ``BrowInnerUp -> [browInnerUp_L, browInnerUp_R]``, ``TongueOut -> []``.  An ICT name passes
-    through unchanged.  Live Link "Left" is the subject's left = ICT ``_L``.
-    """
-    ict = set(ict_names)
-    if name in ict:
-        return [name]
-    base = name[:1].lower() + name[1:]
-    if base in ict:                     # jawOpen, mouthLeft (a movement, not a side), ...
-        return [base]
-    for side, suffix in (("Left", "_L"), ("Right", "_R")):
-        if base.endswith(side) and base[: -len(side)] + suffix in ict:
-            return [base[: -len(side)] + suffix]
-    if base + "_L" in ict and base + "_R" in ict:
-        return [base + "_L", base + "_R"]
-    return []
-
-
-def arkit_to_ict(weights, names: Sequence[str], ict_names: Sequence[str] | None = None):
-    """ARKit weights ``(T, len(names))`` -> ICT expression weights ``(T, E)``.
-
-    ``names``: the column names of ``weights`` (Live Link CamelCase, as from
-    :func:`load_arkit_csv`); ``ict_names``: the E ICT expression names of the output columns
-    (default :data:`liptorch.sources.ict.ICT_EXPRESSION_NAMES`; pass ``motion.expression_names``).
-    Mapping by :func:`arkit_ict_names`; names without an ICT counterpart are dropped (one log
-    line).  An ICT name driven by several columns gets their sum.  A numpy input gives a float32
-    array, a tensor input a tensor of its dtype and device.
-    """
-    from ..sources.ict import ICT_EXPRESSION_NAMES
-
-    ict_names = list(ICT_EXPRESSION_NAMES if ict_names is None else ict_names)
-    names = [str(n) for n in names]
-    is_torch = isinstance(weights, torch.Tensor)
-    w = weights if is_torch else _float_array(weights, "weights")
-    if w.ndim != 2 or w.shape[1] != len(names):
-        raise FrameInputError(f"weights: expected shape (T, {len(names)}) (one column per name), "
-                              f"got {tuple(w.shape)}")
-    col = {n: j for j, n in enumerate(ict_names)}
-    mapping = np.zeros((len(names), len(ict_names)), dtype=np.float32)
-    dropped = []
-    for i, n in enumerate(names):
-        targets = arkit_ict_names(n, ict_names)
-        if not targets:
-            dropped.append(n)
-        for t in targets:
-            mapping[i, col[t]] = 1.0
-    if dropped:
-        log.info("ARKit names without an ICT expression, dropped: %s", ", ".join(dropped))
-    if is_torch:
-        dtype = w.dtype if w.is_floating_point() else torch.float32
-        return w.to(dtype) @ torch.as_tensor(mapping, dtype=dtype, device=w.device)
-    return w @ mapping
-
-
-def arkit_to_coeffs(motion, weights_ict):
-    """ICT expression weights ``(T, E)`` (in ``motion.expression_names`` order) -> motion
-    coefficients ``(T, P)``: the projection onto the PCA of the speaker's faces
-    ``neutral + Σ_j e_j expression_modes[j]``.
-
-    The projection is linear, so it is applied as ``offset + e @ matrix`` with the operator
-    of :meth:`MotionModel.expression_operator` (computed once in float64): no per-frame face
-    is built, and cost and memory are ``T × (E + P)`` (100,000 frames in a few ms).  The result
-    equals ``motion.project(faces)`` of those faces.  A tensor input keeps its dtype and
-    device; a numpy input gives a CPU float32 tensor.
-    """
-    if not motion.has_expression_modes:
-        raise FrameInputError("motion model: has no ICT expression modes (neutral, "
-                              "expression_modes); expected a model fitted to ICT postures")
-    n_e = len(motion.expression_names)
-    w = weights_ict if isinstance(weights_ict, torch.Tensor) else torch.as_tensor(
-        _float_array(weights_ict, "weights_ict"))
-    if not w.is_floating_point():
-        w = w.to(torch.float32)
-    if w.ndim != 2 or w.shape[1] != n_e:
-        raise FrameInputError(f"weights_ict: expected shape (T, {n_e}) (one column per ICT "
-                              f"expression of the motion model), got {tuple(w.shape)}")
-    finite = torch.isfinite(w)
-    if not bool(finite.all()):
-        i, j = (int(x) for x in (~finite).nonzero()[0])
-        raise FrameInputError(f"weights_ict: frame {i} column {motion.expression_names[j]} must "
-                              f"be finite, got {float(w[i, j])}")
-    offset, matrix = motion.expression_operator(dtype=w.dtype, device=w.device)
-    return torch.addmm(offset, w, matrix)
-
-
-def arkit_sequence(motion, path: str | os.PathLike, fps=60) -> FrameSequence:
-    """A Live Link Face CSV as a :class:`FrameSequence` of ``motion``'s coefficients."""
-    weights, names, rate, time = load_arkit_csv(path, fps=fps)
-    ict = arkit_to_ict(weights, names, motion.expression_names)
-    coeffs = arkit_to_coeffs(motion, torch.from_numpy(np.ascontiguousarray(ict)))
-    return FrameSequence(coeffs=coeffs.numpy().astype(np.float32), fps=rate, time=time)
