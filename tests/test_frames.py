@@ -281,7 +281,7 @@ def test_arkit_name_mapping():
 def test_arkit_to_ict(caplog):
     names = ["MouthSmileLeft", "JawOpen", "TongueOut", "BrowInnerUp"]
     w = np.array([[0.5, 0.2, 0.9, 0.3], [0.1, 0.0, 0.0, 0.7]], np.float32)
-    with caplog.at_level(logging.INFO, logger="liptorch.motion.sequences"):
+    with caplog.at_level(logging.INFO, logger="liptorch.motion.arkit"):
         out = arkit_to_ict(w, names)
     assert len([r for r in caplog.records if "TongueOut" in r.getMessage()]) == 1
     ict = list(ICT_EXPRESSION_NAMES)
