@@ -53,7 +53,6 @@ Per frame, :meth:`Composer.frame_verts` rebuilds the face from the coefficients
 (``face_mean + coeffs[k] @ face_components``, batched over ``chunk`` frames in one matrix
 product) and gathers every part's vertices.
 """
-
 from __future__ import annotations
 
 import logging

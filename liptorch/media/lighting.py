@@ -1,5 +1,4 @@
 """CPU side of the shading: vertex colours and per-frame vertex normals (numpy)."""
-
 from __future__ import annotations
 
 from typing import Any

@@ -21,7 +21,6 @@ Design, in short:
 Coordinates are millimetres, y up; the face looks along +z.  Camera poses follow the OpenGL
 convention used by pyrender: a 4x4 camera-to-world matrix, the camera looking along its -z.
 """
-
 from __future__ import annotations
 
 import logging

@@ -1,5 +1,4 @@
 """Render settings and the camera: what the renderer is told and where it looks from."""
-
 from __future__ import annotations
 
 import math

@@ -1,7 +1,6 @@
 """Mesh helpers of the composition: edges and boundaries, densified lip paths, zipper strips,
 boundary loops and cylindrical texture coordinates.
 """
-
 from __future__ import annotations
 
 import logging

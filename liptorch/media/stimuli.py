@@ -54,7 +54,6 @@ A bad row (missing audio, unknown condition, bad frames file, ...) fails alone w
 one-line error; the other rows are still made.  An older video of a row that now fails is
 deleted, so no stale stimulus sits beside an ``error`` entry.
 """
-
 from __future__ import annotations
 
 import csv

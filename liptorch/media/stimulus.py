@@ -1,5 +1,4 @@
 """One stimulus video: a frames file rendered and encoded (camera, fps, audio, conditions)."""
-
 from __future__ import annotations
 
 import logging

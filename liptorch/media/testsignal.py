@@ -1,5 +1,4 @@
 """Test and demo signals: synthetic audio with bursts at given times."""
-
 from __future__ import annotations
 
 from typing import Sequence

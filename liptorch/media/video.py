@@ -26,7 +26,6 @@ Timing rules (what the tests prove with :func:`probe` and by decoding):
   finished-looking ``.mp4`` (``glob("*.mp4")`` never sees the temporary), and a later run
   removes a killed run's folder.
 """
-
 from __future__ import annotations
 
 import logging

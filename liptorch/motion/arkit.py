@@ -1,5 +1,4 @@
 """ARKit / Live Link Face input: the CSV reader and the mapping of ARKit weights to ICT and PCA."""
-
 from __future__ import annotations
 
 import logging

@@ -31,7 +31,6 @@ the ICT model x is the speaker's left and ``mouthSmile_L`` moves the +x mouth co
 are movements, not sides: they map to ``mouthLeft``, ``mouthRight``, ``jawLeft``, ``jawRight``.
 ``BrowInnerUp`` and ``CheekPuff`` drive both ICT halves; ``TongueOut`` has no ICT shape.
 """
-
 from __future__ import annotations
 
 import csv

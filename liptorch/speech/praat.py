@@ -1,5 +1,4 @@
 """The Praat TextGrid tokenizer and structure parser (long and short text formats)."""
-
 from __future__ import annotations
 
 import logging

@@ -40,7 +40,6 @@ Anything else is an error listing the tiers.
 kept); ``;`` starts a comment, blank lines and MBROLA's ``#`` flush lines are skipped; the phones
 are SAMPA with ``_`` for silence.  The utterance runs from 0 to the sum of the durations.
 """
-
 from __future__ import annotations
 
 import codecs

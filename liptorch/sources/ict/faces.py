@@ -1,5 +1,4 @@
 """ICT Face Model: what is made of a posed face (scanner axis, contours, meshes, masks, files)."""
-
 from __future__ import annotations
 
 import json

@@ -1,5 +1,4 @@
 """ICT Face Model: :class:`ICTModel` (loading, identity and expression blendshapes, lip paths)."""
-
 from __future__ import annotations
 
 import difflib

@@ -1,5 +1,4 @@
 """ICT Face Model: its constants (names, regions, landmarks) and the OBJ parser."""
-
 from __future__ import annotations
 
 import os

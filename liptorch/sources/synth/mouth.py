@@ -1,5 +1,4 @@
 """Synthetic speaker: the analytic face and mouth geometry (cylindrical coordinates, mm)."""
-
 from __future__ import annotations
 
 import math

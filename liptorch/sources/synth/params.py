@@ -1,5 +1,4 @@
 """Synthetic speaker: the speaker and articulation parameters and the shape constants."""
-
 from __future__ import annotations
 
 import math

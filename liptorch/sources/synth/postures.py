@@ -1,5 +1,4 @@
 """Synthetic speaker: articulated faces and random posture sets."""
-
 from __future__ import annotations
 
 import logging

@@ -1,5 +1,4 @@
 """Synthetic speaker: building one speaker, writing its files and scanning it."""
-
 from __future__ import annotations
 
 import logging

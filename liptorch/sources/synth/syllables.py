@@ -1,5 +1,4 @@
 """Synthetic speaker: syllable strings (``ba ma pa``) and their articulation track over time."""
-
 from __future__ import annotations
 
 import math

@@ -1,5 +1,4 @@
 """Synthetic speaker: the skin and lip texture image and its layout."""
-
 from __future__ import annotations
 
 import numpy as np

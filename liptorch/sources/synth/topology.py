@@ -1,5 +1,4 @@
 """Synthetic speaker: the fixed mesh topology (grid, triangles, contour paths) and grid vertices."""
-
 from __future__ import annotations
 
 import functools
