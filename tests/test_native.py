@@ -222,7 +222,7 @@ def test_build_into_cache_is_atomic(tmp_path):
     when two processes build at once."""
     require_native()
     env = {**os.environ, "LIPTORCH_CACHE_DIR": str(tmp_path)}
-    code = "from liptorch import native; k = native.load(); assert k is not None; print(k.path)"
+    code = "from liptorch.animation import native; k = native.load(); assert k is not None; print(k.path)"
     procs = [subprocess.Popen([sys.executable, "-c", code], env=env, stdout=subprocess.PIPE, text=True)
              for _ in range(2)]
     paths = {p.communicate(timeout=300)[0].strip() for p in procs}
