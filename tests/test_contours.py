@@ -6,7 +6,8 @@ import math
 import pytest
 import torch
 
-from liptorch.geometry.contours import contours_from_dict, load_contours, resample_polyline, save_contours
+from liptorch.geometry.contours import contours_from_dict, load_contours, save_contours
+from liptorch.geometry.polyline import resample_polyline
 from liptorch.errors import ContourError, LiptorchError
 
 

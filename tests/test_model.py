@@ -3,12 +3,12 @@ import numpy as np
 import pytest
 import torch
 
-from liptorch.geometry.contours import contours_from_dict, resample_polyline
+from liptorch.geometry.contours import contours_from_dict
+from liptorch.geometry.polyline import nearest_on_polyline, resample_polyline
 from liptorch.errors import ConfigError
 from liptorch.geometry.model import LipConfig, LipModel, default_params, generate
 from liptorch.geometry.sections import depth_profile, q_coords
 from liptorch.geometry.surface import vertex_normals
-from liptorch.geometry.thickness import nearest_on_polyline
 
 from conftest import analytic_contours_doc
 

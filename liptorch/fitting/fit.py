@@ -37,6 +37,7 @@ import trimesh
 from ..geometry import bspline, curves
 from ..geometry.contours import Contours
 from ..geometry.cylinder import CylinderFrame
+from ..geometry.polyline import nearest_on_polyline
 from ..errors import ConfigError, ScanError
 from ..settings import check_choice, check_float, check_int
 from .scanio import check_scan
@@ -110,13 +111,9 @@ def _curve_distance(params: torch.Tensor, prob: SectionProblem, n: int = 48) -> 
     t_star = curves.extreme_t(params).detach()
     t = (t_star.unsqueeze(-1) * 1.1).clamp(max=1.0) * torch.linspace(0, 1, n, dtype=params.dtype, device=params.device)
     ab = curves.curve_points(params, t) * prob.scale.unsqueeze(1)  # (C, n, 2)
-    tg = prob.target_ab * prob.scale.unsqueeze(1)
-    a, b = ab[:, :-1], ab[:, 1:]
-    ab_ = b - a
-    rel = tg.unsqueeze(2) - a.unsqueeze(1)  # (C, Mv, n-1, 2)
-    u = ((rel * ab_.unsqueeze(1)).sum(-1) / (ab_ * ab_).sum(-1).clamp_min(1e-12).unsqueeze(1)).clamp(0, 1)
-    d2 = ((rel - u.unsqueeze(-1) * ab_.unsqueeze(1)) ** 2).sum(-1)
-    return torch.sqrt(d2.min(-1).values + 1e-12)
+    tg = prob.target_ab * prob.scale.unsqueeze(1)  # (C, Mv, 2)
+    e = tg - nearest_on_polyline(tg, ab)
+    return torch.sqrt((e * e).sum(-1) + 1e-12)
 
 
 def objective(params: torch.Tensor, prob: SectionProblem, s: FitSettings) -> torch.Tensor:

@@ -23,6 +23,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from ..errors import ScanError
+from ..geometry.polyline import project_on_polyline, resample_polyline
 from ..settings import check_float
 
 log = logging.getLogger(__name__)
@@ -129,20 +130,16 @@ def extract_targets(scan: trimesh.Trimesh, p_o: np.ndarray, e_d: np.ndarray, e_h
 
 def _cut_at(poly: np.ndarray, q: np.ndarray, q_target: np.ndarray) -> np.ndarray:
     """Cut the polyline at its point nearest q_target in (θ, z)."""
-    a, b = q[:-1], q[1:]
-    ab = b - a
-    t = np.clip(((q_target - a) * ab).sum(1) / np.maximum((ab * ab).sum(1), 1e-18), 0, 1)
-    d = np.linalg.norm(a + t[:, None] * ab - q_target, axis=1)
-    i = int(np.argmin(d))
-    end = poly[i] + t[i] * (poly[i + 1] - poly[i])
+    _, seg, t = project_on_polyline(torch.from_numpy(np.asarray(q_target, dtype=np.float64)[None]),
+                                    torch.from_numpy(np.asarray(q, dtype=np.float64)))
+    i, ti = int(seg[0]), float(t[0])
+    end = poly[i] + ti * (poly[i + 1] - poly[i])
     return np.vstack([poly[: i + 1], end[None]])
 
 
 def _resample(poly: np.ndarray, n: int) -> np.ndarray:
-    seg = np.linalg.norm(np.diff(poly, axis=0), axis=1)
-    s = np.r_[0, np.cumsum(seg)]
-    u = np.linspace(0, s[-1], n)
-    return np.stack([np.interp(u, s, poly[:, k]) for k in range(3)], 1)
+    """(N, 3) polyline → (n, 3) equally spaced in arc length (:func:`resample_polyline`)."""
+    return resample_polyline(torch.from_numpy(np.asarray(poly, dtype=np.float64)), n).numpy()
 
 
 def q_function(frame, r_ref: float):

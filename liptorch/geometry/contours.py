@@ -28,6 +28,7 @@ import numpy as np
 import torch
 
 from .cylinder import CylinderFrame
+from .polyline import resample_polyline
 from ..errors import ContourError
 from ..io.outputs import write_text_atomic
 
@@ -108,24 +109,6 @@ class Contours:
 
 
 # --------------------------------------------------------------------------- resampling
-def resample_polyline(p: torch.Tensor, n: int) -> torch.Tensor:
-    """Resample a polyline at n points equally spaced in arc length (end points kept).
-
-    p: (..., N, 3) float → (..., n, 3).  Differentiable in p.
-    """
-    seg = torch.linalg.vector_norm(p[..., 1:, :] - p[..., :-1, :], dim=-1)  # (..., N-1)
-    s = torch.cat([torch.zeros_like(seg[..., :1]), torch.cumsum(seg, -1)], -1)  # (..., N)
-    total = s[..., -1:].clamp_min(1e-12)
-    u = torch.linspace(0, 1, n, dtype=p.dtype, device=p.device).expand(*s.shape[:-1], n) * total
-    idx = torch.searchsorted(s.detach().contiguous(), u.detach().contiguous(), right=True) - 1
-    idx = idx.clamp(0, p.shape[-2] - 2)
-    s0 = torch.gather(s, -1, idx)
-    s1 = torch.gather(s, -1, idx + 1)
-    w = ((u - s0) / (s1 - s0).clamp_min(1e-12)).clamp(0, 1).unsqueeze(-1)
-    gi = idx.unsqueeze(-1).expand(*idx.shape, 3)
-    return torch.gather(p, -2, gi) * (1 - w) + torch.gather(p, -2, gi + 1) * w
-
-
 def interp_monotone(xq: torch.Tensor, xs: torch.Tensor, ys: torch.Tensor) -> torch.Tensor:
     """Piecewise-linear interpolation of ys at xq; xs increasing along the last dim.
 

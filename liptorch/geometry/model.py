@@ -22,10 +22,11 @@ import torch
 from torch import nn
 
 from . import curves
-from .contours import Contours, resample_polyline
+from .contours import Contours
 from .cylinder import CylinderFrame
 from ..errors import ConfigError, ContourError, LiptorchError
 from ..settings import check_bool, check_float, check_floats, check_int
+from .polyline import resample_polyline
 from .sections import LOWER, SectionGeometry, SectionLayout, section_geometry
 from .surface import build_faces, uvs, vertex_labels, vertex_normals, vertices
 from .thickness import correspondences, extreme_point, turn_toward

@@ -28,25 +28,8 @@ import torch
 
 from . import curves
 from ..errors import ConfigError
+from .polyline import nearest_on_polyline
 from .sections import SectionGeometry, SectionLayout, q_coords
-
-
-def nearest_on_polyline(q: torch.Tensor, poly: torch.Tensor) -> torch.Tensor:
-    """Nearest point of a 2-D polyline (every segment searched: exact, folds included).
-
-    q: (B, S, 2), poly: (B, N, 2) → (B, S, 2).  Works on x/y components explicitly: reductions
-    over a trailing dim of 2 are slow in PyTorch.
-    """
-    ax, ay = poly[:, None, :-1, 0], poly[:, None, :-1, 1]  # (B, 1, N-1)
-    dx, dy = poly[:, None, 1:, 0] - ax, poly[:, None, 1:, 1] - ay
-    iv = 1.0 / (dx * dx + dy * dy).clamp_min(1e-18)
-    rx, ry = q[..., :1] - ax, q[..., 1:] - ay  # (B, S, N-1)
-    t = ((rx * dx + ry * dy) * iv).clamp(0, 1)
-    ex, ey = rx - t * dx, ry - t * dy
-    best = (ex * ex + ey * ey).argmin(-1, keepdim=True)  # (B, S, 1)
-    pick = lambda v: torch.gather(v.expand(*t.shape), 2, best).squeeze(2)  # noqa: E731
-    tb = pick(t)
-    return torch.stack([pick(ax) + tb * pick(dx), pick(ay) + tb * pick(dy)], -1)
 
 
 def correspondences(geo: SectionGeometry, iu: torch.Tensor, il: torch.Tensor, layout: SectionLayout,

@@ -29,11 +29,11 @@ from dataclasses import dataclass, field
 from typing import Any, Sequence
 
 import numpy as np
-import scipy.sparse
+import torch
 
 from ..errors import ConfigError, RenderError
 from .backend import _gl_errors, select_backend
-from .lighting import _as_numpy, _colors, _corners, vertex_normals, vertex_normals_matrix
+from .lighting import _as_numpy, _colors, vertex_normals
 from .scene import RenderSettings, _SKIN, camera_pose
 
 log = logging.getLogger(__name__)
@@ -70,8 +70,7 @@ class _PartState:
     part: RenderPart
     faces: np.ndarray          # (F, 3) int64
     base: np.ndarray           # (V, 3) float32 base colour
-    vf: scipy.sparse.csr_matrix  # (V, F) incidence: vertex normal = vf @ face normal
-    corners: tuple              # faces[:, 0], [:, 1], [:, 2] as contiguous intp arrays
+    faces_t: torch.Tensor      # (F, 3) int64, the faces as the vertex-normal routine takes them
     buf: np.ndarray            # (V, stride) float32 interleaved vertex data, as on the GPU
     color_col: int             # first column of color_0 in buf
     primitive: Any = None
@@ -238,7 +237,7 @@ class FaceRenderer:
         buf[:, cols:cols + 3] = base
         buf[:, cols + 3] = 1.0
         return _PartState(part=part, faces=faces, base=base,
-                          vf=vertex_normals_matrix(faces, n), corners=_corners(faces), buf=buf,
+                          faces_t=torch.from_numpy(np.ascontiguousarray(faces, dtype=np.int64)), buf=buf,
                           color_col=cols)
 
     def _make_primitive(self, st: _PartState):
@@ -300,7 +299,7 @@ class FaceRenderer:
         s = self.settings
         if s.shading == "unlit":
             return st.base
-        n = vertex_normals(v, st.faces, st.vf, st.corners)
+        n = vertex_normals(v, st.faces_t)
         view = self._eye[None, :] - v                      # (V, 3) towards the camera
         view /= np.sqrt(np.einsum("ij,ij->i", view, view))[:, None]
         ndv = np.einsum("ij,ij->i", n, view)

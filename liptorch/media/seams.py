@@ -7,9 +7,11 @@ import logging
 
 import numpy as np
 import scipy.sparse as sp
+import torch
 from scipy.sparse.csgraph import connected_components
 
 from ..errors import FrameInputError
+from ..geometry.polyline import arc_length, project_on_polyline
 
 log = logging.getLogger(__name__)
 
@@ -145,24 +147,19 @@ def lip_region_triangles(faces: np.ndarray, face_region: tuple[int, int],
 
 
 def _arc(points: np.ndarray) -> np.ndarray:
-    """(N, 3) polyline -> (N,) normalised arc length in [0, 1]."""
-    seg = np.linalg.norm(np.diff(points, axis=0), axis=1)
-    s = np.concatenate([[0.0], np.cumsum(seg)])
-    return s / max(s[-1], 1e-12)
+    """(N, 3) polyline -> (N,) normalised arc length in [0, 1] (:func:`arc_length`)."""
+    s = arc_length(torch.from_numpy(np.ascontiguousarray(points))).numpy()
+    return s / max(float(s[-1]), 1e-12)
 
 
 def _project_arc(points: np.ndarray, poly: np.ndarray) -> np.ndarray:
     """Normalised arc-length position along ``poly (N, 3)`` of the closest point to each of
     ``points (K, 3)``; monotone-repaired (a running maximum) so the order follows the input."""
-    a, b = poly[:-1], poly[1:]
-    ab = b - a
-    ll = np.maximum((ab * ab).sum(-1), 1e-24)
-    t = np.clip(((points[:, None] - a[None]) * ab[None]).sum(-1) / ll[None], 0, 1)
-    d = np.linalg.norm(points[:, None] - (a[None] + t[..., None] * ab[None]), axis=-1)
-    seg = np.argmin(d, axis=1)
-    seglen = np.sqrt(ll)
-    cum = np.concatenate([[0.0], np.cumsum(seglen)])
-    s = (cum[seg] + t[np.arange(len(points)), seg] * seglen[seg]) / max(cum[-1], 1e-12)
+    p = torch.from_numpy(np.ascontiguousarray(poly))
+    _, seg, t = project_on_polyline(torch.from_numpy(np.ascontiguousarray(points)).to(p.dtype), p)
+    seg, t = seg.numpy(), t.numpy()
+    cum = arc_length(p).numpy()
+    s = (cum[seg] + t * np.diff(cum)[seg]) / max(float(cum[-1]), 1e-12)
     return np.maximum.accumulate(s)
 
 
