@@ -389,3 +389,24 @@ def test_layout_mismatch_detected(monkeypatch, caplog):
         monkeypatch.undo()
         native.reset()
     assert native.load() is not None
+
+
+def test_operator_schema_and_fake_match_the_kernel(synth_rig):
+    """``liptorch::animate_frames`` is a registered operator whose fake (meta) implementation
+    gives the kernel's output shapes and dtypes (torch.library.opcheck runs both and compares;
+    probe: a fake with S·M + 1 vertices fails it), and LipAnimator's native path is that op."""
+    require_native()
+    contours, motion = synth_rig
+    cfg = LipConfig(n_upper=6, n_lower=4, samples=6, visible_samples=3, resample=16)
+    an = LipAnimator(default_params(cfg), cfg, contours.frame, motion, backend="native")
+    rig = native.NativeRig(an)
+    for dt in (torch.float64, torch.float32):
+        co = _random_coeffs(motion, 5, 0.8, seed=11, dtype=dt)
+        for contact in (True, False):
+            torch.library.opcheck(torch.ops.liptorch.animate_frames.default,
+                                  (co, rig.buffers, rig.dims, rig.params, contact, 1, 0),
+                                  test_utils=("test_schema", "test_faketensor"))
+    co = _random_coeffs(motion, 5, 0.8, seed=12)
+    via_op = torch.ops.liptorch.animate_frames(co, rig.buffers, rig.dims, rig.params, True, 1)
+    out = an(co)
+    assert torch.equal(via_op[0], out.verts) and torch.equal(via_op[2], out.corrected)

@@ -1,1 +1,9 @@
-"""Animation: the lip animator and its native C kernel."""
+"""Animation: the lip animator (:mod:`.animator`) and its native C kernel (:mod:`.native`,
+``csrc/lipanim.c``), registered as the PyTorch operator ``liptorch::animate_frames``.
+
+Importing this package builds the kernel when no cached build is there (a log line says so), so
+that no forward pays for a compiler run; ``LIPTORCH_NATIVE=0`` skips it.
+"""
+from . import native as _native
+
+_native.build_if_missing()

@@ -36,6 +36,7 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
+from . import native
 from ..geometry import curves
 from ..geometry.contours import Contours, interp_monotone
 from ..geometry.cylinder import CylinderFrame
@@ -284,8 +285,6 @@ class LipAnimator(nn.Module):
     # ------------------------------------------------------------------ public
     def native_reason(self, coeffs: torch.Tensor) -> str | None:
         """Why ``coeffs`` cannot go to the native kernel (None: it can)."""
-        from . import native
-
         if coeffs.device.type != "cpu":
             return f"input on {coeffs.device}, the kernel runs on the CPU"
         if coeffs.dtype not in (torch.float32, torch.float64):
@@ -317,8 +316,6 @@ class LipAnimator(nn.Module):
         return (id(self.config), cfg, self.contact_passes, self.contact_tol_mm, tuple(self.sizes), bufs)
 
     def _chunk_native(self, coeffs: torch.Tensor) -> AnimationResult:
-        from . import native
-
         key = self._native_key()
         if self._native_rig is None or self._native_rig[0] != key:
             self._native_rig = (key, native.NativeRig(self))

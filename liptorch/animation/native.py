@@ -1,4 +1,5 @@
-"""The native animation kernel: ``csrc/lipanim.c`` built on first use and called through ctypes.
+"""The native animation kernel: ``csrc/lipanim.c``, built ahead of use and called as the PyTorch
+operator ``liptorch::animate_frames`` (:func:`animate_frames`, a ctypes call inside).
 
 :class:`liptorch.animation.animator.LipAnimator` runs its no-grad CPU forward in this kernel when it is
 available (``backend="auto"``): the whole per-frame pipeline of the PyTorch reference, fused into
@@ -6,12 +7,17 @@ one pass per frame with the frame's data in the L1 cache, frames in parallel ove
 ``torch.get_num_threads()`` OpenMP threads.  The PyTorch path stays the reference, and the one
 used for autograd, CUDA, other dtypes and when no C compiler is found.
 
-Building: the first call compiles the source with the system C compiler (``$CC``, else ``cc``,
+Building: :func:`load` compiles the source with the system C compiler (``$CC``, else ``cc``,
 ``gcc`` or ``clang``; about a second) into ``$LIPTORCH_CACHE_DIR`` (default
 ``~/.cache/liptorch``), named by a hash of the source, the flags and the CPU, written under a
-temporary name and renamed, so parallel first calls never load a half-written library.
-``python -m liptorch.animation.native`` builds it ahead of time (``make install`` does).  Set
-``LIPTORCH_NATIVE=0`` to switch it off.
+temporary name and renamed, so parallel builds never load a half-written library.  It runs at
+install (``python -m liptorch.animation.native``; ``make install`` does) and on the first import
+of :mod:`liptorch.animation` when the cached build is missing (with a log line), never inside
+a forward.  The ``Rig`` struct layout is checked against the C side when the library is
+loaded.  Set ``LIPTORCH_NATIVE=0`` to switch it off.
+
+The operator has a fake (meta) implementation giving its output shapes and dtypes, so it
+traces under ``torch.compile`` / FakeTensor like any other op.
 """
 from __future__ import annotations
 
@@ -145,6 +151,7 @@ def _build(cc: list[str]) -> Kernel:
                                          _cpu_tag().encode()])).hexdigest()[:16]
         path = out_dir / f"lipanim-{key}.so"
         if not path.exists():
+            log.info("building the native animation kernel (%s; no cached build in %s)", " ".join(flags), out_dir)
             out_dir.mkdir(parents=True, exist_ok=True)
             fd, tmp = tempfile.mkstemp(prefix=".lipanim-", suffix=".so", dir=out_dir)
             os.close(fd)
@@ -213,6 +220,81 @@ def reset() -> None:
     _state.clear()
 
 
+_KERNELS: dict[int, Kernel] = {}  # kernel_id → a loaded library other than load()'s
+
+
+def kernel_id(kernel: Kernel) -> int:
+    """The ``kernel_id`` argument of :func:`animate_frames` that runs ``kernel`` (0: load()'s)."""
+    if kernel is _state.get("kernel"):
+        return 0
+    _KERNELS[id(kernel)] = kernel  # kept alive: the id stays valid
+    return id(kernel)
+
+
+#: The rig's buffers, in the order :func:`animate_frames` takes them (the pointer fields of ``Rig``).
+BUFFERS = ("mean", "comp", "origin", "up", "front", "x", "plane_ext", "ab_fit", "ab_meet", "meet_ext",
+           "grp_upper", "grp_lower")
+#: Its integer and float settings, in the order :func:`animate_frames` takes them.
+DIMS = ("P", "n_ou", "n_ol", "n_iu", "n_il", "R", "n_upper", "n_lower", "M", "mv", "turn_iters",
+        "smooth_passes", "contact_passes", "G")
+PARAMS = ("depth_c", "blend_x", "max_shift", "tol")
+
+
+@torch.library.custom_op("liptorch::animate_frames", mutates_args=())
+def animate_frames(coeffs: torch.Tensor, buffers: list[torch.Tensor], dims: list[int], params: list[float],
+                   contact: bool, threads: int, kernel_id: int = 0) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor,
+                                                         torch.Tensor]:
+    """The native kernel as one PyTorch operator (``torch.ops.liptorch.animate_frames``).
+
+    coeffs: (T, P) float32/float64 CPU; buffers: the rig's tensors in :data:`BUFFERS` order
+    (float64, group masks uint8, contiguous CPU, shapes as :class:`NativeRig` checks them); dims,
+    params: the settings in :data:`DIMS` / :data:`PARAMS` order; contact: correct lip contact;
+    threads: OpenMP threads; kernel_id: 0 for the built library (:func:`load`), else the
+    :func:`kernel_id` of another loaded :class:`Kernel` (e.g. a sanitizer build).  → verts (T, S·M, 3), flagged (T, G, G) bool, corrected (T, S)
+    bool, penetration before / after (T,), in the dtype of coeffs (S = n_upper + n_lower + 2).
+    """
+    kernel = _KERNELS.get(kernel_id) if kernel_id else load()
+    if kernel is None:
+        raise ConfigError(f"backend: expected the native kernel to be available, got: {unavailable_reason()}")
+    r = _Rig()
+    for name, v in zip(DIMS, dims):
+        setattr(r, name, int(v))
+    for name, v in zip(PARAMS, params):
+        setattr(r, name, float(v))
+    for name, t in zip(BUFFERS, buffers):
+        setattr(r, name, t.data_ptr())
+    r.contact = int(contact)
+    c = coeffs.detach().contiguous()
+    T, S, G = c.shape[0], r.n_upper + r.n_lower + 2, r.G
+    verts = torch.empty(T, S * r.M, 3, dtype=c.dtype)
+    flagged = torch.empty(T, G, G, dtype=torch.bool)
+    corrected = torch.empty(T, S, dtype=torch.bool)
+    pen_b, pen_a = torch.empty(T, dtype=c.dtype), torch.empty(T, dtype=c.dtype)
+    rc = kernel.lib.lipanim_run(ctypes.byref(r), c.data_ptr(), int(c.dtype == torch.float64), T,
+                                threads if kernel.threaded else 1, verts.data_ptr(), flagged.data_ptr(),
+                                corrected.data_ptr(), pen_b.data_ptr(), pen_a.data_ptr())
+    if rc != 0:
+        raise MemoryError("native animation kernel: out of memory for its per-thread workspace")
+    return verts, flagged, corrected, pen_b, pen_a
+
+
+@animate_frames.register_fake
+def _animate_frames_fake(coeffs, buffers, dims, params, contact, threads, kernel_id=0):
+    """Output shapes and dtypes of :func:`animate_frames` without running it."""
+    d = dict(zip(DIMS, dims))
+    T, S, G = coeffs.shape[0], d["n_upper"] + d["n_lower"] + 2, d["G"]
+    return (coeffs.new_empty(T, S * d["M"], 3), coeffs.new_empty(T, G, G, dtype=torch.bool),
+            coeffs.new_empty(T, S, dtype=torch.bool), coeffs.new_empty(T), coeffs.new_empty(T))
+
+
+def build_if_missing() -> None:
+    """Build (or load) the kernel now unless it is switched off: on the first import of
+    :mod:`liptorch.animation`, so no forward pays for a compiler run.  Logs when it builds."""
+    if os.environ.get("LIPTORCH_NATIVE", "1").strip().lower() in ("0", "no", "off", "false"):
+        return
+    load()
+
+
 class NativeRig:
     """The fixed data of one animator, laid out for the kernel (float64 / uint8, contiguous, CPU).
 
@@ -246,27 +328,17 @@ class NativeRig:
         r.turn_iters, r.smooth_passes = c.turn_iters, c.smooth_passes
         r.contact_passes, r.G = an.contact_passes, an.group_upper.shape[1]
         r.depth_c, r.blend_x, r.max_shift, r.tol = c.depth_mm, c.blend_x, c.smooth_max_shift_mm, an.contact_tol_mm
-        for name, t in self.keep.items():
-            setattr(r, name, t.data_ptr())
         self.struct = r
+        self.buffers = [self.keep[name] for name in BUFFERS]
+        self.dims = [int(getattr(r, name)) for name in DIMS]
+        self.params = [float(getattr(r, name)) for name in PARAMS]
 
     def run(self, kernel: Kernel, coeffs: torch.Tensor, contact: bool, threads: int) -> tuple[torch.Tensor, ...]:
         """coeffs: (T, P) float32/float64 CPU → verts (T, V, 3), flagged (T, G, G) bool, corrected
-        (T, S) bool, penetration before/after (T,), in the dtype of coeffs."""
-        r = _Rig.from_buffer_copy(self.struct)  # per call: concurrent calls may differ in `contact`
-        r.contact = int(contact)
-        c = coeffs.detach().contiguous()
-        T, S, G = c.shape[0], r.n_upper + r.n_lower + 2, r.G
-        verts = torch.empty(T, S * r.M, 3, dtype=c.dtype)
-        flagged = torch.empty(T, G, G, dtype=torch.bool)
-        corrected = torch.empty(T, S, dtype=torch.bool)
-        pen_b, pen_a = torch.empty(T, dtype=c.dtype), torch.empty(T, dtype=c.dtype)
-        rc = kernel.lib.lipanim_run(ctypes.byref(r), c.data_ptr(), int(c.dtype == torch.float64), T,
-                                    threads if kernel.threaded else 1, verts.data_ptr(), flagged.data_ptr(),
-                                    corrected.data_ptr(), pen_b.data_ptr(), pen_a.data_ptr())
-        if rc != 0:
-            raise MemoryError("native animation kernel: out of memory for its per-thread workspace")
-        return verts, flagged, corrected, pen_b, pen_a
+        (T, S) bool, penetration before/after (T,), in the dtype of coeffs: one call of the
+        operator ``liptorch::animate_frames`` (``kernel``, the loaded library, is the one it uses)."""
+        return torch.ops.liptorch.animate_frames(coeffs.detach(), self.buffers, self.dims, self.params,
+                                                 bool(contact), int(threads), kernel_id(kernel))
 
 
 def main() -> None:
