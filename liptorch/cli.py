@@ -164,6 +164,7 @@ def cmd_ict(a) -> None:
     out = check_output_dir(a.output, arg="-o")
     for name in ("face.ply", "gt.ply", "contours.json"):
         check_output_file(out / name, arg="-o")
+    pack = check_output_file(a.pack, arg="--pack", suffixes=(".npz",)) if a.pack else None
     check_seed("--seed", a.seed)
     expressions = {}
     for name, w in a.expr or []:
@@ -176,6 +177,8 @@ def cmd_ict(a) -> None:
     model = ICTModel.from_npz(a.npz) if a.npz else ICTModel.from_facekit(a.facekit)
     with output_folder(out):  # all files or none
         paths = write_ict(model, out, seed=a.seed, expressions=expressions)
+    if pack is not None:
+        paths["pack"] = model.save_npz(pack)
     for k, p in paths.items():
         print(f"{k}: {p}")
 
@@ -252,6 +255,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, default=None, help="identity seed (0 or none: the neutral identity)")
     s.add_argument("--expr", type=_expr, nargs="*", metavar="NAME=W",
                    help="expression weights in [0, 1] (ARKit blendshapes), e.g. jawOpen=0.3")
+    s.add_argument("--pack", metavar="NPZ",
+                   help="also write the loaded model as a packed npz (load it later with --npz)")
     s.add_argument("-o", "--output", required=True, help="output folder")
     s.set_defaults(func=cmd_ict)
 

@@ -403,6 +403,27 @@ class ICTModel:
                  folder, n_v, len(id_paths), len(ex_paths))
         return model
 
+    def save_npz(self, path: str | os.PathLike) -> Path:
+        """Write the model in the packed layout that :meth:`from_npz` reads (``ict_face_dev.npz``'s
+        keys, compressed; atomic).  Packing an ICT-FaceKit checkout once makes later loads take
+        a second instead of parsing every OBJ."""
+        from .fileio import atomic_path
+
+        path = Path(path)
+        names = list(self.regions)
+        with atomic_path(path) as tmp:
+            with open(tmp, "wb") as fh:
+                np.savez_compressed(
+                    fh, faces=self.faces.astype(np.int32), neutral=self.neutral,
+                    identity_modes=self.identity_modes, identity_names=np.array(self.identity_names),
+                    expression_modes=self.expression_modes,
+                    expression_names=np.array(self.expression_names),
+                    landmarks68=self.landmarks68.astype(np.int32),
+                    regions=np.array([self.regions[n] for n in names], dtype=np.int32),
+                    region_names=np.array(names), units=np.array(self.units))
+        log.info("packed ICT model %s -> %s", self.source, path)
+        return path
+
     # ---------------------------------------------------------------- sizes
     @property
     def n_vertices(self) -> int:

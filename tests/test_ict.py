@@ -306,3 +306,44 @@ def test_from_facekit_with_template(model, tmp_path):
         ICTModel.from_facekit(fx, template=model)
     with pytest.raises(LiptorchError, match="generic_neutral_mesh"):
         ICTModel.from_facekit(tmp_path / "nothing")
+
+
+def test_facekit_checkout_through_the_cli_and_packed(model, tmp_path, capsys):
+    """`liptorch ict --facekit DIR --pack X.npz` and `postures --facekit DIR`: a checkout is usable
+    as it is, and its packed npz loads back to the same model (and the same face)."""
+    from liptorch.cli import main
+
+    fx = tmp_path / "kit" / "FaceXModel"
+    fx.mkdir(parents=True)
+    names = ["jawOpen", "mouthClose", "mouthFunnel", "mouthPucker", "mouthSmile_L", "mouthSmile_R"]
+    _write_obj(fx / "generic_neutral_mesh.obj", model.neutral, model.faces)
+    for i in range(3):
+        _write_obj(fx / f"identity{i:03d}.obj", model.neutral + model.identity_modes[i], model.faces)
+    for n in names:
+        j = model.expression_names.index(n)
+        _write_obj(fx / f"{n}.obj", model.neutral + model.expression_modes[j], model.faces)
+    (fx / "vertex_indices.json").write_text(json.dumps({
+        "expressions": names, "idx_to_landmark_verts": model.landmarks68.tolist()}))
+    # the ICT Light region conventions do not fit the fixture's crop: a template gives them
+    packed = tmp_path / "kit.npz"
+    kit = ICTModel.from_facekit(tmp_path / "kit", template=model)
+    kit.save_npz(packed)
+    again = ICTModel.from_npz(packed)
+    np.testing.assert_array_equal(again.faces, kit.faces)
+    np.testing.assert_array_equal(again.identity_modes, kit.identity_modes)
+    np.testing.assert_array_equal(again.expression_modes, kit.expression_modes)
+    assert again.expression_names == names and again.regions == kit.regions
+    assert again.identity_names == ["identity000", "identity001", "identity002"]
+    np.testing.assert_array_equal(again.landmarks68, model.landmarks68)
+
+    assert main(["ict", "--npz", str(packed), "--seed", "2", "--expr", "jawOpen=0.2",
+                 "-o", str(tmp_path / "a"), "--pack", str(tmp_path / "b.npz")]) == 0
+    assert ICTModel.from_npz(tmp_path / "b.npz").expression_names == names
+    capsys.readouterr()
+    assert main(["postures", "--facekit", str(tmp_path / "nothing"), "--count", "4",
+                 "-o", str(tmp_path / "p.npz")]) == 2
+    err = capsys.readouterr().err
+    assert "generic_neutral_mesh.obj" in err and err.count("\n") == 1
+    assert main(["ict", "--npz", str(packed), "-o", str(tmp_path / "c"),
+                 "--pack", str(tmp_path / "c.txt")]) == 2
+    assert "--pack" in capsys.readouterr().err and not (tmp_path / "c").exists()

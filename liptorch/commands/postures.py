@@ -8,7 +8,9 @@ from tqdm import tqdm
 
 def add_parser(sub) -> None:
     s = sub.add_parser("postures", help="write face postures of an ICT speaker (postures.npz)")
-    s.add_argument("--ict-npz", required=True, help="packed ict_face_dev.npz")
+    src = s.add_mutually_exclusive_group(required=True)
+    src.add_argument("--ict-npz", help="packed ICT Face Model npz (e.g. ict_face_dev.npz)")
+    src.add_argument("--facekit", help="ICT-FaceKit checkout (FaceXModel/*.obj)")
     s.add_argument("--seed", type=int, default=None,
                    help="identity seed, as for `liptorch ict --seed` (0 or none: neutral identity)")
     s.add_argument("--count", type=int, default=200, help="number of postures (posture 0 is neutral)")
@@ -28,7 +30,7 @@ def run(a) -> None:
     if a.count < 1:
         raise ConfigError(f"--count: expected at least 1 posture, got {a.count}")
     t0 = time.perf_counter()
-    model = ICTModel.from_npz(a.ict_npz)
+    model = ICTModel.from_npz(a.ict_npz) if a.ict_npz else ICTModel.from_facekit(a.facekit)
     limit = MAX_POSTURES_BYTES // (12 * model.n_vertices)
     if a.count > limit:
         raise ConfigError(f"--count: expected at most {limit} postures of the "
