@@ -11,6 +11,8 @@ Tiny inputs: an ICT speaker with default (unfitted) lip parameters, 12 postures,
 """
 from __future__ import annotations
 
+import json
+
 import io
 import os
 import signal
@@ -450,12 +452,21 @@ def test_render_2997_fps_is_ntsc(rig, tmp_path, capsys, gl):
 
     from liptorch.video import probe
 
+    from liptorch.render import backend_info
+
     o = tmp_path / "x.mp4"
     assert main(["render", str(rig["dir"] / "frames.npz"), "--fps", "29.97", "-o", str(o),
-                 "--size", "32x24", "--no-antialias"]) == 0, capsys.readouterr()
+                 "--size", "32x24", "--no-antialias", "--report", str(tmp_path / "r.json")]) == 0, \
+        capsys.readouterr()
     info = probe(o)
     assert info["fps"] == Fraction(30000, 1001) and info["frames"] == round(T * 29.97 / FPS)
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["x.mp4"]  # no temporaries left
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r.json", "x.mp4"]  # no temporaries left
+    rep = json.loads((tmp_path / "r.json").read_text())
+    assert rep["fps"] == "30000/1001" and rep["frames"] == info["frames"]
+    gl_info = backend_info()
+    assert rep["gl"]["renderer"] == gl_info.renderer and rep["gl"]["backend"] == gl
+    assert rep["gl"]["device"] == ("software" if gl_info.software else "gpu")
+    assert gl_info.renderer in capsys.readouterr().out
 
 
 # ------------------------------------------------------------------------------------ stimuli

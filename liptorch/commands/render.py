@@ -8,6 +8,7 @@ output path (atomic output).
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import re
 from pathlib import Path
@@ -41,13 +42,16 @@ def add_parser(sub) -> None:
                         "frames by nearest time)")
     p.add_argument("--png-dir", help="also write the frames as DIR/frame_000000.png ...")
     p.add_argument("--no-antialias", action="store_true", help="no 4x multisampling (faster)")
+    p.add_argument("--report", help="render.json: frames, fps, length, the OpenGL backend and "
+                                    "renderer (GPU or llvmpipe), frames/s")
     p.set_defaults(func=run)
 
 
 def run(a) -> None:
     from ..errors import ConfigError
     from ..framesfile import load_frames
-    from ..fileio import check_output_dir, check_output_file
+    from ..fileio import check_output_dir, check_output_file, write_text_atomic
+    from ..glbackend import backend_info
     from ..rates import parse_fps
     from ..video import MAX_AUDIO_OFFSET_MS
     from ..stimulus import VideoSettings, output_frame_map, render_video
@@ -61,6 +65,8 @@ def run(a) -> None:
         check_output_dir(a.png_dir, arg="--png-dir")
         if a.output is not None and Path(a.png_dir).resolve() == Path(a.output).resolve():
             raise ConfigError(f"--png-dir: expected another path than -o/--output, got {a.png_dir}")
+    if a.report is not None:
+        check_output_file(a.report, arg="--report", suffixes=(".json",))
     fps = None if a.fps is None else parse_fps(a.fps, "--fps")
     if not (math.isfinite(a.audio_offset_ms) and abs(a.audio_offset_ms) <= MAX_AUDIO_OFFSET_MS):
         raise ConfigError(f"--audio-offset-ms: expected a finite number of milliseconds within "
@@ -74,9 +80,17 @@ def run(a) -> None:
     total = len(output_frame_map(ff.time, ff.fps, vs.fps if vs.fps is not None else ff.fps))
     with tqdm(total=total, desc="render", unit="frame", leave=False, disable=None) as bar:
         res = render_video(ff, a.output, vs, progress=bar.update)
+    gl = backend_info()
+    if a.report is not None:
+        write_text_atomic(a.report, json.dumps({
+            "output": None if res.path is None else str(res.path), "png_dir": a.png_dir,
+            "frames": res.frames, "source_frames": res.source_frames, "fps": str(res.fps),
+            "duration_s": res.duration_s, "audio": a.audio, "audio_offset_ms": res.audio_offset_ms,
+            "size": list(a.size), "camera": a.camera, "framing": a.framing,
+            "render_fps": res.render_fps, "gl": None if gl is None else gl.as_dict()}, indent=2) + "\n")
     where = ", ".join(str(x) for x in (res.path, a.png_dir) if x is not None)
     audio = ("no audio" if res.audio_offset_ms is None
              else f"audio {a.audio} at {res.audio_offset_ms:+g} ms")
     print(f"wrote {where}: {res.frames} frames at {res.fps} fps ({res.duration_s:.3f} s) from "
           f"{res.source_frames} animation frames, {a.size[0]}x{a.size[1]} {a.camera}, {audio}; "
-          f"{res.render_fps:.1f} frames/s")
+          f"{res.render_fps:.1f} frames/s" + ("" if gl is None else f" on {gl.device}"))
