@@ -212,7 +212,7 @@ class VideoWriter:
             options["movie_timescale"] = str(self.audio_rate)
         stack = ExitStack()
         try:
-            # the target's name in a hidden .liptorch.tmp-<pid>-xxxx folder beside it (fileio),
+            # the target's name in a hidden .liptorch.tmp-<pid>-xxxx folder beside it (io/outputs),
             # swept by a later run if this one is killed
             self._tmp = stack.enter_context(atomic_path(self.path))
             self._container = av.open(str(self._tmp), mode="w", format=self._container_format,
