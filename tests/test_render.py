@@ -17,8 +17,8 @@ import numpy as np
 import pytest
 
 from liptorch.errors import ConfigError, RenderError
-from liptorch.media.renderer import (FaceRenderer, RenderPart, RenderSettings, select_backend,
-                             vertex_normals)
+from liptorch.media.lighting import vertex_normals
+from liptorch.media.renderer import FaceRenderer, RenderPart, RenderSettings, select_backend
 
 GOLDEN = Path(__file__).resolve().parent / "golden"
 ROOT = Path(__file__).resolve().parents[1]

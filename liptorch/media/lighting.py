@@ -1,4 +1,4 @@
-"""CPU side of the shading: vertex colours and per-frame vertex normals (numpy)."""
+"""The CPU lighting: vertex colours, per-frame vertex normals and the shading of a part (numpy)."""
 from __future__ import annotations
 
 from typing import Any
@@ -9,7 +9,7 @@ import torch
 from ..errors import ConfigError
 from ..geometry.surface import vertex_normals as surface_vertex_normals
 
-__all__ = ["vertex_normals"]
+__all__ = ["shade", "vertex_normals"]
 
 
 def _as_numpy(x: Any) -> np.ndarray:
@@ -50,3 +50,43 @@ def vertex_normals(verts: np.ndarray, faces: np.ndarray | torch.Tensor) -> np.nd
     f = faces if isinstance(faces, torch.Tensor) else torch.from_numpy(np.ascontiguousarray(faces, dtype=np.int64))
     with torch.no_grad():
         return surface_vertex_normals(v[None], f)[0].numpy()
+
+
+def shade(base: np.ndarray, v: np.ndarray, faces: torch.Tensor, eye: np.ndarray, light: np.ndarray, settings,
+          double_sided: bool) -> np.ndarray:
+    """The CPU lighting of one part: (V, 3) float32 lit colour.
+
+    base: (V, 3) float32 colours; v: (V, 3) float32 vertices (mm); faces: (F, 3) int64;
+    eye: (3,) camera position; light: (3,) unit key-light direction; settings: the
+    :class:`~liptorch.media.scene.RenderSettings` (key intensity, ambient, specular, shininess,
+    rim); double_sided: light back faces as front faces.  Lambert key + ambient, Blinn specular,
+    a rim term, on the normals of :func:`vertex_normals`.
+    """
+    s = settings
+    n = vertex_normals(v, faces)
+    view = eye[None, :] - v  # (V, 3) towards the camera
+    view /= np.sqrt(np.einsum("ij,ij->i", view, view))[:, None]
+    ndv = np.einsum("ij,ij->i", n, view)
+    if double_sided:
+        flip = ndv < 0
+        n[flip] *= -1.0
+        np.abs(ndv, out=ndv)
+    ndl = n @ light
+    lum = np.maximum(ndl, 0.0)
+    lum *= s.key_intensity
+    lum += s.ambient
+    out = base * lum[:, None]
+    extra = np.zeros_like(lum)
+    if s.specular > 0:
+        h = view
+        h += light[None, :]  # Blinn half vector (view reused)
+        h /= np.maximum(np.sqrt(np.einsum("ij,ij->i", h, h)), 1e-20)[:, None]
+        ndh = np.maximum(np.einsum("ij,ij->i", n, h), 0.0)
+        ndh **= s.shininess
+        ndh[ndl <= 0] = 0.0
+        extra += s.specular * ndh
+    if s.rim > 0:
+        rim = 1.0 - np.clip(ndv, 0.0, 1.0)
+        extra += s.rim * rim * rim * rim
+    out += extra[:, None]
+    return out

@@ -33,7 +33,7 @@ import torch
 
 from ..errors import ConfigError, RenderError
 from .backend import _gl_errors, select_backend
-from .lighting import _as_numpy, _colors, vertex_normals
+from .lighting import _as_numpy, _colors, shade
 from .scene import RenderSettings, _SKIN, camera_pose
 
 log = logging.getLogger(__name__)
@@ -296,37 +296,9 @@ class FaceRenderer:
 
     def _shade(self, st: _PartState, v: np.ndarray) -> np.ndarray:
         """(V, 3) float32 lit colour of one part (written into the colour columns of st.buf)."""
-        s = self.settings
-        if s.shading == "unlit":
+        if self.settings.shading == "unlit":
             return st.base
-        n = vertex_normals(v, st.faces_t)
-        view = self._eye[None, :] - v                      # (V, 3) towards the camera
-        view /= np.sqrt(np.einsum("ij,ij->i", view, view))[:, None]
-        ndv = np.einsum("ij,ij->i", n, view)
-        if st.part.double_sided:
-            flip = ndv < 0
-            n[flip] *= -1.0
-            np.abs(ndv, out=ndv)
-        light = self._light_world
-        ndl = n @ light
-        shade = np.maximum(ndl, 0.0)
-        shade *= s.key_intensity
-        shade += s.ambient
-        out = st.base * shade[:, None]
-        extra = np.zeros_like(shade)
-        if s.specular > 0:
-            h = view
-            h += light[None, :]                            # Blinn half vector (view reused)
-            h /= np.maximum(np.sqrt(np.einsum("ij,ij->i", h, h)), 1e-20)[:, None]
-            ndh = np.maximum(np.einsum("ij,ij->i", n, h), 0.0)
-            ndh **= s.shininess
-            ndh[ndl <= 0] = 0.0
-            extra += s.specular * ndh
-        if s.rim > 0:
-            rim = 1.0 - np.clip(ndv, 0.0, 1.0)
-            extra += s.rim * rim * rim * rim
-        out += extra[:, None]
-        return out
+        return shade(st.base, v, st.faces_t, self._eye, self._light_world, self.settings, st.part.double_sided)
 
     # ---- per-frame ---------------------------------------------------------------------------
 
