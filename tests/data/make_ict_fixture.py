@@ -62,7 +62,8 @@ if str(ROOT) not in sys.path:  # run from a checkout without installing liptorch
 from liptorch.errors import ConfigError, LiptorchError  # noqa: E402
 from liptorch.io.outputs import atomic_path  # noqa: E402
 from liptorch.sources.ict import ICTModel  # noqa: E402
-from liptorch.motion.postures import MOUTH_EXPRESSIONS
+from liptorch.sources.ict.lippaths import region_faces  # noqa: E402
+from liptorch.motion.postures import MOUTH_EXPRESSIONS  # noqa: E402
 
 OUT = HERE / "ict_mouth.npz"
 #: key order of ict_face_dev.npz (its README), then the fixture's extra key
@@ -99,7 +100,7 @@ def face_crop(model: ICTModel, identities: int, identity_modes: int, expressions
     (θ, z) bounding box meets the scan window (widened by the margins) in one of the poses.
     A ray at (θ, z) can only hit a triangle whose box holds (θ, z), so the crop keeps every
     triangle that the scan of those poses can see, the ones across the window's edge whole."""
-    tris = model._region_faces(["face"])
+    tris = region_faces(model, ["face"])
     keep = np.zeros(len(tris), dtype=bool)
     lm = model.landmarks68
     for v in _poses(model, identities, identity_modes, expressions):
@@ -122,7 +123,7 @@ def front_crop(model: ICTModel, name: str, front_mm: float, by_component: bool) 
     z = model.neutral[ids, 2].astype(np.float64) * 10.0
     if not by_component:
         return ids[z >= z.max() - front_mm]
-    tris = model._region_faces([name]) - ids[0]
+    tris = region_faces(model, [name]) - ids[0]
     n = len(ids)
     adj = sp.coo_matrix((np.ones(2 * len(tris)), (np.r_[tris[:, 0], tris[:, 1]],
                                                  np.r_[tris[:, 1], tris[:, 2]])), shape=(n, n))

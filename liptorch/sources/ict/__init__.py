@@ -37,7 +37,7 @@ In the ICT mesh the inner landmarks sit on the lip margin where the upper and lo
 (the front of the mouth slit, about 0.8 mm apart at the middle of the neutral face).
 
 Parts: :mod:`.obj` (constants and the OBJ parser), :mod:`.model` (:class:`ICTModel`: loading,
-blendshape evaluation, the lip-path graph search) and :mod:`.faces` (what is made of a posed
+blendshape evaluation), :mod:`.lippaths` (the lip-path graph search, lip-region masks) and :mod:`.faces` (what is made of a posed
 face: scanner axis, contours, meshes, masks, and the output files).
 """
 from __future__ import annotations

@@ -12,6 +12,7 @@ import trimesh
 
 from ...errors import ConfigError
 from ...io.outputs import atomic_path
+from .lippaths import lip_vertex_masks, region_faces
 from .model import ICTModel
 from .obj import CONTOUR_FORMAT, CONTOUR_KEYS
 
@@ -93,7 +94,7 @@ def face_mesh(model: ICTModel, verts_mm, regions: Sequence[str] | str = ("face",
             raise ConfigError(f"regions: expected 'all' or region names from "
                               f"{sorted(model.regions)}, got none")
         ids = np.unique(np.concatenate([model.region_vertices(n) for n in names]))
-        faces = model._region_faces(names)
+        faces = region_faces(model, names)
         remap = np.full(model.n_vertices, -1, dtype=np.int64)
         remap[ids] = np.arange(len(ids))
         faces = remap[faces]
@@ -109,7 +110,7 @@ def lip_region_mask(model: ICTModel) -> np.ndarray:
     path (whose vertices are included): the red of the lips plus the part that rolls into the
     mouth up to where the mouth socket starts.
     """
-    return model._lip_masks()["lips"]
+    return lip_vertex_masks(model)["lips"]
 
 
 def lip_masks(model: ICTModel) -> dict[str, np.ndarray]:
@@ -120,7 +121,7 @@ def lip_masks(model: ICTModel) -> dict[str, np.ndarray]:
     (the side of the inner contour that reaches the face region's boundary with the mouth
     socket).  The two are disjoint and together give the lip region.
     """
-    m = model._lip_masks()
+    m = lip_vertex_masks(model)
     return {"visible": m["visible"], "inside": m["inside"]}
 
 

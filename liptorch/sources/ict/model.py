@@ -11,15 +11,11 @@ from pathlib import Path
 from typing import Mapping, Sequence
 
 import numpy as np
-import scipy.sparse as sp
-from scipy.sparse.csgraph import connected_components, dijkstra
 
 from ...errors import ConfigError, ScanError
 from ...io.outputs import atomic_path
-from .obj import (
-    CM_TO_MM, ICT_EXPRESSION_NAMES, ICT_LIGHT_LANDMARKS68, ICT_LIGHT_REGIONS, LIP_LANDMARK_SEQUENCES,
-    read_obj,
-)
+from . import lippaths
+from .obj import CM_TO_MM, ICT_EXPRESSION_NAMES, ICT_LIGHT_LANDMARKS68, ICT_LIGHT_REGIONS, read_obj
 
 log = logging.getLogger(__name__)
 
@@ -403,113 +399,9 @@ class ICTModel:
         out *= CM_TO_MM
         return out
 
-    # ---------------------------------------------------------------- topology helpers
-    def _region_faces(self, names: Sequence[str]) -> np.ndarray:
-        """Triangles ``(F', 3)`` whose three vertices all lie in the union of regions ``names``."""
-        mask = np.zeros(self.n_vertices, dtype=bool)
-        for n in names:
-            mask[self.region_vertices(n)] = True
-        return self.faces[mask[self.faces].all(axis=1)]
-
-    def _face_edges(self) -> np.ndarray:
-        """Unique edges ``(K, 2)`` of the face-region triangles."""
-        if "face_edges" not in self._cache:
-            f = self._region_faces(["face"])
-            e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
-            self._cache["face_edges"] = np.unique(np.sort(e, axis=1), axis=0)
-        return self._cache["face_edges"]
-
-    def _adjacency(self, edges: np.ndarray, weights: np.ndarray | None = None) -> sp.csr_matrix:
-        n = self.n_vertices
-        w = np.ones(len(edges)) if weights is None else weights
-        return sp.coo_matrix((np.r_[w, w], (np.r_[edges[:, 0], edges[:, 1]],
-                                            np.r_[edges[:, 1], edges[:, 0]])),
-                             shape=(n, n)).tocsr()
-
+    # ---------------------------------------------------------------- lip paths
     def lip_paths(self) -> dict[str, np.ndarray]:
-        """Lip contour vertex index paths ``{key: (n,) int64}`` (computed once, cached).
+        """Lip contour vertex index paths ``{key: (n,) int64}`` (cached): the graph search of
+        :func:`liptorch.sources.ict.lippaths.lip_paths`."""
+        return lippaths.lip_paths(self)
 
-        Keys and directions as in the module docstring: ``outer_upper``/``outer_lower`` from
-        landmark 48 (speaker's right corner, -x) to 54; ``inner_upper``/``inner_lower`` from 60
-        to 64.  Consecutive entries are joined by an edge of the face-region mesh.
-        """
-        if "lip_paths" not in self._cache:
-            edges = self._face_edges()
-            length = np.linalg.norm(self.neutral[edges[:, 0]].astype(np.float64)
-                                    - self.neutral[edges[:, 1]], axis=1)
-            graph = self._adjacency(edges, np.maximum(length, 1e-9))
-            lm = self.landmarks68
-            face_start, face_stop = self.regions["face"]
-            used = sorted({int(lm[i]) for seq in LIP_LANDMARK_SEQUENCES.values() for i in seq})
-            for v in used:
-                if not face_start <= v < face_stop:
-                    raise ScanError(f"{self.source}: lip landmark vertex {v} must lie in the "
-                                    f"face region [{face_start}, {face_stop})")
-            row = {v: k for k, v in enumerate(used)}
-            dist, pred = dijkstra(graph, directed=False, indices=used, return_predecessors=True)
-            paths = {}
-            for key, seq in LIP_LANDMARK_SEQUENCES.items():
-                out = [int(lm[seq[0]])]
-                for a, b in zip(seq[:-1], seq[1:]):
-                    u, v = int(lm[a]), int(lm[b])
-                    if not np.isfinite(dist[row[u], v]):
-                        raise ScanError(f"{self.source}: lip landmarks {a} and {b} are not "
-                                        f"connected in the face region mesh")
-                    seg = [v]
-                    while seg[-1] != u:
-                        seg.append(int(pred[row[u], seg[-1]]))
-                    out.extend(seg[::-1][1:])
-                paths[key] = np.asarray(out, dtype=np.int64)
-            self._cache["lip_paths"] = paths
-        return {k: v.copy() for k, v in self._cache["lip_paths"].items()}
-
-    def _lip_masks(self) -> dict[str, np.ndarray]:
-        if "lip_masks" not in self._cache:
-            paths = self.lip_paths()
-            n = self.n_vertices
-            edges = self._face_edges()
-            outer = np.zeros(n, dtype=bool)
-            outer[np.r_[paths["outer_upper"], paths["outer_lower"]]] = True
-            inner = np.zeros(n, dtype=bool)
-            inner[np.r_[paths["inner_upper"], paths["inner_lower"]]] = True
-            if (outer & inner).any():
-                raise ScanError(f"{self.source}: the inner and outer lip contours share "
-                                f"vertices {np.flatnonzero(outer & inner)[:5].tolist()}")
-
-            def components(blocked: np.ndarray) -> np.ndarray:
-                keep = ~blocked[edges].any(axis=1)
-                _, lab = connected_components(self._adjacency(edges[keep]), directed=False)
-                return lab
-
-            # 1. everything reachable from the inner contour without crossing the outer contour
-            lab = components(outer)
-            seeds = np.flatnonzero(inner)
-            lips = np.isin(lab, np.unique(lab[seeds]))
-            lips[~self._face_region_mask()] = False
-            lips |= outer
-            for lm_id in (8, 30):  # chin, nose tip: a leak would reach them
-                if lips[self.landmarks68[lm_id]]:
-                    raise ScanError(f"{self.source}: the lip flood fill leaked past the outer "
-                                    f"lip contour (reached landmark {lm_id})")
-            # 2. split by the inner contour: the side that reaches the face region's own
-            #    boundary at the mouth (where the mouth socket starts) is the inside.
-            lab2 = components(outer | inner | ~lips)
-            boundary = self._face_boundary_mask() & lips & ~outer & ~inner
-            inside = lips & ~outer & ~inner & np.isin(lab2, np.unique(lab2[boundary]))
-            visible = lips & ~inside
-            self._cache["lip_masks"] = {"lips": lips, "visible": visible, "inside": inside}
-        return {k: v.copy() for k, v in self._cache["lip_masks"].items()}
-
-    def _face_region_mask(self) -> np.ndarray:
-        m = np.zeros(self.n_vertices, dtype=bool)
-        m[self.region_vertices("face")] = True
-        return m
-
-    def _face_boundary_mask(self) -> np.ndarray:
-        """Vertices on a boundary edge (used by one triangle) of the face-region mesh."""
-        f = self._region_faces(["face"])
-        e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
-        uniq, count = np.unique(e, axis=0, return_counts=True)
-        m = np.zeros(self.n_vertices, dtype=bool)
-        m[uniq[count == 1].ravel()] = True
-        return m
