@@ -240,7 +240,14 @@ DIMS = ("P", "n_ou", "n_ol", "n_iu", "n_il", "R", "n_upper", "n_lower", "M", "mv
 PARAMS = ("depth_c", "blend_x", "max_shift", "tol")
 
 
-@torch.library.custom_op("liptorch::animate_frames", mutates_args=())
+# The operator is defined with torch.library's schema API rather than torch.library.custom_op:
+# custom_op wraps every kernel in torch._disable_dynamo, which imports torch._dynamo (about a
+# second) on the first call, so the first forward of every process would pay it.
+_LIB = torch.library.Library("liptorch", "DEF")
+_LIB.define("animate_frames(Tensor coeffs, Tensor[] buffers, int[] dims, float[] params, bool contact, "
+            "int threads, int kernel_id=0) -> (Tensor, Tensor, Tensor, Tensor, Tensor)")
+
+
 def animate_frames(coeffs: torch.Tensor, buffers: list[torch.Tensor], dims: list[int], params: list[float],
                    contact: bool, threads: int, kernel_id: int = 0) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor,
                                                          torch.Tensor]:
@@ -278,7 +285,10 @@ def animate_frames(coeffs: torch.Tensor, buffers: list[torch.Tensor], dims: list
     return verts, flagged, corrected, pen_b, pen_a
 
 
-@animate_frames.register_fake
+_LIB.impl("animate_frames", animate_frames, "CPU")
+
+
+@torch.library.register_fake("liptorch::animate_frames")
 def _animate_frames_fake(coeffs, buffers, dims, params, contact, threads, kernel_id=0):
     """Output shapes and dtypes of :func:`animate_frames` without running it."""
     d = dict(zip(DIMS, dims))
