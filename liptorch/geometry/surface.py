@@ -87,9 +87,16 @@ def uvs(verts: torch.Tensor, frame: CylinderFrame, texture: TextureMap, n_sample
 
 def vertex_normals(verts: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
     """Area-weighted vertex normals.  verts: (B, V, 3), faces: (F, 3) → (B, V, 3) unit."""
-    v0, v1, v2 = (verts[:, faces[:, k]] for k in range(3))
-    fn = torch.linalg.cross(v1 - v0, v2 - v0, dim=-1)  # (B, F, 3), |fn| = 2 area
-    n = torch.zeros_like(verts)
-    for k in range(3):
-        n = n.index_add(1, faces[:, k], fn)
+    idx = [faces[:, k].contiguous() for k in range(3)]  # contiguous indices: index_add is much faster
+    v0, v1, v2 = (verts.index_select(1, i) for i in idx)
+    a, b = v1 - v0, v2 - v0
+    ax, ay, az = a.unbind(-1)
+    bx, by, bz = b.unbind(-1)
+    fn = torch.stack([ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx], -1)  # (B, F, 3), |fn| = 2 area
+    # summed over the vertex dim as dim 0 of (V, B, 3): index_add along dim 1 is ~3x slower
+    fn_t = fn.transpose(0, 1).contiguous()  # (F, B, 3)
+    n = verts.new_zeros(verts.shape[1], verts.shape[0], 3)
+    for i in idx:
+        n.index_add_(0, i, fn_t)
+    n = n.transpose(0, 1)  # (B, V, 3)
     return n / torch.sqrt((n * n).sum(-1, keepdim=True) + 1e-30)
