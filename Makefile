@@ -27,7 +27,7 @@ $(STAMP): requirements.lock pyproject.toml
 	$(PIP) install --quiet --require-hashes --no-deps -r requirements.lock $(PIP_ARGS)
 	$(PIP) install --quiet --no-deps --no-build-isolation -e .
 	$(PY) .ci/lockcheck.py --sync requirements.lock
-	-$(PY) -m liptorch.animation.native  # builds the native animation kernel; without a C compiler PyTorch is used
+	-$(PY) -m liptorch.animation.build  # builds the native animation kernel; without a C compiler PyTorch is used
 	touch $(STAMP)
 
 install: $(STAMP)

@@ -352,7 +352,7 @@ class NativeRig:
 
 
 def main() -> None:
-    """``python -m liptorch.animation.native``: build the kernel now; says where it is or why it is not."""
+    """``python -m liptorch.animation.build``: build the kernel now; says where it is or why it is not."""
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     k = load()
     if k is None:
@@ -361,6 +361,3 @@ def main() -> None:
     else:
         log.info("liptorch: native animation kernel ready (%s, %s)", k.path, " ".join(k.flags))
 
-
-if __name__ == "__main__":
-    main()
