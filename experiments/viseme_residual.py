@@ -1,0 +1,92 @@
+"""How much residual the lip seal has to close: viseme tracks from a TextGrid, with and without
+the viseme targets among the postures of the motion PCA.
+
+For each ICT identity (default: the test fixture's identities 3 and 4242, or the full ICT Face
+Model Light with ``--full``): N random postures (``liptorch.postures.ict_postures``), a
+K-component motion PCA of them, and the same PCA of the postures plus the 10 viseme postures
+(``liptorch.speech.visemes.viseme_postures``).  A TextGrid (default
+``tests/data/speech/bob_may_fool.TextGrid``: /b b m p p/, /f/, /uw ow/, /aa aa/) becomes a
+coefficient track (``liptorch.speech.track.utterance_track``, 60 fps), the lip contours of the
+motion model give, at each phone's middle frame (``liptorch.speech.measure.lip_metrics``, ICT
+axis y up): the gap at each bilabial, the open-vowel apertures, and the rounded / open mouth
+width ratio (medians).  Also printed: each viseme's projection error and the gap of the target
+faces themselves (before any PCA), so the residual splits into table, projection and blending.
+No contact correction or seal is applied: these are the raw coefficient tracks.
+
+    PYTHONPATH=. .venv/bin/python experiments/viseme_residual.py [--seeds 3,4242]
+        [--postures 200] [--components 12] [--textgrid FILE] [--fps 60] [--full]
+"""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+FIXTURE = ROOT / "tests" / "data" / "ict_mouth.npz"
+FULL = ROOT / ".." / "shared" / "data" / "ict" / "ict_face_dev.npz"
+TEXTGRID = ROOT / "tests" / "data" / "speech" / "bob_may_fool.TextGrid"
+
+
+def measure(motion, transcript, fps, up):
+    from liptorch.speech.measure import lip_metrics
+    from liptorch.speech.track import utterance_track
+
+    tr = utterance_track(transcript, motion, fps)
+    m = lip_metrics(motion.contours_from_coeffs(tr.coeffs), up)
+    g = tr.grid
+    mid = {c: [g.nearest_frame(p.centre_s) for p, k in zip(transcript.phones, tr.classes)
+               if k == c] for c in ("bilabial", "open", "rounded", "labiodental")}
+    return {
+        "bilabial_gap_mm": m["gap_mm"][mid["bilabial"]],
+        "open_gap_mm": m["gap_mm"][mid["open"]],
+        "labiodental_gap_mm": m["gap_mm"][mid["labiodental"]],
+        "width_ratio": float(np.median(m["width_mm"][mid["rounded"]])
+                             / np.median(m["width_mm"][mid["open"]])),
+        "projection": tr.report["viseme_projection_mm"],
+    }
+
+
+def main(argv=None):
+    from liptorch.ict import ICTModel
+    from liptorch.motion import fit_motion
+    from liptorch.postures import ict_postures
+    from liptorch.speech import read_transcript
+    from liptorch.speech.measure import lip_metrics
+    from liptorch.speech.visemes import append_visemes, ict_target_faces, viseme_postures
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", default="3,4242")
+    ap.add_argument("--postures", type=int, default=200)
+    ap.add_argument("--components", type=int, default=12)
+    ap.add_argument("--textgrid", default=str(TEXTGRID))
+    ap.add_argument("--fps", type=float, default=60)
+    ap.add_argument("--full", action="store_true", help="the full ICT Face Model Light")
+    a = ap.parse_args(argv)
+    model = ICTModel.from_npz(FULL if a.full else FIXTURE)
+    transcript = read_transcript(a.textgrid)
+    fmt = lambda xs: " ".join(f"{x:6.2f}" for x in xs)  # noqa: E731
+    for seed in (int(s) for s in a.seeds.split(",")):
+        ps = ict_postures(model, seed, a.postures)
+        vp = viseme_postures(ps)
+        faces = ict_target_faces(ps)
+        paths = ps.paths
+        tm = lip_metrics({k: np.stack([faces[c][paths[k]] for c in ("bilabial", "open")])
+                          for k in ("outer_upper", "inner_upper", "inner_lower")}, ps.axis[1])
+        print(f"identity {seed}: {a.postures} postures, {a.components} components; target faces "
+              f"(no PCA): bilabial gap {tm['gap_mm'][0]:.2f} mm, open gap {tm['gap_mm'][1]:.2f} mm")
+        for name, postures in (("random postures", ps), ("+ viseme postures",
+                                                         append_visemes(ps, vp))):
+            motion = fit_motion(postures, a.components)
+            r = measure(motion, transcript, a.fps, ps.axis[1])
+            proj = r["projection"]
+            print(f"  {name:18s} bilabial gaps {fmt(r['bilabial_gap_mm'])} mm | open {fmt(r['open_gap_mm'])}"
+                  f" mm | f {fmt(r['labiodental_gap_mm'])} mm | rounded/open width "
+                  f"{r['width_ratio']:.3f} | projection max mm: bilabial "
+                  f"{proj['bilabial']['max_mm']:.2f}, labiodental {proj['labiodental']['max_mm']:.2f}, "
+                  f"rounded {proj['rounded']['max_mm']:.2f}, open {proj['open']['max_mm']:.2f}")
+
+
+if __name__ == "__main__":
+    main()
