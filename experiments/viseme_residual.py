@@ -10,7 +10,9 @@ coefficient track (``liptorch.speech.track.utterance_track``, 60 fps), the lip c
 motion model give, at each phone's middle frame (``liptorch.speech.measure.lip_metrics``, ICT
 axis y up): the gap at each bilabial, the open-vowel apertures, and the rounded / open mouth
 width ratio (medians).  Also printed: each viseme's projection error and the gap of the target
-faces themselves (before any PCA), so the residual splits into table, projection and blending.
+faces themselves (before any PCA) and the gaps of the exact targets blended the same way (no
+PCA; the blend is linear, so this row minus the PCA rows is the projection's share), so the
+residual splits into table, blending and projection.
 No contact correction or seal is applied: these are the raw coefficient tracks.
 
     PYTHONPATH=. .venv/bin/python experiments/viseme_residual.py [--seeds 3,4242]
@@ -22,6 +24,7 @@ import argparse
 from pathlib import Path
 
 import numpy as np
+import torch
 
 ROOT = Path(__file__).resolve().parents[1]
 FIXTURE = ROOT / "tests" / "data" / "ict_mouth.npz"
@@ -52,9 +55,11 @@ def main(argv=None):
     from liptorch.ict import ICTModel
     from liptorch.motion import fit_motion
     from liptorch.postures import ict_postures
-    from liptorch.speech import read_transcript
+    from liptorch.speech import FrameGrid, read_transcript
+    from liptorch.speech.coarticulation import blend, segments
     from liptorch.speech.measure import lip_metrics
-    from liptorch.speech.visemes import append_visemes, ict_target_faces, viseme_postures
+    from liptorch.speech.visemes import (append_visemes, as_table, expression_weights,
+                                         ict_target_faces, viseme_postures)
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", default="3,4242")
@@ -76,6 +81,24 @@ def main(argv=None):
                           for k in ("outer_upper", "inner_upper", "inner_lower")}, ps.axis[1])
         print(f"identity {seed}: {a.postures} postures, {a.components} components; target faces "
               f"(no PCA): bilabial gap {tm['gap_mm'][0]:.2f} mm, open gap {tm['gap_mm'][1]:.2f} mm")
+        # the same blend of the exact targets (no PCA): the blend is linear in the targets, so
+        # this splits the residual into blending and projection
+        table = as_table(None)
+        centres, classes = segments(transcript)
+        keys = [table.key_of(p.label, c) for p, c in zip(transcript.phones, classes)]
+        w = torch.as_tensor(expression_weights(table, ps.expression_names, keys)[1])
+        grid = FrameGrid.for_duration(transcript.xmax, a.fps)
+        wt = blend(centres, classes, w, torch.from_numpy(grid.times())).numpy()
+        mids = {c: [grid.nearest_frame(p.centre_s) for p, k in zip(transcript.phones, classes)
+                    if k == c] for c in ("bilabial", "open", "rounded")}
+        modes = ps.expression_modes.reshape(len(ps.expression_names), -1).astype(np.float64)
+        fr = {k: (ps.neutral[None].astype(np.float64) + (wt @ modes).reshape(len(wt), -1, 3))[:, ps.paths[k]]
+              for k in ("outer_upper", "inner_upper", "inner_lower")}
+        bm = lip_metrics(fr, ps.axis[1])
+        print(f"  {'exact targets':18s} bilabial gaps {fmt(bm['gap_mm'][mids['bilabial']])} mm | open "
+              f"{fmt(bm['gap_mm'][mids['open']])} mm | rounded/open width "
+              f"{np.median(bm['width_mm'][mids['rounded']]) / np.median(bm['width_mm'][mids['open']]):.3f}"
+              f" (blended, no PCA)")
         for name, postures in (("random postures", ps), ("+ viseme postures",
                                                          append_visemes(ps, vp))):
             motion = fit_motion(postures, a.components)

@@ -308,6 +308,7 @@ def test_track_lasts_the_textgrid_and_reports_its_phones(rig, bob):
     assert set(r["viseme_projection_mm"]) == {"rest", "bilabial", "open", "spread",
                                               "labiodental", "rounded", "alveolar", "mid"}
     assert tr.requests.sealed.shape == (138,)
+    assert json.loads(json.dumps(r)) == r           # plain JSON types, for speak.json
     ntsc = utterance_track(bob, rig["motion"], Fraction(30000, 1001))
     assert ntsc.coeffs.shape[0] == 69                                # ⌈2.3 · 29.97⌉
 
