@@ -17,6 +17,22 @@ No contact correction or seal is applied: these are the raw coefficient tracks.
 
     PYTHONPATH=. .venv/bin/python experiments/viseme_residual.py [--seeds 3,4242]
         [--postures 200] [--components 12] [--textgrid FILE] [--fps 60] [--full]
+
+Measured (fixture, 60 fps, 12 components; gap at the 5 bilabials' middle frames, mm):
+
+=========  ========  ====================  ==================  ==================  ==========
+identity   postures  exact targets, blend  PCA of postures     + viseme postures   open vowels
+=========  ========  ====================  ==================  ==================  ==========
+3          40        −0.54 … 0.57          −0.47 … 0.59        −0.60 … 0.47        11.9-12.2
+3          200       −0.54 … 0.57          0.56 … 1.61         0.51 … 1.56         12.0-12.2
+4242       40        0.87 … 1.98           2.17 … 3.10         1.74 … 2.72         12.7-13.6
+4242       200       0.87 … 1.98           1.98 … 3.08         1.91 … 3.00         13.5-13.7
+=========  ========  ====================  ==================  ==================  ==========
+
+Rounded / open mouth width 0.86-0.88 in every row.  The full ICT Face Model Light (``--full``,
+200 postures) gives 0.40 … 1.42 (identity 3) and 2.66 … 3.76 mm (4242) without the viseme
+postures, 0.36 … 1.38 and 2.58 … 3.68 mm with them: 10 viseme postures among 200 barely move a
+12-component PCA (the bilabial's projection error stays 1.2 mm max), among 40 they halve it.
 """
 from __future__ import annotations
 
