@@ -406,3 +406,19 @@ def test_synthetic_speaker_track_closes_and_opens(synth, bob):
     with pytest.raises(TranscriptError) as e:
         utterance_track(bob, motion, 60, params="seed 1")
     assert "params" in one_line(e)
+
+
+def test_synthetic_viseme_postures_carry_their_articulations(synth):
+    from liptorch.synth import Articulation, synth_face
+
+    ps, p = synth["postures"], synth["params"]
+    vp = viseme_postures(None, params=p)
+    assert vp.expr_weights.shape == (len(VISEMES) - 1, 4)
+    # each posture is the synthetic face of the articulation its weights row holds
+    k = vp.names.index("viseme:rounded")
+    art = Articulation.from_array(vp.expr_weights[k])
+    assert art.protrusion_mm > 0 and art.spread < 0
+    assert np.abs(vp.verts[k] - synth_face(p, art)[0]).max() < 1e-3  # float32 storage
+    joined = append_visemes(ps, vp)
+    assert joined.expr_weights.shape == (12 + len(vp.names), 4)
+    assert np.array_equal(joined.expr_weights[12:], vp.expr_weights)
