@@ -2,7 +2,7 @@
 the viseme targets among the postures of the motion PCA.
 
 For each ICT identity (default: the test fixture's identities 3 and 4242, or the full ICT Face
-Model Light with ``--full``): N random postures (``liptorch.postures.ict_postures``), a
+Model Light with ``--full``): N random postures (``liptorch.motion.postures.ict_postures``), a
 K-component motion PCA of them, and the same PCA of the postures plus the 10 viseme postures
 (``liptorch.speech.visemes.viseme_postures``).  A TextGrid (default
 ``tests/data/speech/bob_may_fool.TextGrid``: /b b m p p/, /f/, /uw ow/, /aa aa/) becomes a
@@ -68,9 +68,9 @@ def measure(motion, transcript, fps, up):
 
 
 def main(argv=None):
-    from liptorch.ict import ICTModel
-    from liptorch.motion import fit_motion
-    from liptorch.postures import ict_postures
+    from liptorch.sources.ict import ICTModel
+    from liptorch.motion.pca import fit_motion
+    from liptorch.motion.postures import ict_postures
     from liptorch.speech import FrameGrid, read_transcript
     from liptorch.speech.coarticulation import blend, segments
     from liptorch.speech.measure import lip_metrics

@@ -33,7 +33,7 @@ LIPS = ("outer_upper", "inner_upper", "inner_lower")
 
 @pytest.fixture(scope="module")
 def ict():
-    from liptorch.ict import ICTModel
+    from liptorch.sources.ict import ICTModel
     return ICTModel.from_npz(ICT_NPZ)
 
 
@@ -44,8 +44,8 @@ def rig():
 
 @pytest.fixture(scope="module")
 def synth():
-    from liptorch.motion import fit_motion
-    from liptorch.synth import SpeakerParams, synth_postures
+    from liptorch.motion.pca import fit_motion
+    from liptorch.sources.synth import SpeakerParams, synth_postures
 
     ps = synth_postures(1, 12)
     return {"params": SpeakerParams.from_seed(1), "postures": ps, "motion": fit_motion(ps, 8)}
@@ -268,8 +268,8 @@ def test_viseme_coefficients_are_least_squares_with_the_contour_error(rig):
 
 
 def test_viseme_postures_join_the_posture_set(rig, ict):
-    from liptorch.motion import fit_motion
-    from liptorch.postures import ict_postures
+    from liptorch.motion.pca import fit_motion
+    from liptorch.motion.postures import ict_postures
 
     ps = ict_postures(ict, 3, 40)
     vp = viseme_postures(ps)
@@ -409,7 +409,7 @@ def test_synthetic_speaker_track_closes_and_opens(synth, bob):
 
 
 def test_synthetic_viseme_postures_carry_their_articulations(synth):
-    from liptorch.synth import Articulation, synth_face
+    from liptorch.sources.synth import Articulation, synth_face
 
     ps, p = synth["postures"], synth["params"]
     vp = viseme_postures(None, params=p)

@@ -86,8 +86,8 @@ def utterance_tracks(transcripts: Sequence[Transcript], motion, fps, table=None,
                      targets: VisemeCoefficients | None = None) -> TrackBatch:
     """The tracks of several utterances on one motion model, blended together.
 
-    ``motion``: a :class:`~liptorch.motion.MotionModel` (with ICT expression modes, or the
-    synthetic speaker's with ``params`` its :class:`~liptorch.synth.SpeakerParams`); ``fps``:
+    ``motion``: a :class:`~liptorch.motion.pca.MotionModel` (with ICT expression modes, or the
+    synthetic speaker's with ``params`` its :class:`~liptorch.sources.synth.SpeakerParams`); ``fps``:
     a number or a Fraction; ``table``: a :class:`~.visemes.VisemeTable`, a JSON path, a mapping
     of overrides or None (the default); ``phoneset`` None detects it per transcript;
     ``targets``: already projected targets (else projected here).

@@ -3,7 +3,7 @@
 Every class of :data:`~.phonesets.VISEMES` has a target posture.  For ICT speakers (and every
 motion model with ICT expression modes) a target is a set of ICT/ARKit expression weights
 (:data:`DEFAULT_TABLE`); for the built-in synthetic speaker, which has no expression modes, an
-articulation of its own parameter set (:data:`SYNTH_TABLE`, :class:`liptorch.synth.Articulation`).
+articulation of its own parameter set (:data:`SYNTH_TABLE`, :class:`liptorch.sources.synth.Articulation`).
 Silence uses the ``rest`` target (the coarticulation keeps its own dominance for silence).
 
 **The default ICT table** (:data:`DEFAULT_TABLE`; weights in [0, 1]; ``_L``/``_R`` pairs set
@@ -44,9 +44,9 @@ mm in front of them).  Rounded vowels and /w/ narrow the mouth to 0.88 / 0.86 of
 vowel's width (the acceptance asks ≤ 0.92) and protrude the lips ~10 mm; the open vowel opens
 13 mm at the middle, the mid vowel 6.5 mm, the tongue consonants 4-5 mm.
 
-**The synthetic table** (:data:`SYNTH_TABLE`, :class:`~liptorch.synth.Articulation` fields;
+**The synthetic table** (:data:`SYNTH_TABLE`, :class:`~liptorch.sources.synth.Articulation` fields;
 ``rest`` is the speaker's own scanned articulation): bilabial pressed lips (opening −1.2 mm, jaw
-0: the /b/ of :func:`liptorch.synth.syllable_track`), open = its /a/, rounded = its /u/, spread =
+0: the /b/ of :func:`liptorch.sources.synth.syllable_track`), open = its /a/, rounded = its /u/, spread =
 its /i/, mid = its /e/ with less opening; labiodental nearly closed with a lowered lip line
 (the synthetic speaker has no teeth to tuck under); postalveolar slightly protruded and
 narrowed; dental, alveolar and velar slightly open.
@@ -113,7 +113,7 @@ DEFAULT_TABLE: dict[str, dict[str, float]] = {
     "rest": _w(),
 }
 
-#: class -> synthetic speaker articulation (``liptorch.synth.Articulation`` fields; missing = 0);
+#: class -> synthetic speaker articulation (``liptorch.sources.synth.Articulation`` fields; missing = 0);
 #: ``rest`` absent: the speaker's own articulation.
 SYNTH_TABLE: dict[str, dict[str, float]] = {
     "bilabial": _w(opening_mm=-1.2, jaw_mm=0.0),
@@ -176,7 +176,7 @@ class VisemeTable:
 
 
 def _expression_names() -> tuple[str, ...]:
-    from ..ict import ICT_EXPRESSION_NAMES
+    from ..sources.ict import ICT_EXPRESSION_NAMES
     return ICT_EXPRESSION_NAMES
 
 
@@ -207,7 +207,7 @@ def _check_weights(weights, where: str, names: tuple[str, ...]) -> dict[str, flo
 
 def _check_articulation(values, where: str) -> dict[str, float]:
     from ..errors import ConfigError
-    from ..synth import ARTICULATION_NAMES, Articulation
+    from ..sources.synth import ARTICULATION_NAMES, Articulation
 
     if not isinstance(values, Mapping):
         raise TranscriptError(f"{where}: expected an object {{articulation field: value}}, found "
@@ -359,8 +359,8 @@ def expression_weights(table, names, keys=None) -> tuple[list[str], np.ndarray]:
 def ict_target_faces(source, table=None) -> dict[str, np.ndarray]:
     """``{key: (V, 3) float64}`` mm target faces ``neutral + weights @ expression_modes`` of an
     object with ICT ``neutral (V, 3)``, ``expression_modes (E, V, 3)`` (mm) and
-    ``expression_names``: a :class:`~liptorch.motion.MotionModel` fitted to ICT postures, or an
-    ICT :class:`~liptorch.postures.PostureSet`."""
+    ``expression_names``: a :class:`~liptorch.motion.pca.MotionModel` fitted to ICT postures, or an
+    ICT :class:`~liptorch.io.postureset.PostureSet`."""
     if getattr(source, "expression_modes", None) is None or getattr(source, "neutral", None) \
             is None:
         raise TranscriptError("motion model: expected ICT expression modes (neutral, "
@@ -376,7 +376,7 @@ def ict_target_faces(source, table=None) -> dict[str, np.ndarray]:
 def viseme_faces_ict(model, identity_weights=None, table=None) -> dict[str, np.ndarray]:
     """``{key: (V, 3) float64}`` mm: the targets posed on an ICT identity.
 
-    ``model``: a :class:`~liptorch.ict.ICTModel`; ``identity_weights``: (I,) or None (the
+    ``model``: a :class:`~liptorch.sources.ict.ICTModel`; ``identity_weights``: (I,) or None (the
     neutral identity), as for ``ICTModel.face``.  The faces equal those of ``ict_postures``'
     posing of the same weights."""
     keys, w = expression_weights(table, model.expression_names)
@@ -387,8 +387,8 @@ def viseme_faces_ict(model, identity_weights=None, table=None) -> dict[str, np.n
 
 def synth_articulations(params, table=None) -> dict:
     """``{class: Articulation}`` of the synthetic speaker ``params`` (a
-    :class:`~liptorch.synth.SpeakerParams`); ``rest`` without an entry is its own articulation."""
-    from ..synth import Articulation, SpeakerParams
+    :class:`~liptorch.sources.synth.SpeakerParams`); ``rest`` without an entry is its own articulation."""
+    from ..sources.synth import Articulation, SpeakerParams
 
     if not isinstance(params, SpeakerParams):
         raise TranscriptError(f"params: expected a synthetic SpeakerParams, found "
@@ -405,7 +405,7 @@ def viseme_faces_synth(params, table=None) -> dict[str, np.ndarray]:
     """``{class: (V, 3) float64}`` mm faces of the synthetic speaker ``params`` in each class's
     articulation (:data:`SYNTH_TABLE`, user ``synthetic`` overrides).  Phones with their own ICT
     weights use their class's articulation here."""
-    from ..synth import articulation_faces
+    from ..sources.synth import articulation_faces
 
     arts = synth_articulations(params, table)
     faces = articulation_faces(params, list(arts.values()))
@@ -445,7 +445,7 @@ class VisemeCoefficients:
 
 def viseme_coefficients(motion, faces: Mapping[str, np.ndarray]) -> VisemeCoefficients:
     """Project target faces ``{key: (V, 3) mm}`` onto ``motion`` (a
-    :class:`~liptorch.motion.MotionModel`): ``coeffs (C, P)`` and the contour error per key."""
+    :class:`~liptorch.motion.pca.MotionModel`): ``coeffs (C, P)`` and the contour error per key."""
     keys = list(faces)
     if not keys:
         raise TranscriptError("faces: expected at least one target face, found none")
@@ -499,9 +499,9 @@ def viseme_postures(source, table=None, params=None) -> VisemePostures:
     """The viseme targets of a posture set's speaker (every key of the table except ``rest``,
     which is the neutral/own posture, usually posture 0 already).
 
-    ``source``: an ICT :class:`~liptorch.postures.PostureSet` (its own ``neutral`` and
+    ``source``: an ICT :class:`~liptorch.io.postureset.PostureSet` (its own ``neutral`` and
     ``expression_modes``), or anything with them; with ``params`` (synthetic
-    :class:`~liptorch.synth.SpeakerParams`) the synthetic speaker's targets.
+    :class:`~liptorch.sources.synth.SpeakerParams`) the synthetic speaker's targets.
     """
     table = as_table(table)
     if params is not None:
@@ -519,7 +519,7 @@ def viseme_postures(source, table=None, params=None) -> VisemePostures:
 
 
 def append_visemes(postures, visemes: VisemePostures):
-    """A copy of ``postures`` (a :class:`~liptorch.postures.PostureSet`) with the viseme
+    """A copy of ``postures`` (a :class:`~liptorch.io.postureset.PostureSet`) with the viseme
     postures appended (``verts``, and ``expr_weights`` when it has a column per weight)."""
     n = postures.n_postures
     if visemes.verts.shape[1:] != postures.verts.shape[1:]:
