@@ -204,3 +204,68 @@ def test_run_animation_report(rig, backend):
     assert rep["flagged"]["lower_groups"] == fl.any(1).sum(0).tolist()
     assert rep["groups"] == N_GROUPS and rep["backend"] == backend
     assert 7 / wall <= rep["frames_per_s"] < float("inf")  # the module's own time is within the call's
+
+
+def _mid_gap(verts, an) -> np.ndarray:
+    """Independent measure of a seal, from the vertices alone (numpy): over the middle third of
+    the mouth in θ, the upper lip's lowest visible point minus the lower lip's highest (mm along
+    the cylinder axis; ≤ 0: the lips meet or press), per frame."""
+    v = np.asarray(verts, np.float64)
+    o, up, front = (np.asarray(t, np.float64) for t in (an.origin, an.up, an.front))
+    rel = v - o
+    z, th = rel @ up, np.arctan2(rel @ np.cross(up, front), rel @ front)
+    vis = an.region.numpy() == 0
+    upper = an.lip.numpy() == 0
+    lo_t, hi_t = np.quantile(th[0, vis], [0.0, 1.0])
+    mid = (th > lo_t + (hi_t - lo_t) / 3) & (th < hi_t - (hi_t - lo_t) / 3) & vis
+    out = []
+    for f in range(len(v)):
+        zu = z[f, mid[f] & upper]
+        zl = z[f, mid[f] & ~upper]
+        out.append(zu.min() - zl.max())
+    return np.array(out)
+
+
+def test_requested_seal_closes_open_lips(rig):
+    """A requested closure (``seal``) rebuilds both lips to meet across the mouth: open frames
+    become sealed (gap ≤ 0.5 mm over the middle third, measured independently), no penetration
+    beyond 0.1 mm, frames without a request are bit-identical to an unsealed run."""
+    an, co = rig["animator"], rig["coeffs"]
+    open_frames = [4, 5]  # jawOpen 0.4; jawOpen 0.25 + funnel
+    plain = an(co)
+    gap0 = _mid_gap(plain.verts, an)
+    assert (gap0[open_frames] > 3.0).all()  # really open before
+    seal = torch.zeros(len(co), dtype=torch.bool)
+    seal[open_frames] = True
+    res = an(co, seal=seal)
+    gap1 = _mid_gap(res.verts, an)
+    assert (gap1[open_frames] <= 0.5).all(), gap1[open_frames]
+    pu, pl = margin_penetration(res.verts, an)
+    assert (np.maximum(pu.max(1), pl.max(1)) <= 0.1).all()
+    others = [k for k in range(len(co)) if k not in open_frames]
+    # a sequence with seals runs on the PyTorch path; plain ran where "auto" put it (both agree
+    # to float rounding)
+    torch.testing.assert_close(res.verts[others], plain.verts[others], rtol=0, atol=1e-9)
+    assert res.corrected[open_frames].any(1).all()
+    # batched == frame by frame
+    for k in open_frames:
+        one = an(co[k:k + 1], seal=seal[k:k + 1])
+        torch.testing.assert_close(one.verts[0], res.verts[k], rtol=0, atol=1e-9)
+    lips, corrected, rep = run_animation(an, co, seal=seal)
+    assert rep["sealed_frames"] == 2 and rep["backend"] == "torch"
+    np.testing.assert_allclose(lips, res.verts.float().numpy(), atol=1e-5)
+
+
+def test_seal_refusals(rig):
+    an, co = rig["animator"], rig["coeffs"]
+    with pytest.raises(ConfigError, match=r"seal: expected \(7,\) bool"):
+        an(co, seal=torch.ones(3, dtype=torch.bool))
+    old = an.backend
+    an.backend = "native"
+    try:
+        with pytest.raises(ConfigError, match="requested closures"):
+            an(co, seal=torch.ones(len(co), dtype=torch.bool))
+        # no seal requested: the native kernel still applies
+        an(co, seal=torch.zeros(len(co), dtype=torch.bool))
+    finally:
+        an.backend = old

@@ -154,7 +154,9 @@ class LipAnimator(nn.Module):
         frame = CylinderFrame(*(t.to(coeffs.dtype) for t in (self.origin, self.up, self.front)))
         return Contours(*parts, frame=frame)
 
-    def _chunk(self, coeffs: torch.Tensor) -> AnimationResult:
+    def _chunk(self, coeffs: torch.Tensor, seal: torch.Tensor | None = None) -> AnimationResult:
+        """One chunk on the PyTorch path.  coeffs: (B, P); seal: (B,) bool or None, frames whose
+        lips must meet across the mouth (a requested closure, see :meth:`_correct`)."""
         dt = coeffs.dtype
         _, geo, _, _ = section_planes(self.contours(coeffs), self.config, self.params.to(dt), "adapted")
         B = coeffs.shape[0]
@@ -169,10 +171,14 @@ class LipAnimator(nn.Module):
         pen_before = torch.zeros(B, dtype=dt, device=coeffs.device)
         pen_after = torch.zeros(B, dtype=dt, device=coeffs.device)
         corrected = torch.zeros(B, geo.p_o.shape[1], dtype=torch.bool, device=coeffs.device)
-        frames = flagged.flatten(1).any(1).nonzero().squeeze(1)
+        want = flagged.flatten(1).any(1)
+        if seal is not None:
+            want = want | seal
+        frames = want.nonzero().squeeze(1)
         if len(frames):
             sub = _select(geo, frames)
-            e_h, height, mask, pen_b, pen_a = self._correct(q[frames], sub)
+            e_h, height, mask, pen_b, pen_a = self._correct(
+                q[frames], sub, None if seal is None else seal[frames])
             pen_before[frames], pen_after[frames] = pen_b, pen_a
             corrected = corrected.index_copy(0, frames, mask)
             f, sec = mask.nonzero(as_tuple=True)  # rebuild only the corrected sections
@@ -185,10 +191,16 @@ class LipAnimator(nn.Module):
                 verts = verts.reshape(B, -1, M, 3).index_put((frames[f], sec), pts).reshape(B, -1, 3)
         return AnimationResult(verts, flagged, corrected, pen_before, pen_after)
 
-    def _correct(self, q: torch.Tensor, geo):
-        """Contact correction of flagged frames.  q: (F, S, 2) lip margins in (θ, z) → (e_h
-        (F, S, 3), height (F, S) of the rebuilt planes, corrected (F, S), penetration before (F,),
-        after (F,)); the corrected sections use the b2-solved curve samples ``ab_meet``.
+    def _correct(self, q: torch.Tensor, geo, seal: torch.Tensor | None = None):
+        """Contact correction of flagged frames.  q: (F, S, 2) lip margins in (θ, z); seal: (F,)
+        bool or None → (e_h (F, S, 3), height (F, S) of the rebuilt planes, corrected (F, S),
+        penetration before (F,), after (F,)); the corrected sections use the b2-solved curve
+        samples ``ab_meet``.
+
+        A **seal** (a requested closure: a bilabial, a sealed rest) is the same mechanism asked
+        for where the lips do not touch yet: in a sealed frame every section whose lips are apart
+        by more than ``contact_tol_mm`` is fixed too, so both lips are rebuilt to meet at the
+        pseudo inner contour halfway between them, across the whole mouth.
 
         Each pass sets, in every section where the upper lip's margin is below the lower lip's,
         the pseudo inner contour z_m(θ) and rebuilds those sections toward it.  Both lips then lie
@@ -205,10 +217,14 @@ class LipAnimator(nn.Module):
         ext = self.meet_extreme.to(dt)  # (S, 2), b* = 1: the margin is exactly at the target's z
         e_h, height = geo.e_h, geo.height
         tol = self.contact_tol_mm
+        shut = None if seal is None else seal[:, None]
         for _ in range(self.contact_passes):
             # overlapping sections, and corrected ones that the last pass left not quite touching
             fix_u = (pen_u > tol) | (mask[:, su] & (pen_u.abs() > tol))
             fix_l = (pen_l > tol) | (mask[:, sl] & (pen_l.abs() > tol))
+            if shut is not None:  # requested closures: gaps too
+                fix_u = fix_u | (shut & (pen_u < -tol))
+                fix_l = fix_l | (shut & (pen_l < -tol))
             if not bool(fix_u.any() or fix_l.any()):
                 break
             z_mid = q[..., 1].clone()
@@ -322,8 +338,12 @@ class LipAnimator(nn.Module):
         out = self._native_rig[1].run(native.load(), coeffs, self.contact, torch.get_num_threads())
         return AnimationResult(*out)
 
-    def stream(self, coeffs: torch.Tensor):
-        """Yield :class:`AnimationResult` chunk by chunk (memory flat in T)."""
+    def stream(self, coeffs: torch.Tensor, seal: torch.Tensor | None = None):
+        """Yield :class:`AnimationResult` chunk by chunk (memory flat in T).
+
+        seal: (T,) bool or None — frames whose lips must meet (requested closures; they need
+        ``contact=True``).  A sequence with seals runs on the PyTorch path (the native kernel has
+        no requested closures yet); ``backend="native"`` refuses it."""
         if coeffs.dim() != 2 or coeffs.shape[1] != self.n_components:
             raise ConfigError(f"coeffs: expected (T, {self.n_components}), got {tuple(coeffs.shape)}")
         if not coeffs.is_floating_point():
@@ -334,13 +354,36 @@ class LipAnimator(nn.Module):
         if coeffs.device != self.contour_mean.device:  # the device follows the input
             log.info("moving the animator to %s", coeffs.device)
             self.to(coeffs.device)
-        step = self._chunk_native if self.resolved_backend(coeffs) == "native" else self._chunk
+        seal = self._check_seal(seal, coeffs)
+        if seal is None:
+            step = self._chunk_native if self.resolved_backend(coeffs) == "native" else self._chunk
+            for start in range(0, coeffs.shape[0], self.chunk):
+                yield step(coeffs[start:start + self.chunk])
+            return
         for start in range(0, coeffs.shape[0], self.chunk):
-            yield step(coeffs[start:start + self.chunk])
+            yield self._chunk(coeffs[start:start + self.chunk], seal[start:start + self.chunk])
 
-    def forward(self, coeffs: torch.Tensor) -> AnimationResult:
-        """coeffs: (T, P) float (dtype/device of the result) → :class:`AnimationResult`."""
-        parts = list(self.stream(coeffs))
+    def _check_seal(self, seal, coeffs: torch.Tensor) -> torch.Tensor | None:
+        """None, or seal as a (T,) bool tensor on the coefficients' device."""
+        if seal is None:
+            return None
+        seal = torch.as_tensor(seal, device=coeffs.device)
+        if seal.dtype != torch.bool or tuple(seal.shape) != (coeffs.shape[0],):
+            raise ConfigError(f"seal: expected ({coeffs.shape[0]},) bool (one flag per frame), got "
+                              f"{tuple(seal.shape)} {seal.dtype}")
+        if not bool(seal.any()):
+            return None
+        if not self.contact:
+            raise ConfigError("seal: requested closures need contact correction; got contact=False")
+        if self.backend == "native":
+            raise ConfigError("backend: expected the native kernel to apply, got: requested closures "
+                              "(seal) run on the PyTorch path")
+        return seal
+
+    def forward(self, coeffs: torch.Tensor, seal: torch.Tensor | None = None) -> AnimationResult:
+        """coeffs: (T, P) float (dtype/device of the result); seal: (T,) bool or None (see
+        :meth:`stream`) → :class:`AnimationResult`."""
+        parts = list(self.stream(coeffs, seal))
         if not parts:
             raise ConfigError("coeffs: expected at least one frame, got T = 0")
         return AnimationResult(*(torch.cat([getattr(p, f) for p in parts]) for f in
@@ -378,13 +421,14 @@ def _select(geo, frames: torch.Tensor):
                    frame=CylinderFrame(pick(f.origin), pick(f.up), pick(f.front)))
 
 
-def run_animation(animator: LipAnimator, coeffs: torch.Tensor, progress=None) -> tuple:
+def run_animation(animator: LipAnimator, coeffs: torch.Tensor, progress=None, seal=None) -> tuple:
     """Animate a whole sequence chunk by chunk.
 
     coeffs: (T, P) float → (lips (T, V, 3) float32 numpy, corrected (T,) bool numpy, report dict
     with the ``contact.json`` keys: frames, contact_frames, flagged (box-flagged frames per upper
     and lower group), max_penetration_before_mm, max_penetration_after_mm, frames_per_s — the
-    module's own throughput, without file I/O —, and backend, native or torch).
+    module's own throughput, without file I/O —, backend, native or torch, and sealed_frames, the
+    frames of ``seal`` (T,) bool whose closure was requested; see :meth:`LipAnimator.stream`).
     """
     import numpy as np
 
@@ -398,8 +442,9 @@ def run_animation(animator: LipAnimator, coeffs: torch.Tensor, progress=None) ->
     busy = 0.0
     start = 0
     with torch.no_grad():
-        backend = animator.resolved_backend(coeffs)
-        chunks = animator.stream(coeffs)
+        seal = animator._check_seal(seal, coeffs)
+        backend = "torch" if seal is not None else animator.resolved_backend(coeffs)
+        chunks = animator.stream(coeffs, seal)
         while True:
             t0 = time.perf_counter()
             res = next(chunks, None)
@@ -429,5 +474,6 @@ def run_animation(animator: LipAnimator, coeffs: torch.Tensor, progress=None) ->
         "corrected_frames": int(corrected.sum()),
         "groups": N_GROUPS,
         "backend": backend,
+        "sealed_frames": 0 if seal is None else int(seal.sum()),
     }
     return lips, corrected, report
