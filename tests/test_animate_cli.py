@@ -71,6 +71,58 @@ def test_animate_arkit(files):
     np.testing.assert_allclose(ff.time[1] - ff.time[0], 1 / 60, atol=1e-9)
 
 
+def _gap_mid(lips, ff) -> np.ndarray:
+    """Independent measure from frames.npz alone: over the middle third of the mouth (ICT axis,
+    y up, x across), the upper lip's lowest visible vertex minus the lower lip's highest, mm."""
+    vis = ff.region == 0
+    upper = ff.lip == 0
+    x = lips[..., 0]
+    lo, hi = x[0, vis].min(), x[0, vis].max()
+    mid = (x > lo + (hi - lo) / 3) & (x < hi - (hi - lo) / 3) & vis
+    return np.array([lips[f, mid[f] & upper, 1].min() - lips[f, mid[f] & ~upper, 1].max()
+                     for f in range(len(lips))])
+
+
+def test_animate_arkit_seals_closures_with_rest_calibration(files):
+    """A capture with ARKit closures (MouthClose ≈ JawOpen) and a real capture's resting values:
+    the closure frames come out sealed, the open ones open; --arkit-neutral first subtracts the
+    rest; contact.json counts the sealed frames; --no-seal leaves them as the PCA puts them."""
+    T = 20
+    rest = np.zeros(len(ARKIT_NAMES))
+    for n, v in (("MouthShrugUpper", 0.2), ("MouthRollLower", 0.15), ("MouthStretchLeft", 0.1),
+                 ("MouthStretchRight", 0.1), ("MouthLowerDownLeft", 0.08), ("MouthUpperUpLeft", 0.1)):
+        rest[ARKIT_NAMES.index(n)] = v
+    rows, shut = [], []
+    for k in range(T):
+        w = rest.copy()
+        jaw = 0.05 + 0.3 * (k % 5) / 4
+        w[ARKIT_NAMES.index("JawOpen")] = jaw
+        closed = k % 2 == 0 and k > 0
+        w[ARKIT_NAMES.index("MouthClose")] = jaw if closed else 0.0
+        shut.append(closed)
+        rows.append(f"00:00:02:{k:02d}.000,52," + ",".join(f"{v:.3f}" for v in w))
+    first = "00:00:01:59.000,52," + ",".join(f"{v:.3f}" for v in rest)
+    csv = files / "closures.csv"
+    csv.write_text("Timecode,BlendShapeCount," + ",".join(ARKIT_NAMES) + "\n" + first + "\n"
+                   + "\n".join(rows) + "\n")
+    shut = np.array([False] + shut)
+    out, rep = files / "seal.npz", files / "seal.json"
+    assert main(["animate", str(files / "speaker.pt"), str(files / "motion.npz"), "--arkit", str(csv),
+                 "--arkit-neutral", "first", "-o", str(out), "--report", str(rep)]) == 0
+    ff = load_frames(out)
+    gap = _gap_mid(ff.lips, ff)
+    r = json.loads(rep.read_text())
+    assert r["sealed_frames"] == int(shut.sum()) and r["backend"] == "torch"
+    assert (gap[shut] <= 0.5).all(), gap[shut]
+    assert r["max_penetration_after_mm"] <= 0.1
+    openish = ~shut & (np.arange(len(shut)) % 5 >= 3)
+    assert (gap[openish] > 2.0).all(), gap[openish]
+    assert main(["animate", str(files / "speaker.pt"), str(files / "motion.npz"), "--arkit", str(csv),
+                 "--arkit-neutral", "first", "--no-seal", "-o", str(files / "noseal.npz")]) == 0
+    raw = _gap_mid(load_frames(files / "noseal.npz").lips, ff)
+    assert raw[shut].max() > gap[shut].max() + 0.2  # the seal did the closing, not the PCA alone
+
+
 def test_animate_bad_inputs(files, capsys):
     np.savez(files / "bad.npz", coeffs=np.zeros((5, 7), np.float32), fps=np.array(30.0))
     assert main(["animate", str(files / "speaker.pt"), str(files / "motion.npz"), "--coeffs", str(files / "bad.npz"),

@@ -18,7 +18,15 @@ from .sequences import (
 
 log = logging.getLogger(__name__)
 
-__all__ = ["load_arkit_csv", "arkit_ict_names", "arkit_to_ict", "arkit_to_coeffs", "arkit_sequence"]
+__all__ = ["load_arkit_csv", "arkit_ict_names", "arkit_to_ict", "arkit_to_coeffs", "arkit_sequence",
+           "arkit_seal_frames", "arkit_neutral"]
+
+#: ARKit's definition (Apple, ``mouthClose``): the lips are sealed when mouthClose ≈ jawOpen,
+#: mouthClose being the lip closure independent of the jaw.  A frame is taken as sealed when
+#: MouthClose ≥ SEAL_RATIO × JawOpen and the jaw is open by more than SEAL_MIN_JAW (below that
+#: the lips are at rest, open or shut as the speaker's rest posture has them).
+SEAL_RATIO = 0.9
+SEAL_MIN_JAW = 0.03
 
 
 # --------------------------------------------------------------------------------------------
@@ -205,9 +213,45 @@ def arkit_to_coeffs(motion, weights_ict):
     return torch.addmm(offset, w, matrix)
 
 
-def arkit_sequence(motion, path: str | os.PathLike, fps=60) -> FrameSequence:
-    """A Live Link Face CSV as a :class:`FrameSequence` of ``motion``'s coefficients."""
+def arkit_seal_frames(weights: np.ndarray, names: Sequence[str]) -> np.ndarray:
+    """weights: (T, N) ARKit weights with column ``names`` → (T,) bool, the frames whose lips are
+    sealed by ARKit's definition (:data:`SEAL_RATIO`, :data:`SEAL_MIN_JAW`), read from the raw
+    capture (before any neutral calibration)."""
+    names = [str(n) for n in names]
+    missing = [n for n in ("JawOpen", "MouthClose") if n not in names]
+    if missing:
+        raise FrameInputError(f"weights: expected the ARKit columns JawOpen and MouthClose, "
+                              f"missing {missing}")
+    jaw = np.asarray(weights)[:, names.index("JawOpen")]
+    close = np.asarray(weights)[:, names.index("MouthClose")]
+    return (jaw > SEAL_MIN_JAW) & (close >= SEAL_RATIO * jaw)
+
+
+def arkit_neutral(spec: str | os.PathLike, weights: np.ndarray, names: Sequence[str],
+                  fps=60) -> np.ndarray:
+    """The rest calibration to subtract from a capture (Live Link Face's own "calibrate" idea):
+    ``"first"`` → the capture's first frame; a path → the mean frame of that Live Link CSV (a
+    recording of the speaker's face at rest), its columns matched by name.  → (N,) float32."""
+    if str(spec) == "first":
+        return np.asarray(weights[0], dtype=np.float32)
+    w, n2, _, _ = load_arkit_csv(spec, fps=fps)
+    col = {n: j for j, n in enumerate(n2)}
+    return np.array([w[:, col[n]].mean() for n in names], dtype=np.float32)
+
+
+def arkit_sequence(motion, path: str | os.PathLike, fps=60, neutral=None) -> FrameSequence:
+    """A Live Link Face CSV as a :class:`FrameSequence` of ``motion``'s coefficients, with the
+    frames ARKit calls sealed in ``seal`` (:func:`arkit_seal_frames`).
+
+    neutral: None, ``"first"`` or a rest-calibration CSV (:func:`arkit_neutral`): subtracted
+    from every frame (clamped at 0), so a real capture's resting values (0.05–0.3 on many mouth
+    channels) do not add up into an open mouth."""
     weights, names, rate, time = load_arkit_csv(path, fps=fps)
+    seal = arkit_seal_frames(weights, names)
+    if neutral is not None:
+        rest = arkit_neutral(neutral, weights, names, fps=fps)
+        weights = np.clip(weights - rest[None, :], 0.0, None).astype(np.float32)
+        log.info("ARKit %s: rest calibration subtracted (%s)", path, neutral)
     ict = arkit_to_ict(weights, names, motion.expression_names)
     coeffs = arkit_to_coeffs(motion, torch.from_numpy(np.ascontiguousarray(ict)))
-    return FrameSequence(coeffs=coeffs.numpy().astype(np.float32), fps=rate, time=time)
+    return FrameSequence(coeffs=coeffs.numpy().astype(np.float32), fps=rate, time=time, seal=seal)

@@ -201,12 +201,14 @@ class FrameSequence:
     """PCA coefficients of an animation.
 
     ``coeffs: (T, P) float32``, ``fps: Fraction`` frames per second, ``time: (T,) float64``
-    seconds (strictly increasing).
+    seconds (strictly increasing); ``seal: (T,) bool`` or None, frames whose lips must meet (a
+    requested closure, e.g. an ARKit frame with mouthClose ≈ jawOpen).
     """
 
     coeffs: np.ndarray
     fps: Fraction
     time: np.ndarray
+    seal: np.ndarray | None = None
 
     @property
     def n_frames(self) -> int:
