@@ -164,3 +164,37 @@ def test_synthetic_speaker_recovered_within_noise():
         dist[stage] = d
     assert dist["adapted"].mean() < 0.1 and np.sqrt((dist["adapted"] ** 2).mean()) < 0.15
     assert dist["thickness"].mean() > 3 * dist["adapted"].mean()
+
+
+def test_speak_textgrid_seals_bilabials(files, tmp_path, capsys):
+    """`liptorch speak` on an ARPAbet TextGrid (MFA long format): the frames last the TextGrid,
+    every /p b m/ and the long silences are sealed at their middle (gap ≤ 0.5 mm, measured on the
+    output), open vowels are open, nothing penetrates; a bad phone is one line and no file."""
+    from pathlib import Path
+
+    from liptorch.speech.transcripts import read_transcript
+
+    tg = Path(__file__).parent / "data" / "speech" / "bob_may_fool.TextGrid"
+    out, rep = tmp_path / "speak.npz", tmp_path / "speak.json"
+    assert main(["speak", str(files / "speaker.pt"), str(files / "motion.npz"), "--textgrid", str(tg),
+                 "--fps", "60", "-o", str(out), "--report", str(rep)]) == 0
+    ff = load_frames(out)
+    tr = read_transcript(tg)
+    assert ff.n_frames == int(np.ceil(tr.xmax * 60 - 1e-9)) and ff.fps == 60
+    doc = json.loads(rep.read_text())
+    assert doc["phoneset"] == "arpabet" and doc["phones"] == len(tr.phones)
+    labials = [c for c in doc["closures"] if c["kind"] == "bilabial"]
+    assert len(labials) == sum(p.label.rstrip("012").upper() in ("P", "B", "M") for p in tr.phones)
+    gap = _gap_mid(ff.lips, ff)
+    for c in doc["closures"]:
+        assert gap[c["middle_frame"]] <= 0.5 and c["gap_mm"] <= 0.5, c
+    assert doc["max_penetration_mm"] <= 0.1
+    vowels = [p for p in tr.phones if p.label.rstrip("012").upper() in ("AA", "AE", "AO")]
+    assert vowels and all(gap[int(round((p.start_s + p.end_s) / 2 * 60))] > 3.0 for p in vowels)
+    bad = tmp_path / "bad.TextGrid"
+    bad.write_text(tg.read_text().replace('"OW1"', '"QQ9"', 1))
+    capsys.readouterr()
+    assert main(["speak", str(files / "speaker.pt"), str(files / "motion.npz"), "--textgrid", str(bad),
+                 "-o", str(tmp_path / "b.npz")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "QQ9" in err and not (tmp_path / "b.npz").exists()

@@ -1,0 +1,124 @@
+"""``liptorch speak``: lips from a transcript — a Praat TextGrid (as the Montreal Forced Aligner
+writes it) or an MBROLA ``.pho`` — through viseme targets, Cohen & Massaro coarticulation and
+requested closures (every bilabial sealed at its middle, through the whole phone when it lasts
+≥ 3 frames; silences of 250 ms or more settle sealed), into a ``liptorch-frames/1`` file that lasts
+the transcript's ``xmax`` and works with ``render`` and ``stimuli`` unchanged.
+
+The report (``--report speak.json``) has the phone set detected, the phones read, the viseme of
+every phone, the closures requested with the lip gap at each one's middle frame (mm, over the
+middle third of the mouth, measured on the output lips), the max penetration and frames/s.
+"""
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("speak", help="animate the lips from a TextGrid or .pho transcript")
+    p.add_argument("speaker", help="speaker file from `liptorch fit`")
+    p.add_argument("motion", help="motion model from `liptorch motion`")
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--textgrid", help="Praat TextGrid (long or short text format)")
+    src.add_argument("--pho", help="MBROLA .pho file (SAMPA phones, durations in ms)")
+    p.add_argument("--tier", help="TextGrid tier (default: phones/phone/segments, else the only one)")
+    p.add_argument("--fps", default="60", help="frame rate of the animation (default 60)")
+    p.add_argument("--visemes", metavar="TABLE.json", help="viseme table overriding the default")
+    p.add_argument("--rest", choices=("sealed", "open"), default="sealed",
+                   help="long silences: lips sealed at rest (default) or left as the rest target")
+    p.add_argument("--synth-seed", type=int, default=None,
+                   help="the built-in synthetic speaker's seed (its motion model has no ICT "
+                        "expression modes: targets come from its articulation parameters)")
+    p.add_argument("-o", "--output", required=True, help="frames.npz")
+    p.add_argument("--report", help="speak.json")
+    p.set_defaults(func=run)
+
+
+def _mid_gaps(lips, animator, frames) -> list[float]:
+    """Upper lip's lowest visible vertex minus the lower lip's highest over the middle third of the
+    mouth (mm along the speaker's axis), at each of ``frames``."""
+    import numpy as np
+
+    o, up, front = (t.double().numpy() for t in (animator.origin, animator.up, animator.front))
+    vis = animator.region.numpy() == 0
+    upper = animator.lip.numpy() == 0
+    out = []
+    for f in frames:
+        rel = lips[f].astype(np.float64) - o
+        z, th = rel @ up, np.arctan2(rel @ np.cross(up, front), rel @ front)
+        lo, hi = th[vis].min(), th[vis].max()
+        mid = vis & (th > lo + (hi - lo) / 3) & (th < hi - (hi - lo) / 3)
+        out.append(float(z[mid & upper].min() - z[mid & ~upper].max()))
+    return out
+
+
+def run(a) -> None:
+    import numpy as np
+    import torch
+    from tqdm import tqdm
+
+    from ..animation.animator import LipAnimator, run_animation
+    from ..errors import ConfigError
+    from ..fitting.speaker import load_speaker
+    from ..io.outputs import check_output_file, output_group, write_text_atomic
+    from ..io.rates import parse_fps
+    from ..media.framesfile import pack_frames, save_frames
+    from ..motion.pca import load_motion
+    from ..speech.track import utterance_track
+    from ..speech.transcripts import read_transcript
+
+    out = check_output_file(a.output, arg="-o/--output", suffixes=(".npz",))
+    if a.report is not None:
+        rep = check_output_file(a.report, arg="--report", suffixes=(".json",))
+        if rep.resolve() == out.resolve():
+            raise ConfigError(f"--report: expected another file than -o/--output, got {a.report}")
+    fps = parse_fps(a.fps, "--fps")
+    if a.pho is not None and a.tier is not None:
+        raise ConfigError("--tier: expected it with --textgrid, got --pho (a .pho file has no tiers)")
+    if a.visemes is not None and not Path(a.visemes).is_file():
+        raise ConfigError(f"--visemes: expected an existing JSON file, got {a.visemes!r}")
+    t0 = time.perf_counter()
+    transcript = read_transcript(a.textgrid or a.pho, a.tier)
+    speaker = load_speaker(a.speaker)
+    motion = load_motion(a.motion)
+    params = None
+    if not motion.has_expression_modes:
+        if a.synth_seed is None:
+            raise ConfigError("--synth-seed: expected the synthetic speaker's seed, got none (the "
+                              "motion model has no ICT expression modes, so the viseme targets "
+                              "come from the synthetic speaker's articulation parameters)")
+        from ..sources.synth import SpeakerParams
+
+        params = SpeakerParams.from_seed(a.synth_seed)
+    track = utterance_track(transcript, motion, fps, table=a.visemes, params=params)
+    req = track.requests
+    seal = req.sealed & ~req.rest if a.rest == "open" else req.sealed
+    animator = LipAnimator.from_speaker(speaker, motion)
+    coeffs = track.coeffs.detach().to(torch.float32).cpu()
+    with tqdm(total=len(coeffs), unit="frame", desc="speak", disable=None) as bar:
+        lips, corrected, report = run_animation(animator, coeffs, progress=bar.update,
+                                                seal=torch.as_tensor(np.asarray(seal, bool)))
+    closures = []
+    for r in req.closures:
+        if a.rest == "open" and r.kind == "silence":
+            continue
+        mid = (r.first_frame + r.last_frame) // 2
+        closures.append({"kind": r.kind, "label": r.label, "start_s": r.start_s, "end_s": r.end_s,
+                         "frames": [r.first_frame, r.last_frame], "middle_frame": mid,
+                         "gap_mm": _mid_gaps(lips, animator, [mid])[0]})
+    doc = {**track.report, "closures": closures, "sealed_frames": report["sealed_frames"],
+           "max_penetration_mm": report["max_penetration_after_mm"],
+           "animation_frames_per_s": report["frames_per_s"],
+           "frames_per_s": len(coeffs) / (time.perf_counter() - t0), "rest": a.rest,
+           "source": str(a.textgrid or a.pho)}
+    ff = pack_frames(speaker, motion, lips, coeffs, fps, track.time, corrected, texture=speaker.texture)
+    with output_group():  # frames file and report appear together or not at all
+        save_frames(ff, out)
+        if a.report is not None:
+            write_text_atomic(a.report, json.dumps(doc, indent=1) + "\n")
+    gaps = [c["gap_mm"] for c in closures]
+    print(f"wrote {a.output}: {len(coeffs)} frames at {fps} fps ({track.report['duration_s']:.2f} s), "
+          f"{track.report['phones']} phones ({track.report['phoneset']}), {len(closures)} closures "
+          f"sealed (gap at their middle {max(gaps) if gaps else 0:.2f} mm at most), penetration "
+          f"{report['max_penetration_after_mm']:.3f} mm, {doc['frames_per_s']:.0f} frames/s")
