@@ -49,7 +49,8 @@ from OpenGL import GL
 r = pyrender.OffscreenRenderer(8, 8)
 s = {k: GL.glGetString(getattr(GL, "GL_" + k.upper())) for k in ("renderer", "version", "vendor")}
 r.delete()
-print(json.dumps({k: v.decode("utf-8", "replace") if isinstance(v, bytes) else v for k, v in s.items()}))
+import sys
+sys.stdout.write(json.dumps({k: v.decode("utf-8", "replace") if isinstance(v, bytes) else v for k, v in s.items()}) + "\n")
 """
 
 
