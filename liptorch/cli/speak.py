@@ -82,6 +82,7 @@ def run(a) -> None:
     transcript = read_transcript(a.textgrid or a.pho, a.tier)
     speaker = load_speaker(a.speaker)
     motion = load_motion(a.motion)
+    animator = LipAnimator.from_speaker(speaker, motion)  # one face topology, else one line
     params = None
     if not motion.has_expression_modes:
         if a.synth_seed is None:
@@ -94,7 +95,6 @@ def run(a) -> None:
     track = utterance_track(transcript, motion, fps, table=a.visemes, params=params)
     req = track.requests
     seal = req.sealed & ~req.rest if a.rest == "open" else req.sealed
-    animator = LipAnimator.from_speaker(speaker, motion)
     coeffs = track.coeffs.detach().to(torch.float32).cpu()
     with tqdm(total=len(coeffs), unit="frame", desc="speak", disable=None) as bar:
         lips, corrected, report = run_animation(animator, coeffs, progress=bar.update,
