@@ -446,6 +446,13 @@ def _cli(*args, cwd):
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
+def _nonempty(path: str) -> bool:
+    try:
+        return any(True for _ in os.scandir(path))
+    except FileNotFoundError:  # removed between the two looks
+        return False
+
+
 def _cpu_s(pid: int) -> float:
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
@@ -477,8 +484,11 @@ def test_signals_mid_run_leave_no_finished_file(base, tmp_path):
     while pending and time.monotonic() < deadline:
         for (cmd, sig), (p, d) in list(pending.items()):
             assert p.poll() is None, f"{cmd} finished before it could be signalled with {sig.name}"
+            # scan: its output is being written (a hidden temporary folder holding the file; the
+            # output check's own writability probe is an empty folder that comes and goes first)
             ready = _cpu_s(p.pid) > 3.5 if cmd == "fit" else any(
-                e.name.startswith(fileio.TMP_PREFIX) for e in os.scandir(d))
+                e.name.startswith(fileio.TMP_PREFIX) and e.is_dir() and _nonempty(e.path)
+                for e in os.scandir(d))
             if ready:
                 p.send_signal(sig)
                 del pending[(cmd, sig)]
