@@ -603,7 +603,7 @@ def test_stimuli_sigint_keeps_the_index_consistent(rig, tmp_path, gl):
 
     f = str(rig["dir"] / "frames.npz")
     m = _manifest(tmp_path / "m.csv", [[n, f, "", "", "", "", "video-only", ""]
-                                       for n in ("a", "b", "c")])
+                                       for n in "abcdefgh"])  # enough rows to be caught mid-set
     o = tmp_path / "o"
     o.mkdir()
     proc = _spawn(["stimuli", m, "-o", o, "--size", "32x24", "--fps", "1000"], tmp_path)
