@@ -35,24 +35,6 @@ def add_parser(sub) -> None:
     p.set_defaults(func=run)
 
 
-def _mid_gaps(lips, animator, frames) -> list[float]:
-    """Upper lip's lowest visible vertex minus the lower lip's highest over the middle third of the
-    mouth (mm along the speaker's axis), at each of ``frames``."""
-    import numpy as np
-
-    o, up, front = (t.double().numpy() for t in (animator.origin, animator.up, animator.front))
-    vis = animator.region.numpy() == 0
-    upper = animator.lip.numpy() == 0
-    out = []
-    for f in frames:
-        rel = lips[f].astype(np.float64) - o
-        z, th = rel @ up, np.arctan2(rel @ np.cross(up, front), rel @ front)
-        lo, hi = th[vis].min(), th[vis].max()
-        mid = vis & (th > lo + (hi - lo) / 3) & (th < hi - (hi - lo) / 3)
-        out.append(float(z[mid & upper].min() - z[mid & ~upper].max()))
-    return out
-
-
 def run(a) -> None:
     import numpy as np
     import torch
@@ -65,6 +47,7 @@ def run(a) -> None:
     from ..io.rates import parse_fps
     from ..media.framesfile import pack_frames, save_frames
     from ..motion.pca import load_motion
+    from ..speech.measure import surface_gap_mm
     from ..speech.track import utterance_track
     from ..speech.transcripts import read_transcript
 
@@ -106,7 +89,8 @@ def run(a) -> None:
         mid = (r.first_frame + r.last_frame) // 2
         closures.append({"kind": r.kind, "label": r.label, "start_s": r.start_s, "end_s": r.end_s,
                          "frames": [r.first_frame, r.last_frame], "middle_frame": mid,
-                         "gap_mm": _mid_gaps(lips, animator, [mid])[0]})
+                         "gap_mm": surface_gap_mm(lips, animator.region, animator.lip, animator.origin,
+                                                  animator.up, animator.front, [mid])[0]})
     doc = {**track.report, "closures": closures, "sealed_frames": report["sealed_frames"],
            "max_penetration_mm": report["max_penetration_after_mm"],
            "animation_frames_per_s": report["frames_per_s"],

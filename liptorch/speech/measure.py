@@ -84,3 +84,26 @@ def lip_metrics(contours, up) -> dict[str, np.ndarray]:
 
 
 __all__ = ["MIDDLE", "lip_metrics"]
+
+
+def surface_gap_mm(lips, region, lip, origin, up, front, frames) -> list[float]:
+    """The gap of the animated lip *surface* (rather than of the contours): over the middle third
+    of the mouth in θ about the axis, the upper lip's lowest visible vertex minus the lower lip's
+    highest, mm along ``up``, at each of ``frames``.
+
+    lips: (T, V, 3) mm; region: (V,) 0 = visible lip; lip: (V,) 0 = upper lip; origin, up, front:
+    (3,) the speaker's cylinder axis and the direction toward the face.  ≤ 0: sealed or pressed.
+    """
+    o, u, fr = (np.asarray(x.detach().cpu().numpy() if hasattr(x, "detach") else x,
+                           dtype=np.float64).reshape(3) for x in (origin, up, front))
+    vis = np.asarray(region).reshape(-1) == 0
+    upper = np.asarray(lip).reshape(-1) == 0
+    side = np.cross(u, fr)
+    out = []
+    for f in frames:
+        rel = np.asarray(lips[f], dtype=np.float64) - o
+        z, th = rel @ u, np.arctan2(rel @ side, rel @ fr)
+        lo, hi = th[vis].min(), th[vis].max()
+        mid = vis & (th > lo + (hi - lo) * MIDDLE[0]) & (th < lo + (hi - lo) * MIDDLE[1])
+        out.append(float(z[mid & upper].min() - z[mid & ~upper].max()))
+    return out
