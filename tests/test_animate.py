@@ -38,6 +38,15 @@ def margin_penetration(verts, an) -> tuple[np.ndarray, np.ndarray]:
     return np.array(pu), np.array(pl)
 
 
+def _without_contact(an, co):
+    """The animator's output for ``co`` with contact detection and correction off."""
+    an.contact = False
+    try:
+        return an(co)
+    finally:
+        an.contact = True
+
+
 @pytest.fixture(scope="module")
 def rig():
     r = ict_animation_rig(3)
@@ -69,9 +78,7 @@ def test_contact_found_and_corrected(rig, backend):
     assert (res.penetration_after <= 0.1).all()
     assert res.corrected[pressed].any(1).all()
     # open-mouth frames are untouched
-    an.contact = False
-    plain = an(co)
-    an.contact = True
+    plain = _without_contact(an, co)
     for k in (4, 5):
         assert not res.corrected[k].any()
         torch.testing.assert_close(res.verts[k], plain.verts[k])
@@ -84,11 +91,7 @@ def test_lips_meet_where_corrected(rig, backend):
     there: |gap| ≤ 0.1 mm), and sections not corrected are untouched."""
     an, co = rig["animator"], rig["coeffs"]
     res = an(co)
-    an.contact = False
-    try:
-        plain = an(co)
-    finally:
-        an.contact = True
+    plain = _without_contact(an, co)
     pu0, pl0 = margin_penetration(plain.verts, an)
     pu1, pl1 = margin_penetration(res.verts, an)
     before = np.maximum(pu0.max(1), pl0.max(1))
@@ -136,11 +139,7 @@ def test_boxes_never_miss_an_overlap(rig, backend):
     sd = motion.explained_variance[:12].double().sqrt()
     co = torch.randn(400, 12, generator=gen, dtype=torch.float64) * sd * 0.8
     flagged = an(co).flagged
-    an.contact = False
-    try:
-        plain = an(co)
-    finally:
-        an.contact = True
+    plain = _without_contact(an, co)
     pen_u, pen_l = margin_penetration(plain.verts, an)
     gu, gl = an.group_upper, an.group_lower  # (Nu+2, G), (Nl+2, G) memberships
     n_overlap = 0
@@ -183,11 +182,7 @@ def test_run_animation_report(rig, backend):
     res = an(co)
     np.testing.assert_array_equal(lips, res.verts.numpy())
     np.testing.assert_array_equal(corrected, res.corrected.any(1).numpy())
-    an.contact = False
-    try:
-        plain = an(co)
-    finally:
-        an.contact = True
+    plain = _without_contact(an, co)
     pu0, pl0 = margin_penetration(plain.verts, an)
     pu1, pl1 = margin_penetration(lips, an)
     before, after = np.maximum(pu0.max(1), pl0.max(1)), np.maximum(pu1.max(1), pl1.max(1))

@@ -294,10 +294,7 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
             _group.append((done, path, tmp_dir, created))
             tmp_dir = None
         else:
-            try:
-                os.replace(done, path)
-            except OSError as exc:
-                raise OutputPathError(f"{path}: could not replace it ({_reason(exc)})") from None
+            _replace(done, path)
         ok = True
     finally:
         with _signals_deferred():  # not cut short half-way by SIGINT/SIGTERM
@@ -305,6 +302,14 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
                 shutil.rmtree(tmp_dir, ignore_errors=True)
             if not ok:
                 _remove_empty(created)
+
+
+def _replace(done: Path, path: Path) -> None:
+    """Rename the finished temporary onto the output (one-line OutputPathError on failure)."""
+    try:
+        os.replace(done, path)
+    except OSError as exc:
+        raise OutputPathError(f"{path}: could not replace it ({_reason(exc)})") from None
 
 
 _group: list | None = None
@@ -350,10 +355,7 @@ def output_group() -> Iterator[None]:
         raise_if_signalled()
         with _signals_deferred():
             for done, path, _, _ in pending:
-                try:
-                    os.replace(done, path)
-                except OSError as exc:
-                    raise OutputPathError(f"{path}: could not replace it ({_reason(exc)})") from None
+                _replace(done, path)
         ok = True
     finally:
         _group = None
