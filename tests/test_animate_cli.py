@@ -198,3 +198,32 @@ def test_speak_textgrid_seals_bilabials(files, tmp_path, capsys):
                  "-o", str(tmp_path / "b.npz")]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "QQ9" in err and not (tmp_path / "b.npz").exists()
+
+
+def test_speak_api_batch_equals_one_by_one(files):
+    """The Python API under `speak`: several utterances in one call (one blend, one animation
+    run over all their frames) give exactly what each gives alone, each lasting its own xmax."""
+    from pathlib import Path
+
+    from liptorch.fitting.speaker import load_speaker
+    from liptorch.media.utterance import SpeakSettings, speak
+    from liptorch.motion.pca import load_motion
+    from liptorch.speech.transcripts import read_transcript
+
+    data = Path(__file__).parent / "data" / "speech"
+    trs = [read_transcript(data / n) for n in ("bob_may_fool.TextGrid", "mfa_ipa_short.TextGrid",
+                                               "hello.pho")]
+    spk, mot = load_speaker(files / "speaker.pt"), load_motion(files / "motion.npz")
+    st = SpeakSettings(fps=50)
+    together = speak(spk, mot, trs, st)
+    assert [u.frames.n_frames for u in together] == [int(np.ceil(t.xmax * 50 - 1e-9)) for t in trs]
+    for t, u in zip(trs, together):
+        (alone,) = speak(spk, mot, [t], st)
+        np.testing.assert_allclose(u.lips, alone.lips, atol=1e-4)
+        np.testing.assert_array_equal(u.seal, alone.seal)
+        assert u.report["closures"] == alone.report["closures"] or all(
+            abs(a["gap_mm"] - b["gap_mm"]) < 1e-3 for a, b in zip(u.report["closures"],
+                                                                  alone.report["closures"]))
+        assert abs(u.report["max_penetration_mm"] - alone.report["max_penetration_mm"]) < 1e-4
+    assert together[0].seal.any() and together[0].report["phoneset"] == "arpabet"
+    assert together[1].report["phoneset"] == "ipa"

@@ -421,7 +421,8 @@ def _select(geo, frames: torch.Tensor):
                    frame=CylinderFrame(pick(f.origin), pick(f.up), pick(f.front)))
 
 
-def run_animation(animator: LipAnimator, coeffs: torch.Tensor, progress=None, seal=None) -> tuple:
+def run_animation(animator: LipAnimator, coeffs: torch.Tensor, progress=None, seal=None,
+                  per_frame: bool = False) -> tuple:
     """Animate a whole sequence chunk by chunk.
 
     coeffs: (T, P) float → (lips (T, V, 3) float32 numpy, corrected (T,) bool numpy, report dict
@@ -429,12 +430,15 @@ def run_animation(animator: LipAnimator, coeffs: torch.Tensor, progress=None, se
     and lower group), max_penetration_before_mm, max_penetration_after_mm, frames_per_s — the
     module's own throughput, without file I/O —, backend, native or torch, and sealed_frames, the
     frames of ``seal`` (T,) bool whose closure was requested; see :meth:`LipAnimator.stream`).
+    With ``per_frame`` the report also has ``penetration_after_mm``: (T,) float64 numpy, each
+    frame's penetration after correction (not JSON: for callers that split a run).
     """
     import numpy as np
 
     T = int(coeffs.shape[0])
     lips = np.empty((T, animator.region.numel(), 3), np.float32)
     corrected = np.zeros(T, bool)
+    pen_frames = np.zeros(T, np.float64)
     flag_u = torch.zeros(N_GROUPS, dtype=torch.long)
     flag_l = torch.zeros(N_GROUPS, dtype=torch.long)
     contact = flagged_frames = 0
@@ -454,6 +458,7 @@ def run_animation(animator: LipAnimator, coeffs: torch.Tensor, progress=None, se
             n = res.verts.shape[0]
             lips[start:start + n] = res.verts.to(torch.float32).cpu().numpy()
             corrected[start:start + n] = res.corrected.any(1).cpu().numpy()
+            pen_frames[start:start + n] = res.penetration_after.to(torch.float64).cpu().numpy()
             fl = res.flagged.cpu()
             flag_u += fl.any(2).sum(0)
             flag_l += fl.any(1).sum(0)
@@ -476,4 +481,6 @@ def run_animation(animator: LipAnimator, coeffs: torch.Tensor, progress=None, se
         "backend": backend,
         "sealed_frames": 0 if seal is None else int(seal.sum()),
     }
+    if per_frame:
+        report["penetration_after_mm"] = pen_frames
     return lips, corrected, report

@@ -36,19 +36,14 @@ def add_parser(sub) -> None:
 
 
 def run(a) -> None:
-    import numpy as np
-    import torch
     from tqdm import tqdm
 
-    from ..animation.animator import LipAnimator, run_animation
     from ..errors import ConfigError
     from ..fitting.speaker import load_speaker
     from ..io.outputs import check_output_file, output_group, write_text_atomic
-    from ..io.rates import parse_fps
-    from ..media.framesfile import pack_frames, save_frames
+    from ..media.framesfile import save_frames
+    from ..media.utterance import SpeakSettings, speak
     from ..motion.pca import load_motion
-    from ..speech.measure import surface_gap_mm
-    from ..speech.track import utterance_track
     from ..speech.transcripts import read_transcript
 
     out = check_output_file(a.output, arg="-o/--output", suffixes=(".npz",))
@@ -56,53 +51,35 @@ def run(a) -> None:
         rep = check_output_file(a.report, arg="--report", suffixes=(".json",))
         if rep.resolve() == out.resolve():
             raise ConfigError(f"--report: expected another file than -o/--output, got {a.report}")
-    fps = parse_fps(a.fps, "--fps")
     if a.pho is not None and a.tier is not None:
         raise ConfigError("--tier: expected it with --textgrid, got --pho (a .pho file has no tiers)")
     if a.visemes is not None and not Path(a.visemes).is_file():
         raise ConfigError(f"--visemes: expected an existing JSON file, got {a.visemes!r}")
+    settings = SpeakSettings(fps=_fps(a.fps), rest=a.rest, visemes=a.visemes, synth_seed=a.synth_seed)
     t0 = time.perf_counter()
     transcript = read_transcript(a.textgrid or a.pho, a.tier)
     speaker = load_speaker(a.speaker)
     motion = load_motion(a.motion)
-    animator = LipAnimator.from_speaker(speaker, motion)  # one face topology, else one line
-    params = None
-    if not motion.has_expression_modes:
-        if a.synth_seed is None:
-            raise ConfigError("--synth-seed: expected the synthetic speaker's seed, got none (the "
-                              "motion model has no ICT expression modes, so the viseme targets "
-                              "come from the synthetic speaker's articulation parameters)")
-        from ..sources.synth import SpeakerParams
-
-        params = SpeakerParams.from_seed(a.synth_seed)
-    track = utterance_track(transcript, motion, fps, table=a.visemes, params=params)
-    req = track.requests
-    seal = req.sealed & ~req.rest if a.rest == "open" else req.sealed
-    coeffs = track.coeffs.detach().to(torch.float32).cpu()
-    with tqdm(total=len(coeffs), unit="frame", desc="speak", disable=None) as bar:
-        lips, corrected, report = run_animation(animator, coeffs, progress=bar.update,
-                                                seal=torch.as_tensor(np.asarray(seal, bool)))
-    closures = []
-    for r in req.closures:
-        if a.rest == "open" and r.kind == "silence":
-            continue
-        mid = (r.first_frame + r.last_frame) // 2
-        closures.append({"kind": r.kind, "label": r.label, "start_s": r.start_s, "end_s": r.end_s,
-                         "frames": [r.first_frame, r.last_frame], "middle_frame": mid,
-                         "gap_mm": surface_gap_mm(lips, animator.region, animator.lip, animator.origin,
-                                                  animator.up, animator.front, [mid])[0]})
-    doc = {**track.report, "closures": closures, "sealed_frames": report["sealed_frames"],
-           "max_penetration_mm": report["max_penetration_after_mm"],
-           "animation_frames_per_s": report["frames_per_s"],
-           "frames_per_s": len(coeffs) / (time.perf_counter() - t0), "rest": a.rest,
+    if not motion.has_expression_modes and a.synth_seed is None:
+        raise ConfigError("--synth-seed: expected the synthetic speaker's seed, got none (the "
+                          "motion model has no ICT expression modes, so the viseme targets "
+                          "come from the synthetic speaker's articulation parameters)")
+    with tqdm(unit="frame", desc="speak", disable=None) as bar:
+        (utt,) = speak(speaker, motion, [transcript], settings, progress=bar.update)
+    doc = {**utt.report, "frames_per_s": len(utt.lips) / (time.perf_counter() - t0),
            "source": str(a.textgrid or a.pho)}
-    ff = pack_frames(speaker, motion, lips, coeffs, fps, track.time, corrected, texture=speaker.texture)
     with output_group():  # frames file and report appear together or not at all
-        save_frames(ff, out)
+        save_frames(utt.frames, out)
         if a.report is not None:
             write_text_atomic(a.report, json.dumps(doc, indent=1) + "\n")
-    gaps = [c["gap_mm"] for c in closures]
-    print(f"wrote {a.output}: {len(coeffs)} frames at {fps} fps ({track.report['duration_s']:.2f} s), "
-          f"{track.report['phones']} phones ({track.report['phoneset']}), {len(closures)} closures "
-          f"sealed (gap at their middle {max(gaps) if gaps else 0:.2f} mm at most), penetration "
-          f"{report['max_penetration_after_mm']:.3f} mm, {doc['frames_per_s']:.0f} frames/s")
+    gaps = [c["gap_mm"] for c in doc["closures"]]
+    print(f"wrote {a.output}: {doc['frames']} frames at {settings.fps} fps ({doc['duration_s']:.2f} s), "
+          f"{doc['phones']} phones ({doc['phoneset']}), {len(gaps)} closures sealed (gap at their "
+          f"middle {max(gaps) if gaps else 0:.2f} mm at most), penetration "
+          f"{doc['max_penetration_mm']:.3f} mm, {doc['frames_per_s']:.0f} frames/s")
+
+
+def _fps(text: str):
+    from ..io.rates import parse_fps
+
+    return parse_fps(text, "--fps")

@@ -1,0 +1,171 @@
+"""Frames files from transcripts: the Python API under ``liptorch speak`` (and the stimuli's
+transcript rows).
+
+:func:`speak` takes a speaker, its motion model and one or more
+:class:`~liptorch.speech.transcripts.Transcript` (read with
+:func:`~liptorch.speech.transcripts.read_transcript`: a Praat TextGrid or an MBROLA ``.pho``)
+and returns one :class:`Utterance` per transcript:
+
+1. the coefficient tracks of all utterances in one blend
+   (:func:`liptorch.speech.track.utterance_tracks`: viseme targets projected on the motion
+   model, Cohen & Massaro coarticulation, closure requests);
+2. the lips of every frame of every utterance in one animation run (the frames of all
+   utterances back to back, so batching is over the whole set), with the requested closures
+   sealed by the contact mechanism (every bilabial at its middle, through the whole phone when
+   it lasts ≥ 3 frames; silences of 250 ms or more with ``rest="sealed"``);
+3. a ``liptorch-frames/1`` :class:`~.framesfile.FramesFile` per utterance that lasts the
+   transcript's ``xmax`` (frame k at k / fps), and its report (the ``speak.json`` document).
+
+Shapes: T frames, P motion components, V lip vertices.
+"""
+from __future__ import annotations
+
+import logging
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import numpy as np
+import torch
+
+from ..errors import ConfigError
+from ..io.rates import parse_fps
+from .framesfile import FramesFile, pack_frames
+
+log = logging.getLogger(__name__)
+
+REST_MODES = ("sealed", "open")
+
+
+@dataclass
+class SpeakSettings:
+    """How transcripts become lips.
+
+    ``fps``: frame rate (number, ``"num/den"`` or Fraction; default 60); ``rest``: long silences
+    ``"sealed"`` (lips closed at rest) or ``"open"`` (the rest target, unsealed); ``visemes``:
+    a viseme table (JSON path, a mapping of overrides, a
+    :class:`~liptorch.speech.visemes.VisemeTable`) or None for the default; ``synth_seed``: the
+    built-in synthetic speaker's seed, needed when the motion model has no ICT expression modes
+    (the targets then come from that speaker's articulation parameters); ``phoneset``: None
+    detects it per transcript; ``coarticulation``: a
+    :class:`~liptorch.speech.coarticulation.CoarticulationSettings` or None (the defaults).
+    """
+
+    fps: Any = 60
+    rest: str = "sealed"
+    visemes: Any = None
+    synth_seed: int | None = None
+    phoneset: str | None = None
+    coarticulation: Any = None
+
+    def __post_init__(self):
+        from ..settings import check_int
+
+        self.fps = parse_fps(self.fps, "fps")
+        if self.rest not in REST_MODES:
+            raise ConfigError(f"rest: expected one of {', '.join(REST_MODES)}, got {self.rest!r}")
+        if isinstance(self.visemes, (str, os.PathLike)) and not Path(self.visemes).is_file():
+            raise ConfigError(f"visemes: expected an existing JSON file, got {str(self.visemes)!r}")
+        if self.synth_seed is not None:
+            self.synth_seed = check_int("synth_seed", self.synth_seed, 0, 2**63 - 1)
+
+
+@dataclass(frozen=True)
+class Utterance:
+    """One spoken transcript: ``frames`` (the ``liptorch-frames/1`` file), ``report`` (the
+    ``speak.json`` document), ``track`` (:class:`liptorch.speech.track.Track`), ``seal (T,)``
+    bool (the frames sealed on request), ``lips (T, V, 3)`` float32 mm."""
+
+    frames: FramesFile
+    report: dict
+    track: Any
+    seal: np.ndarray
+    lips: np.ndarray
+
+
+def _viseme_params(motion, settings: SpeakSettings):
+    if motion.has_expression_modes:
+        return None
+    if settings.synth_seed is None:
+        raise ConfigError("synth_seed: expected the synthetic speaker's seed, got none (the motion "
+                          "model has no ICT expression modes, so the viseme targets come from the "
+                          "synthetic speaker's articulation parameters)")
+    from ..sources.synth import SpeakerParams
+
+    return SpeakerParams.from_seed(settings.synth_seed)
+
+
+def speak(speaker, motion, transcripts: Sequence, settings: SpeakSettings | None = None,
+          progress: Callable[[int], None] | None = None, animator=None) -> list[Utterance]:
+    """Animate ``speaker`` (a :class:`liptorch.fitting.speaker.Speaker`) with ``motion`` (a
+    :class:`liptorch.motion.pca.MotionModel`) for each of ``transcripts`` → one
+    :class:`Utterance` each, in order.
+
+    ``progress(n)`` is called after each animated chunk of n frames (all utterances together);
+    ``animator``: a :class:`liptorch.animation.animator.LipAnimator` of this speaker and motion
+    model to reuse (else one is made: it checks that they share one face topology).
+    """
+    from ..animation.animator import LipAnimator, run_animation
+    from ..speech.measure import surface_gap_mm
+    from ..speech.track import utterance_tracks
+
+    settings = SpeakSettings() if settings is None else settings
+    if not isinstance(settings, SpeakSettings):
+        raise ConfigError(f"settings: expected SpeakSettings, got {type(settings).__name__}")
+    items = list(transcripts)
+    t0 = time.perf_counter()
+    if animator is None:
+        animator = LipAnimator.from_speaker(speaker, motion)  # one face topology, else one line
+    params = _viseme_params(motion, settings)
+    batch = utterance_tracks(items, motion, settings.fps, table=settings.visemes, params=params,
+                             coarticulation=settings.coarticulation, phoneset=settings.phoneset)
+    seals, coeffs = [], []
+    for tr in batch.tracks:
+        req = tr.requests
+        seals.append(np.asarray(req.sealed & ~req.rest if settings.rest == "open" else req.sealed,
+                                bool))
+        coeffs.append(tr.coeffs.detach().to(torch.float32).cpu())
+    all_coeffs = torch.cat(coeffs)
+    all_seal = torch.as_tensor(np.concatenate(seals))
+    lips, corrected, anim = run_animation(animator, all_coeffs, progress=progress, seal=all_seal,
+                                          per_frame=True)
+    per_frame_s = (time.perf_counter() - t0) / max(len(all_coeffs), 1)
+    out, start = [], 0
+    for tr, seal, c in zip(batch.tracks, seals, coeffs):
+        n = len(c)
+        lp, corr = lips[start:start + n], corrected[start:start + n]
+        closures = []
+        for r in tr.requests.closures:
+            if settings.rest == "open" and r.kind == "silence":
+                continue
+            mid = (r.first_frame + r.last_frame) // 2
+            gap = surface_gap_mm(lp, animator.region, animator.lip, animator.origin, animator.up,
+                                 animator.front, [mid])[0]
+            closures.append({"kind": r.kind, "label": r.label, "start_s": r.start_s,
+                             "end_s": r.end_s, "frames": [r.first_frame, r.last_frame],
+                             "middle_frame": mid, "gap_mm": gap})
+        report = {**tr.report, "closures": closures, "sealed_frames": int(seal.sum()),
+                  "max_penetration_mm": float(anim["penetration_after_mm"][start:start + n].max()),
+                  "animation_frames_per_s": anim["frames_per_s"],
+                  "frames_per_s": 1.0 / per_frame_s if per_frame_s > 0 else None,
+                  "rest": settings.rest, "backend": anim["backend"]}
+        ff = pack_frames(speaker, motion, lp, c, settings.fps, tr.time, corr,
+                         texture=speaker.texture)
+        out.append(Utterance(ff, report, tr, seal, lp))
+        start += n
+    return out
+
+
+def speak_files(speaker, motion, paths: Sequence[str | os.PathLike], tier: str | None = None,
+                settings: SpeakSettings | None = None, progress=None) -> list[Utterance]:
+    """:func:`speak` on transcript files (TextGrid or ``.pho``, :func:`read_transcript`);
+    ``tier`` picks the TextGrid tier of every file (None: phones/phone/segments, else the only
+    interval tier)."""
+    from ..speech.transcripts import read_transcript
+
+    return speak(speaker, motion, [read_transcript(p, tier) for p in paths], settings, progress)
+
+
+__all__ = ["REST_MODES", "SpeakSettings", "Utterance", "speak", "speak_files"]
