@@ -84,12 +84,19 @@ def test_contact_found_and_corrected(rig, backend):
         torch.testing.assert_close(res.verts[k], plain.verts[k])
 
 
-def test_lips_meet_where_corrected(rig, backend):
+def test_lips_meet_where_corrected(rig, backend, monkeypatch):
     """Checked from the output vertices alone (numpy oracle): the pressed frames overlapped by
-    more than 0.1 mm before; after the correction no margin lies more than 0.1 mm inside the
-    other lip anywhere across the mouth, corrected sections are closed, not opened (the lips touch
-    there: |gap| ≤ 0.1 mm), and sections not corrected are untouched."""
+    more than 0.1 mm before; after the section correction no margin lies more than 0.1 mm inside
+    the other lip anywhere across the mouth, corrected sections are closed, not opened (the lips
+    touch there: |gap| ≤ 0.1 mm), and sections not corrected are untouched.  The slice separation
+    after it (animation/separation.py) only moves vertices along the up axis, in frames with
+    contact, by at most 1.5 mm (measured 1.14 mm on the rolled upper lip, 0.13 mm elsewhere)."""
+    import liptorch.animation.animator as animator_module
+
     an, co = rig["animator"], rig["coeffs"]
+    final = an(co)
+    monkeypatch.setattr(animator_module, "separate", lambda verts, *a, **k: (
+        verts, torch.zeros(verts.shape[0], dtype=torch.bool)))
     res = an(co)
     plain = _without_contact(an, co)
     pu0, pl0 = margin_penetration(plain.verts, an)
@@ -109,6 +116,12 @@ def test_lips_meet_where_corrected(rig, backend):
     M = an.config.samples
     same = ~res.corrected.repeat_interleave(M, 1)  # (T, V) vertices of sections not corrected
     assert torch.equal(res.verts[same], plain.verts[same])
+    d = (final.verts - res.verts).double()
+    up = an.up.double()
+    along = d @ up
+    assert float((d - along[..., None] * up).abs().max()) <= 1e-9
+    assert float(along.abs().max()) <= 1.5 and float(along[[0, 4, 5]].abs().max()) == 0.0
+    assert torch.equal(final.corrected | res.corrected, final.corrected)
 
 
 def test_animator_equals_generate_adapted(rig, backend):
@@ -264,3 +277,68 @@ def test_seal_refusals(rig):
         an(co, seal=torch.zeros(len(co), dtype=torch.bool))
     finally:
         an.backend = old
+
+
+def slice_overlap_oracle(verts, an, width: float) -> np.ndarray:
+    """Independent oracle, numpy only: (T,) the largest amount by which the lower lip's highest
+    vertex lies above the upper lip's lowest in a vertical slice ``width`` mm wide across the
+    mouth (lateral coordinate along up × front), over slices starting at 8 offsets."""
+    v = np.asarray(verts, np.float64)
+    o, up, front = (np.asarray(t, np.float64) for t in (an.origin, an.up, an.front))
+    side = np.cross(up, front)
+    side /= np.linalg.norm(side)
+    h, x = (v - o) @ up, (v - o) @ side
+    upper = np.asarray(an.lip) == 0
+    worst = np.zeros(len(v))
+    for f in range(len(v)):
+        for off in np.linspace(0, width, 8, endpoint=False):
+            b = np.floor((x[f] - off) / width).astype(int)
+            for k in np.intersect1d(b[upper], b[~upper]):
+                worst[f] = max(worst[f], h[f, ~upper & (b == k)].max() - h[f, upper & (b == k)].min())
+    return worst
+
+
+def test_no_vertical_overlap_in_any_slice(rig, backend, monkeypatch):
+    """After contact correction the lips never overlap in a vertical slice up to 1 mm wide
+    (checked by the numpy oracle at 0.25, 0.5 and 1 mm and 8 slice offsets), also on lips driven
+    into each other (mouthPress 1, rolled upper lip); the report's penetration says the same.
+    Probe: without the slice separation the pressed frames overlap by more than 0.1 mm."""
+    import liptorch.animation.animator as animator_module
+
+    an, co = rig["animator"], rig["coeffs"]
+    res = an(co)
+    for width in (0.25, 0.5, 1.0):
+        assert slice_overlap_oracle(res.verts, an, width).max() <= 1e-6, width
+    assert float(res.penetration_after.max()) <= 0.02
+    monkeypatch.setattr(animator_module, "separate", lambda verts, *a, **k: (
+        verts, torch.zeros(verts.shape[0], dtype=torch.bool)))
+    raw = an(co)
+    assert slice_overlap_oracle(raw.verts, an, 1.0)[[1, 2, 3, 6]].max() > 0.1
+
+
+def test_separation_gradcheck_and_batching():
+    """float64 gradcheck of the separation, and a batch equals its frames one by one."""
+    from liptorch.animation.separation import separate
+
+    g = torch.Generator().manual_seed(0)
+    n = 24
+    x = torch.linspace(-6, 6, n, dtype=torch.float64)
+    up_l = torch.stack([x, 0.3 * torch.sin(x) + 0.05 * torch.rand(n, generator=g, dtype=torch.float64),
+                        torch.zeros(n, dtype=torch.float64)], -1)
+    lo_l = up_l.clone()
+    lo_l[:, 1] = 0.3 * torch.sin(x + 0.1) + 0.2  # above the upper lip: overlapping
+    lo_l[:, 0] += 0.13
+    verts = torch.cat([up_l, lo_l])[None].repeat(3, 1, 1)
+    verts[1, :, 1] += 0.1 * verts[1, :, 0]  # another slope
+    verts[2, n:, 1] -= 1.0                   # apart: nothing moves
+    lip = torch.cat([torch.zeros(n, dtype=torch.long), torch.ones(n, dtype=torch.long)])
+    o = torch.zeros(3, dtype=torch.float64)
+    up = torch.tensor([0.0, 1.0, 0.0], dtype=torch.float64)
+    front = torch.tensor([0.0, 0.0, 1.0], dtype=torch.float64)
+    out, moved = separate(verts, lip, o, up, front)
+    assert moved.tolist() == [True, True, False] and torch.equal(out[2], verts[2])
+    for f in range(3):
+        one, _ = separate(verts[f:f + 1], lip, o, up, front)
+        torch.testing.assert_close(one[0], out[f], rtol=0, atol=0)
+    v = verts[:2].clone().requires_grad_(True)
+    assert torch.autograd.gradcheck(lambda t: separate(t, lip, o, up, front)[0], (v,), eps=1e-7, atol=1e-6)

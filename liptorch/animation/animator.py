@@ -37,6 +37,7 @@ import torch
 from torch import nn
 
 from . import native
+from .separation import separate, slice_overlap
 from ..geometry import curves
 from ..geometry.contours import Contours, interp_monotone
 from ..geometry.cylinder import CylinderFrame
@@ -189,7 +190,46 @@ class LipAnimator(nn.Module):
                 pts = sub.p_o[f, sec].unsqueeze(1) + ab[..., :1] * a_axis + ab[..., 1:] * b_axis
                 M = self.config.samples
                 verts = verts.reshape(B, -1, M, 3).index_put((frames[f], sec), pts).reshape(B, -1, 3)
-        return AnimationResult(verts, flagged, corrected, pen_before, pen_after)
+        return self._separate(AnimationResult(verts, flagged, corrected, pen_before, pen_after))
+
+    def _separate(self, res: AnimationResult) -> AnimationResult:
+        """The slice-by-slice separation of both backends' output (:mod:`.separation`): the
+        moved sections join ``corrected``, and ``penetration_after`` is the larger of the margin
+        measure and the slice overlap left (mm)."""
+        dt = res.verts.dtype  # in float64 whatever the dtype: the bins must not follow rounding
+        verts, moved = separate(res.verts.double(), self.lip, self.origin, self.up, self.front)
+        verts = verts.to(dt)
+        corrected = res.corrected
+        if bool(moved.any()):
+            dv = (verts - res.verts).abs().sum(-1) > 0  # (B, V)
+            S = corrected.shape[1]
+            per_section = dv.reshape(dv.shape[0], S, -1).any(-1)
+            corrected = corrected | per_section
+        return AnimationResult(verts, res.flagged, corrected, res.penetration_before,
+                               self.penetration(verts).to(res.penetration_after.dtype))
+
+    def penetration(self, verts: torch.Tensor) -> torch.Tensor:
+        """verts: (B, V, 3) lips → (B,) mm ≥ 0, liptorch's own penetration measure: the larger of
+        the margin measure (how far a lip margin lies inside the other lip's margin line at the
+        same θ, :meth:`_overlap`) and the slice overlap (the upper lip's lowest vertex below the
+        lower lip's highest in a vertical slice up to 1 mm wide, :func:`.separation.slice_overlap`)."""
+        dt = verts.dtype
+        M, mv = self.config.samples, self.config.visible_samples
+        ext = verts.reshape(verts.shape[0], -1, M, 3)[:, :, mv - 1]
+        frame = CylinderFrame(*(t.to(dt) for t in (self.origin, self.up, self.front)))
+        q = q_coords(frame.to_cyl(ext), torch.ones(verts.shape[0], dtype=dt, device=verts.device))
+        qu, ql = q[:, self.strip_upper], q[:, self.strip_lower]
+
+        def inside(a, b):  # a's margins below b's margin line, where b reaches (b sorted by θ)
+            tb, order = torch.sort(b[..., 0], 1)
+            zb = torch.gather(b[..., 1], 1, order)
+            at = interp_monotone(a[..., 0], tb, zb.unsqueeze(-1)).squeeze(-1)
+            reach = (a[..., 0] >= tb[:, :1]) & (a[..., 0] <= tb[:, -1:])
+            return torch.where(reach, at - a[..., 1], torch.zeros_like(at))
+
+        margin = torch.maximum(inside(qu, ql).max(1).values,
+                               (-inside(ql, qu)).max(1).values).clamp_min(0)
+        return torch.maximum(margin, slice_overlap(verts, self.lip, self.origin, self.up, self.front))
 
     def _correct(self, q: torch.Tensor, geo, seal: torch.Tensor | None = None):
         """Contact correction of flagged frames.  q: (F, S, 2) lip margins in (θ, z); seal: (F,)
@@ -218,13 +258,18 @@ class LipAnimator(nn.Module):
         e_h, height = geo.e_h, geo.height
         tol = self.contact_tol_mm
         shut = None if seal is None else seal[:, None]
+        if shut is not None:  # the level seal's heights, fixed from the uncorrected meeting line
+            lvl_u, lvl_l, w_u, w_l = self._level(q, z_u, z_l, shut)
         for _ in range(self.contact_passes):
             # overlapping sections, and corrected ones that the last pass left not quite touching
             fix_u = (pen_u > tol) | (mask[:, su] & (pen_u.abs() > tol))
             fix_l = (pen_l > tol) | (mask[:, sl] & (pen_l.abs() > tol))
-            if shut is not None:  # requested closures: gaps too
-                fix_u = fix_u | (shut & (pen_u < -tol))
-                fix_l = fix_l | (shut & (pen_l < -tol))
+            if shut is not None:  # requested closures: gaps too, and a level seal in the middle
+                z_u, z_l = torch.where(w_u, lvl_u, z_u), torch.where(w_l, lvl_l, z_l)
+                off_u = w_u & ((q[:, su, 1] - z_u).abs() > tol)
+                off_l = w_l & ((q[:, sl, 1] - z_l).abs() > tol)
+                fix_u = fix_u | (shut & (pen_u < -tol)) | off_u
+                fix_l = fix_l | (shut & (pen_l < -tol)) | off_l
             if not bool(fix_u.any() or fix_l.any()):
                 break
             z_mid = q[..., 1].clone()
@@ -248,6 +293,46 @@ class LipAnimator(nn.Module):
             pen_u, pen_l, z_u, z_l = self._overlap(q)
         after = torch.maximum(pen_u.max(1).values, pen_l.max(1).values)
         return e_h, height, mask, before.clamp_min(0), after.clamp_min(0)
+
+    def _level(self, q: torch.Tensor, z_u: torch.Tensor, z_l: torch.Tensor, shut: torch.Tensor):
+        """The pseudo inner contour of a sealed frame, level across the middle of the mouth.
+
+        q: (F, S, 2) margins; z_u, z_l: (F, Nu+2), (F, Nl+2) the meeting heights at the upper and
+        lower strip sections; shut: (F, 1) bool → (the levelled heights (F, Nu+2), (F, Nl+2),
+        and where they apply (F, Nu+2), (F, Nl+2) bool: the sections of shut frames in the
+        middle two thirds).  They are computed once, from the meeting line before correction,
+        and stay the targets of those sections through every pass.
+
+        Over the middle third of the mouth (θ between 1/3 and 2/3 of the way from corner to
+        corner) the lips of a requested closure meet at one height, the mean meeting height
+        there; from 1/6 to 1/3 (and 2/3 to 5/6) a raised-cosine blend joins it to the meeting
+        heights toward the corners.  A sealed mouth then reads as sealed by any measure of the
+        middle (the upper lip's lowest point minus the lower lip's highest ≈ 0), not only
+        section by section (the free contact line sags by up to 0.5 mm across the middle on
+        ICT speakers, the tubercle of the upper lip).
+        """
+        su, sl = self.strip_upper, self.strip_lower
+        a, b = q[:, :1, 0], q[:, self.config.layout.corner_b:self.config.layout.corner_b + 1, 0]
+        span = (b - a).abs().clamp_min(1e-9)
+
+        def weight(th):
+            s = ((th - a) / span * torch.sign(b - a)).clamp(0, 1)
+            d = torch.minimum(s, 1 - s)  # distance from the nearer corner, 0..0.5
+            t = ((d - 1 / 6) * 6).clamp(0, 1)  # 0 at 1/6 (and 5/6), 1 at 1/3 (and 2/3)
+            return 0.5 - 0.5 * torch.cos(torch.pi * t)
+
+        w_u, w_l = weight(q[:, su, 0]), weight(q[:, sl, 0])
+        full = torch.cat([w_u, w_l], 1) >= 1 - 1e-9
+        z_all = torch.cat([z_u, z_l], 1)
+        level = (z_all * full).sum(1, keepdim=True) / full.sum(1, keepdim=True).clamp_min(1)
+        has = full.any(1, keepdim=True) & shut
+        lvl_l = z_l + w_l * (level - z_l)
+        # the upper lip's targets on the lower lip's target line (piecewise linear in θ between
+        # the lower sections), so an upper margin at its target lies exactly on the lower margin line
+        tu = torch.cummax(q[:, su, 0], 1).values
+        tl = torch.cummax(q[:, sl, 0], 1).values
+        lvl_u = interp_monotone(tu, tl, lvl_l.unsqueeze(-1)).squeeze(-1)
+        return lvl_u, lvl_l, has & (w_u > 0), has & (w_l > 0)
 
     def _margins(self, verts: torch.Tensor, geo) -> torch.Tensor:
         """(B, V, 3) → (B, S, 2) lip margins (extreme points) in (θ, z) mm."""
@@ -335,8 +420,16 @@ class LipAnimator(nn.Module):
         key = self._native_key()
         if self._native_rig is None or self._native_rig[0] != key:
             self._native_rig = (key, native.NativeRig(self))
-        out = self._native_rig[1].run(native.load(), coeffs, self.contact, torch.get_num_threads())
-        return AnimationResult(*out)
+        if not self.contact:
+            return AnimationResult(*self._native_rig[1].run(native.load(), coeffs, False,
+                                                            torch.get_num_threads()))
+        # the kernel computes in float64 whatever the input; the separation runs on its float64
+        # output too, so a float32 result is the float64 one rounded (as on the PyTorch path)
+        out = self._separate(AnimationResult(*self._native_rig[1].run(
+            native.load(), coeffs.double(), True, torch.get_num_threads())))
+        dt = coeffs.dtype
+        return AnimationResult(out.verts.to(dt), out.flagged, out.corrected,
+                               out.penetration_before.to(dt), out.penetration_after.to(dt))
 
     def stream(self, coeffs: torch.Tensor, seal: torch.Tensor | None = None):
         """Yield :class:`AnimationResult` chunk by chunk (memory flat in T).
