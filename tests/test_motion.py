@@ -263,3 +263,99 @@ def test_cli_ict_end_to_end(tmp_path, capsys):
     model = load_motion(m)
     assert model.n_components == 5 and model.has_expression_modes
     capsys.readouterr()
+
+
+# ------------------------------------------------------------------------------ weights, visemes
+
+def test_weighted_pca_equals_repeated_postures():
+    """A posture of weight w fits like w copies of it (the oracle: the unweighted PCA of the
+    repeated postures)."""
+    from dataclasses import replace
+
+    ps = toy_postures(n=9, n_v=50, seed=4)
+    w = np.array([1, 3, 1, 2, 1, 1, 5, 1, 1], dtype=np.float64)
+    weighted = fit_motion(replace(ps, posture_weights=w), components=5)
+    rep = np.repeat(np.arange(9), w.astype(int))
+    copies = fit_motion(replace(ps, verts=ps.verts[rep], expr_weights=ps.expr_weights[rep]),
+                        components=5)
+    plain = fit_motion(ps, components=5)
+    torch.testing.assert_close(weighted.mean, copies.mean, atol=1e-5, rtol=0)
+    # same components (their signs are normalised alike) and variance shares
+    torch.testing.assert_close(weighted.components, copies.components, atol=1e-4, rtol=0)
+    torch.testing.assert_close(weighted.explained_ratio, copies.explained_ratio, atol=1e-9, rtol=0)
+    # the variance: Σw · n / (n - 1) normalisation, the sample variance at unit weights
+    n, n_rep = 9, len(rep)
+    torch.testing.assert_close(weighted.explained_variance * (w.sum() * (n - 1) / n),
+                               copies.explained_variance * (n_rep - 1), rtol=1e-9, atol=0)
+    # and the weights matter (probe of the tolerances above: unit weights are 1e-1 away)
+    assert float((plain.mean - copies.mean).abs().max()) > 1e-1
+
+
+def test_viseme_projection_errors_of_the_motion_model(ict_set, ict_model, tmp_path):
+    from liptorch.speech.visemes import append_visemes, viseme_postures
+
+    joined = append_visemes(ict_set, viseme_postures(ict_set), 12.0)
+    m = fit_motion(joined, components=12)
+    assert list(m.viseme_error_mm) == joined.names[24:] and len(m.viseme_error_mm) == 10
+    assert ict_model.viseme_error_mm == {}
+    # oracle: least squares of each whole face over the components in numpy, then the
+    # distances at the contour vertices (each once)
+    A = m.components.double().reshape(12, -1).numpy().T
+    mean = m.mean.double().reshape(-1).numpy()
+    cv = joined.contour_vertices()
+    for i, name in zip(joined.viseme_indices(), m.viseme_error_mm):
+        x = joined.verts[i].astype(np.float64).reshape(-1)
+        rec = (mean + A @ np.linalg.lstsq(A, x - mean, rcond=None)[0]).reshape(-1, 3)
+        d = np.linalg.norm(rec[cv] - joined.verts[i][cv], axis=1)
+        assert m.viseme_error_mm[name]["rms_mm"] == pytest.approx(np.sqrt((d ** 2).mean()), abs=1e-4)
+        assert m.viseme_error_mm[name]["max_mm"] == pytest.approx(d.max(), abs=1e-4)
+    # the motion file keeps them; files without them (older ones) load with none
+    path = save_motion(m, tmp_path / "m.npz")
+    back = load_motion(path).viseme_error_mm
+    assert list(back) == list(m.viseme_error_mm)
+    for name, e in m.viseme_error_mm.items():
+        assert back[name] == pytest.approx(e, abs=1e-12)
+    old = rewrite_npz(path, tmp_path / "old.npz", viseme_names=None, viseme_error_mm=None)
+    assert load_motion(old).viseme_error_mm == {}
+    half = rewrite_npz(path, tmp_path / "half.npz", viseme_error_mm=None)
+    with pytest.raises(FrameInputError) as e:
+        load_motion(half)
+    one_line_error(e, "viseme_names", "viseme_error_mm", "together")
+    neg = rewrite_npz(path, tmp_path / "neg.npz", viseme_error_mm=lambda a: -a)
+    with pytest.raises(FrameInputError) as e:
+        load_motion(neg)
+    one_line_error(e, "viseme_error_mm", ">= 0")
+
+
+def test_weighted_viseme_postures_are_spanned():
+    """The point of `postures --visemes`: with the visemes among 40 postures at the default
+    weight (0.5 × 40 = 20), a 12-component model spans them.  Measured on the fixture, identity
+    4242 (bilabial, max over the contour vertices): 2.19 mm without them, 1.65 mm appended with
+    weight 1, 0.15 mm with weight 20 (probe: fit_motion ignoring posture_weights fails both
+    bounds below, 1.65 mm)."""
+    from liptorch.sources.ict import ICTModel
+    from liptorch.motion.postures import ict_postures
+    from liptorch.speech.visemes import (append_visemes, ict_target_faces, viseme_coefficients,
+                                         viseme_postures)
+
+    ps = ict_postures(ICTModel.from_npz(require_ict()), 4242, 40)
+    faces = ict_target_faces(ps)
+    before = viseme_coefficients(fit_motion(ps, 12), faces)
+    after = viseme_coefficients(fit_motion(append_visemes(ps, viseme_postures(ps), 20.0), 12), faces)
+    b = before.row("bilabial")
+    assert after.error_max_mm[b] < 0.4 and after.error_max_mm[b] < 0.2 * before.error_max_mm[b]
+    others = [i for i, k in enumerate(after.keys) if k != "rest"]
+    assert after.error_max_mm[others].max() < 0.6 * before.error_max_mm[others].max()
+    assert set(after.in_postures) == set(after.keys) - {"rest"} and not before.in_postures
+
+
+def test_cli_motion_reports_viseme_errors(tmp_path, capsys):
+    p, m = tmp_path / "postures.npz", tmp_path / "motion.npz"
+    assert main(["postures", "--ict-npz", str(require_ict()), "--seed", "3", "--count", "20",
+                 "--visemes", "-o", str(p)]) == 0
+    assert main(["motion", str(p), "-o", str(m), "--components", "12"]) == 0
+    text = capsys.readouterr().out
+    model = load_motion(m)
+    e = model.viseme_error_mm["viseme:bilabial"]
+    assert f"bilabial {e['rms_mm']:.2f}/{e['max_mm']:.2f}" in text
+    assert "viseme projection error (contour vertices, RMS / max mm)" in text

@@ -225,3 +225,96 @@ def test_cli_postures_bad_input(tmp_path, capsys):
                  "-o", str(tmp_path / "p.npz")]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("error: --count") and "\n" not in err
+
+
+# ------------------------------------------------------------------------------ viseme postures
+
+def test_viseme_postures_named_and_weighted_round_trip(tmp_path, ict_set):
+    from liptorch.speech.errors import TranscriptError
+    from liptorch.speech.visemes import append_visemes, viseme_postures
+
+    joined = append_visemes(ict_set, viseme_postures(ict_set), 7.5)
+    back = load_postures(save_postures(joined, tmp_path / "p.npz"))
+    n_v = joined.n_postures - COUNT
+    assert n_v == 10
+    assert back.names == [""] * COUNT + [f"viseme:{c}" for c in (
+        "bilabial", "labiodental", "rounded", "open", "mid", "spread", "dental", "alveolar",
+        "postalveolar", "velar")]
+    np.testing.assert_array_equal(back.weights, np.r_[np.ones(COUNT), np.full(n_v, 7.5)])
+    np.testing.assert_array_equal(back.viseme_indices(), np.arange(COUNT, COUNT + n_v))
+    np.testing.assert_array_equal(back.verts, joined.verts)
+    # appending the same visemes twice would give two postures of one name
+    with pytest.raises(TranscriptError) as e:
+        append_visemes(back, viseme_postures(back))
+    one_line_error(e, "viseme:bilabial", "already")
+
+
+def test_files_without_names_or_weights_load(tmp_path, ict_set):
+    """Posture files written before posture_names / posture_weights existed."""
+    from liptorch.speech.visemes import append_visemes, viseme_postures
+
+    src = save_postures(append_visemes(ict_set, viseme_postures(ict_set), 3.0), tmp_path / "n.npz")
+    old = rewrite_npz(src, tmp_path / "old.npz", posture_names=None, posture_weights=None)
+    with np.load(old) as d:
+        assert "posture_names" not in d.files and "posture_weights" not in d.files
+    back = load_postures(old)
+    assert back.names == [""] * back.n_postures and back.posture_weights is None
+    np.testing.assert_array_equal(back.weights, np.ones(back.n_postures))
+    assert len(back.viseme_indices()) == 0
+
+
+@pytest.mark.parametrize("changes, words", [
+    ({"posture_weights": np.r_[np.ones(9), 0.0]}, ["posture_weights[9]", "(0, 1e+06]", "0"]),
+    ({"posture_weights": np.r_[-1.0, np.ones(9)]}, ["posture_weights[0]", "-1"]),
+    ({"posture_weights": np.r_[np.nan, np.ones(9)]}, ["posture_weights", "finite"]),
+    ({"posture_weights": np.ones(9)}, ["posture_weights", "(10,)", "(9,)"]),
+    ({"posture_names": np.array(["a"] * 9)}, ["posture_names", "one name per posture", "(9,)"]),
+    ({"posture_names": np.array(["", "x", "x"] + [""] * 7)}, ["posture_names", "distinct", "'x'"]),
+    ({"posture_names": np.arange(10)}, ["posture_names", "strings"]),
+])
+def test_malformed_names_and_weights(tmp_path, changes, words):
+    path = _write(tmp_path, **changes)
+    with pytest.raises(FrameInputError) as e:
+        load_postures(path)
+    one_line_error(e, str(path), *words)
+
+
+def test_cli_postures_visemes(tmp_path, capsys):
+    npz = require_ict()
+    out = tmp_path / "postures.npz"
+    table = tmp_path / "table.json"
+    table.write_text('{"phones": {"UW1": {"class": "rounded", "weights": {"mouthPucker": 0.9}}}}')
+    assert main(["postures", "--ict-npz", str(npz), "--seed", str(SEED), "--count", "6",
+                 "--visemes", str(table), "-o", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "6 postures + 11 viseme postures of weight 3" in text      # default 0.5 x --count
+    ps = load_postures(out)
+    assert ps.n_postures == 17 and ps.names[-1] == "viseme:phone:UW1"
+    np.testing.assert_array_equal(ps.weights, np.r_[np.ones(6), np.full(11, 3.0)])
+    # the phone's own posture is the neutral face plus its weights, on the same identity
+    i = ps.expression_names.index("mouthPucker")
+    assert ps.expr_weights[-1, i] == pytest.approx(0.9) and ps.expr_weights[-1].sum() == \
+        pytest.approx(0.9)
+    assert np.abs(ps.verts[-1] - (ps.neutral + 0.9 * ps.expression_modes[i])).max() < 1e-3
+    assert main(["postures", "--ict-npz", str(npz), "--seed", str(SEED), "--count", "6",
+                 "--visemes", "--viseme-weight", "40", "-o", str(out)]) == 0
+    ps = load_postures(out)
+    assert ps.n_postures == 16 and ps.names[6] == "viseme:bilabial"
+    assert float(ps.weights[-1]) == 40.0
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--viseme-weight", "5"], ["--viseme-weight", "with --visemes"]),
+    (["--visemes", "--viseme-weight", "0"], ["--viseme-weight", "(0, 1e+06]", "0"]),
+    (["--visemes", "--viseme-weight", "nan"], ["--viseme-weight", "nan"]),
+    (["--visemes", "missing.json"], ["--visemes", "missing.json"]),
+])
+def test_cli_postures_viseme_errors(tmp_path, capsys, args, words):
+    out = tmp_path / "p.npz"
+    assert main(["postures", "--ict-npz", str(require_ict()), "--count", "5", *args,
+                 "-o", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: ") and "\n" not in err
+    for w in words:
+        assert w in err, (w, err)
+    assert not out.exists()

@@ -290,6 +290,26 @@ def test_viseme_postures_join_the_posture_set(rig, ict):
     assert after.mean() < 0.8 * before.mean()
 
 
+def test_track_reports_the_motion_models_own_viseme_errors(ict, bob):
+    """speak's viseme_projection_mm says which targets the motion model was fitted with, and
+    its RMS is the motion file's viseme_error_mm (the same faces, projected the same way)."""
+    from liptorch.motion.pca import fit_motion
+    from liptorch.motion.postures import ict_postures
+
+    ps = ict_postures(ict, 3, 30)
+    motion = fit_motion(append_visemes(ps, viseme_postures(ps), 15.0), 12)
+    proj = utterance_track(bob, motion, 60).report["viseme_projection_mm"]
+    for key, e in proj.items():
+        assert e["in_postures"] == (key != "rest")
+        if key != "rest":
+            own = motion.viseme_error_mm[f"viseme:{key}"]
+            assert e["rms_mm"] == pytest.approx(own["rms_mm"], abs=2e-3)
+            assert e["max_mm"] == pytest.approx(own["max_mm"], abs=2e-3)
+    plain = utterance_track(bob, fit_motion(ps, 12), 60).report["viseme_projection_mm"]
+    assert not any(e["in_postures"] for e in plain.values())
+    assert plain["bilabial"]["max_mm"] > 2 * proj["bilabial"]["max_mm"]
+
+
 # --------------------------------------------------------------------------- tracks
 
 def test_track_lasts_the_textgrid_and_reports_its_phones(rig, bob):

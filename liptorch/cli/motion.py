@@ -39,3 +39,7 @@ def run(a) -> None:
         f"{p + 1}:{100 * float(c):.1f}%" for p, c in enumerate(cum)))
     print(f"contour reconstruction error: mean {m.contour_error_mm['mean']:.3f} mm, "
           f"max {m.contour_error_mm['max']:.3f} mm")
+    if m.viseme_error_mm:
+        print("viseme projection error (contour vertices, RMS / max mm): " + ", ".join(
+            f"{name[len('viseme:'):]} {e['rms_mm']:.2f}/{e['max_mm']:.2f}"
+            for name, e in m.viseme_error_mm.items()))

@@ -28,12 +28,19 @@ key                    shape, dtype        meaning
 ``neutral``            (V, 3) float32      ICT speakers only: the speaker's neutral face, mm
 ``expression_modes``   (E, V, 3) float32   ICT speakers only: blendshape deltas, mm
 ``expression_names``   (E,) str            ICT speakers only: ARKit names (``jawOpen``, ...)
+``posture_names``      (P,) str            optional: a name per posture, ``""`` for a random
+                                           one, ``viseme:<key>`` for a viseme target
+                                           (``liptorch postures --visemes``)
+``posture_weights``    (P,) float64        optional: the weight of each posture in the motion
+                                           PCA (> 0; absent: all 1)
 =====================  ==================  =====================================================
 
 ``neutral``, ``expression_modes`` and ``expression_names`` come together or not at all; with
 them an ARKit weight vector ``e: (E,)`` gives the face ``neutral + Σ e_j expression_modes[j]``
 (:func:`liptorch.motion.sequences.arkit_to_coeffs`).  The full mesh is kept (teeth and tongue are needed
 by the renderer); select the scanned face with ``verts[:, face_region[0]:face_region[1]]``.
+Files written before ``posture_names`` / ``posture_weights`` existed load with every posture
+unnamed and of weight 1.
 
 Size: 200 postures of the 21,451-vertex ICT mesh are 51 MB of ``verts`` plus 14 MB of
 ``expression_modes``; the file is not compressed (loading speed matters more).
@@ -54,7 +61,7 @@ from .npzsafe import check_array, check_format, check_index_range, check_keys, o
 
 log = logging.getLogger(__name__)
 
-__all__ = ["POSTURES_FORMAT", "PATH_KEYS", "PostureSet", "validate_postures", "save_postures", "load_postures"]
+__all__ = ["POSTURES_FORMAT", "PATH_KEYS", "VISEME_PREFIX", "PostureSet", "validate_postures", "save_postures", "load_postures"]
 
 POSTURES_FORMAT = "liptorch-postures/1"
 #: Largest ``verts`` array of a posture set (float32): 2 GiB, e.g. 8342 postures of the
@@ -63,6 +70,10 @@ POSTURES_FORMAT = "liptorch-postures/1"
 MAX_POSTURES_BYTES = 2 << 30
 PATH_KEYS = ("outer_upper", "outer_lower", "inner_upper", "inner_lower")
 ICT_EXTRA_KEYS = ("neutral", "expression_modes", "expression_names")
+#: the name prefix of a viseme target posture (``viseme:bilabial``, ``viseme:phone:UW1``)
+VISEME_PREFIX = "viseme:"
+#: largest posture weight accepted (a weight is a posture's multiplicity in the PCA)
+MAX_POSTURE_WEIGHT = 1e6
 
 
 # --------------------------------------------------------------------------------------------
@@ -80,7 +91,9 @@ class PostureSet:
     * ``expr_weights: (P, E) float32`` (``(P, 0)`` if unknown);
     * ``face_region: (start, stop)``; ``regions: {name: (start, stop)}``;
     * ICT speakers: ``neutral: (V, 3) float32`` mm, ``expression_modes: (E, V, 3) float32`` mm
-      deltas, ``expression_names: list[str]`` (length E); otherwise None / None / [].
+      deltas, ``expression_names: list[str]`` (length E); otherwise None / None / [];
+    * ``posture_names: list[str]`` (length P, ``""`` unnamed; ``[]``: all unnamed) and
+      ``posture_weights: (P,) float64`` PCA weights (None: all 1).
     """
 
     verts: np.ndarray
@@ -96,6 +109,8 @@ class PostureSet:
     neutral: np.ndarray | None = None
     expression_modes: np.ndarray | None = None
     expression_names: list[str] = field(default_factory=list)
+    posture_names: list[str] = field(default_factory=list)
+    posture_weights: np.ndarray | None = None
 
     @property
     def n_postures(self) -> int:
@@ -113,6 +128,23 @@ class PostureSet:
     @property
     def has_expression_modes(self) -> bool:
         return self.expression_modes is not None
+
+    @property
+    def names(self) -> list[str]:
+        """``posture_names``, ``""`` for every posture when there are none."""
+        return list(self.posture_names) if self.posture_names else [""] * self.n_postures
+
+    @property
+    def weights(self) -> np.ndarray:
+        """``(P,) float64`` PCA weights (all 1 when the set has none)."""
+        if self.posture_weights is None:
+            return np.ones(self.n_postures)
+        return np.asarray(self.posture_weights, dtype=np.float64)
+
+    def viseme_indices(self) -> np.ndarray:
+        """``(C,) int64`` indices of the viseme postures (names ``viseme:...``)."""
+        return np.array([i for i, n in enumerate(self.names) if n.startswith(VISEME_PREFIX)],
+                        dtype=np.int64)
 
     def contour_vertices(self) -> np.ndarray:
         """Sorted unique vertex indices ``(n,) int64`` of the four contour paths."""
@@ -228,7 +260,7 @@ def validate_postures(ps: PostureSet, source: str = "postures") -> PostureSet:
     check_mouth_width(source, "verts", verts, paths["outer_upper"])
     ew = check_array(source, "expr_weights", ps.expr_weights, (n_p, None))
     check_regions(source, ps.face_region, ps.regions, n_v)
-    neutral, modes, names = check_ict_extras(
+    neutral, modes, expr_names = check_ict_extras(
         source, {"neutral": ps.neutral, "expression_modes": ps.expression_modes,
                  "expression_names": ps.expression_names}, n_v)
     if neutral is not None:
@@ -236,13 +268,44 @@ def validate_postures(ps: PostureSet, source: str = "postures") -> PostureSet:
     if modes is not None and ew.shape[1] not in (0, modes.shape[0]):
         raise FrameInputError(f"{source}: expr_weights must have {modes.shape[0]} columns (one per "
                               f"expression name) or 0, got {ew.shape[1]}")
+    posture_names, weights = check_posture_labels(source, ps.posture_names, ps.posture_weights,
+                                                  n_p)
     return PostureSet(
         verts=verts.astype(np.float32, copy=False), faces=faces.astype(np.int32, copy=False),
         axis=axis.astype(np.float64), **{k: paths[k].astype(np.int32) for k in PATH_KEYS},
         expr_weights=ew.astype(np.float32, copy=False),
         face_region=(int(ps.face_region[0]), int(ps.face_region[1])),
         regions={str(k): (int(a), int(b)) for k, (a, b) in ps.regions.items()},
-        neutral=neutral, expression_modes=modes, expression_names=names)
+        neutral=neutral, expression_modes=modes, expression_names=expr_names,
+        posture_names=posture_names, posture_weights=weights)
+
+
+def check_posture_labels(source: str, names, weights, n_postures: int):
+    """Validate ``posture_names`` (P names or none) and ``posture_weights`` ((P,) or None);
+    returns ``(list[str], (P,) float64 | None)``."""
+    out_names: list[str] = []
+    if names is not None and len(names):
+        a = np.asarray(names)
+        if a.dtype.kind not in "US":
+            raise FrameInputError(f"{source}: posture_names must be strings, got dtype {a.dtype}")
+        out_names = [str(s) for s in a.reshape(-1)]
+        if a.ndim != 1 or len(out_names) != n_postures:
+            raise FrameInputError(f"{source}: posture_names must have one name per posture "
+                                  f"({n_postures}), got shape {a.shape}")
+        named = [n for n in out_names if n]
+        if len(set(named)) != len(named):
+            dup = next(n for n in named if named.count(n) > 1)
+            raise FrameInputError(f"{source}: posture_names must be distinct, got {dup!r} twice")
+    out_w = None
+    if weights is not None:
+        w = check_array(source, "posture_weights", weights, (n_postures,))
+        bad = ~((w > 0) & (w <= MAX_POSTURE_WEIGHT))
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise FrameInputError(f"{source}: posture_weights[{i}] must be in (0, "
+                                  f"{MAX_POSTURE_WEIGHT:g}], got {float(w[i]):.6g}")
+        out_w = w.astype(np.float64)
+    return out_names, out_w
 
 
 def save_postures(ps: PostureSet, path: str | os.PathLike) -> Path:
@@ -258,6 +321,10 @@ def save_postures(ps: PostureSet, path: str | os.PathLike) -> Path:
     if ps.has_expression_modes:
         arrays.update(neutral=ps.neutral, expression_modes=ps.expression_modes,
                       expression_names=np.array(ps.expression_names, dtype=np.str_))
+    if ps.posture_names:
+        arrays["posture_names"] = np.array(ps.posture_names, dtype=np.str_)
+    if ps.posture_weights is not None:
+        arrays["posture_weights"] = ps.posture_weights
     with atomic_path(path) as tmp:
         np.savez(tmp, **arrays)
     log.info("wrote %s: %d postures of %d vertices", path, ps.n_postures, ps.n_vertices)
@@ -283,5 +350,6 @@ def load_postures(path: str | os.PathLike) -> PostureSet:
         face_region=(int(fr[0]), int(fr[1])), regions=regions,
         neutral=values.get("neutral"), expression_modes=values.get("expression_modes"),
         expression_names=[str(s) for s in np.asarray(values["expression_names"]).reshape(-1)]
-        if "expression_names" in values else [])
+        if "expression_names" in values else [],
+        posture_names=values.get("posture_names"), posture_weights=values.get("posture_weights"))
     return validate_postures(ps, source)

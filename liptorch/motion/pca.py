@@ -24,7 +24,18 @@ the training postures, ``n_postures`` () int64, ``faces`` (F, 3) int32, ``axis``
 (rows origin, direction, front), the paths ``outer_upper``, ``outer_lower``, ``inner_upper``,
 ``inner_lower`` (n,) int32, ``face_region`` (2,) int64, ``regions`` (R, 2) int64,
 ``region_names`` (R,) str and, for ICT speakers, ``neutral`` (V, 3) float32 mm,
-``expression_modes`` (E, V, 3) float32 mm and ``expression_names`` (E,) str.
+``expression_modes`` (E, V, 3) float32 mm and ``expression_names`` (E,) str; optional (when
+the postures had viseme postures, ``liptorch postures --visemes``) ``viseme_names`` (C,) str
+and ``viseme_error_mm`` (C, 2) float64: [RMS, max] distance (mm) of each viseme posture's
+reconstructed lip contour vertices (the four contour paths, each vertex once) from its own,
+after projecting the whole face on the model (:meth:`MotionModel.project`).  Files without
+them load with no visemes.
+
+**Weighted PCA.**  A posture set may weigh its postures (``posture_weights``, w_i > 0; a weight
+is a multiplicity: w = 3 fits like three copies): the mean is Σ w_i x_i / Σ w_i and the
+components are the principal directions of the rows √w_i (x_i − mean).  ``liptorch postures
+--visemes`` weighs its viseme postures so that a 12-component model spans them (README, "A real
+face").
 """
 from __future__ import annotations
 
@@ -89,7 +100,9 @@ class MotionModel:
       contour vertices; ``n_postures``: how many postures it was fitted to;
     * ``face_region: (start, stop)``, ``regions: {name: (start, stop)}``;
     * ICT speakers: ``neutral: (V, 3)`` mm, ``expression_modes: (E, V, 3)`` mm deltas,
-      ``expression_names: list[str]``; otherwise None, None, [].
+      ``expression_names: list[str]``; otherwise None, None, [];
+    * ``viseme_error_mm: {posture name: {"rms_mm", "max_mm"}}``: each viseme posture's
+      projection error over the contour vertices (empty when the postures had none).
 
     The methods accept tensors of any floating dtype and device (and numpy arrays, taken as
     CPU tensors) and compute in that dtype on that device.
@@ -109,6 +122,7 @@ class MotionModel:
     neutral: torch.Tensor | None = None
     expression_modes: torch.Tensor | None = None
     expression_names: list[str] = field(default_factory=list)
+    viseme_error_mm: dict[str, dict[str, float]] = field(default_factory=dict)
     _cache: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     # ---------------------------------------------------------------- sizes
@@ -227,7 +241,8 @@ class MotionModel:
             contour_error_mm=dict(self.contour_error_mm), n_postures=self.n_postures,
             face_region=self.face_region, regions=dict(self.regions), neutral=mv(self.neutral),
             expression_modes=mv(self.expression_modes),
-            expression_names=list(self.expression_names))
+            expression_names=list(self.expression_names),
+            viseme_error_mm={k: dict(v) for k, v in self.viseme_error_mm.items()})
 
 
 # --------------------------------------------------------------------------------------------
@@ -237,6 +252,12 @@ class MotionModel:
 def fit_motion(postures: PostureSet, components: int = 12) -> MotionModel:
     """PCA of ``postures`` (all V vertices): ``components`` principal directions of the centred
     ``(postures, 3V)`` matrix, via the eigen-decomposition of its Gram matrix in float64.
+
+    The postures' ``posture_weights`` (all 1 when absent) weigh the mean and the rows (module
+    docstring); ``explained_variance`` is the weighted variance (Σ w_i · n / (n − 1)
+    normalisation, the sample variance for unit weights) and ``contour_error_mm`` the
+    unweighted mean / max over all postures.  Postures named ``viseme:...`` get their
+    projection error in ``viseme_error_mm`` (RMS and max over the contour vertices).
 
     ``1 <= components <= n_postures - 1``, otherwise :class:`ConfigError`.  Components beyond
     the rank of the postures (directions without variance) are completed to an orthonormal set
@@ -252,16 +273,18 @@ def fit_motion(postures: PostureSet, components: int = 12) -> MotionModel:
                           f"{n} postures, got {k}")
     n_v = ps.n_vertices
     x = torch.from_numpy(np.ascontiguousarray(ps.verts)).reshape(n, -1).double()
-    mean = x.mean(0)
+    w = torch.from_numpy(ps.weights)                   # (n,) float64, > 0
+    mean = (w @ x) / w.sum()
     xc = x - mean
-    gram = xc @ xc.T                                   # (n, n)
+    xs = xc * w.sqrt()[:, None]                         # weighted rows
+    gram = xs @ xs.T                                    # (n, n)
     evals, evecs = torch.linalg.eigh(gram)             # ascending
     evals = evals.flip(0).clamp_min(0.0)
     evecs = evecs.flip(1)
     total = float(evals.sum())
     if total <= 0.0:
         raise ConfigError(f"postures: expected postures that differ, got {n} identical faces")
-    rows = evecs[:, :k].T @ xc                         # (k, 3V) = s_i v_iᵀ
+    rows = evecs[:, :k].T @ xs                         # (k, 3V) = s_i v_iᵀ
     comps = torch.linalg.qr(rows.T)[0].T               # orthonormal, same leading spans
     big = comps.abs().argmax(1)
     comps = comps * torch.sign(comps.gather(1, big[:, None]))
@@ -269,7 +292,7 @@ def fit_motion(postures: PostureSet, components: int = 12) -> MotionModel:
     if bool(null.any()):
         log.warning("components %d..%d carry no variance: the %d postures span only %d "
                     "dimensions", int(null.nonzero()[0]) + 1, k, n, int((~null[:k]).sum()))
-    var = evals[:k] / (n - 1)
+    var = evals[:k] / float(w.sum()) * (n / (n - 1))
     ratio = evals[:k] / total
 
     # reconstruction error of the training postures at the contour vertices
@@ -277,8 +300,11 @@ def fit_motion(postures: PostureSet, components: int = 12) -> MotionModel:
     cols = (cv[:, None] * 3 + torch.arange(3)).reshape(-1)
     coeffs = xc @ comps.T                               # (n, k)
     rec = coeffs @ comps[:, cols]
-    err = (rec - xc[:, cols]).reshape(n, -1, 3).norm(dim=-1)
+    err = (rec - xc[:, cols]).reshape(n, -1, 3).norm(dim=-1)     # (n, contour vertices)
     contour_error = {"mean": float(err.mean()), "max": float(err.max())}
+    names = ps.names
+    viseme_error = {names[i]: {"rms_mm": float(err[i].square().mean().sqrt()),
+                               "max_mm": float(err[i].max())} for i in ps.viseme_indices()}
 
     model = MotionModel(
         mean=mean.reshape(n_v, 3).float(), components=comps.reshape(k, n_v, 3).float(),
@@ -291,10 +317,13 @@ def fit_motion(postures: PostureSet, components: int = 12) -> MotionModel:
         neutral=None if ps.neutral is None else torch.from_numpy(ps.neutral.copy()),
         expression_modes=None if ps.expression_modes is None
         else torch.from_numpy(ps.expression_modes.copy()),
-        expression_names=list(ps.expression_names))
+        expression_names=list(ps.expression_names), viseme_error_mm=viseme_error)
     log.info("motion model: %d components of %d postures explain %.2f %% of the variance; "
              "contour error mean %.3f mm, max %.3f mm", k, n, 100 * float(ratio.sum()),
              contour_error["mean"], contour_error["max"])
+    for name, e in viseme_error.items():
+        log.info("  %s: projection error %.3f mm RMS, %.3f mm max (contour vertices)", name,
+                 e["rms_mm"], e["max_mm"])
     return model
 
 
@@ -326,6 +355,11 @@ def save_motion(m: MotionModel, path: str | os.PathLike) -> Path:
         arrays.update(neutral=np_(m.neutral, np.float32),
                       expression_modes=np_(m.expression_modes, np.float32),
                       expression_names=np.array(m.expression_names, dtype=np.str_))
+    if m.viseme_error_mm:
+        arrays.update(viseme_names=np.array(list(m.viseme_error_mm), dtype=np.str_),
+                      viseme_error_mm=np.array([[e["rms_mm"], e["max_mm"]]
+                                                for e in m.viseme_error_mm.values()],
+                                               dtype=np.float64))
     _validate_arrays(f"motion model for {path}", arrays)
     with atomic_path(path) as tmp:
         np.savez(tmp, **arrays)
@@ -372,6 +406,7 @@ def _validate_arrays(source: str, a: dict) -> MotionModel:
     neutral, modes, names = check_ict_extras(source, a, n_v)
     if neutral is not None:
         check_mouth_width(source, "neutral", neutral, paths["outer_upper"])
+    visemes = _check_visemes(source, a)
     return MotionModel(
         mean=torch.from_numpy(mean.astype(np.float32)),
         components=torch.from_numpy(comps.astype(np.float32)),
@@ -384,7 +419,25 @@ def _validate_arrays(source: str, a: dict) -> MotionModel:
         n_postures=int(n_p), face_region=(int(fr[0]), int(fr[1])), regions=regions,
         neutral=None if neutral is None else torch.from_numpy(neutral),
         expression_modes=None if modes is None else torch.from_numpy(modes),
-        expression_names=names)
+        expression_names=names, viseme_error_mm=visemes)
+
+
+def _check_visemes(source: str, a: dict) -> dict[str, dict[str, float]]:
+    """The optional ``viseme_names`` (C,) / ``viseme_error_mm`` (C, 2) pair as a dict."""
+    present = [k for k in ("viseme_names", "viseme_error_mm") if k in a]
+    if not present:
+        return {}
+    if len(present) == 1:
+        raise FrameInputError(f"{source}: viseme_names and viseme_error_mm must come together, "
+                              f"got only {present[0]}")
+    names = check_array(source, "viseme_names", a["viseme_names"], (None,), "str")
+    err = check_array(source, "viseme_error_mm", a["viseme_error_mm"], (len(names), 2))
+    if (err < 0).any():
+        raise FrameInputError(f"{source}: viseme_error_mm must be >= 0, got "
+                              f"{float(err.min()):.6g}")
+    if len(set(names.tolist())) != len(names):
+        raise FrameInputError(f"{source}: viseme_names must be distinct, got {names.tolist()}")
+    return {str(nm): {"rms_mm": float(e[0]), "max_mm": float(e[1])} for nm, e in zip(names, err)}
 
 
 def load_motion(path: str | os.PathLike) -> MotionModel:

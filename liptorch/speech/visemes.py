@@ -426,21 +426,29 @@ class VisemeCoefficients:
 
     ``keys``: C target keys; ``coeffs (C, P)`` float64 least-squares coefficients (on the motion
     model's device); ``error_max_mm`` / ``error_mean_mm`` (C,) float64: the distance of the
-    reconstructed lip-contour vertices (the four contour paths) from the target's, max and mean.
+    reconstructed lip-contour vertices (the four contour paths) from the target's, max and mean;
+    ``error_rms_mm`` (C,): its RMS over the contour vertices, each vertex once (as the motion
+    file's ``viseme_error_mm``); ``in_postures``: the keys that were postures of the motion
+    model (its ``viseme_error_mm``).
     """
 
     keys: list[str]
     coeffs: torch.Tensor
     error_max_mm: np.ndarray
     error_mean_mm: np.ndarray
+    error_rms_mm: np.ndarray | None = None
+    in_postures: frozenset = frozenset()
 
     def row(self, key: str) -> int:
         return self.keys.index(key)
 
     def report(self) -> dict[str, dict[str, float]]:
-        """``{key: {"max_mm": ..., "mean_mm": ...}}``: the projection error of each viseme."""
-        return {k: {"max_mm": float(a), "mean_mm": float(b)}
-                for k, a, b in zip(self.keys, self.error_max_mm, self.error_mean_mm)}
+        """``{key: {"max_mm", "mean_mm", "rms_mm", "in_postures"}}``: the projection error of
+        each viseme, and whether the motion model was fitted with it among its postures."""
+        rms = self.error_rms_mm if self.error_rms_mm is not None else [math.nan] * len(self.keys)
+        return {k: {"max_mm": float(a), "mean_mm": float(b), "rms_mm": float(r),
+                    "in_postures": k in self.in_postures}
+                for k, a, b, r in zip(self.keys, self.error_max_mm, self.error_mean_mm, rms)}
 
 
 def viseme_coefficients(motion, faces: Mapping[str, np.ndarray]) -> VisemeCoefficients:
@@ -465,8 +473,13 @@ def viseme_coefficients(motion, faces: Mapping[str, np.ndarray]) -> VisemeCoeffi
     rec = motion.contours_from_coeffs(coeffs)
     err = torch.cat([(rec[p] - f[:, idx.to(device)]).norm(dim=-1)
                      for p, idx in motion.paths.items()], dim=1)
+    order = torch.cat([idx for idx in motion.paths.values()]).cpu().numpy()
+    once = torch.from_numpy(np.unique(order, return_index=True)[1]).to(device)
+    rms = err[:, once].square().mean(dim=1).sqrt()
+    fitted = {n[len("viseme:"):] for n in getattr(motion, "viseme_error_mm", {})}
     return VisemeCoefficients(keys, coeffs, err.max(dim=1).values.cpu().numpy(),
-                              err.mean(dim=1).cpu().numpy())
+                              err.mean(dim=1).cpu().numpy(), rms.cpu().numpy(),
+                              frozenset(k for k in keys if k in fitted))
 
 
 def target_faces(motion, table=None, params=None) -> dict[str, np.ndarray]:
@@ -518,22 +531,37 @@ def viseme_postures(source, table=None, params=None) -> VisemePostures:
     return VisemePostures([f"viseme:{k}" for k in keys], verts, weights)
 
 
-def append_visemes(postures, visemes: VisemePostures):
+def append_visemes(postures, visemes: VisemePostures, weight: float = 1.0):
     """A copy of ``postures`` (a :class:`~liptorch.io.postureset.PostureSet`) with the viseme
-    postures appended (``verts``, and ``expr_weights`` when it has a column per weight)."""
+    postures appended (``verts``, and ``expr_weights`` when it has a column per weight), named
+    (``posture_names``: ``""`` for the postures already there unless they had names) and of PCA
+    weight ``weight`` (``posture_weights``; the others keep theirs, 1 if they had none)."""
+    from ..io.postureset import MAX_POSTURE_WEIGHT
+
     n = postures.n_postures
     if visemes.verts.shape[1:] != postures.verts.shape[1:]:
         raise TranscriptError(f"visemes: expected postures of shape {postures.verts.shape[1:]} "
                               f"like the posture set's, found {visemes.verts.shape[1:]}")
+    if isinstance(weight, bool) or not isinstance(weight, numbers.Real) \
+            or not 0.0 < float(weight) <= MAX_POSTURE_WEIGHT:
+        raise TranscriptError(f"weight: expected a viseme posture weight in (0, "
+                              f"{MAX_POSTURE_WEIGHT:g}], found {weight!r}")
+    clash = sorted(set(visemes.names) & set(postures.names))
+    if clash:
+        raise TranscriptError(f"visemes: expected postures not in the set yet, found "
+                              f"{', '.join(clash)} there already")
     ew = postures.expr_weights
     if ew.shape[1] == visemes.expr_weights.shape[1]:
         ew = np.concatenate([ew, visemes.expr_weights.astype(ew.dtype)])
     else:
         ew = np.concatenate([ew, np.zeros((len(visemes.names), ew.shape[1]), ew.dtype)])
-    log.info("posture set: %d viseme postures appended to %d", len(visemes.names), n)
+    weights = np.concatenate([postures.weights, np.full(len(visemes.names), float(weight))])
+    log.info("posture set: %d viseme postures of weight %g appended to %d", len(visemes.names),
+             float(weight), n)
     return replace(postures, verts=np.concatenate([postures.verts,
                                                    visemes.verts.astype(postures.verts.dtype)]),
-                   expr_weights=ew)
+                   expr_weights=ew, posture_names=postures.names + list(visemes.names),
+                   posture_weights=weights)
 
 
 __all__ = ["DEFAULT_TABLE", "PhoneEntry", "SYNTH_TABLE", "TABLE_FORMAT", "VisemeCoefficients",
