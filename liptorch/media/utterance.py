@@ -12,7 +12,10 @@ and returns one :class:`Utterance` per transcript:
 2. the lips of every frame of every utterance in one animation run (the frames of all
    utterances back to back, so batching is over the whole set), with the requested closures
    sealed by the contact mechanism (every bilabial at its middle, through the whole phone when
-   it lasts ≥ 3 frames; silences of 250 ms or more with ``rest="sealed"``);
+   it lasts ≥ 3 frames; silences of 250 ms or more with ``rest="sealed"``), and every
+   labiodental's frames tucked under the upper incisors' edge for a speaker with teeth
+   (:mod:`liptorch.animation.labiodental`: the coefficients are corrected, so the frames file's
+   face follows);
 3. a ``liptorch-frames/1`` :class:`~.framesfile.FramesFile` per utterance that lasts the
    transcript's ``xmax`` (frame k at k / fps), and its report (the ``speak.json`` document).
 
@@ -50,7 +53,10 @@ class SpeakSettings:
     built-in synthetic speaker's seed, needed when the motion model has no ICT expression modes
     (the targets then come from that speaker's articulation parameters); ``phoneset``: None
     detects it per transcript; ``coarticulation``: a
-    :class:`~liptorch.speech.coarticulation.CoarticulationSettings` or None (the defaults).
+    :class:`~liptorch.speech.coarticulation.CoarticulationSettings` or None (the defaults);
+    ``labiodental``: True (tuck labiodentals under the incisor edge with the default
+    :class:`~liptorch.animation.labiodental.LabiodentalSettings`), such settings, or False (the
+    viseme target alone).
     """
 
     fps: Any = 60
@@ -59,6 +65,7 @@ class SpeakSettings:
     synth_seed: int | None = None
     phoneset: str | None = None
     coarticulation: Any = None
+    labiodental: Any = True
 
     def __post_init__(self):
         from ..settings import check_int
@@ -70,6 +77,11 @@ class SpeakSettings:
             raise ConfigError(f"visemes: expected an existing JSON file, got {str(self.visemes)!r}")
         if self.synth_seed is not None:
             self.synth_seed = check_int("synth_seed", self.synth_seed, 0, 2**63 - 1)
+        from ..animation.labiodental import LabiodentalSettings
+
+        if not isinstance(self.labiodental, (bool, LabiodentalSettings)):
+            raise ConfigError(f"labiodental: expected True, False or LabiodentalSettings, got "
+                              f"{type(self.labiodental).__name__}")
 
 
 @dataclass(frozen=True)
@@ -121,12 +133,14 @@ def speak(speaker, motion, transcripts: Sequence, settings: SpeakSettings | None
     params = _viseme_params(motion, settings)
     batch = utterance_tracks(items, motion, settings.fps, table=settings.visemes, params=params,
                              coarticulation=settings.coarticulation, phoneset=settings.phoneset)
+    tuck = _labiodental(animator, motion, settings)
     seals, coeffs = [], []
     for tr in batch.tracks:
         req = tr.requests
         seals.append(np.asarray(req.sealed & ~req.rest if settings.rest == "open" else req.sealed,
                                 bool))
-        coeffs.append(tr.coeffs.detach().to(torch.float32).cpu())
+        c = tr.coeffs.detach().to(torch.float32).cpu()
+        coeffs.append(c if tuck is None else tuck.tuck(c, torch.as_tensor(req.labiodental)))
     all_coeffs = torch.cat(coeffs)
     all_seal = torch.as_tensor(np.concatenate(seals))
     lips, corrected, anim = run_animation(animator, all_coeffs, progress=progress, seal=all_seal,
@@ -146,7 +160,8 @@ def speak(speaker, motion, transcripts: Sequence, settings: SpeakSettings | None
             closures.append({"kind": r.kind, "label": r.label, "start_s": r.start_s,
                              "end_s": r.end_s, "frames": [r.first_frame, r.last_frame],
                              "middle_frame": mid, "gap_mm": gap})
-        report = {**tr.report, "closures": closures, "sealed_frames": int(seal.sum()),
+        report = {**tr.report, "closures": closures, **_labiodental_report(tuck, tr, lp),
+                  "sealed_frames": int(seal.sum()),
                   "max_penetration_mm": float(anim["penetration_after_mm"][start:start + n].max()),
                   "animation_frames_per_s": anim["frames_per_s"],
                   "frames_per_s": 1.0 / per_frame_s if per_frame_s > 0 else None,
@@ -156,6 +171,38 @@ def speak(speaker, motion, transcripts: Sequence, settings: SpeakSettings | None
         out.append(Utterance(ff, report, tr, seal, lp))
         start += n
     return out
+
+
+def _labiodental(animator, motion, settings: SpeakSettings):
+    """The labiodental correction, or None (switched off)."""
+    if settings.labiodental is False:
+        return None
+    from ..animation.labiodental import LabiodentalTuck
+
+    extra = None if settings.labiodental is True else settings.labiodental
+    return LabiodentalTuck(animator, motion, extra)
+
+
+def _labiodental_report(tuck, track, lips) -> dict:
+    """speak.json's ``incisor_edge`` (height and front, mm in the speaker's frame; None without
+    teeth or with the correction off) and ``labiodentals``: each requested labiodental with the
+    lower lip's top at its middle frame, ``under_mm`` / ``behind_mm`` the incisor edge
+    (positive: below / behind it) and ``edge_distance_mm``."""
+    edge = None if tuck is None or tuck.edge is None else {
+        "height_mm": tuck.edge.height, "front_mm": tuck.edge.front, "vertex": tuck.edge.vertex}
+    out = []
+    for r in track.requests.requests:
+        if r.kind != "labiodental":
+            continue
+        mid = (r.first_frame + r.last_frame) // 2
+        entry = {"label": r.label, "start_s": r.start_s, "end_s": r.end_s,
+                 "frames": [r.first_frame, r.last_frame], "middle_frame": mid}
+        if edge is not None:
+            under, behind, dist = tuck.edge_offset(lips[mid:mid + 1])[0]
+            entry.update(under_mm=float(under), behind_mm=float(behind),
+                         edge_distance_mm=float(dist))
+        out.append(entry)
+    return {"incisor_edge": edge, "labiodentals": out}
 
 
 def speak_files(speaker, motion, paths: Sequence[str | os.PathLike], tier: str | None = None,
