@@ -6,7 +6,9 @@ the transcript's ``xmax`` and works with ``render`` and ``stimuli`` unchanged.
 
 The report (``--report speak.json``) has the phone set detected, the phones read, the viseme of
 every phone, the closures requested with the lip gap at each one's middle frame (mm, over the
-middle third of the mouth, measured on the output lips), the max penetration and frames/s.
+middle third of the mouth, measured on the output lips), each labiodental with the lower lip's
+distance from the upper incisors' edge at its middle (``liptorch.animation.labiodental``), the
+max penetration and frames/s.
 """
 from __future__ import annotations
 
