@@ -271,6 +271,7 @@ def test_files_without_names_or_weights_load(tmp_path, ict_set):
     ({"posture_names": np.array(["a"] * 9)}, ["posture_names", "one name per posture", "(9,)"]),
     ({"posture_names": np.array(["", "x", "x"] + [""] * 7)}, ["posture_names", "distinct", "'x'"]),
     ({"posture_names": np.arange(10)}, ["posture_names", "strings"]),
+    ({"posture_names": np.array("x")}, ["posture_names", "one name per posture", "()"]),
 ])
 def test_malformed_names_and_weights(tmp_path, changes, words):
     path = _write(tmp_path, **changes)

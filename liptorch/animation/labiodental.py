@@ -169,6 +169,8 @@ class LabiodentalTuck:
         lo, hi = th[0], th[-1]                   # the inner contours run corner to corner
         lo, hi = min(lo, hi), max(lo, hi)
         mid = (th > lo + (hi - lo) * MIDDLE[0]) & (th < lo + (hi - lo) * MIDDLE[1])
+        if not mid.any():                        # a coarse contour: its vertex nearest the middle
+            mid = np.arange(len(th)) == int(np.argmin(np.abs(th - 0.5 * (lo + hi))))
         comps = motion.components.detach().cpu().double()[:, il[torch.from_numpy(mid)]]  # (P, n, 3)
         # d(height, front)/dc of the middle of the inner lower contour: (2, P)
         jac = torch.stack([comps @ torch.from_numpy(u), comps @ torch.from_numpy(f)]).mean(-1)

@@ -284,8 +284,8 @@ def check_posture_labels(source: str, names, weights, n_postures: int):
     """Validate ``posture_names`` (P names or none) and ``posture_weights`` ((P,) or None);
     returns ``(list[str], (P,) float64 | None)``."""
     out_names: list[str] = []
-    if names is not None and len(names):
-        a = np.asarray(names)
+    a = np.asarray([] if names is None else names)
+    if a.size or a.ndim != 1:
         if a.dtype.kind not in "US":
             raise FrameInputError(f"{source}: posture_names must be strings, got dtype {a.dtype}")
         out_names = [str(s) for s in a.reshape(-1)]
