@@ -307,6 +307,8 @@ def test_track_reports_the_motion_models_own_viseme_errors(ict, bob):
             assert e["max_mm"] == pytest.approx(own["max_mm"], abs=2e-3)
     plain = utterance_track(bob, fit_motion(ps, 12), 60).report["viseme_projection_mm"]
     assert not any(e["in_postures"] for e in plain.values())
+    # bilabial max 1.23 mm without the visemes, 0.25 mm with them at weight 15 (probe: weight 1
+    # gives 0.97 mm and fails)
     assert plain["bilabial"]["max_mm"] > 2 * proj["bilabial"]["max_mm"]
 
 
