@@ -11,7 +11,10 @@ by the route, passed as ``DIR`` holding ``ict<S>/speaker.pt``, ``m<S>.npz`` and 
   requested closure's middle frame: the gap of the raw track's contours
   (``speech.measure.lip_metrics``; no contact correction, no seal), of the animated lip surface
   with contact correction but without the seal (``surface_gap_mm``), and with the seal (what
-  ``speak`` writes); the max penetration with the seal.
+  ``speak`` writes); the max penetration with the seal;
+* at the labiodental frames: the lower lip's top relative to the upper incisors' edge
+  (``animation.labiodental``: under / behind / distance, mm) without and with the labiodental
+  correction, how far the upper lip moves, and the correction's time.
 
     PYTHONPATH=. .venv/bin/python experiments/viseme_span.py DIR [--seeds 3,4242]
         [--textgrid FILE] [--fps 60]
@@ -50,6 +53,29 @@ def closure_gaps(speaker, motion, transcript, fps):
     return tr.report["viseme_projection_mm"], kinds, raw, gaps, pen
 
 
+def labiodental(speaker, motion, transcript, fps):
+    import time
+
+    from liptorch.animation.animator import LipAnimator, run_animation
+    from liptorch.animation.labiodental import LabiodentalTuck
+    from liptorch.speech.track import utterance_track
+
+    animator = LipAnimator.from_speaker(speaker, motion)
+    tr = utterance_track(transcript, motion, fps)
+    req = tr.requests.labiodental
+    frames = np.flatnonzero(req)
+    coeffs = tr.coeffs.detach().to(torch.float32)
+    t0 = time.perf_counter()
+    tuck = LabiodentalTuck(animator, motion)
+    tucked = tuck.tuck(coeffs, torch.as_tensor(req))
+    took = time.perf_counter() - t0
+    before = run_animation(animator, coeffs)[0][frames]
+    after = run_animation(animator, tucked)[0][frames]
+    upper = animator.lip.numpy() == 0
+    moved = float(np.linalg.norm(after[:, upper] - before[:, upper], axis=-1).max())
+    return tuck.edge_offset(before), tuck.edge_offset(after), moved, took
+
+
 def main(argv=None):
     from liptorch.fitting.speaker import load_speaker
     from liptorch.motion.pca import load_motion
@@ -79,6 +105,12 @@ def main(argv=None):
                 v = np.asarray(v)
                 print(f"  {what:17s} bilabial gaps {fmt(v[bil])} | silences {fmt(v[sil])} mm")
             print(f"  max penetration (sealed) {pen:.3f} mm")
+            if "teeth" in motion.regions:
+                b, t, moved, took = labiodental(speaker, motion, transcript, a.fps)
+                rng = lambda x: f"{x.min():.2f} … {x.max():.2f}"  # noqa: E731
+                print(f"  labiodental frames: lower lip's top to the incisor edge {rng(b[:, 2])} mm "
+                      f"without, {rng(t[:, 2])} mm with the correction (under {rng(t[:, 0])}, "
+                      f"behind {rng(t[:, 1])} mm); upper lip moves {moved:.2f} mm; {took:.3f} s")
 
 
 if __name__ == "__main__":
