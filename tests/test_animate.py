@@ -251,8 +251,8 @@ def test_requested_seal_closes_open_lips(rig):
     pu, pl = margin_penetration(res.verts, an)
     assert (np.maximum(pu.max(1), pl.max(1)) <= 0.1).all()
     others = [k for k in range(len(co)) if k not in open_frames]
-    # a sequence with seals runs on the PyTorch path; plain ran where "auto" put it (both agree
-    # to float rounding)
+    # sealed frames run on the PyTorch path, the others where "auto" puts them (both agree to
+    # float rounding)
     torch.testing.assert_close(res.verts[others], plain.verts[others], rtol=0, atol=1e-9)
     assert res.corrected[open_frames].any(1).all()
     # batched == frame by frame
@@ -260,7 +260,8 @@ def test_requested_seal_closes_open_lips(rig):
         one = an(co[k:k + 1], seal=seal[k:k + 1])
         torch.testing.assert_close(one.verts[0], res.verts[k], rtol=0, atol=1e-9)
     lips, corrected, rep = run_animation(an, co, seal=seal)
-    assert rep["sealed_frames"] == 2 and rep["backend"] == "torch"
+    assert rep["sealed_frames"] == 2
+    assert rep["backend"] == ("native+torch" if an.resolved_backend(co) == "native" else "torch")
     np.testing.assert_allclose(lips, res.verts.float().numpy(), atol=1e-5)
 
 

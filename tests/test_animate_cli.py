@@ -112,7 +112,7 @@ def test_animate_arkit_seals_closures_with_rest_calibration(files):
     ff = load_frames(out)
     gap = _gap_mid(ff.lips, ff)
     r = json.loads(rep.read_text())
-    assert r["sealed_frames"] == int(shut.sum()) and r["backend"] == "torch"
+    assert r["sealed_frames"] == int(shut.sum()) and r["backend"] in ("native+torch", "torch")
     assert (gap[shut] <= 0.5).all(), gap[shut]
     assert r["max_penetration_after_mm"] <= 0.1
     openish = ~shut & (np.arange(len(shut)) % 5 >= 3)

@@ -37,7 +37,7 @@ import torch
 from torch import nn
 
 from . import native
-from .separation import separate, slice_overlap
+from .separation import separate
 from ..geometry import curves
 from ..geometry.contours import Contours, interp_monotone
 from ..geometry.cylinder import CylinderFrame
@@ -209,10 +209,13 @@ class LipAnimator(nn.Module):
                                self.penetration(verts).to(res.penetration_after.dtype))
 
     def penetration(self, verts: torch.Tensor) -> torch.Tensor:
-        """verts: (B, V, 3) lips → (B,) mm ≥ 0, liptorch's own penetration measure: the larger of
-        the margin measure (how far a lip margin lies inside the other lip's margin line at the
-        same θ, :meth:`_overlap`) and the slice overlap (the upper lip's lowest vertex below the
-        lower lip's highest in a vertical slice up to 1 mm wide, :func:`.separation.slice_overlap`)."""
+        """verts: (B, V, 3) lips → (B,) mm ≥ 0, liptorch's own penetration measure: how far a lip
+        margin lies inside the other lip's margin line at the same θ (each lip's margins sorted
+        by θ, linear between them).  The other measure, the slice overlap (the upper lip's lowest
+        vertex below the lower lip's highest in a vertical slice up to 1 mm wide,
+        :func:`.separation.slice_overlap`), is 0 after :func:`.separation.separate` by
+        construction (proved in its docstring; ``tests/test_animate.py`` checks it with an
+        independent oracle), so it is not measured again per frame."""
         dt = verts.dtype
         M, mv = self.config.samples, self.config.visible_samples
         ext = verts.reshape(verts.shape[0], -1, M, 3)[:, :, mv - 1]
@@ -227,9 +230,8 @@ class LipAnimator(nn.Module):
             reach = (a[..., 0] >= tb[:, :1]) & (a[..., 0] <= tb[:, -1:])
             return torch.where(reach, at - a[..., 1], torch.zeros_like(at))
 
-        margin = torch.maximum(inside(qu, ql).max(1).values,
-                               (-inside(ql, qu)).max(1).values).clamp_min(0)
-        return torch.maximum(margin, slice_overlap(verts, self.lip, self.origin, self.up, self.front))
+        return torch.maximum(inside(qu, ql).max(1).values,
+                             (-inside(ql, qu)).max(1).values).clamp_min(0)
 
     def _correct(self, q: torch.Tensor, geo, seal: torch.Tensor | None = None):
         """Contact correction of flagged frames.  q: (F, S, 2) lip margins in (θ, z); seal: (F,)
@@ -435,8 +437,9 @@ class LipAnimator(nn.Module):
         """Yield :class:`AnimationResult` chunk by chunk (memory flat in T).
 
         seal: (T,) bool or None — frames whose lips must meet (requested closures; they need
-        ``contact=True``).  A sequence with seals runs on the PyTorch path (the native kernel has
-        no requested closures yet); ``backend="native"`` refuses it."""
+        ``contact=True``).  The sealed frames run on the PyTorch path (the native kernel has no
+        requested closures), the others where ``backend`` says (:meth:`_chunk_mixed`);
+        ``backend="native"`` refuses seals."""
         if coeffs.dim() != 2 or coeffs.shape[1] != self.n_components:
             raise ConfigError(f"coeffs: expected (T, {self.n_components}), got {tuple(coeffs.shape)}")
         if not coeffs.is_floating_point():
@@ -453,8 +456,34 @@ class LipAnimator(nn.Module):
             for start in range(0, coeffs.shape[0], self.chunk):
                 yield step(coeffs[start:start + self.chunk])
             return
+        mixed = self.resolved_backend(coeffs) == "native"
         for start in range(0, coeffs.shape[0], self.chunk):
-            yield self._chunk(coeffs[start:start + self.chunk], seal[start:start + self.chunk])
+            c, sl = coeffs[start:start + self.chunk], seal[start:start + self.chunk]
+            yield self._chunk_mixed(c, sl) if mixed else self._chunk(c, sl)
+
+    def _chunk_mixed(self, coeffs: torch.Tensor, seal: torch.Tensor) -> AnimationResult:
+        """A chunk with requested closures on the CPU: the sealed frames on the PyTorch path,
+        the others in the native kernel (the two agree to float64 rounding), in frame order."""
+        shut = seal.nonzero().squeeze(1)
+        free = (~seal).nonzero().squeeze(1)
+        if len(free) == 0:
+            return self._chunk(coeffs, seal)
+        a = self._chunk_native(coeffs[free])
+        if len(shut) == 0:
+            return a
+        b = self._chunk(coeffs[shut], seal[shut])
+        out = []
+        for name in ("verts", "flagged", "corrected", "penetration_before", "penetration_after"):
+            x, y = getattr(a, name), getattr(b, name).to(getattr(a, name).dtype)
+            z = x.new_empty((coeffs.shape[0], *x.shape[1:]))
+            z[free], z[shut] = x, y
+            out.append(z)
+        return AnimationResult(*out)
+
+    def sealed_backend(self, coeffs: torch.Tensor) -> str:
+        """Where a sequence with requested closures runs: ``"native+torch"`` (sealed frames on
+        the PyTorch path, the others in the native kernel) or ``"torch"``."""
+        return "native+torch" if self.resolved_backend(coeffs) == "native" else "torch"
 
     def _check_seal(self, seal, coeffs: torch.Tensor) -> torch.Tensor | None:
         """None, or seal as a (T,) bool tensor on the coefficients' device."""
@@ -540,7 +569,7 @@ def run_animation(animator: LipAnimator, coeffs: torch.Tensor, progress=None, se
     start = 0
     with torch.no_grad():
         seal = animator._check_seal(seal, coeffs)
-        backend = "torch" if seal is not None else animator.resolved_backend(coeffs)
+        backend = animator.sealed_backend(coeffs) if seal is not None else animator.resolved_backend(coeffs)
         chunks = animator.stream(coeffs, seal)
         while True:
             t0 = time.perf_counter()
