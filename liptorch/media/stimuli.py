@@ -14,18 +14,37 @@ audio lags), exactly as :class:`liptorch.media.video.VideoWriter` lays it out.
 
 Manifest (``liptorch stimuli manifest.csv -o DIR``)
 ---------------------------------------------------
-A CSV file with exactly this header (all columns present, in this order)::
+A CSV file whose header is these eight columns, in this order::
 
     name,frames,speaker,motion,coeffs,audio,condition,camera
 
-One row per video.  Paths are relative to the manifest's folder.
+optionally followed by any of the **transcript columns** ``transcript``, ``tier``, ``blend`` (in
+any order, each once), e.g. ``name,frames,speaker,motion,coeffs,audio,condition,camera,
+transcript,tier,blend``.  A manifest with the eight columns alone works as it always has (its
+rows' ``inputs_sha256`` are unchanged, so an existing ``index.csv`` still resumes).  One row per
+video.  Paths are relative to the manifest's folder.
 
 * ``name``: the output is ``DIR/<name>.mp4``; letters, digits, ``._-`` only, unique.
-* ``frames``: a ``liptorch-frames/1`` file (:mod:`liptorch.media.framesfile`); **or**
-  ``speaker`` (a speaker ``.pt``) + ``motion`` (a ``liptorch-motion/1`` ``.npz``) + ``coeffs``
-  (a coefficient ``.npz``/``.csv``, :func:`liptorch.motion.sequences.load_coeffs`): then the lips are
-  animated on the fly with :class:`liptorch.animation.animator.LipAnimator` (with the texture the speaker
-  file carries, if any).  Exactly one of the two ways.
+* the **visual track**, exactly one of three ways:
+
+  - ``frames``: a ``liptorch-frames/1`` file (:mod:`liptorch.media.framesfile`);
+  - ``speaker`` (a speaker ``.pt``) + ``motion`` (a ``liptorch-motion/1`` ``.npz``) + ``coeffs``
+    (a coefficient ``.npz``/``.csv``, :func:`liptorch.motion.sequences.load_coeffs`): the lips
+    are animated on the fly with :class:`liptorch.animation.animator.LipAnimator` (with the
+    texture the speaker file carries, if any);
+  - ``speaker`` + ``motion`` + ``transcript`` (a Praat ``.TextGrid`` or an MBROLA ``.pho``):
+    the lips are spoken from the transcript as ``liptorch speak`` does
+    (:func:`liptorch.media.utterance.speak`, with :attr:`StimuliSettings.speak`: 60 fps,
+    bilabials and long silences sealed), lasting the transcript's ``xmax``.  ``tier`` picks the
+    TextGrid's tier (empty: ``phones``/``phone``/``segments``, else the only interval tier).
+
+* ``blend`` (transcript rows only): ``<transcript B>:<w>`` with w in [0, 1], e.g.
+  ``da.TextGrid:0.25``: a **visual continuum** step, the coefficient tracks of ``transcript``
+  (token A) and B blended as (1 − w)·A + w·B on A's time (B aligned phone by phone when both
+  have as many non-silence phones, else linearly in time) with every closure's strength
+  following w (A's bilabials sealed at w = 0, fading to B's own aperture at w = 1):
+  :func:`liptorch.media.utterance.speak_continuum`, :mod:`liptorch.speech.continuum`.  The
+  video lasts A, whose WAV the row's ``audio`` (or ``dub:``) gives.  ``tier`` applies to both.
 * ``audio``: a WAV file (any rate, mono or stereo).  Required unless ``condition`` is
   ``video-only`` or ``dub:...``; when given it must exist.
 * ``condition``:
@@ -38,7 +57,9 @@ One row per video.  Paths are relative to the manifest's folder.
   - ``video-only``: the animation with no audio track;
   - ``offset:<ms>``: the audio lags the video by ``<ms>`` milliseconds (negative: leads);
   - ``dub:<wav>``: the animation with another WAV (path relative to the manifest) instead of the
-    row's audio, starting in sync (McGurk stimuli: visual /ga/ with audio /ba/).
+    row's audio, starting in sync (McGurk stimuli: visual /ga/ with audio /ba/; with a
+    transcript row: the visual track from one token's TextGrid, the audio another token's WAV,
+    the video lasting the TextGrid).
 * ``camera``: ``front``, ``three-quarter``, ``profile``, or empty for the run's default.
 
 Outputs: ``DIR/<name>.mp4`` per row, and ``DIR/index.csv`` with the columns
@@ -46,12 +67,18 @@ Outputs: ``DIR/<name>.mp4`` per row, and ``DIR/index.csv`` with the columns
 ``file`` the video's name relative to DIR, ``duration_s`` = frames / fps, ``fps`` as
 ``num/den``, ``sha256`` of the video, ``status`` ``ok`` or ``error`` (then ``error`` holds the
 row's one-line message and the other fields are empty), ``inputs_sha256`` a checksum of the
-row's fields, the render settings and the bytes of every input file.  index.csv is rewritten
+row's fields, the render settings and the bytes of every input file (for transcript rows also
+the transcript columns, the bytes of the transcript and of its blend partner, and the speak
+settings: a changed TextGrid re-makes the row).  index.csv is rewritten
 atomically after every row.  A row is **skipped** (reported as done) when index.csv says
 ``ok``, its video exists, the video's sha256 equals the recorded one and the inputs checksum is
 unchanged, so a stopped run resumes where it stopped and a changed row or input is re-made.
-A bad row (missing audio, unknown condition, bad frames file, ...) fails alone with its
-one-line error; the other rows are still made.  An older video of a row that now fails is
+A bad row (missing audio, unknown condition, bad frames file, a malformed TextGrid, an
+unknown phone, a blend weight outside [0, 1], ...) fails alone with its one-line error, which
+starts with the row's CSV line (``line 4: transcript: ...``) and names the column and the
+value; the other rows are still made.  Within a run every speaker, motion model and transcript
+is read once, and a transcript row's animation is made once however many rows (conditions,
+dubs, cameras) show it.  An older video of a row that now fails is
 deleted, so no stale stimulus sits beside an ``error`` entry.
 """
 from __future__ import annotations
@@ -75,11 +102,14 @@ from .stimulus import CAMERAS, VideoSettings, output_frame_map, render_video
 
 log = logging.getLogger(__name__)
 
-__all__ = ["INDEX_COLUMNS", "MANIFEST_COLUMNS", "IndexRow", "ManifestRow", "StimuliResult", "StimuliSettings", "make_stimuli", "parse_condition", "read_index", "read_manifest"]
+__all__ = ["INDEX_COLUMNS", "MANIFEST_COLUMNS", "TRANSCRIPT_COLUMNS", "IndexRow", "ManifestRow", "StimuliResult", "StimuliSettings", "make_stimuli", "parse_condition", "read_index", "read_manifest"]
 
 
 MANIFEST_COLUMNS = ("name", "frames", "speaker", "motion", "coeffs", "audio", "condition",
                     "camera")
+
+#: the optional columns after MANIFEST_COLUMNS (any of them, in any order)
+TRANSCRIPT_COLUMNS = ("transcript", "tier", "blend")
 
 
 INDEX_COLUMNS = ("name", "file", "condition", "duration_s", "frames", "fps", "audio_offset_ms",
@@ -105,8 +135,15 @@ class ManifestRow:
     audio: str
     condition: str
     camera: str
+    transcript: str = ""
+    tier: str = ""
+    blend: str = ""
     line: int = 0
     problem: str = ""
+
+    @property
+    def uses_transcript_columns(self) -> bool:
+        return bool(self.transcript or self.tier or self.blend)
 
 
 @dataclass
@@ -133,13 +170,22 @@ class IndexRow:
 class StimuliSettings:
     """Settings of a manifest run: ``video`` is the template :class:`VideoSettings` of every
     row (its camera is the default for rows with an empty camera; audio, offset, png_dir and
-    static_frame are set per row)."""
+    static_frame are set per row); ``speak`` the
+    :class:`~liptorch.media.utterance.SpeakSettings` of transcript rows (frame rate, rest,
+    viseme table, the synthetic speaker's seed)."""
 
     video: VideoSettings = field(default_factory=VideoSettings)
+    speak: Any = None
 
     def __post_init__(self) -> None:
+        from .utterance import SpeakSettings
+
         if not isinstance(self.video, VideoSettings):
             raise ConfigError(f"video: expected a VideoSettings, got {type(self.video).__name__}")
+        if self.speak is None:
+            self.speak = SpeakSettings()
+        if not isinstance(self.speak, SpeakSettings):
+            raise ConfigError(f"speak: expected a SpeakSettings, got {type(self.speak).__name__}")
 
 
 @dataclass
@@ -153,9 +199,15 @@ class StimuliResult:
     index_path: Path
 
 
+def _header_text() -> str:
+    return (f"{','.join(MANIFEST_COLUMNS)} (optionally followed by any of "
+            f"{', '.join(TRANSCRIPT_COLUMNS)})")
+
+
 def read_manifest(path: str | os.PathLike) -> list[ManifestRow]:
-    """Parse a manifest CSV (header exactly :data:`MANIFEST_COLUMNS`).  A bad header or an
-    unreadable file is a ConfigError (the whole run fails); row contents are checked per row."""
+    """Parse a manifest CSV (header :data:`MANIFEST_COLUMNS`, optionally followed by any of
+    :data:`TRANSCRIPT_COLUMNS`).  A bad header or an unreadable file is a ConfigError (the whole
+    run fails); row contents are checked per row."""
     p = Path(path)
     if not p.is_file():
         raise ConfigError(f"manifest: expected an existing CSV file, got {str(p)!r}")
@@ -165,26 +217,27 @@ def read_manifest(path: str | os.PathLike) -> list[ManifestRow]:
         header = next(reader)
         records = list(reader)
     except StopIteration:
-        raise ConfigError(f"manifest {p}: expected the header {','.join(MANIFEST_COLUMNS)}, "
-                          f"got an empty file") from None
+        raise ConfigError(f"manifest {p}: expected the header {_header_text()}, got an empty "
+                          f"file") from None
     except csv.Error as exc:
         raise ConfigError(f"manifest {p}: not readable as CSV (line {reader.line_num}: "
                           f"{exc})") from None
     header = [h.strip() for h in header]
-    if tuple(header) != MANIFEST_COLUMNS:
-        raise ConfigError(f"manifest {p}: expected the header {','.join(MANIFEST_COLUMNS)}, "
-                          f"got {','.join(header)}")
+    extra = header[len(MANIFEST_COLUMNS):]
+    if (tuple(header[:len(MANIFEST_COLUMNS)]) != MANIFEST_COLUMNS
+            or any(c not in TRANSCRIPT_COLUMNS for c in extra) or len(set(extra)) != len(extra)):
+        raise ConfigError(f"manifest {p}: expected the header {_header_text()}, got "
+                          f"{','.join(header)}")
     rows = []
     for line, rec in enumerate(records, start=2):
         if not rec or all(not c.strip() for c in rec):
             continue
         vals = [c.strip() for c in rec]
         problem = ""
-        if len(vals) > len(MANIFEST_COLUMNS):
-            problem = (f"line {line}: expected {len(MANIFEST_COLUMNS)} columns "
-                       f"({','.join(MANIFEST_COLUMNS)}), got {len(vals)}")
-        vals = (vals + [""] * len(MANIFEST_COLUMNS))[:len(MANIFEST_COLUMNS)]
-        rows.append(ManifestRow(*vals, line=line, problem=problem))
+        if len(vals) > len(header):
+            problem = f"expected {len(header)} columns ({','.join(header)}), got {len(vals)}"
+        vals = (vals + [""] * len(header))[:len(header)]
+        rows.append(ManifestRow(**dict(zip(header, vals)), line=line, problem=problem))
     return rows
 
 
@@ -253,7 +306,7 @@ def _sha256_file(path: Path) -> str:
 
 @dataclass
 class _Plan:
-    """A row turned into what to do."""
+    """A row turned into what to do (``visual``: ``frames``, ``coeffs`` or ``transcript``)."""
 
     frames: Path | None
     speaker: Path | None
@@ -264,6 +317,36 @@ class _Plan:
     offset_ms: float
     camera: Any
     inputs: list[Path]
+    transcript: Path | None = None
+    tier: str | None = None
+    blend: Path | None = None
+    weight: float | None = None
+
+    @property
+    def visual(self) -> str:
+        return ("frames" if self.frames is not None else
+                "transcript" if self.transcript is not None else "coeffs")
+
+    @property
+    def key(self) -> tuple | None:
+        """What a transcript row's animation depends on (rows with one key share it)."""
+        if self.transcript is None:
+            return None
+        return (str(self.speaker), str(self.motion), str(self.transcript), self.tier,
+                None if self.blend is None else str(self.blend), self.weight)
+
+
+def _parse_blend(text: str) -> tuple[str, float]:
+    """``<transcript>:<w>`` → (path text, w in [0, 1]); ConfigError naming the value."""
+    other, sep, wtext = text.rpartition(":")
+    try:
+        w = float(wtext) if sep and other.strip() else math.nan
+    except ValueError:
+        w = math.nan
+    if not (math.isfinite(w) and 0.0 <= w <= 1.0):
+        raise ConfigError(f"blend: expected <transcript>:<weight in [0, 1]> (e.g. "
+                          f"da.TextGrid:0.25), got {text!r}")
+    return other.strip(), w
 
 
 def _plan(row: ManifestRow, base: Path, default_camera: Any) -> _Plan:
@@ -283,18 +366,32 @@ def _plan(row: ManifestRow, base: Path, default_camera: Any) -> _Plan:
 
     kind, offset, dub = parse_condition(row.condition)
     via_frames = bool(row.frames)
-    via_speaker = any((row.speaker, row.motion, row.coeffs))
+    via_speaker = any((row.speaker, row.motion, row.coeffs, row.transcript))
     if via_frames == via_speaker:
-        raise ConfigError("frames: expected either a frames file or speaker+motion+coeffs, got "
-                          + ("both" if via_frames else "neither"))
-    if via_speaker and not all((row.speaker, row.motion, row.coeffs)):
-        missing = [c for c in ("speaker", "motion", "coeffs") if not getattr(row, c)]
-        raise ConfigError(f"{missing[0]}: expected speaker, motion and coeffs together, got "
-                          f"{missing[0]} empty")
+        raise ConfigError("frames: expected either a frames file or speaker+motion+coeffs (or "
+                          "speaker+motion+transcript), got " + ("both" if via_frames else "neither"))
+    if row.coeffs and row.transcript:
+        raise ConfigError(f"transcript: expected coeffs or a transcript (one visual track), got "
+                          f"coeffs {row.coeffs!r} and transcript {row.transcript!r}")
+    if via_speaker:
+        need = ("speaker", "motion", "transcript" if row.transcript else "coeffs")
+        missing = [c for c in need if not getattr(row, c)]
+        if missing:
+            raise ConfigError(f"{missing[0]}: expected {', '.join(need[:2])} and {need[2]} "
+                              f"together, got {missing[0]} empty")
+    for col in ("tier", "blend"):
+        if getattr(row, col) and not row.transcript:
+            raise ConfigError(f"{col}: expected it with a transcript, got {col} "
+                              f"{getattr(row, col)!r} and no transcript")
     frames = path("frames", row.frames)
     speaker = path("speaker", row.speaker)
     motion = path("motion", row.motion)
     coeffs = path("coeffs", row.coeffs)
+    transcript = path("transcript", row.transcript)
+    blend, weight = None, None
+    if row.blend:
+        other, weight = _parse_blend(row.blend)
+        blend = path("blend", other)
     audio = path("audio", row.audio)
     if kind == "dub":
         audio = path("condition", dub)
@@ -306,34 +403,132 @@ def _plan(row: ManifestRow, base: Path, default_camera: Any) -> _Plan:
     if row.camera and row.camera not in CAMERAS:
         raise ConfigError(f"camera: expected one of {', '.join(CAMERAS)} (or empty), got "
                           f"{row.camera!r}")
-    inputs = [p for p in (frames, speaker, motion, coeffs, audio) if p is not None]
+    inputs = [p for p in (frames, speaker, motion, coeffs, transcript, blend, audio)
+              if p is not None]
     return _Plan(frames, speaker, motion, coeffs, audio, kind,
-                 0.0 if offset is None else offset, camera, inputs)
+                 0.0 if offset is None else offset, camera, inputs, transcript,
+                 row.tier or None, blend, weight)
 
 
-def _inputs_hash(row: ManifestRow, plan: _Plan, video: VideoSettings) -> str:
+def _speak_text(speak) -> str:
+    """The speak settings as text for the inputs checksum (a viseme table file by its bytes)."""
+    import json
+
+    vis = speak.visemes
+    if isinstance(vis, (str, os.PathLike)):
+        vis = "file:" + _sha256_file(Path(vis))
+    elif isinstance(vis, dict):
+        vis = json.dumps(vis, sort_keys=True, default=str)
+    else:
+        vis = repr(vis)
+    return "\x1d".join([str(speak.fps), speak.rest, str(speak.synth_seed), str(speak.phoneset),
+                        repr(speak.coarticulation), vis])
+
+
+def _inputs_hash(row: ManifestRow, plan: _Plan, video: VideoSettings, speak=None) -> str:
     h = hashlib.sha256()
     fields_ = [row.name, row.frames, row.speaker, row.motion, row.coeffs, row.audio,
                row.condition, str(plan.camera), f"{video.width}x{video.height}",
                str(video.fps), video.framing, str(video.antialias), str(video.crf),
                video.preset, str(video.elevation_deg)]
+    if row.uses_transcript_columns:  # rows of an eight-column manifest keep their old checksum
+        fields_ += [row.transcript, row.tier, row.blend,
+                    "" if speak is None else _speak_text(speak)]
     h.update("\x1f".join(fields_).encode())
     for p in plan.inputs:
         h.update(b"\x1e" + _sha256_file(p).encode())
     return h.hexdigest()
 
 
-def _load_row_frames(plan: _Plan) -> FramesFile:
-    if plan.frames is not None:
-        return load_frames(plan.frames)
-    from ..motion.sequences import load_coeffs
-    from ..motion.pca import load_motion
-    from ..fitting.speaker import load_speaker
+class _RowCache:
+    """What a run reads and animates once: speakers, motion models and their animators, the
+    transcripts, and each transcript row's frames, kept while later rows still need them
+    (``uses``: how many rows of the run have each :attr:`_Plan.key`)."""
 
-    speaker = load_speaker(plan.speaker)
-    motion = load_motion(plan.motion)
-    seq = load_coeffs(plan.coeffs, motion.n_components)
-    return build_frames(speaker, motion, seq.coeffs, seq.fps, seq.time)
+    def __init__(self, speak, uses: dict):
+        self.speak = speak
+        self.uses = dict(uses)
+        self._speakers: dict[str, Any] = {}
+        self._motions: dict[str, Any] = {}
+        self._animators: dict[tuple, Any] = {}
+        self._transcripts: dict[tuple, Any] = {}
+        self._frames: dict[tuple, FramesFile] = {}
+
+    def speaker(self, p: Path):
+        from ..fitting.speaker import load_speaker
+
+        if str(p) not in self._speakers:
+            self._speakers[str(p)] = load_speaker(p)
+        return self._speakers[str(p)]
+
+    def motion(self, p: Path):
+        from ..motion.pca import load_motion
+
+        if str(p) not in self._motions:
+            self._motions[str(p)] = load_motion(p)
+        return self._motions[str(p)]
+
+    def transcript(self, col: str, p: Path, tier: str | None):
+        """The transcript of column ``col``, read and its phones checked once (ConfigError
+        naming the column)."""
+        from ..speech.errors import TranscriptError
+        from ..speech.phonesets import detect_phoneset, visemes
+        from ..speech.transcripts import read_transcript
+        from ..speech.visemes import as_table
+
+        key = (str(p), tier)
+        if key not in self._transcripts:
+            try:
+                t = read_transcript(p, tier)
+                visemes(t, self.speak.phoneset or detect_phoneset(t),
+                        as_table(self.speak.visemes).mapping())
+            except TranscriptError as exc:
+                raise ConfigError(f"{col}: {exc}") from None
+            self._transcripts[key] = t
+        return self._transcripts[key]
+
+    def _animator(self, plan: _Plan, speaker, motion):
+        from ..animation.animator import LipAnimator
+
+        key = (str(plan.speaker), str(plan.motion))
+        if key not in self._animators:
+            self._animators[key] = LipAnimator.from_speaker(speaker, motion)
+        return self._animators[key]
+
+    def frames(self, plan: _Plan) -> FramesFile:
+        if plan.frames is not None:
+            return load_frames(plan.frames)
+        speaker, motion = self.speaker(plan.speaker), self.motion(plan.motion)
+        if plan.transcript is None:
+            from ..motion.sequences import load_coeffs
+
+            seq = load_coeffs(plan.coeffs, motion.n_components)
+            return build_frames(speaker, motion, seq.coeffs, seq.fps, seq.time)
+        key = plan.key
+        if key in self._frames:
+            log.info("%s: the animation made for an earlier row", plan.transcript)
+            return self._frames[key]
+        from . import utterance
+
+        a = self.transcript("transcript", plan.transcript, plan.tier)
+        animator = self._animator(plan, speaker, motion)
+        if plan.blend is None:
+            (utt,) = utterance.speak(speaker, motion, [a], self.speak, animator=animator)
+        else:
+            b = self.transcript("blend", plan.blend, plan.tier)
+            (utt,) = utterance.speak_continuum(speaker, motion, [(a, b, plan.weight)],
+                                               self.speak, animator=animator)
+        if self.uses.get(key, 0) > 1:
+            self._frames[key] = utt.frames
+        return utt.frames
+
+    def done(self, key: tuple | None) -> None:
+        """A row of ``key`` is finished: forget its frames once no later row needs them."""
+        if key is None or key not in self.uses:
+            return
+        self.uses[key] -= 1
+        if self.uses[key] <= 0:
+            self._frames.pop(key, None)
 
 
 def make_stimuli(manifest: str | os.PathLike, out_dir: str | os.PathLike,
@@ -362,6 +557,15 @@ def make_stimuli(manifest: str | os.PathLike, out_dir: str | os.PathLike,
     done: dict[str, IndexRow] = {}
     made, skipped, failed = [], [], []
     seen: set[str] = set()
+    uses: dict[tuple, int] = {}
+    for row in rows:  # how many rows show each transcript animation (bad rows fail below)
+        try:
+            key = _plan(row, man.parent, s.video.camera).key
+        except LiptorchError:
+            key = None
+        if key is not None:
+            uses[key] = uses.get(key, 0) + 1
+    cache = _RowCache(s.speak, uses)
 
     def write_index() -> None:
         current = []
@@ -375,6 +579,7 @@ def make_stimuli(manifest: str | os.PathLike, out_dir: str | os.PathLike,
     for row in rows:
         entry = IndexRow(name=row.name, condition=row.condition)
         what = "error"
+        plan = None
         try:
             if not _NAME.match(row.name):
                 raise ConfigError(f"name: expected letters, digits and ._- (a file name), got "
@@ -384,14 +589,14 @@ def make_stimuli(manifest: str | os.PathLike, out_dir: str | os.PathLike,
             seen.add(row.name)
             plan = _plan(row, man.parent, s.video.camera)
             target = out / f"{row.name}.mp4"
-            inputs = _inputs_hash(row, plan, s.video)
+            inputs = _inputs_hash(row, plan, s.video, s.speak if plan.key else None)
             prev = old.get(row.name)
             if (prev is not None and prev.status == "ok" and prev.inputs_sha256 == inputs
                     and target.is_file() and prev.sha256 == _sha256_file(target)):
                 entry = prev
                 what = "skipped"
             else:
-                ff = _load_row_frames(plan)
+                ff = cache.frames(plan)
                 vs = replace(s.video, camera=plan.camera,
                              audio=None if plan.audio is None else str(plan.audio),
                              audio_offset_ms=plan.offset_ms if plan.kind == "offset" else 0.0,
@@ -415,9 +620,10 @@ def make_stimuli(manifest: str | os.PathLike, out_dir: str | os.PathLike,
         except (LiptorchError, OSError) as exc:  # a bad row fails alone, with its reason
             reason = (str(exc) if isinstance(exc, LiptorchError) else
                       f"{type(exc).__name__}: {' '.join(str(exc).split())}")
+            reason = f"manifest line {row.line}: {reason}"
             entry = IndexRow(name=row.name, condition=row.condition, status="error",
                              error=reason)
-            log.info("row %s (line %d) failed: %s", row.name, row.line, reason)
+            log.info("row %s failed: %s", row.name, reason)
             stale = out / f"{row.name}.mp4"
             try:
                 if _NAME.match(row.name) and row.name not in done and stale.is_file():
@@ -425,6 +631,9 @@ def make_stimuli(manifest: str | os.PathLike, out_dir: str | os.PathLike,
                     log.info("removed the old %s of the failed row", stale)
             except OSError as err:
                 log.info("could not remove the old %s of the failed row: %s", stale, err)
+        finally:
+            if plan is not None:
+                cache.done(plan.key)
         if what == "error":
             failed.append(row.name)
             if row.name not in done:  # a duplicate name must not hide the first row's result

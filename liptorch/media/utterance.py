@@ -76,13 +76,16 @@ class SpeakSettings:
 class Utterance:
     """One spoken transcript: ``frames`` (the ``liptorch-frames/1`` file), ``report`` (the
     ``speak.json`` document), ``track`` (:class:`liptorch.speech.track.Track`), ``seal (T,)``
-    bool (the frames sealed on request), ``lips (T, V, 3)`` float32 mm."""
+    bool (the frames sealed on request), ``lips (T, V, 3)`` float32 mm; ``strength (T,)`` float64
+    in [0, 1]: each frame's closure strength (a continuum step, :func:`speak_continuum`; None
+    from :func:`speak`, where every requested frame is sealed fully)."""
 
     frames: FramesFile
     report: dict
     track: Any
     seal: np.ndarray
     lips: np.ndarray
+    strength: np.ndarray | None = None
 
 
 def _viseme_params(motion, settings: SpeakSettings):
@@ -168,4 +171,114 @@ def speak_files(speaker, motion, paths: Sequence[str | os.PathLike], tier: str |
     return speak(speaker, motion, [read_transcript(p, tier) for p in paths], settings, progress)
 
 
-__all__ = ["REST_MODES", "SpeakSettings", "Utterance", "speak", "speak_files"]
+def speak_continuum(speaker, motion, steps: Sequence[tuple], settings: SpeakSettings | None = None,
+                    progress: Callable[[int], None] | None = None,
+                    animator=None) -> list[Utterance]:
+    """Visual continuum steps: for each ``(A, B, w)`` of ``steps`` (two
+    :class:`~liptorch.speech.transcripts.Transcript` and a weight w in [0, 1]) one
+    :class:`Utterance` that lasts A, whose coefficients are ``(1 − w)·A + w·B`` with B put on
+    A's time (phone by phone when both have as many non-silence phones, else linearly) and whose
+    closures have the strength σ = (1 − w)·[requested in A] + w·[requested in B]: the lips of a
+    frame are ``σ·sealed + (1 − σ)·unsealed`` (:mod:`liptorch.speech.continuum`).
+
+    All steps are blended in one :func:`~liptorch.speech.track.utterance_tracks` call (a
+    transcript in several steps is blended once) and animated in one run (each step's frames
+    with σ > 0 sealed, and its frames with 0 < σ < 1 once more unsealed).  The report is A's
+    ``speak.json`` document plus ``continuum`` (partner, weight, alignment, knots) and, per
+    closure of A and of B (``partner_closures``, at their warped frames), the strength σ and the
+    gap at its middle frame.  ``progress``, ``animator``: as for :func:`speak`.
+    """
+    from ..animation.animator import LipAnimator, run_animation
+    from ..speech.continuum import blend_tracks, check_weight
+    from ..speech.track import Track, utterance_tracks
+    from ..speech.transcripts import Transcript
+
+    settings = SpeakSettings() if settings is None else settings
+    if not isinstance(settings, SpeakSettings):
+        raise ConfigError(f"settings: expected SpeakSettings, got {type(settings).__name__}")
+    items = []
+    for i, step in enumerate(steps):
+        if not (isinstance(step, tuple) and len(step) == 3 and isinstance(step[0], Transcript)
+                and isinstance(step[1], Transcript)):
+            raise ConfigError(f"steps[{i}]: expected a tuple (Transcript, Transcript, weight), "
+                              f"got {type(step).__name__}")
+        items.append((step[0], step[1], check_weight(step[2], f"steps[{i}] weight")))
+    if not items:
+        raise ConfigError("steps: expected at least one (A, B, weight), got none")
+    t0 = time.perf_counter()
+    if animator is None:
+        animator = LipAnimator.from_speaker(speaker, motion)
+    unique = list({id(t): t for a, b, _ in items for t in (a, b)}.values())
+    batch = utterance_tracks(unique, motion, settings.fps, table=settings.visemes,
+                             params=_viseme_params(motion, settings),
+                             coarticulation=settings.coarticulation, phoneset=settings.phoneset)
+    track_of = {id(t): tr for t, tr in zip(unique, batch.tracks)}
+    conts, coeffs, seal, parts = [], [], [], []
+    for a, b, w in items:
+        c = blend_tracks(track_of[id(a)], a, track_of[id(b)], b, w, settings.rest)
+        cf = c.coeffs.detach().to(torch.float32).cpu()
+        partial = (c.strength > 0) & (c.strength < 1)
+        conts.append(c)
+        coeffs += [cf, cf[torch.from_numpy(partial)]]
+        seal += [c.strength > 0, np.zeros(int(partial.sum()), bool)]
+        parts.append(partial)
+    all_seal = torch.as_tensor(np.concatenate(seal))
+    lips, corrected, anim = run_animation(animator, torch.cat(coeffs), progress=progress,
+                                          seal=all_seal if bool(all_seal.any()) else None,
+                                          per_frame=True)
+    pen = anim["penetration_after_mm"]
+    per_frame_s = (time.perf_counter() - t0) / max(len(lips), 1)
+    out, start = [], 0
+    for (a, b, w), c, partial in zip(items, conts, parts):
+        n, m = len(c.time), int(partial.sum())
+        lp = lips[start:start + n].copy()
+        corr = corrected[start:start + n].copy()
+        pn = pen[start:start + n].copy()
+        if m:
+            s = c.strength[partial].astype(np.float32)[:, None, None]
+            unsealed = lips[start + n:start + n + m]
+            lp[partial] = s * lp[partial] + (1 - s) * unsealed
+            corr[partial] |= corrected[start + n:start + n + m]
+            pn[partial] = np.maximum(pn[partial], pen[start + n:start + n + m])
+        start += n + m
+        ta, tb = track_of[id(a)], track_of[id(b)]
+        report = {**ta.report, "continuum": c.report,
+                  "closures": _closure_rows(ta.requests.closures, settings, lp, animator,
+                                            c.strength),
+                  "partner_closures": _closure_rows(tb.requests.closures, settings, lp, animator,
+                                                    c.strength, c.warp, float(tb.grid.fps),
+                                                    ta.grid),
+                  "sealed_frames": int((c.strength >= 1).sum()),
+                  "partial_frames": int(partial.sum()),
+                  "max_penetration_mm": float(pn.max()),
+                  "animation_frames_per_s": anim["frames_per_s"],
+                  "frames_per_s": 1.0 / per_frame_s if per_frame_s > 0 else None,
+                  "rest": settings.rest, "backend": anim["backend"]}
+        track = Track(c.coeffs, c.time, ta.grid, ta.classes, ta.keys, ta.requests, report)
+        ff = pack_frames(speaker, motion, lp, c.coeffs.detach().to(torch.float32).cpu(),
+                         settings.fps, c.time, corr, texture=speaker.texture)
+        out.append(Utterance(ff, report, track, c.strength > 0, lp, c.strength))
+    return out
+
+
+def _closure_rows(closures, settings: SpeakSettings, lips, animator, strength, warp=None,
+                  fps_b: float | None = None, grid_a=None) -> list[dict]:
+    """Report rows of closure requests: their middle frame (on A's grid: ``warp`` maps a
+    partner's frames there), strength σ and lip gap at it."""
+    from ..speech.measure import surface_gap_mm
+
+    rows = []
+    for r in closures:
+        if settings.rest == "open" and r.kind == "silence":
+            continue
+        mid = (r.first_frame + r.last_frame) // 2
+        if warp is not None:
+            mid = grid_a.nearest_frame(float(warp.to_a([mid / fps_b])[0]))
+        gap = surface_gap_mm(lips, animator.region, animator.lip, animator.origin, animator.up,
+                             animator.front, [mid])[0]
+        rows.append({"kind": r.kind, "label": r.label, "start_s": r.start_s, "end_s": r.end_s,
+                     "middle_frame": mid, "strength": float(strength[mid]), "gap_mm": gap})
+    return rows
+
+
+__all__ = ["REST_MODES", "SpeakSettings", "Utterance", "speak", "speak_continuum", "speak_files"]
