@@ -248,13 +248,14 @@ def test_mcgurk_and_continuum_manifest(files, gl, tmp_path, capsys, monkeypatch)
     assert abs(_onset_s(out / "mcgurk.mp4") - 0.55) < 0.02  # AAC smears onsets by ~6 ms
     assert abs(_onset_s(out / "ba_av.mp4") - 0.30) < 0.02
     assert not probe(out / "ba_da_1.mp4")["has_audio"]
-    # the transcript row shows what `speak` + a frames row shows; the continuum's w = 0 is /ba/,
-    # and w = 1 differs at /b/'s middle (open lips) but not at the start (rest, both sealed)
+    # the transcript row shows exactly what `speak` + a frames row shows (probe: the row spoken
+    # with rest="open" differs), the continuum's w = 0 is exactly /ba/, and w = 1 differs at
+    # /b/'s middle (open lips; probe: the weight ignored) but not at the start (rest, sealed)
     v_av, v_ref = _decode(out / "ba_av.mp4"), _decode(out / "ref.mp4")
     v0, v1 = _decode(out / "ba_da_0.mp4"), _decode(out / "ba_da_1.mp4")
     mid = round(BA_MID_S * FPS)
-    assert max(np.abs(a - b).mean() for a, b in zip(v_av, v_ref)) < 0.5
-    assert max(np.abs(a - b).mean() for a, b in zip(v_av, v0)) < 0.5
+    assert len(v_av) == len(v_ref) and all(np.array_equal(a, b) for a, b in zip(v_av, v_ref))
+    assert all(np.array_equal(a, b) for a, b in zip(v_av, v0))  # w = 0 is (1 - 0)·A + 0·B
     assert np.abs(v1[mid] - v0[mid]).mean() > 1.0 and np.abs(v1[2] - v0[2]).mean() < 0.5
 
     # a re-run skips every good row; a changed partner TextGrid re-makes only the blend rows,
