@@ -26,7 +26,7 @@ from test_compose import build_ict_frames
 
 SPEECH = Path(__file__).parent / "data" / "speech"
 RATE = 16000
-FPS = 25   # the manifest test's speech rate: few frames to render
+FPS = 20   # the manifest test's speech rate: few frames to render
 STEPS = (0.0, 0.25, 0.5, 0.75, 1.0)
 BA_MID_S = 0.35   # the middle of /b/ in ba.TextGrid (0.30-0.40 s)
 HEADER = ["name", "frames", "speaker", "motion", "coeffs", "audio", "condition", "camera",
@@ -183,6 +183,7 @@ def test_mcgurk_and_continuum_manifest(files, gl, tmp_path, capsys, monkeypatch)
     d = files
     bad_tg = d / "unclosed.TextGrid"
     shutil.copy(SPEECH / "unclosed_quote.TextGrid", bad_tg)
+    shutil.copy(SPEECH / "hello.pho", d / "hello.pho")
     (d / "qq.TextGrid").write_text((d / "ba.TextGrid").read_text().replace('"B"', '"QQ9"'))
     # the `speak` CLI's frames file of /ba/, shown through a plain frames row
     assert main(["speak", str(d / "speaker.pt"), str(d / "motion.npz"), "--textgrid",
@@ -199,13 +200,18 @@ def test_mcgurk_and_continuum_manifest(files, gl, tmp_path, capsys, monkeypatch)
         _row("bad_weight", "ba.TextGrid", blend="da.TextGrid:1.5"),
         _row("bad_both", "ba.TextGrid", coeffs="ba.wav"),
         _row("bad_tier", "ba.TextGrid", tier="syllables"),
+        _row("bad_pho_tier", "hello.pho", tier="phones"),
+        _row("bad_partner", "ba.TextGrid", blend="db.TextGrid:0.5"),
     ]
     manifest = _write_manifest(d / "manifest.csv", rows)
     bad = {"bad_tg": (7, "transcript: ", "unclosed.TextGrid: line 22: unclosed quote"),
            "bad_phone": (8, "transcript: ", "unknown arpabet phone 'QQ9' at 0.300-0.400 s"),
            "bad_weight": (9, "blend: ", "'da.TextGrid:1.5'"),
            "bad_both": (10, "transcript: ", "coeffs 'ba.wav' and transcript 'ba.TextGrid'"),
-           "bad_tier": (11, "transcript: ", "tier='syllables'")}
+           "bad_tier": (11, "transcript: ", "tier='syllables'"),
+           "bad_pho_tier": (12, "transcript: ", "hello.pho: tier='phones': a .pho file has no "
+                                                "tiers"),
+           "bad_partner": (13, "blend: ", "expected an existing file, got 'db.TextGrid'")}
     reads, spoken, blended = [], [], []
     real_read, real_speak, real_cont = (transcripts.read_transcript, utterance.speak,
                                         utterance.speak_continuum)
@@ -222,7 +228,7 @@ def test_mcgurk_and_continuum_manifest(files, gl, tmp_path, capsys, monkeypatch)
     capsys.readouterr()
     assert main(argv) == 2
     cap = capsys.readouterr()
-    assert "5 of 10 rows failed" in cap.err and cap.err.count("\n") == 1
+    assert "7 of 12 rows failed" in cap.err and cap.err.count("\n") == 1
     idx = _index(out)
     for name, (line, col, what) in bad.items():
         err = idx[name]["error"]
@@ -238,7 +244,7 @@ def test_mcgurk_and_continuum_manifest(files, gl, tmp_path, capsys, monkeypatch)
                                               ("da.TextGrid", "phones")} <= set(reads)
     assert spoken == ["ba.TextGrid"] and len(blended) == 2
     # McGurk: /ga/'s audio (its burst at 0.55 s, /ba/'s is at 0.30 s), the /ba/ TextGrid's
-    # length: the fewest whole frames that last its xmax, 0.9 s (23 at 25 fps, 0.92 s)
+    # length: the fewest whole frames that last its xmax, 0.9 s (18 at 20 fps)
     n = math.ceil(0.9 * FPS)
     for name in ("ba_av", "mcgurk", "ba_da_0"):
         info = probe(out / f"{name}.mp4")
@@ -271,9 +277,10 @@ def test_mcgurk_and_continuum_manifest(files, gl, tmp_path, capsys, monkeypatch)
     assert all(f"skipped {n}:" in printed for n in ("ba_av", "mcgurk", "ref"))
     ba = d / "ba.TextGrid"
     ba.write_text(ba.read_text().replace('name = "words"', 'name = "word"'))
-    assert main(argv) == 2
+    few = _write_manifest(d / "few.csv", [r for r in rows if r[0] in ("ba_av", "ref")])
+    assert main(["stimuli", str(few), *argv[2:]]) == 0
     printed = capsys.readouterr().out
-    assert printed.count("made ") == len(good) - 1 and "skipped ref:" in printed
+    assert "made ba_av.mp4" in printed and "skipped ref:" in printed
 
 
 def test_old_manifest_resumes_unchanged(tmp_path):
@@ -330,3 +337,17 @@ def test_manifest_header_errors(tmp_path):
                                               r"\(optionally followed by any of transcript, "
                                               r"tier, blend\), got " + ",".join(header)):
             read_manifest(bad)
+
+
+def test_cli_speech_options_refused(files, tmp_path, capsys):
+    """The transcript rows' options are checked before any row: one line, nothing written."""
+    manifest = _write_manifest(tmp_path / "m.csv", [_row("r", "ba.TextGrid")])
+    out = tmp_path / "out"
+    for args, what in ((["--speech-fps", "0"], "--speech-fps: "),
+                       (["--synth-seed", "-1"], "--synth-seed: "),
+                       (["--visemes", str(tmp_path / "none.json")], "--visemes: ")):
+        capsys.readouterr()
+        assert main(["stimuli", str(manifest), "-o", str(out), *args]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith(f"error: {what}") and err.count("\n") == 1, err
+        assert not out.exists()
