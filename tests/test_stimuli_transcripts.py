@@ -98,6 +98,26 @@ def test_continuum_ba_da_opens_monotonically(rig):
     assert min(_step_gaps(steps, vowel)) > 3.0
 
 
+def test_continuum_da_ba_closes_on_the_partners_bilabial(rig):
+    """/da/ → /ba/ (A has no bilabial, B has): B's /b/ request lands on A's /d/ (warped), with
+    strength w, so the lips there close step by step and are sealed at w = 1."""
+    from liptorch.media.utterance import SpeakSettings, speak_continuum
+    from liptorch.speech.transcripts import read_transcript
+
+    ba, da = (read_transcript(SPEECH / f"{n}.TextGrid") for n in ("ba", "da"))
+    steps = speak_continuum(rig["speaker"], rig["motion"], [(da, ba, w) for w in (0, .5, 1)],
+                            SpeakSettings(fps=60))
+    d_mid = round(0.29 * 60)      # /d/ 0.25-0.33 s in da.TextGrid
+    rows = [[c for c in u.report["partner_closures"] if c["kind"] == "bilabial"] for u in steps]
+    assert all(len(r) == 1 and abs(r[0]["middle_frame"] - d_mid) <= 1 for r in rows), rows
+    assert [r[0]["strength"] for r in rows] == pytest.approx([0, .5, 1])
+    gaps = _step_gaps(steps, d_mid)
+    # measured 3.70, 0.88, -0.63 mm (probe: B's requests left out, the strengths are 0 and the
+    # last step stays open)
+    assert gaps[0] > 3.0 and gaps[0] - gaps[1] > 1.0 and gaps[2] <= 0.5, gaps
+    assert [len(u.lips) for u in steps] == [math.ceil(0.8 * 60)] * 3
+
+
 def test_continuum_time_base(rig):
     """B is put on A's time phone by phone (/d/'s start onto /b/'s, /d/'s end onto /b/'s),
     or linearly when the non-silence phone counts differ."""

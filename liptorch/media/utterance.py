@@ -263,21 +263,26 @@ def speak_continuum(speaker, motion, steps: Sequence[tuple], settings: SpeakSett
 
 def _closure_rows(closures, settings: SpeakSettings, lips, animator, strength, warp=None,
                   fps_b: float | None = None, grid_a=None) -> list[dict]:
-    """Report rows of closure requests: their middle frame (on A's grid: ``warp`` maps a
-    partner's frames there), strength σ and lip gap at it."""
+    """Report rows of closure requests: their frames and middle frame on A's grid (``warp``
+    maps a partner's frames there; ``start_s``/``end_s`` stay the phone's own times), the
+    strength σ and the lip gap at the middle frame."""
     from ..speech.measure import surface_gap_mm
+
+    def on_a(k: int) -> int:
+        if warp is None:
+            return k
+        return grid_a.nearest_frame(float(warp.to_a([k / fps_b])[0]))
 
     rows = []
     for r in closures:
         if settings.rest == "open" and r.kind == "silence":
             continue
-        mid = (r.first_frame + r.last_frame) // 2
-        if warp is not None:
-            mid = grid_a.nearest_frame(float(warp.to_a([mid / fps_b])[0]))
+        mid = on_a((r.first_frame + r.last_frame) // 2)
         gap = surface_gap_mm(lips, animator.region, animator.lip, animator.origin, animator.up,
                              animator.front, [mid])[0]
         rows.append({"kind": r.kind, "label": r.label, "start_s": r.start_s, "end_s": r.end_s,
-                     "middle_frame": mid, "strength": float(strength[mid]), "gap_mm": gap})
+                     "frames": [on_a(r.first_frame), on_a(r.last_frame)], "middle_frame": mid,
+                     "strength": float(strength[mid]), "gap_mm": gap})
     return rows
 
 
