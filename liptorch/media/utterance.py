@@ -186,7 +186,11 @@ def speak_continuum(speaker, motion, steps: Sequence[tuple], settings: SpeakSett
     with σ > 0 sealed, and its frames with 0 < σ < 1 once more unsealed).  The report is A's
     ``speak.json`` document plus ``continuum`` (partner, weight, alignment, knots) and, per
     closure of A and of B (``partner_closures``, at their warped frames), the strength σ and the
-    gap at its middle frame.  ``progress``, ``animator``: as for :func:`speak`.
+    gap at its middle frame; ``max_penetration_mm`` is, at a mixed frame, the larger of its
+    sealed and unsealed lips' penetration (each made by the contact correction): a bound for
+    the mix, whose per-section overlap (the animator's own test applied to the mixed lips) stayed
+    below it on the /ba/–/da/ continua of the tests (≤ 0.009 mm against ≤ 0.016 mm reported).
+    ``progress``, ``animator``: as for :func:`speak`.
     """
     from ..animation.animator import LipAnimator, run_animation
     from ..speech.continuum import blend_tracks, check_weight
