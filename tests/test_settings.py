@@ -129,6 +129,7 @@ BAD = [
     (VideoSettings, "preset", "turbo", "expected one of ultrafast, superfast"),
     (VideoSettings, "elevation_deg", -90.0, "expected a finite number in [-89, 89]"),
     (StimuliSettings, "video", {"width": 64}, "expected a VideoSettings, got dict"),
+    (StimuliSettings, "speak", {"fps": 60}, "expected a SpeakSettings, got dict"),
     # DemoSettings
     (DemoSettings, "output", 5, "expected a video path, got int"),
     (DemoSettings, "output", "demo.avi", "expected a .mp4 or .mov path, got 'demo.avi'"),
