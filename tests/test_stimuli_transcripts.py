@@ -371,3 +371,42 @@ def test_cli_speech_options_refused(files, tmp_path, capsys):
         err = capsys.readouterr().err
         assert err.startswith(f"error: {what}") and err.count("\n") == 1, err
         assert not out.exists()
+
+
+def test_speak_settings_are_in_the_inputs_checksum(files, tmp_path, monkeypatch):
+    """A transcript row is made again when a speak setting changes (frame rate, rest, viseme
+    table) and skipped when nothing does.  The encoder is replaced by a stand-in that records
+    the frames file it is given (the skip logic is what is tested here, not the video)."""
+    import json
+
+    import liptorch.media.stimuli as stimuli
+    from liptorch.media.stimulus import VideoResult
+    from liptorch.media.utterance import SpeakSettings
+
+    given = []
+
+    def fake_render(ff, path, vs, progress=None):
+        given.append((ff.n_frames, float(ff.fps)))
+        path.write_bytes(f"{ff.n_frames} frames".encode())
+        return VideoResult(path, ff.n_frames, ff.fps, ff.n_frames / float(ff.fps), None,
+                           ff.n_frames, 0.0, 0.0, [])
+
+    monkeypatch.setattr(stimuli, "render_video", fake_render)
+    manifest = _write_manifest(files / "one.csv", [_row("r", "ba.TextGrid",
+                                                        condition="video-only")])
+    table = tmp_path / "visemes.json"
+    table.write_text(json.dumps({"phones": {"AA1": "mid"}}))
+    out = tmp_path / "out"
+    video = stimuli.VideoSettings(width=160, height=120)
+    runs = [SpeakSettings(fps=20), SpeakSettings(fps=20), SpeakSettings(fps=25),
+            SpeakSettings(fps=25, rest="open"), SpeakSettings(fps=25, rest="open", visemes=table),
+            SpeakSettings(fps=25, rest="open", visemes=table)]
+    made = []
+    for i, sp in enumerate(runs):
+        if i == 5:
+            table.write_text(json.dumps({"phones": {"AA1": "open"}}))  # same path, new bytes
+        res = stimuli.make_stimuli(manifest, out, stimuli.StimuliSettings(video=video, speak=sp))
+        assert not res.failed, res.rows
+        made.append(bool(res.made))
+    assert made == [True, False, True, True, True, True]
+    assert given[0] == (18, 20.0) and given[1] == (23, 25.0)

@@ -90,7 +90,7 @@ import logging
 import math
 import os
 import re
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
@@ -411,18 +411,20 @@ def _plan(row: ManifestRow, base: Path, default_camera: Any) -> _Plan:
 
 
 def _speak_text(speak) -> str:
-    """The speak settings as text for the inputs checksum (a viseme table file by its bytes)."""
+    """The speak settings as text for the inputs checksum: every field of the
+    :class:`~liptorch.media.utterance.SpeakSettings` (a field added later counts too), a viseme
+    table file by its bytes."""
     import json
 
-    vis = speak.visemes
-    if isinstance(vis, (str, os.PathLike)):
-        vis = "file:" + _sha256_file(Path(vis))
-    elif isinstance(vis, dict):
-        vis = json.dumps(vis, sort_keys=True, default=str)
-    else:
-        vis = repr(vis)
-    return "\x1d".join([str(speak.fps), speak.rest, str(speak.synth_seed), str(speak.phoneset),
-                        repr(speak.coarticulation), vis])
+    parts = []
+    for f in fields(speak):
+        v = getattr(speak, f.name)
+        if f.name == "visemes" and isinstance(v, (str, os.PathLike)):
+            v = "file:" + _sha256_file(Path(v))
+        elif isinstance(v, dict):
+            v = json.dumps(v, sort_keys=True, default=str)
+        parts.append(f"{f.name}={v!r}")
+    return "\x1d".join(parts)
 
 
 def _inputs_hash(row: ManifestRow, plan: _Plan, video: VideoSettings, speak=None) -> str:
