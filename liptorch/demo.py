@@ -1,14 +1,18 @@
-"""The built-in demo: the synthetic speaker end to end (what ``make demo`` runs).
+"""The built-in demo: the synthetic speaker says a sentence (what ``make demo`` runs).
 
 1. the synthetic speaker (seed 0) is written and virtually laser-scanned;
 2. its lip model is fitted to the scan (speaker adaptation) → ``speaker.pt``, ``fit.png``,
    ``lips.ply`` (the adapted lips, with their labels);
-3. a motion PCA of synthetic postures, and the built-in syllable sequence "ba ma pa" (lip
-   closures, pressed for /p b/, released into the vowels) projected onto it;
-4. the lips of every frame, with contact detection and correction → ``frames.npz``,
-   ``contact.json``;
-5. a synthetic audio track whose bursts line up with the mouth openings → ``audio.wav``;
-6. the videos (front → the requested output, profile beside it) and a contact sheet.
+3. a motion PCA of the synthetic speaker's postures → ``motion.npz``;
+4. :func:`liptorch.media.utterance.speak` on a transcript: the shipped
+   ``liptorch/data/demo.TextGrid`` (:data:`DEMO_TEXTGRID`, "Pop may move five wooden boats", an
+   MFA-style ARPAbet words + phones TextGrid) or ``textgrid``: viseme targets of the synthetic
+   speaker, coarticulation, every /p b m/ sealed → ``frames.npz``, ``speak.json``;
+5. its sound: ``audio`` (a recording of it), else the synthesised voice of the transcript
+   (:func:`liptorch.media.voice.synthesize_voice`, every phone sounding inside its interval)
+   → ``audio.wav``;
+6. the videos with that sound (front → the requested output, profile beside it) and a contact
+   sheet of mouth close-ups at the lip-visible phones.
 
 Intermediate files go to ``<output folder>/demo/``.
 """
@@ -21,23 +25,53 @@ import time
 from collections.abc import Iterable
 from dataclasses import dataclass
 from fractions import Fraction
+from importlib import resources
 from pathlib import Path
 from typing import Iterator
 
-import numpy as np
-import torch
 
 from .errors import ConfigError
 from .settings import check_bool, check_int
 
 log = logging.getLogger(__name__)
 
+#: the shipped transcript: "Pop may move five wooden boats" (2.7 s, 20 phones, ARPAbet)
+DEMO_TEXTGRID = "data/demo.TextGrid"
+
+#: phone classes the contact sheet shows (a run of phones of one class: its first phone)
+SHEET_CLASSES = ("bilabial", "labiodental", "rounded", "open")
+#: the contact sheet shows at most this many close-ups
+SHEET_MAX = 12
+
+
+def demo_textgrid() -> Path:
+    """The path of the shipped demo TextGrid (package data, also in an installed wheel)."""
+    return Path(str(resources.files("liptorch").joinpath(DEMO_TEXTGRID)))
+
+
+def _optional_file(name: str, value, what: str) -> Path | None:
+    if value is None:
+        return None
+    if not isinstance(value, (str, os.PathLike)):
+        raise ConfigError(f"{name}: expected None or a path to {what}, got {type(value).__name__}")
+    if not Path(value).is_file():
+        raise ConfigError(f"{name}: expected an existing {what}, got {str(value)!r}")
+    return Path(value)
+
 
 @dataclass
 class DemoSettings:
+    """``textgrid``: a transcript (TextGrid or ``.pho``) to speak, None for the shipped one;
+    ``tier``: its tier (None: phones/phone/segments, else the only interval tier); ``audio``: a
+    recording of it (WAV etc.), None for the synthesised voice; ``fps``: the animation's rate;
+    ``postures``/``components``: the motion model; ``size``: the videos' (width, height);
+    ``render``: False stops after the audio; ``sheet_tile``: each close-up's (width, height)."""
+
     output: Path = Path("renders/demo.mp4")
     seed: int = 0
-    syllables: str = "ba ma pa"
+    textgrid: Path | None = None
+    tier: str | None = None
+    audio: Path | None = None
     fps: Fraction = Fraction(30)
     postures: int = 60
     components: int = 10
@@ -47,7 +81,6 @@ class DemoSettings:
     sheet_tile: tuple[int, int] = (320, 240)
 
     def __post_init__(self):
-        from .sources.synth.syllables import _parse_syllables
         from .media.video import parse_fps
 
         if not isinstance(self.output, (str, os.PathLike)):
@@ -56,10 +89,12 @@ class DemoSettings:
         if self.output.suffix.lower() not in (".mp4", ".mov"):
             raise ConfigError(f"output: expected a .mp4 or .mov path, got {str(self.output)!r}")
         self.seed = check_int("seed", self.seed, 0, 2**63 - 1)
-        try:
-            _parse_syllables(self.syllables)
-        except ConfigError as exc:
-            raise ConfigError(f"syllables: {str(exc).partition(': ')[2]}") from None
+        self.textgrid = _optional_file("textgrid", self.textgrid, "TextGrid or .pho file")
+        if self.tier is not None and not (isinstance(self.tier, str) and self.tier.strip()):
+            raise ConfigError(f"tier: expected None or a tier name, got {self.tier!r}")
+        self.audio = _optional_file("audio", self.audio, "sound file")
+        if self.audio is not None:
+            _check_audio(self.audio)
         self.fps = parse_fps(self.fps)  # the one fps parser, with its range
         self.postures = check_int("postures", self.postures, 3, 5000)
         self.components = check_int("components", self.components, 1, self.postures - 1)
@@ -74,26 +109,46 @@ class DemoSettings:
         self.render = check_bool("render", self.render)
 
 
-def run_demo(s: DemoSettings) -> Iterator[str]:
-    """Run the demo; yields one summary line per stage."""
+def _check_audio(path: Path) -> dict:
+    """The header of a recording, read before any work (a one-line error if unreadable)."""
     import soundfile
 
-    from .animation.animator import LipAnimator, run_animation
-    from .geometry.contours import contours_from_dict
-    from .io.outputs import atomic_path, write_text_atomic
+    try:
+        info = soundfile.info(str(path))
+    except (RuntimeError, ValueError, OSError, soundfile.LibsndfileError) as exc:
+        raise ConfigError(f"audio: expected a readable sound file, got {str(path)!r} "
+                          f"({' '.join(str(exc).split())[:200]})") from None
+    if info.frames <= 0 or info.samplerate <= 0:
+        raise ConfigError(f"audio: expected a sound file with samples, got {str(path)!r} "
+                          f"({info.frames} frames)")
+    return {"path": str(path), "rate": int(info.samplerate), "duration_s": info.frames / info.samplerate,
+            "synthesised": False}
+
+
+def run_demo(s: DemoSettings) -> Iterator[str]:
+    """Run the demo; yields one summary line per stage."""
+    from .animation.animator import LipAnimator
     from .fitting.fit import fit_speaker
     from .fitting.plot import plot_fit
-    from .media.framesfile import pack_frames, save_frames
-    from .io.meshes import write_lip_mesh
-    from .geometry.model import LipConfig, lip_mesh_arrays
-    from .motion.pca import fit_motion
     from .fitting.scanio import load_scan
     from .fitting.speaker import Speaker, save_speaker
-    from .sources.synth import SpeakerParams, articulation_faces, make_speaker, syllable_track, synth_postures, write_speaker
-    from .media.testsignal import synthetic_audio
+    from .geometry.contours import contours_from_dict
+    from .geometry.model import LipConfig, lip_mesh_arrays
+    from .io.meshes import write_lip_mesh
+    from .io.outputs import write_text_atomic
+    from .media.framesfile import save_frames
+    from .media.testsignal import write_wav
+    from .media.utterance import SpeakSettings, speak
+    from .media.voice import VoiceSettings, synthesize_voice
+    from .motion.pca import fit_motion, save_motion
+    from .sources.synth import SpeakerParams, make_speaker, synth_postures, write_speaker
+    from .speech.transcripts import read_transcript
 
     out = Path(s.output)
     work = out.parent / "demo"
+    source = demo_textgrid() if s.textgrid is None else s.textgrid
+    transcript = read_transcript(source, s.tier)  # a bad transcript: one line, before any work
+    audio_info = None if s.audio is None else _check_audio(s.audio)
     work.mkdir(parents=True, exist_ok=True)
     t_all = time.perf_counter()
 
@@ -123,73 +178,88 @@ def run_demo(s: DemoSettings) -> Iterator[str]:
 
     t0 = time.perf_counter()
     motion = fit_motion(synth_postures(s.seed, s.postures), s.components)
-    arts, times, bursts = syllable_track(s.syllables, s.fps, params)
-    faces = torch.as_tensor(articulation_faces(params, arts))
-    coeffs = motion.project(faces).to(torch.float32)
+    save_motion(motion, work / "motion.npz")
     yield (f"motion: {s.components} components explain {100 * float(motion.cumulative_ratio()[-1]):.1f} % of "
-           f"{s.postures} postures; '{s.syllables}': {len(times)} frames at {s.fps} fps "
-           f"({time.perf_counter() - t0:.1f} s)")
+           f"{s.postures} postures → {work / 'motion.npz'} ({time.perf_counter() - t0:.1f} s)")
 
+    t0 = time.perf_counter()
     animator = LipAnimator.from_speaker(sp, motion)
-    lips_t, corrected, contact = run_animation(animator, coeffs)
-    ff = pack_frames(sp, motion, lips_t, coeffs.numpy(), s.fps, times, corrected, texture=texture)
+    (utt,) = speak(sp, motion, [transcript], SpeakSettings(fps=s.fps, synth_seed=s.seed), animator=animator)
+    ff = utt.frames
     save_frames(ff, work / "frames.npz")
-    write_text_atomic(work / "contact.json", json.dumps(contact, indent=1))
-    yield (f"animate: {contact['contact_frames']} of {contact['frames']} frames with lip contact, max penetration "
-           f"{contact['max_penetration_before_mm']:.2f} → {contact['max_penetration_after_mm']:.2f} mm, "
-           f"{contact['frames_per_s']:.0f} frames/s → {work / 'frames.npz'}")
-
-    rate = 16000
-    duration = len(times) / float(s.fps)
-    audio = synthetic_audio(bursts, duration, rate=rate)
-    with atomic_path(work / "audio.wav") as tmp:
-        soundfile.write(tmp, audio, rate)
+    if s.audio is None:
+        vs = VoiceSettings(seed=s.seed)
+        voice = synthesize_voice(transcript, vs)
+        audio_path = write_wav(work / "audio.wav", voice, vs.rate)
+        audio_info = {"path": str(audio_path), "rate": vs.rate, "duration_s": len(voice) / vs.rate,
+                      "synthesised": True}
+    else:
+        audio_path = s.audio
+    doc = {**utt.report, "source": str(source), "audio": audio_info}
+    write_text_atomic(work / "speak.json", json.dumps(doc, indent=1) + "\n")
+    gaps = [c["gap_mm"] for c in doc["closures"]]
+    yield (f"speak {Path(source).name}: {doc['phones']} phones ({doc['phoneset']}), {doc['frames']} frames at "
+           f"{s.fps} fps ({doc['duration_s']:.2f} s), {len(gaps)} closures sealed (gap at their middle "
+           f"{max(gaps) if gaps else 0:.2f} mm at most), penetration {doc['max_penetration_mm']:.3f} mm; "
+           f"{'synthesised voice' if audio_info['synthesised'] else 'audio'} {audio_path} "
+           f"({audio_info['duration_s']:.2f} s) ({time.perf_counter() - t0:.1f} s)")
     if not s.render:
         yield f"done in {time.perf_counter() - t_all:.1f} s (rendering skipped)"
         return
 
-    from .media.stimuli import VideoSettings, render_video
+    from .media.stimulus import VideoSettings, render_video
 
     w, h = s.size
     t0 = time.perf_counter()
-    res = render_video(ff, out, VideoSettings(width=w, height=h, camera="front", audio=work / "audio.wav"))
+    res = render_video(ff, out, VideoSettings(width=w, height=h, camera="front", audio=audio_path))
     prof = out.with_name(out.stem + "_profile" + out.suffix)
-    render_video(ff, prof, VideoSettings(width=w, height=h, camera="profile", audio=work / "audio.wav"))
+    render_video(ff, prof, VideoSettings(width=w, height=h, camera="profile", audio=audio_path))
     sheet = out.with_name(out.stem + "_contact_sheet.png")
-    contact_sheet(ff, sheet, bursts, times, tile=s.sheet_tile)
+    picks = sheet_picks(transcript, utt.track.classes, utt.track.grid)
+    contact_sheet(ff, sheet, picks, tile=s.sheet_tile)
     yield (f"render: {out} and {prof} ({res.frames} frames, {res.duration_s:.2f} s with audio, "
-           f"{res.render_fps:.0f} fps) and {sheet} ({time.perf_counter() - t0:.1f} s)")
+           f"{res.render_fps:.0f} fps) and {sheet} ({len(picks)} close-ups) ({time.perf_counter() - t0:.1f} s)")
     yield f"done in {time.perf_counter() - t_all:.1f} s"
 
 
-def contact_sheet(ff, path: Path, bursts, times: np.ndarray, columns: int = 4, tile: tuple[int, int] = (320, 240)) -> None:
-    """A grid of mouth close-ups (``tile`` = (width, height) pixels each, ``columns`` a row): each
-    syllable's closure and its release (front view)."""
+def sheet_picks(transcript, classes, grid, max_tiles: int = SHEET_MAX) -> list[tuple[int, str, str]]:
+    """The contact sheet's close-ups: ``(frame, label, class)`` at the middle (the nearest frame)
+    of the first phone of every run of phones of one of :data:`SHEET_CLASSES`, in time order, at
+    most ``max_tiles``."""
+    picks, prev = [], None
+    for p, cls in zip(transcript.phones, classes):
+        if cls in SHEET_CLASSES and cls != prev:
+            picks.append((grid.nearest_frame(p.centre_s), p.label, cls))
+        prev = cls
+    return picks[:max_tiles]
+
+
+def contact_sheet(ff, path: Path, picks, columns: int = 4, tile: tuple[int, int] = (320, 240)) -> None:
+    """A grid of mouth close-ups (``tile`` = (width, height) pixels each, ``columns`` a row), one
+    per ``(frame, label, class)`` of ``picks`` (front view), each captioned with its frame, time
+    and phone."""
     tw, th = tile
+    import tempfile
+
     from PIL import Image, ImageDraw
 
     from .io.outputs import atomic_path
-    from .media.stimuli import VideoSettings, render_video
+    from .media.framesfile import subset_frames
+    from .media.stimulus import VideoSettings, render_video
 
-    picks = []
-    for start, _ in bursts:
-        k_open = int(np.searchsorted(times, start + 0.06))
-        k_closed = max(0, int(np.searchsorted(times, start - 0.05)))
-        picks += [k_closed, min(k_open, len(times) - 1)]
-    import tempfile
-
+    if not picks:
+        raise ConfigError("picks: expected at least one frame for the contact sheet, got none")
+    frames = [k for k, _, _ in picks]
     with tempfile.TemporaryDirectory() as tmp:
-        from .media.framesfile import subset_frames
-
-        sub = subset_frames(ff, picks)
+        sub = subset_frames(ff, frames)
         render_video(sub, None, VideoSettings(width=tw, height=th, camera="front", framing="mouth",
                                               png_dir=Path(tmp) / "png"))
         imgs = [Image.open(p).convert("RGB") for p in sorted((Path(tmp) / "png").glob("frame_*.png"))]
     rows = (len(imgs) + columns - 1) // columns
     sheet = Image.new("RGB", (columns * tw, rows * th), "white")
-    for i, (im, k) in enumerate(zip(imgs, picks)):
+    for i, (im, (k, label, cls)) in enumerate(zip(imgs, picks)):
         d = ImageDraw.Draw(im)
-        d.text((6, 6), f"frame {k}  t={times[k]:.2f}s  {'closed' if i % 2 == 0 else 'open'}", fill=(255, 255, 255))
+        d.text((6, 6), f"frame {k}  t={ff.time[k]:.2f}s  /{label}/ {cls}", fill=(255, 255, 255))
         sheet.paste(im, ((i % columns) * tw, (i // columns) * th))
     with atomic_path(path) as tmp_path:
-        sheet.save(tmp_path)
+        sheet.save(tmp_path, format="PNG")

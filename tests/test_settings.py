@@ -16,6 +16,7 @@ from liptorch.geometry.model import LipConfig
 from liptorch.media.renderer import RenderSettings
 from liptorch.sources.scanner import ScanSettings
 from liptorch.media.stimuli import StimuliSettings, VideoSettings
+from liptorch.media.voice import VoiceSettings
 from liptorch.sources.synth import Articulation, SpeakerParams
 from liptorch.fitting.targets import TargetSettings
 
@@ -133,8 +134,11 @@ BAD = [
     (DemoSettings, "output", 5, "expected a video path, got int"),
     (DemoSettings, "output", "demo.avi", "expected a .mp4 or .mov path, got 'demo.avi'"),
     (DemoSettings, "seed", -1, "expected an integer in [0, "),
-    (DemoSettings, "syllables", "ka", "expected space-separated syllables"),
-    (DemoSettings, "syllables", "", "expected at least one syllable"),
+    (DemoSettings, "textgrid", "no/such.TextGrid", "expected an existing TextGrid or .pho file, got"),
+    (DemoSettings, "textgrid", 3, "expected None or a path to TextGrid or .pho file, got int"),
+    (DemoSettings, "tier", "", "expected None or a tier name, got ''"),
+    (DemoSettings, "audio", "no/such.wav", "expected an existing sound file, got 'no/such.wav'"),
+    (DemoSettings, "audio", __file__, "expected a readable sound file, got"),  # a file, but not a sound file
     (DemoSettings, "fps", 0, "expected"),  # the message is liptorch.media.video.parse_fps's
     (DemoSettings, "fps", "fast", "expected"),
     (DemoSettings, "postures", 2, "expected an integer in [3, 5000], got 2"),
@@ -145,6 +149,15 @@ BAD = [
     (DemoSettings, "size", (8, 8), "expected an integer in [16, 4096], got 8"),
     (DemoSettings, "sheet_tile", (320.0, 240), "expected an integer in [16, 4096], got 320.0"),
     (DemoSettings, "render", 1, "expected True or False, got 1"),
+    # VoiceSettings
+    (VoiceSettings, "rate", 8000, "expected an integer in [16000, 96000], got 8000"),
+    (VoiceSettings, "rate", 16000.0, "expected an integer in [16000, 96000]"),
+    (VoiceSettings, "f0_start_hz", 20.0, "expected a finite number in [50, 400], got 20.0"),
+    (VoiceSettings, "f0_end_hz", NAN, "expected a finite number in [50, 400]"),
+    (VoiceSettings, "accent_hz", -1.0, "expected a finite number in [0, 100]"),
+    (VoiceSettings, "peak", 0.0, "expected a finite number in (0, 1]"),
+    (VoiceSettings, "peak", 1.5, "expected a finite number in (0, 1]"),
+    (VoiceSettings, "seed", -1, "expected an integer in [0, "),
     # SpeakerParams (ranges in liptorch.sources.synth._RANGES), Articulation
     (SpeakerParams, "seed", -1, "expected an integer >= 0, got -1"),
     (SpeakerParams, "seed", True, "expected an integer >= 0, got True"),
@@ -174,7 +187,7 @@ BAD = [
 ]
 
 CLASSES = (LipConfig, FitSettings, TargetSettings, ScanSettings, RenderSettings, VideoSettings, StimuliSettings,
-           DemoSettings, SpeakerParams, Articulation, Colors)
+           DemoSettings, VoiceSettings, SpeakerParams, Articulation, Colors)
 NOT_HERE = {(VideoSettings, "fps")}  # parsed by liptorch.media.video.parse_fps (tests/test_video.py)
 
 
