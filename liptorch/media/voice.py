@@ -222,6 +222,8 @@ def _band_noise(noise: np.ndarray, band: tuple[float, float], rate: int) -> np.n
 def _smooth(x: np.ndarray, rate: int) -> np.ndarray:
     """Raised-cosine ramps of :data:`RAMP_S` centred on every step of ``x``."""
     n = max(int(round(RAMP_S * rate)), 1)
+    if len(x) < n:  # shorter than one ramp: nothing to smooth within it
+        return x.copy()
     w = np.hanning(n + 2)[1:-1]
     return np.convolve(x, w / w.sum(), mode="same")
 
@@ -273,7 +275,7 @@ def synthesize_voice(transcript, settings: VoiceSettings | None = None) -> np.nd
     phoneset = detect_phoneset(transcript)
     classes = visemes(transcript, phoneset)  # an unknown phone: one line naming it
     phones = [(p, *phone_sound(p.label, phoneset, c)) for p, c in zip(transcript.phones, classes)]
-    n = int(round(transcript.xmax * rate))
+    n = max(int(round(transcript.xmax * rate)), 1)
 
     def idx(t: float) -> int:
         return min(max(int(round(t * rate)), 0), n)
