@@ -86,9 +86,10 @@ def voice_timing(x: np.ndarray, rate: int, offset: float = 0.0) -> tuple[float, 
     return max(closures), min(vowels)
 
 
-#: silent closure / loud vowel bounds (peak 0.5; measured: closures ≤ 0.0002, vowels ≥ 0.058 in
-#: the WAV; the AAC track 0.0005 / 0.057). Probe: the voice shifted by ±40 ms breaks them
-#: (asserted in test_voice_is_silent_in_closures_and_loud_in_vowels).
+#: silent closure / loud vowel bounds (peak 0.5; measured: closures ≤ 4e-5 in the WAV, 3e-4 in
+#: the video's AAC track, vowels ≥ 0.048 in both). Probe: the voice shifted by +20 / -20 ms
+#: puts 0.0051 / 0.014 into the closures, by ±40 ms 0.066 (fail; ±40 ms is asserted in
+#: test_voice_is_silent_in_closures_and_loud_in_vowels).
 CLOSURE_MAX, VOWEL_MIN = 0.005, 0.03
 
 
