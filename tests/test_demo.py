@@ -378,3 +378,26 @@ def test_demo_cli_refuses_bad_input_before_any_work(tmp_path, capsys, args, patt
     err = capsys.readouterr().err
     assert re.match(pattern, err) and err.count("\n") == 1, err
     assert not list(tmp_path.iterdir())
+
+
+def test_write_wav_round_trip_and_refusals(tmp_path, voice):
+    """The WAV writer keeps the samples to 16-bit precision and refuses what is not audio,
+    leaving no file."""
+    import soundfile
+
+    from liptorch.errors import ConfigError
+    from liptorch.media.testsignal import write_wav
+
+    x, rate, _ = voice
+    path = write_wav(tmp_path / "v.wav", x, rate)
+    back, r = soundfile.read(path, dtype="float32")
+    assert r == rate and back.shape == x.shape and np.abs(back - x).max() <= 1.0 / 32768
+    assert soundfile.info(str(path)).subtype == "PCM_16"
+    for bad, words in [((x * 1000).astype(np.int16), "int16"), (np.array([0.1, np.nan], np.float32), "finite"),
+                       (np.zeros(0, np.float32), "(0,)")]:
+        with pytest.raises(ConfigError, match="samples: expected") as e:
+            write_wav(tmp_path / "bad.wav", bad, rate)
+        assert words in str(e.value)
+    with pytest.raises(ConfigError, match="rate: expected"):
+        write_wav(tmp_path / "bad.wav", x, 0)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["v.wav"]
