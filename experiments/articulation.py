@@ -23,10 +23,11 @@ silence ≥ 400 ms; at the middle of the open vowels ≥ 80 ms the gap (≥ 3 mm
 vowels' median mouth width over the open vowels' (≤ 0.92); the largest vertical overlap of any
 frame by both measures (0.25 mm lateral bins; each vertex against the other lip's surface;
 visible lip vertices, ≤ 0.1 mm); the fastest change of the lip aperture at the centre between
-two frames (mm/s: not a criterion; real lips open at up to about 200-300 mm/s, so a seal that
-switches off within one frame shows as a jump); whether the animation lasts the TextGrid; frames/s (speak's
-report), the wall clock and the CPU time of the subprocess (the fastest of ``--repeat`` runs for
-TextGrids of 20 s or more; on a shared machine the wall clock includes waiting for a core).  For the capture: the share of the frames with MouthClose ≥
+two frames (mm/s; not a criterion: real lips move at a few hundred mm/s at most, so a seal
+that switches on or off within one frame shows as a jump); whether the animation lasts the
+TextGrid; frames/s (speak's report), the wall clock and the CPU time of the subprocess (the
+fastest of ``--repeat`` runs for TextGrids of 20 s or more; on a shared machine the wall clock
+includes waiting for a core).  For the capture: the share of the frames with MouthClose ≥
 0.9·JawOpen and JawOpen > 0.03 (read from the CSV here) whose gap is ≤ 0.5 mm (≥ 90 %).
 
 ``--figure`` (default ``renders/figures/articulation.png``) draws, for the first TextGrid
@@ -168,8 +169,8 @@ def pct(x):
 
 COLUMNS = [("file", 34), ("phones", 6), ("closures sealed", 16), ("gap@closure med/max", 19),
            ("open ≥3 mm", 11), ("open gap med", 12), ("round/open w", 12), ("silence ≤0.5", 12),
-           ("overlap bin/interp", 18), ("max mm/s", 8), ("lasts", 5), ("frames/s", 8), ("wall s", 6),
-           ("cpu s", 5)]
+           ("overlap bin/interp", 18), ("max mm/s", 8), ("lasts", 5), ("frames/s", 8),
+           ("wall s", 6), ("cpu s", 5)]
 
 
 def row_cells(r: dict) -> list[str]:
@@ -194,8 +195,9 @@ def print_table(seed: int, rows: list[dict], cap: dict, crit: ArticulationCriter
 
     n_ok = sum(int(r["closures"].split("/")[0]) for r in rows)
     n_all = sum(int(r["closures"].split("/")[1]) for r in rows)
+    gap_max = max((r["gap_max"] for r in rows if r["gap_max"] is not None), default=None)
     med_row = ["median (all files)", "", f"{n_ok}/{n_all} {pct(n_ok / n_all if n_all else None)}",
-               f"{num(med('gap_med'))} / {num(max(r['gap_max'] for r in rows if r['gap_max'] is not None))}",
+               f"{num(med('gap_med'))} / {num(gap_max)}",
                pct(med("open_rate")), num(med("open_med"), "{:.1f}"),
                num(med("ratio"), "{:.3f}"), "", f"max {max(r['ob'] for r in rows):.3f} / "
                f"{max(r['oi'] for r in rows):.3f}", num(med("speed"), "{:.0f}"), "",

@@ -134,7 +134,8 @@ def test_gap_and_width_in_any_axis_frame():
         assert middle_gap_mm(L, lip, A) == pytest.approx([2.5], abs=1e-9)
         # the extreme lateral vertices: (-22, 0.3, 0) and (22, 0, 0) (or (22, 0, -1): same x)
         w = mouth_width_mm(L, lip, A)
-        assert w[0] in (pytest.approx(np.hypot(44.0, 0.3)), pytest.approx(np.sqrt(44 ** 2 + 0.09 + 1)))
+        assert w[0] in (pytest.approx(np.hypot(44.0, 0.3)),
+                        pytest.approx(np.sqrt(44 ** 2 + 0.09 + 1)))
         assert aperture_mm(L, lip, faces, A) == pytest.approx([2.5], abs=1e-9)
 
 

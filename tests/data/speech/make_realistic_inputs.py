@@ -143,7 +143,8 @@ def long_textgrid(tiers, xmax, nl="\n") -> str:
              "xmin = 0.0 ", f"xmax = {fmt(xmax)} ", "tiers? <exists> ", f"size = {len(tiers)} ",
              "item []:"]
     for i, (name, iv) in enumerate(tiers, 1):
-        lines += [f"    item [{i}]:", '        class = "IntervalTier" ', f'        name = "{name}" ',
+        lines += [f"    item [{i}]:", '        class = "IntervalTier" ',
+                  f'        name = "{name}" ',
                   "        xmin = 0.0 ", f"        xmax = {fmt(xmax)} ",
                   f"        intervals: size = {len(iv)} "]
         for j, (a, b, lab) in enumerate(iv, 1):
