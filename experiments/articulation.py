@@ -18,8 +18,9 @@ For every identity it builds the speaker the README's way, through the command l
 and measures each frames file with :mod:`liptorch.speech.measure` only (``lips``, ``lip``,
 ``region``, ``lip_faces``, ``axis``, ``time``, ``fps`` of the file; heights along the ICT axis):
 the acceptance gap (upper lip's lowest minus lower lip's highest vertex over the middle third
-of the mouth) at the middle of every /p b m/ ≥ 40 ms (sealed: ≤ 0.5 mm) and of every
-silence ≥ 400 ms; at the middle of the open vowels ≥ 80 ms the gap (≥ 3 mm); the rounded
+of the mouth) at the middle of every /p b m/ ≥ 40 ms (sealed: ≤ 0.5 mm; beside it, "track
+gap", the median gap of the coefficient track itself there, before contact and seals, from the
+file's ``coeffs`` and motion model) and of every silence ≥ 400 ms; at the middle of the open vowels ≥ 80 ms the gap (≥ 3 mm); the rounded
 vowels' median mouth width over the open vowels' (≤ 0.92); the largest vertical overlap of any
 frame by both measures (0.25 mm lateral bins; each vertex against the other lip's surface;
 visible lip vertices, ≤ 0.1 mm); the fastest change of the lip aperture at the centre between
@@ -62,8 +63,8 @@ from liptorch.io.outputs import atomic_path  # noqa: E402
 from liptorch.media.framesfile import load_frames  # noqa: E402
 from liptorch.speech import read_transcript, visemes  # noqa: E402
 from liptorch.speech.measure import (  # noqa: E402
-    ArticulationCriteria, aperture_mm, evaluate_articulation, middle_gap_mm, mouth_width_mm,
-    overlap_binned_mm, overlap_interpolated_mm,
+    ArticulationCriteria, aperture_mm, evaluate_articulation, lip_metrics, middle_gap_mm,
+    mouth_width_mm, overlap_binned_mm, overlap_interpolated_mm,
 )
 
 ICT = (ROOT / ".." / "shared" / "data" / "ict" / "ict_face_dev.npz").resolve()
@@ -111,6 +112,18 @@ def build_speaker(seed: int, folder: Path) -> tuple[Path, Path]:
     return spk, motion
 
 
+def track_gap(f) -> np.ndarray:
+    """(T,) the gap of the coefficient track itself, before contact correction and seals: the
+    motion model's face of every frame (``face_mean + coeffs @ face_components`` of the frames
+    file) measured on its inner lip contours (:func:`lip_metrics`)."""
+    keys = ("outer_upper", "inner_upper", "inner_lower")
+    idx = {k: np.asarray(f.paths[k]) for k in keys}
+    cont = {k: f.face_mean[i][None].astype(np.float64)
+            + np.einsum("tp,pvc->tvc", f.coeffs.astype(np.float64),
+                        f.face_components[:, i].astype(np.float64)) for k, i in idx.items()}
+    return lip_metrics(cont, f.axis[1])["gap_mm"]
+
+
 def measure_textgrid(frames_path: Path, textgrid: Path, report: dict, wall: float,
                      cpu: float) -> dict:
     f = load_frames(frames_path)
@@ -121,6 +134,7 @@ def measure_textgrid(frames_path: Path, textgrid: Path, report: dict, wall: floa
                      f.lips, f.lip, f.lip_faces, f.axis))))
     ap = aperture_mm(f.lips, f.lip, f.lip_faces, f.axis)
     speed = float(np.abs(np.diff(ap)).max() * float(f.fps)) if f.n_frames > 1 else None
+    raw = track_gap(f)
     cg = [m.gap_mm for m in r.closures]
     og = [m.gap_mm for m in r.open_vowels]
     return dict(
@@ -128,6 +142,7 @@ def measure_textgrid(frames_path: Path, textgrid: Path, report: dict, wall: floa
         closures=f"{sum(m.ok for m in r.closures)}/{len(r.closures)}",
         seal_rate=r.closure_seal_rate, gap_med=statistics.median(cg) if cg else None,
         gap_max=max(cg) if cg else None,
+        track_med=statistics.median(raw[m.frame] for m in r.closures) if cg else None,
         open_med=statistics.median(og) if og else None, open_rate=r.open_vowel_rate,
         ratio=r.width_ratio, silences=f"{sum(m.ok for m in r.silences)}/{len(r.silences)}",
         silence_max=max((m.gap_mm for m in r.silences), default=None),
@@ -168,6 +183,7 @@ def pct(x):
 
 
 COLUMNS = [("file", 34), ("phones", 6), ("closures sealed", 16), ("gap@closure med/max", 19),
+           ("track gap", 9),
            ("open ≥3 mm", 11), ("open gap med", 12), ("round/open w", 12), ("silence ≤0.5", 12),
            ("overlap bin/interp", 18), ("max mm/s", 8), ("lasts", 5), ("frames/s", 8),
            ("wall s", 6), ("cpu s", 5)]
@@ -175,7 +191,8 @@ COLUMNS = [("file", 34), ("phones", 6), ("closures sealed", 16), ("gap@closure m
 
 def row_cells(r: dict) -> list[str]:
     return [r["name"][:34], str(r["phones"]), f"{r['closures']} {pct(r['seal_rate'])}",
-            f"{num(r['gap_med'])} / {num(r['gap_max'])}", pct(r["open_rate"]),
+            f"{num(r['gap_med'])} / {num(r['gap_max'])}", num(r["track_med"]),
+            pct(r["open_rate"]),
             num(r["open_med"], "{:.1f}"), num(r["ratio"], "{:.3f}"),
             f"{r['silences']} ({num(r['silence_max'])})", f"{r['ob']:.3f} / {r['oi']:.3f}",
             num(r["speed"], "{:.0f}"),
@@ -197,7 +214,7 @@ def print_table(seed: int, rows: list[dict], cap: dict, crit: ArticulationCriter
     n_all = sum(int(r["closures"].split("/")[1]) for r in rows)
     gap_max = max((r["gap_max"] for r in rows if r["gap_max"] is not None), default=None)
     med_row = ["median (all files)", "", f"{n_ok}/{n_all} {pct(n_ok / n_all if n_all else None)}",
-               f"{num(med('gap_med'))} / {num(gap_max)}",
+               f"{num(med('gap_med'))} / {num(gap_max)}", num(med("track_med")),
                pct(med("open_rate")), num(med("open_med"), "{:.1f}"),
                num(med("ratio"), "{:.3f}"), "", f"max {max(r['ob'] for r in rows):.3f} / "
                f"{max(r['oi'] for r in rows):.3f}", num(med("speed"), "{:.0f}"), "",
