@@ -79,11 +79,16 @@ SEAL_RATIO, SEAL_MIN_JAW = 0.9, 0.03        # ARKit: sealed when MouthClose ≈ 
 SPEAK_WALL_LIMIT_S, LONG_S = 5.0, 20.0      # the acceptance's limit for a 27 s TextGrid
 
 
+#: environment of the CLI subprocesses (``--threads`` sets OMP_NUM_THREADS there)
+CHILD_ENV: dict[str, str] = {}
+
+
 def cli(*args) -> tuple[float, float]:
     """Run ``python -m liptorch.cli ARGS`` from the repository root: (wall s, CPU s of the
     child, user + system).  On a loaded machine the wall clock includes waiting for a core;
     the CPU time does not."""
-    env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    env = {**os.environ, **CHILD_ENV,
+           "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     r = subprocess.run([sys.executable, "-m", "liptorch.cli", *map(str, args)], cwd=ROOT,
@@ -334,11 +339,15 @@ def main(argv=None) -> int:
     ap.add_argument("--fps", default="60")
     ap.add_argument("--repeat", type=int, default=3, help="runs of speak on TextGrids of 20 s "
                     "or more; the fastest is reported (default 3)")
+    ap.add_argument("--threads", type=int, help="OMP_NUM_THREADS of the liptorch subprocesses "
+                    "(default: as inherited); on a loaded machine 1 thread is faster")
     ap.add_argument("--figure", type=Path, default=FIGURE)
     ap.add_argument("--figure-textgrid", type=Path, help="default: the first TextGrid")
     ap.add_argument("--no-figure", action="store_true")
     args = ap.parse_args(argv)
     seeds = args.identity or [4242, 3]
+    if args.threads is not None:
+        CHILD_ENV["OMP_NUM_THREADS"] = str(args.threads)
     textgrids = args.textgrid or TEXTGRIDS
     crit = ArticulationCriteria()
     tmp = None
