@@ -15,8 +15,8 @@ import pytest
 from liptorch.errors import ConfigError, FrameInputError
 from liptorch.speech.errors import TranscriptError
 from liptorch.speech.measure import (
-    ArticulationCriteria, aperture_mm, evaluate_articulation, is_rounded_vowel, middle_gap_mm,
-    mouth_width_mm, overlap_binned_mm, overlap_interpolated_mm,
+    ArticulationCriteria, aperture_mm, evaluate_articulation, is_rounded_vowel, lateral_height,
+    middle_gap_mm, mouth_width_mm, overlap_binned_mm, overlap_interpolated_mm,
 )
 from liptorch.speech.transcripts import Phone, Transcript
 
@@ -367,3 +367,14 @@ def test_evaluation_errors():
 ])
 def test_rounded_vowels(label, phoneset, vowel):
     assert is_rounded_vowel(label, phoneset) is vowel
+
+
+def test_lateral_height_in_the_axis_frame():
+    # origin (1, 2, 3), up along z, front along x: side = z × x = y
+    axis = np.array([[1.0, 2.0, 3.0], [0.0, 0.0, 2.0], [5.0, 0.0, 0.0]])
+    lat, h = lateral_height(np.array([[4.0, 7.0, 5.5], [1.0, 2.0, 3.0]]), axis)
+    assert lat == pytest.approx(np.array([[5.0, 0.0]]))
+    assert h == pytest.approx(np.array([[2.5, 0.0]]))
+    with pytest.raises(FrameInputError) as e:
+        lateral_height(np.zeros((2, 3)), axis[:2])
+    assert "axis" in one_line(e)

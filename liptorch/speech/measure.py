@@ -149,17 +149,32 @@ def surface_gap_mm(lips, region, lip, origin, up, front, frames) -> list[float]:
 OVERLAP_BIN_MM = 0.25
 
 
-def _lip_arrays(lips, lip, axis, region=None):
-    """float64 ``lips (T, V, 3)``, bool ``upper (V,)``, ``region (V,)`` or None, and the unit
-    ``origin, up, side`` of ``axis``; one-line :class:`FrameInputError` s naming the argument."""
+def _lips_axis(lips, axis):
+    """float64 ``lips (T, V, 3)`` and the unit ``origin, up, side`` of ``axis``."""
     a = lips.detach().cpu().numpy() if hasattr(lips, "detach") else np.asarray(lips)
     a = np.asarray(a, dtype=np.float64)
     if a.ndim == 2:
         a = a[None]
-    if a.ndim != 3 or a.shape[-1] != 3 or a.shape[0] < 1:
+    if a.ndim != 3 or a.shape[-1] != 3 or a.shape[0] < 1 or a.shape[1] < 1:
         raise FrameInputError(f"lips: expected shape (T, V, 3) or (V, 3), found {a.shape}")
     if not np.isfinite(a).all():
         raise FrameInputError("lips: expected finite coordinates, found NaN or inf")
+    ax = np.asarray(axis, dtype=np.float64)
+    if ax.shape != (3, 3) or not np.isfinite(ax).all():
+        raise FrameInputError(f"axis: expected finite (3, 3) rows origin, up, front, found "
+                              f"shape {ax.shape}")
+    origin, up, front = ax
+    side = np.cross(up, front)
+    if np.linalg.norm(up) == 0 or np.linalg.norm(side) == 0:
+        raise FrameInputError("axis: expected a non-zero up direction and a front not parallel "
+                              "to it")
+    return a, origin, up / np.linalg.norm(up), side / np.linalg.norm(side)
+
+
+def _lip_arrays(lips, lip, axis, region=None):
+    """float64 ``lips (T, V, 3)``, bool ``upper (V,)``, ``region (V,)`` or None, and the unit
+    ``origin, up, side`` of ``axis``; one-line :class:`FrameInputError` s naming the argument."""
+    a, origin, up, side = _lips_axis(lips, axis)
     n = a.shape[1]
     lab = np.asarray(lip).reshape(-1)
     if lab.shape != (n,) or not np.isin(lab, (0, 1)).all():
@@ -176,16 +191,7 @@ def _lip_arrays(lips, lip, axis, region=None):
         if reg.shape != (n,):
             raise FrameInputError(f"region: expected shape ({n},), found "
                                   f"{np.asarray(region).shape}")
-    ax = np.asarray(axis, dtype=np.float64)
-    if ax.shape != (3, 3) or not np.isfinite(ax).all():
-        raise FrameInputError(f"axis: expected finite (3, 3) rows origin, up, front, found "
-                              f"shape {ax.shape}")
-    origin, up, front = ax
-    side = np.cross(up, front)
-    if np.linalg.norm(up) == 0 or np.linalg.norm(side) == 0:
-        raise FrameInputError("axis: expected a non-zero up direction and a front not parallel "
-                              "to it")
-    return a, upper, reg, origin, up / np.linalg.norm(up), side / np.linalg.norm(side)
+    return a, upper, reg, origin, up, side
 
 
 def _visible(reg, visible_only: bool, n: int) -> np.ndarray:
@@ -199,15 +205,8 @@ def _visible(reg, visible_only: bool, n: int) -> np.ndarray:
 
 def lateral_height(lips, axis) -> tuple[np.ndarray, np.ndarray]:
     """``(lateral (T, V), height (T, V))`` mm of ``lips (T, V, 3)`` in the frame of ``axis``."""
-    a = lips.detach().cpu().numpy() if hasattr(lips, "detach") else np.asarray(lips)
-    a = np.asarray(a, dtype=np.float64)
-    if a.ndim == 2:
-        a = a[None]
-    ax = np.asarray(axis, dtype=np.float64)
-    up = ax[1] / np.linalg.norm(ax[1])
-    side = np.cross(ax[1], ax[2])
-    side = side / np.linalg.norm(side)
-    rel = a - ax[0]
+    a, origin, up, side = _lips_axis(lips, axis)
+    rel = a - origin
     return rel @ side, rel @ up
 
 
