@@ -20,16 +20,17 @@ and measures each frames file with :mod:`liptorch.speech.measure` only (``lips``
 the acceptance gap (upper lip's lowest minus lower lip's highest vertex over the middle third
 of the mouth) at the middle of every /p b m/ ≥ 40 ms (sealed: ≤ 0.5 mm; beside it, "track
 gap", the median gap of the coefficient track itself there, before contact and seals, from the
-file's ``coeffs`` and motion model) and of every silence ≥ 400 ms; at the middle of the open vowels ≥ 80 ms the gap (≥ 3 mm); the rounded
-vowels' median mouth width over the open vowels' (≤ 0.92); the largest vertical overlap of any
-frame by both measures (0.25 mm lateral bins; each vertex against the other lip's surface;
-visible lip vertices, ≤ 0.1 mm); the fastest change of the lip aperture at the centre between
-two frames (mm/s; not a criterion: real lips move at a few hundred mm/s at most, so a seal
-that switches on or off within one frame shows as a jump); whether the animation lasts the
-TextGrid; frames/s (speak's report), the wall clock and the CPU time of the subprocess (the
-fastest of ``--repeat`` runs for TextGrids of 20 s or more; on a shared machine the wall clock
-includes waiting for a core).  For the capture: the share of the frames with MouthClose ≥
-0.9·JawOpen and JawOpen > 0.03 (read from the CSV here) whose gap is ≤ 0.5 mm (≥ 90 %).
+file's ``coeffs`` and motion model) and of every silence ≥ 400 ms; at the middle of the open
+vowels ≥ 80 ms the gap (≥ 3 mm); the rounded vowels' median mouth width over the open vowels'
+(≤ 0.92; in brackets the widest rounded vowel's); the largest vertical overlap of any frame by
+both measures (0.25 mm lateral bins; each vertex against the other lip's surface; visible lip
+vertices, ≤ 0.1 mm); the fastest change of the lip aperture at the centre between two frames
+(mm/s; not a criterion: real lips move at a few hundred mm/s at most, so a seal that switches
+on or off within one frame shows as a jump); whether the animation lasts the TextGrid;
+frames/s (speak's report), the wall clock and the CPU time of the subprocess (the fastest of
+``--repeat`` runs for TextGrids of 20 s or more; on a shared machine the wall clock includes
+waiting for a core).  For the capture: the share of the frames with MouthClose ≥ 0.9·JawOpen
+and JawOpen > 0.03 (read from the CSV here) whose gap is ≤ 0.5 mm (≥ 90 %).
 
 ``--figure`` (default ``renders/figures/articulation.png``) draws, for the first TextGrid
 (``--figure-textgrid``) on the first identity, the lip aperture at the mouth's centre, the
@@ -149,6 +150,10 @@ def measure_textgrid(frames_path: Path, textgrid: Path, report: dict, wall: floa
     ap = aperture_mm(f.lips, f.lip, f.lip_faces, f.axis)
     speed = float(np.abs(np.diff(ap)).max() * float(f.fps)) if f.n_frames > 1 else None
     raw = track_gap(f)
+    open_w = statistics.median(m.width_mm for m in r.width_open_vowels) \
+        if r.width_open_vowels else None
+    worst = max((m.width_mm / open_w for m in r.rounded_vowels), default=None) \
+        if open_w else None
     cg = [m.gap_mm for m in r.closures]
     og = [m.gap_mm for m in r.open_vowels]
     return dict(
@@ -158,7 +163,8 @@ def measure_textgrid(frames_path: Path, textgrid: Path, report: dict, wall: floa
         gap_max=max(cg) if cg else None,
         track_med=statistics.median(raw[m.frame] for m in r.closures) if cg else None,
         open_med=statistics.median(og) if og else None, open_rate=r.open_vowel_rate,
-        ratio=r.width_ratio, silences=f"{sum(m.ok for m in r.silences)}/{len(r.silences)}",
+        ratio=r.width_ratio, worst=worst,
+        silences=f"{sum(m.ok for m in r.silences)}/{len(r.silences)}",
         silence_max=max((m.gap_mm for m in r.silences), default=None),
         ob=r.overlap_binned_mm, oi=r.overlap_interpolated_mm, lasts=r.passes["duration"],
         fps=report.get("frames_per_s"), wall=wall, cpu=cpu, speed=speed, **every)
@@ -198,7 +204,8 @@ def pct(x):
 
 COLUMNS = [("file", 34), ("phones", 6), ("closures sealed", 16), ("gap@closure med/max", 19),
            ("track gap", 9),
-           ("open ≥3 mm", 11), ("open gap med", 12), ("round/open w", 12), ("silence ≤0.5", 12),
+           ("open ≥3 mm", 11), ("open gap med", 12), ("round/open w (max)", 18),
+           ("silence ≤0.5", 12),
            ("overlap bin/interp", 18), ("max mm/s", 8), ("lasts", 5), ("frames/s", 8),
            ("wall s", 6), ("cpu s", 5)]
 
@@ -207,7 +214,8 @@ def row_cells(r: dict) -> list[str]:
     return [r["name"][:34], str(r["phones"]), f"{r['closures']} {pct(r['seal_rate'])}",
             f"{num(r['gap_med'])} / {num(r['gap_max'])}", num(r["track_med"]),
             pct(r["open_rate"]),
-            num(r["open_med"], "{:.1f}"), num(r["ratio"], "{:.3f}"),
+            num(r["open_med"], "{:.1f}"),
+            f"{num(r['ratio'], '{:.3f}')} ({num(r['worst'], '{:.3f}')})",
             f"{r['silences']} ({num(r['silence_max'])})", f"{r['ob']:.3f} / {r['oi']:.3f}",
             num(r["speed"], "{:.0f}"),
             "yes" if r["lasts"] else "NO", num(r["fps"], "{:.0f}"), f"{r['wall']:.2f}",
