@@ -42,7 +42,7 @@ five TextGrids; every criterion but the overlap met on both identities):
 
 ========  ==========  ==================  =========  =====  =====  ===========  ===========  =======
 identity  closures    gap at closures     track gap  open   width  overlap      capture      27 s
-                      (median / max)      (median)   gap    ratio  bin / interp sealed       wall s
+                      (median / max)      (median)   gap    ratio  bin/interp   sealed       wall s
 ========  ==========  ==================  =========  =====  =====  ===========  ===========  =======
 4242      44/44       −0.46 / −0.42 mm    3.69 mm    14.3   0.871  0.130/0.290  190/190      4.3-5.1
 3         44/44       −0.24 / −0.22 mm    1.44 mm    11.6   0.875  0.196/0.113  190/190      4.2-4.7
