@@ -227,3 +227,32 @@ def test_speak_api_batch_equals_one_by_one(files):
         assert abs(u.report["max_penetration_mm"] - alone.report["max_penetration_mm"]) < 1e-4
     assert together[0].seal.any() and together[0].report["phoneset"] == "arpabet"
     assert together[1].report["phoneset"] == "ipa"
+
+
+def test_speak_closures_ramp_in_and_out(files):
+    """A closure is a gesture: with the default 50 ms seal ramp the lips close over the 3 frames
+    (60 fps) before every sealed run and open over the 3 after it, so the largest frame-to-frame
+    change of the gap at the middle of the mouth falls below the one-frame snap of
+    seal_ramp_ms=0; the sealed frames stay sealed and the mixed frames do not penetrate."""
+    from pathlib import Path
+
+    from liptorch.fitting.speaker import load_speaker
+    from liptorch.media.utterance import SpeakSettings, ramp_strength, speak
+    from liptorch.motion.pca import load_motion
+    from liptorch.speech.transcripts import read_transcript
+
+    s = ramp_strength(np.array([0, 0, 0, 0, 1, 1, 0, 0, 0, 0.0]), 3)
+    np.testing.assert_allclose(s, [0, 0.5 - 0.5 * np.cos(np.pi / 4), 0.5, 0.5 + 0.5 * np.cos(np.pi / 4),
+                                   1, 1, 0.5 + 0.5 * np.cos(np.pi / 4), 0.5,
+                                   0.5 - 0.5 * np.cos(np.pi / 4), 0], atol=1e-12)
+    tr = read_transcript(Path(__file__).parent / "data" / "speech" / "bob_may_fool.TextGrid")
+    spk, mot = load_speaker(files / "speaker.pt"), load_motion(files / "motion.npz")
+    (snap,) = speak(spk, mot, [tr], SpeakSettings(seal_ramp_ms=0))
+    (ramp,) = speak(spk, mot, [tr], SpeakSettings())
+    g0, g1 = _gap_mid(snap.lips, snap.frames), _gap_mid(ramp.lips, ramp.frames)
+    assert (g1[ramp.seal] <= 0.5).all()
+    np.testing.assert_allclose(g1[ramp.strength == 0], g0[ramp.strength == 0], atol=1e-4)
+    jump0, jump1 = np.abs(np.diff(g0)).max(), np.abs(np.diff(g1)).max()
+    assert jump0 > 4.0 and jump1 < 0.8 * jump0, (jump0, jump1)  # measured 6.4 → 4.9 mm
+    assert ramp.report["ramp_frames"] > 0 and snap.report["ramp_frames"] == 0
+    assert ramp.report["max_penetration_mm"] <= 0.1

@@ -26,7 +26,7 @@ from __future__ import annotations
 import logging
 import os
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
@@ -56,7 +56,11 @@ class SpeakSettings:
     :class:`~liptorch.speech.coarticulation.CoarticulationSettings` or None (the defaults);
     ``labiodental``: True (tuck labiodentals under the incisor edge with the default
     :class:`~liptorch.animation.labiodental.LabiodentalSettings`), such settings, or False (the
-    viseme target alone).
+    viseme target alone); ``seal_ramp_ms``: how long the lips take to close into a requested
+    closure and to open out of it (ms, 0 to 200; default 50): over the ⌈ramp · fps⌉ frames before
+    and after every sealed run the lips are ``σ·sealed + (1 − σ)·unsealed`` with σ a raised
+    cosine from 1 beside the run to 0, so a closure is a gesture rather than a one-frame snap
+    (without it the aperture jumps 8–12 mm in one frame at 60 fps beside a closure).
     """
 
     fps: Any = 60
@@ -66,9 +70,12 @@ class SpeakSettings:
     phoneset: str | None = None
     coarticulation: Any = None
     labiodental: Any = True
+    seal_ramp_ms: float = 50.0
 
     def __post_init__(self):
-        from ..settings import check_int
+        from ..settings import check_float, check_int
+
+        self.seal_ramp_ms = check_float("seal_ramp_ms", self.seal_ramp_ms, 0.0, 200.0)
 
         self.fps = parse_fps(self.fps, "fps")
         if self.rest not in REST_MODES:
@@ -89,8 +96,8 @@ class Utterance:
     """One spoken transcript: ``frames`` (the ``liptorch-frames/1`` file), ``report`` (the
     ``speak.json`` document), ``track`` (:class:`liptorch.speech.track.Track`), ``seal (T,)``
     bool (the frames sealed on request), ``lips (T, V, 3)`` float32 mm; ``strength (T,)`` float64
-    in [0, 1]: each frame's closure strength (a continuum step, :func:`speak_continuum`; None
-    from :func:`speak`, where every requested frame is sealed fully)."""
+    in [0, 1]: each frame's closure strength (1 on the sealed frames, the seal ramp's raised
+    cosine beside them; a continuum step's σ, :func:`speak_continuum`)."""
 
     frames: FramesFile
     report: dict
@@ -144,15 +151,25 @@ def speak(speaker, motion, transcripts: Sequence, settings: SpeakSettings | None
                                 bool))
         c = tr.coeffs.detach().to(torch.float32).cpu()
         coeffs.append(c if tuck is None else tuck.tuck(c, torch.as_tensor(req.labiodental)))
-    all_coeffs = torch.cat(coeffs)
-    all_seal = torch.as_tensor(np.concatenate(seals))
-    lips, corrected, anim = run_animation(animator, all_coeffs, progress=progress, seal=all_seal,
+    ramp = ramp_frames(settings.seal_ramp_ms, settings.fps)
+    strengths = [ramp_strength(sl.astype(np.float64), ramp) for sl in seals]
+    run_c, run_s, parts = [], [], []
+    for c, st in zip(coeffs, strengths):
+        partial = (st > 0) & (st < 1)
+        run_c += [c, c[torch.from_numpy(partial)]]  # the ramp's frames once more, unsealed
+        run_s += [st > 0, np.zeros(int(partial.sum()), bool)]
+        parts.append(partial)
+    all_seal = torch.as_tensor(np.concatenate(run_s))
+    lips, corrected, anim = run_animation(animator, torch.cat(run_c), progress=progress,
+                                          seal=all_seal if bool(all_seal.any()) else None,
                                           per_frame=True)
-    per_frame_s = (time.perf_counter() - t0) / max(len(all_coeffs), 1)
+    pen = anim["penetration_after_mm"]
+    per_frame_s = (time.perf_counter() - t0) / max(len(lips), 1)
     out, start = [], 0
-    for tr, seal, c in zip(batch.tracks, seals, coeffs):
-        n = len(c)
-        lp, corr = lips[start:start + n], corrected[start:start + n]
+    for tr, seal, c, st, partial in zip(batch.tracks, seals, coeffs, strengths, parts):
+        n, m = len(c), int(partial.sum())
+        lp, corr, pn = mix_ramp(lips, corrected, pen, start, n, st, partial, animator)
+        start += n + m
         closures = []
         for r in tr.requests.closures:
             if settings.rest == "open" and r.kind == "silence":
@@ -164,16 +181,59 @@ def speak(speaker, motion, transcripts: Sequence, settings: SpeakSettings | None
                              "end_s": r.end_s, "frames": [r.first_frame, r.last_frame],
                              "middle_frame": mid, "gap_mm": gap})
         report = {**tr.report, "closures": closures, **_labiodental_report(tuck, tr, lp),
-                  "sealed_frames": int(seal.sum()),
-                  "max_penetration_mm": float(anim["penetration_after_mm"][start:start + n].max()),
+                  "sealed_frames": int(seal.sum()), "ramp_frames": int(partial.sum()),
+                  "seal_ramp_ms": settings.seal_ramp_ms,
+                  "max_penetration_mm": float(pn.max()),
                   "animation_frames_per_s": anim["frames_per_s"],
                   "frames_per_s": 1.0 / per_frame_s if per_frame_s > 0 else None,
                   "rest": settings.rest, "backend": anim["backend"]}
         ff = pack_frames(speaker, motion, lp, c, settings.fps, tr.time, corr,
                          texture=speaker.texture)
-        out.append(Utterance(ff, report, tr, seal, lp))
-        start += n
+        out.append(Utterance(ff, report, tr, seal, lp, st))
     return out
+
+
+def ramp_frames(ramp_ms: float, fps) -> int:
+    """The frames a closure's ramp lasts on each side: ⌈ramp_ms · fps / 1000⌉ (0 for 0 ms)."""
+    return int(np.ceil(float(ramp_ms) * float(fps) / 1000.0 - 1e-9)) if ramp_ms > 0 else 0
+
+
+def ramp_strength(strength: np.ndarray, n: int) -> np.ndarray:
+    """strength: (T,) float64 in [0, 1] → (T,): each frame at least every frame's strength
+    within n frames times a raised cosine of the distance d, ½(1 + cos(π d / (n + 1))), so a
+    sealed run closes over the n frames before it and opens over the n after it."""
+    out = np.asarray(strength, np.float64).copy()
+    T = len(out)
+    for d in range(1, n + 1):
+        w = 0.5 * (1.0 + np.cos(np.pi * d / (n + 1)))
+        out[d:] = np.maximum(out[d:], w * strength[:T - d])
+        out[:T - d] = np.maximum(out[:T - d], w * strength[d:])
+    return out
+
+
+def mix_ramp(lips, corrected, pen, start: int, n: int, strength: np.ndarray, partial: np.ndarray,
+             animator=None):
+    """One utterance's lips out of a run that holds its n frames (those with strength > 0
+    sealed) from ``start`` and, right after them, its ``partial`` frames unsealed → (lips
+    (n, V, 3), corrected (n,), penetration (n,)), with ``σ·sealed + (1 − σ)·unsealed`` at the
+    partial frames; their penetration is the animator's own measure of the mixed lips
+    (:meth:`~liptorch.animation.animator.LipAnimator.penetration`), or without ``animator`` the
+    larger of the two lips' (a bound)."""
+    lp = lips[start:start + n].copy()
+    corr = corrected[start:start + n].copy()
+    pn = pen[start:start + n].copy()
+    m = int(partial.sum())
+    if m:
+        s = strength[partial].astype(np.float32)[:, None, None]
+        lp[partial] = s * lp[partial] + (1 - s) * lips[start + n:start + n + m]
+        corr[partial] |= corrected[start + n:start + n + m]
+        if animator is None:
+            pn[partial] = np.maximum(pn[partial], pen[start + n:start + n + m])
+        else:
+            with torch.no_grad():
+                mixed = torch.from_numpy(lp[partial]).to(torch.float64)
+                pn[partial] = animator.penetration(mixed).numpy()
+    return lp, corr, pn
 
 
 def _labiodental(animator, motion, settings: SpeakSettings):
@@ -237,7 +297,9 @@ def speak_continuum(speaker, motion, steps: Sequence[tuple], settings: SpeakSett
     sealed and unsealed lips' penetration (each made by the contact correction): a bound for
     the mix, whose per-section overlap (the animator's own test applied to the mixed lips) stayed
     below it on the /ba/–/da/ continua of the tests (≤ 0.009 mm against ≤ 0.016 mm reported).
-    ``progress``, ``animator``: as for :func:`speak`.
+    ``progress``, ``animator``: as for :func:`speak`.  The seal ramp (``seal_ramp_ms``) applies
+    to σ as in :func:`speak`; A's labiodentals are tucked under the incisor edge with strength
+    1 − w (B's are not yet).
     """
     from ..animation.animator import LipAnimator, run_animation
     from ..speech.continuum import blend_tracks, check_weight
@@ -264,10 +326,17 @@ def speak_continuum(speaker, motion, steps: Sequence[tuple], settings: SpeakSett
                              params=_viseme_params(motion, settings),
                              coarticulation=settings.coarticulation, phoneset=settings.phoneset)
     track_of = {id(t): tr for t, tr in zip(unique, batch.tracks)}
+    tuck = _labiodental(animator, motion, settings)
     conts, coeffs, seal, parts = [], [], [], []
     for a, b, w in items:
         c = blend_tracks(track_of[id(a)], a, track_of[id(b)], b, w, settings.rest)
+        c = replace(c, strength=ramp_strength(c.strength, ramp_frames(settings.seal_ramp_ms,
+                                                                      settings.fps)))
         cf = c.coeffs.detach().to(torch.float32).cpu()
+        labio = track_of[id(a)].requests.labiodental
+        if tuck is not None and w < 1 and labio.any():  # A's /f v/ tucked with strength 1 − w
+            cf = cf + (1 - w) * (tuck.tuck(cf, torch.as_tensor(labio)) - cf)
+            c = replace(c, coeffs=cf)
         partial = (c.strength > 0) & (c.strength < 1)
         conts.append(c)
         coeffs += [cf, cf[torch.from_numpy(partial)]]
@@ -282,15 +351,7 @@ def speak_continuum(speaker, motion, steps: Sequence[tuple], settings: SpeakSett
     out, start = [], 0
     for (a, b, w), c, partial in zip(items, conts, parts):
         n, m = len(c.time), int(partial.sum())
-        lp = lips[start:start + n].copy()
-        corr = corrected[start:start + n].copy()
-        pn = pen[start:start + n].copy()
-        if m:
-            s = c.strength[partial].astype(np.float32)[:, None, None]
-            unsealed = lips[start + n:start + n + m]
-            lp[partial] = s * lp[partial] + (1 - s) * unsealed
-            corr[partial] |= corrected[start + n:start + n + m]
-            pn[partial] = np.maximum(pn[partial], pen[start + n:start + n + m])
+        lp, corr, pn = mix_ramp(lips, corrected, pen, start, n, c.strength, partial)
         start += n + m
         ta, tb = track_of[id(a)], track_of[id(b)]
         report = {**ta.report, "continuum": c.report,
@@ -337,4 +398,5 @@ def _closure_rows(closures, settings: SpeakSettings, lips, animator, strength, w
     return rows
 
 
-__all__ = ["REST_MODES", "SpeakSettings", "Utterance", "speak", "speak_continuum", "speak_files"]
+__all__ = ["REST_MODES", "SpeakSettings", "Utterance", "mix_ramp", "ramp_frames", "ramp_strength",
+           "speak", "speak_continuum", "speak_files"]
