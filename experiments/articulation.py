@@ -7,7 +7,7 @@ rounding, silences, lip overlap, speed (issue 11's acceptance), and a Praat-like
 For every identity it builds the speaker the README's way, through the command line (cached in
 ``--out DIR/ict<seed>/`` when given, else in a temporary folder):
 ``liptorch ict --npz ../shared/data/ict/ict_face_dev.npz --seed N``, ``scan --noise-mm 0.1``,
-``fit``, ``postures --ict-npz ... --seed N --count 200``, ``motion --components 12``.  Then
+``fit``, ``postures --ict-npz ... --seed N --count 200 --visemes``, ``motion --components 12``.  Then
 
 * ``liptorch speak`` on each TextGrid (default: the realistic MFA-style ones of
   ``tests/data/speech``, the 27 s Harvard paragraph among them), a subprocess whose wall clock
@@ -121,7 +121,7 @@ def build_speaker(seed: int, folder: Path) -> tuple[Path, Path]:
     cli("scan", folder / "ict" / "face.ply", "-o", folder / "scan.ply", "--noise-mm", 0.1)
     cli("fit", "--scan", folder / "scan.ply", "--contours", folder / "ict" / "contours.json",
         "-o", spk)
-    cli("postures", "--ict-npz", ICT, "--seed", seed, "--count", 200, "-o",
+    cli("postures", "--ict-npz", ICT, "--seed", seed, "--count", 200, "--visemes", "-o",
         folder / "postures.npz")
     cli("motion", folder / "postures.npz", "-o", motion, "--components", 12)
     return spk, motion
