@@ -256,7 +256,8 @@ def contact_sheet(ff, path: Path, picks, columns: int = 4, tile: tuple[int, int]
                                               png_dir=Path(tmp) / "png"))
         imgs = [Image.open(p).convert("RGB") for p in sorted((Path(tmp) / "png").glob("frame_*.png"))]
     rows = (len(imgs) + columns - 1) // columns
-    sheet = Image.new("RGB", (columns * tw, rows * th), "white")
+    # empty tiles take the renders' own background (the top-left pixel), not a white block
+    sheet = Image.new("RGB", (columns * tw, rows * th), imgs[0].getpixel((0, 0)))
     for i, (im, (k, label, cls)) in enumerate(zip(imgs, picks)):
         d = ImageDraw.Draw(im)
         d.text((6, 6), f"frame {k}  t={ff.time[k]:.2f}s  /{label}/ {cls}", fill=(255, 255, 255))

@@ -206,8 +206,8 @@ def test_demo_contact_sheet_and_files(demo):
              for i in range(rows * cols)]
     for t in tiles[:n_tiles]:
         assert t.std() > 10  # a rendered close-up
-    for t in tiles[n_tiles:]:
-        assert (t == 255).all()  # the rest of the grid stays white
+    for t in tiles[n_tiles:]:  # the rest of the grid: the renders' background, one flat colour
+        assert (t == tiles[0][0, 0]).all() and t.std() == 0
     closed, opened = tiles[0], tiles[1]  # /P/ and /AA/
     assert np.abs(closed - opened).max(-1).mean() > 3
 
