@@ -207,7 +207,7 @@ def test_demo_contact_sheet_and_files(demo):
     for t in tiles[:n_tiles]:
         assert t.std() > 10  # a rendered close-up
     for t in tiles[n_tiles:]:  # the rest of the grid: the renders' background, one flat colour
-        assert (t == tiles[0][0, 0]).all() and t.std() == 0
+        assert (t == tiles[0][0, 0]).all()
     closed, opened = tiles[0], tiles[1]  # /P/ and /AA/
     assert np.abs(closed - opened).max(-1).mean() > 3
 
