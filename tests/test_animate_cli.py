@@ -256,3 +256,35 @@ def test_speak_closures_ramp_in_and_out(files):
     assert jump0 > 4.0 and jump1 < 0.8 * jump0, (jump0, jump1)  # measured 6.4 → 4.9 mm
     assert ramp.report["ramp_frames"] > 0 and snap.report["ramp_frames"] == 0
     assert ramp.report["max_penetration_mm"] <= 0.1
+
+
+def test_speak_sealed_surfaces_do_not_cross(files, monkeypatch):
+    """The sealed lips' *surfaces* do not cross either: each visible vertex against the other
+    lip's triangles at the same lateral position (liptorch.speech.measure, exact on the
+    triangles) stays within 0.1 mm on every frame of a sentence.  Probe: sealing the corner
+    sections too (SEAL_CORNER_MARGIN = 0) raises it past the bound."""
+    from pathlib import Path
+
+    from liptorch.animation.animator import LipAnimator
+    from liptorch.fitting.speaker import load_speaker
+    from liptorch.media.utterance import SpeakSettings, speak
+    from liptorch.motion.pca import load_motion
+    from liptorch.speech.measure import overlap_binned_mm, overlap_interpolated_mm
+    from liptorch.speech.transcripts import read_transcript
+
+    tr = read_transcript(Path(__file__).parent / "data" / "speech"
+                         / "mfa_pam_moon_arpa_short_crlf.TextGrid")
+    spk, mot = load_speaker(files / "speaker.pt"), load_motion(files / "motion.npz")
+
+    def worst():  # measured 0.034 mm; 0.42 mm with the corners sealed too
+        (u,) = speak(spk, mot, [tr], SpeakSettings())
+        f = u.frames
+        inter = overlap_interpolated_mm(f.lips, f.lip, f.lip_faces, f.axis, f.region, True)
+        binned = overlap_binned_mm(f.lips, f.lip, f.axis, region=f.region, visible_only=True)
+        assert u.seal.any()
+        return float(inter.max()), float(np.nanmax(binned))
+
+    inter, binned = worst()
+    assert inter <= 0.1 and binned <= 1e-6, (inter, binned)
+    monkeypatch.setattr(LipAnimator, "SEAL_CORNER_MARGIN", 0.0)
+    assert worst()[0] > 0.1

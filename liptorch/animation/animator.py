@@ -241,8 +241,9 @@ class LipAnimator(nn.Module):
 
         A **seal** (a requested closure: a bilabial, a sealed rest) is the same mechanism asked
         for where the lips do not touch yet: in a sealed frame every section whose lips are apart
-        by more than ``contact_tol_mm`` is fixed too, so both lips are rebuilt to meet at the
-        pseudo inner contour halfway between them, across the whole mouth.
+        by more than ``contact_tol_mm`` is fixed too (but for the outer 6 % of the width on each
+        side, :meth:`_sealable`), so both lips are rebuilt to meet at the pseudo inner contour
+        halfway between them, level across the middle third (:meth:`_level`).
 
         Each pass sets, in every section where the upper lip's margin is below the lower lip's,
         the pseudo inner contour z_m(θ) and rebuilds those sections toward it.  Both lips then lie
@@ -262,6 +263,7 @@ class LipAnimator(nn.Module):
         shut = None if seal is None else seal[:, None]
         if shut is not None:  # the level seal's heights, fixed from the uncorrected meeting line
             lvl_u, lvl_l, w_u, w_l = self._level(q, z_u, z_l, shut)
+            in_u, in_l = self._sealable(q)
         for _ in range(self.contact_passes):
             # overlapping sections, and corrected ones that the last pass left not quite touching
             fix_u = (pen_u > tol) | (mask[:, su] & (pen_u.abs() > tol))
@@ -270,8 +272,8 @@ class LipAnimator(nn.Module):
                 z_u, z_l = torch.where(w_u, lvl_u, z_u), torch.where(w_l, lvl_l, z_l)
                 off_u = w_u & ((q[:, su, 1] - z_u).abs() > tol)
                 off_l = w_l & ((q[:, sl, 1] - z_l).abs() > tol)
-                fix_u = fix_u | (shut & (pen_u < -tol)) | off_u
-                fix_l = fix_l | (shut & (pen_l < -tol)) | off_l
+                fix_u = fix_u | (shut & in_u & (pen_u < -tol)) | off_u
+                fix_l = fix_l | (shut & in_l & (pen_l < -tol)) | off_l
             if not bool(fix_u.any() or fix_l.any()):
                 break
             z_mid = q[..., 1].clone()
@@ -295,6 +297,30 @@ class LipAnimator(nn.Module):
             pen_u, pen_l, z_u, z_l = self._overlap(q)
         after = torch.maximum(pen_u.max(1).values, pen_l.max(1).values)
         return e_h, height, mask, before.clamp_min(0), after.clamp_min(0)
+
+    #: a requested closure closes the gaps of the sections between this share of the mouth's
+    #: width from each corner and the other corner's (the corners keep their own shape)
+    SEAL_CORNER_MARGIN = 0.06
+
+    def _sealable(self, q: torch.Tensor):
+        """q: (F, S, 2) margins → (F, Nu+2), (F, Nl+2) bool: the strip sections a seal closes.
+
+        The outer 6 % of the mouth's width on each side is left as the lips are: there the two
+        lips converge to the shared corner anyway, and pressing the lower lip's last section
+        (2.5 mm from the corner, the sections there are sparse) up to the meeting line made its
+        long triangles to the corner rise over the upper lip's last sections between their
+        vertices (0.27 mm of surface overlap on ICT identity 4242, 0.07 mm with the margin)."""
+        su, sl = self.strip_upper, self.strip_lower
+        a, b = q[:, :1, 0], q[:, self.config.layout.corner_b:self.config.layout.corner_b + 1, 0]
+        span = b - a
+        span = torch.where(span.abs() < 1e-9, torch.full_like(span, 1e-9), span)
+        m = self.SEAL_CORNER_MARGIN
+
+        def inner(th):
+            s = (th - a) / span
+            return (s >= m) & (s <= 1 - m)
+
+        return inner(q[:, su, 0]), inner(q[:, sl, 0])
 
     def _level(self, q: torch.Tensor, z_u: torch.Tensor, z_l: torch.Tensor, shut: torch.Tensor):
         """The pseudo inner contour of a sealed frame, level across the middle of the mouth.
