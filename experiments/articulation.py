@@ -37,15 +37,15 @@ and JawOpen > 0.03 (read from the CSV here) whose gap is ≤ 0.5 mm (≥ 90 %).
 acceptance gap and the mouth width over time above the word and phone tiers (labelled boxes,
 as Praat shows them), closures shaded.
 
-Measured (``--threads 1``, the shared 2-core machine under a load of about 10; medians over the
-five TextGrids; every criterion but the overlap met on both identities):
+Measured (``--threads 1``, an otherwise idle 2-core machine; medians over the five TextGrids;
+every criterion met on both identities; README "Measured" has the discussion):
 
 ========  ==========  ==================  =========  =====  =====  ===========  ===========  =======
 identity  closures    gap at closures     track gap  open   width  overlap      capture      27 s
                       (median / max)      (median)   gap    ratio  bin/interp   sealed       wall s
 ========  ==========  ==================  =========  =====  =====  ===========  ===========  =======
-4242      44/44       −0.46 / −0.42 mm    3.69 mm    14.3   0.871  0.130/0.290  190/190      4.3-5.1
-3         44/44       −0.24 / −0.22 mm    1.44 mm    11.6   0.875  0.196/0.113  190/190      4.2-4.7
+4242      44/44       0.00 / 0.00 mm      2.87 mm    13.7   0.874  0.000/0.073  190/190      2.25
+3         44/44       0.00 / 0.00 mm      0.61 mm    11.1   0.876  0.000/0.041  190/190      2.07
 ========  ==========  ==================  =========  =====  =====  ===========  ===========  =======
 """
 from __future__ import annotations
