@@ -63,19 +63,27 @@ def _frame(verts: torch.Tensor, origin, up, front):
     return rel @ u, rel @ side, u
 
 
+def _windowed(verts: torch.Tensor, lip: torch.Tensor, origin, up, front, window_mm: float,
+              bin_mm: float):
+    """Heights h (B, V), bins k (B, V), the up axis u, the window's half width r in bins and
+    the windowed envelopes: the upper lip's lowest E_u and the lower lip's highest E_l (B, nb)
+    within r bins of each bin (±inf where a lip has no vertex near)."""
+    h, x, u = _frame(verts, origin, up, front)
+    with torch.no_grad():
+        k = ((x - x.min(1, keepdim=True).values) / bin_mm).floor().long()
+        nb = int(k.max()) + 1
+    lo, hi = _envelopes(h, k, lip == 0, nb)
+    r = max(int(round(0.5 * window_mm / bin_mm)), 0)
+    return h, k, u, r, -_window_max(-lo, r), _window_max(hi, r)
+
+
 def slice_overlap(verts: torch.Tensor, lip: torch.Tensor, origin, up, front,
                   window_mm: float = WINDOW_MM, bin_mm: float = BIN_MM) -> torch.Tensor:
     """verts: (B, V, 3) mm; lip: (V,) 0 = upper → (B,) the largest vertical overlap (mm, ≥ 0)
     of the upper lip's lowest over the lower lip's highest vertex in any lateral slice up to
     ``window_mm`` wide (bins of ``bin_mm``)."""
     with torch.no_grad():
-        h, x, _ = _frame(verts, origin, up, front)
-        k = ((x - x.min(1, keepdim=True).values) / bin_mm).floor().long()
-        nb = int(k.max()) + 1
-        upper = lip == 0
-        lo, hi = _envelopes(h, k, upper, nb)
-        r = max(int(round(0.5 * window_mm / bin_mm)), 0)
-        eu, el = -_window_max(-lo, r), _window_max(hi, r)
+        _, _, _, _, eu, el = _windowed(verts, lip, origin, up, front, window_mm, bin_mm)
         ov = torch.where(torch.isfinite(eu) & torch.isfinite(el), el - eu, torch.zeros_like(eu))
         return ov.max(1).values.clamp_min(0)
 
@@ -85,21 +93,15 @@ def separate(verts: torch.Tensor, lip: torch.Tensor, origin, up, front,
     """Remove the slice overlap of the two lips (module docstring).
 
     verts: (B, V, 3) float mm; lip: (V,) int 0 = upper, 1 = lower; origin, up, front: (3,) the
-    speaker's frame → (verts
-    (B, V, 3), moved (B,) bool: frames with a vertex moved).  Differentiable in ``verts`` (the
-    moved vertices follow the contact heights)."""
-    h, x, u = _frame(verts, origin, up, front)
-    with torch.no_grad():
-        k = ((x - x.min(1, keepdim=True).values) / bin_mm).floor().long()
-        nb = int(k.max()) + 1
+    speaker's frame → (verts (B, V, 3), moved (B,) bool: frames with a vertex moved).
+    Differentiable in ``verts`` (the moved vertices follow the contact heights)."""
+    h, k, u, r, eu, el = _windowed(verts, lip, origin, up, front, window_mm, bin_mm)
     upper = lip == 0
-    lo, hi = _envelopes(h, k, upper, nb)
-    r = max(int(round(0.5 * window_mm / bin_mm)), 0)
-    eu, el = -_window_max(-lo, r), _window_max(hi, r)
     touch = torch.isfinite(eu) & torch.isfinite(el) & (el > eu)
     if not bool(touch.any()):
         return verts, torch.zeros(verts.shape[0], dtype=torch.bool, device=verts.device)
-    mid = 0.5 * (torch.where(touch, eu, torch.zeros_like(eu)) + torch.where(touch, el, torch.zeros_like(el)))
+    zero = torch.zeros_like(eu)
+    mid = 0.5 * (torch.where(touch, eu, zero) + torch.where(touch, el, zero))
     inf = torch.full_like(mid, float("inf"))
     c_hi = _window_max(torch.where(touch, mid, -inf), r)     # lift the upper lip to at least this
     c_lo = -_window_max(torch.where(touch, -mid, -inf), r)   # lower the lower lip to at most this

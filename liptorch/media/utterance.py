@@ -129,8 +129,7 @@ def speak(speaker, motion, transcripts: Sequence, settings: SpeakSettings | None
     ``animator``: a :class:`liptorch.animation.animator.LipAnimator` of this speaker and motion
     model to reuse (else one is made: it checks that they share one face topology).
     """
-    from ..animation.animator import LipAnimator, run_animation
-    from ..speech.measure import surface_gap_mm
+    from ..animation.animator import LipAnimator
     from ..speech.track import utterance_tracks
 
     settings = SpeakSettings() if settings is None else settings
@@ -153,33 +152,12 @@ def speak(speaker, motion, transcripts: Sequence, settings: SpeakSettings | None
         coeffs.append(c if tuck is None else tuck.tuck(c, torch.as_tensor(req.labiodental)))
     ramp = ramp_frames(settings.seal_ramp_ms, settings.fps)
     strengths = [ramp_strength(sl.astype(np.float64), ramp) for sl in seals]
-    run_c, run_s, parts = [], [], []
-    for c, st in zip(coeffs, strengths):
-        partial = (st > 0) & (st < 1)
-        run_c += [c, c[torch.from_numpy(partial)]]  # the ramp's frames once more, unsealed
-        run_s += [st > 0, np.zeros(int(partial.sum()), bool)]
-        parts.append(partial)
-    all_seal = torch.as_tensor(np.concatenate(run_s))
-    lips, corrected, anim = run_animation(animator, torch.cat(run_c), progress=progress,
-                                          seal=all_seal if bool(all_seal.any()) else None,
-                                          per_frame=True)
-    pen = anim["penetration_after_mm"]
-    per_frame_s = (time.perf_counter() - t0) / max(len(lips), 1)
-    out, start = [], 0
-    for tr, seal, c, st, partial in zip(batch.tracks, seals, coeffs, strengths, parts):
-        n, m = len(c), int(partial.sum())
-        lp, corr, pn = mix_ramp(lips, corrected, pen, start, n, st, partial, animator)
-        start += n + m
-        closures = []
-        for r in tr.requests.closures:
-            if settings.rest == "open" and r.kind == "silence":
-                continue
-            mid = (r.first_frame + r.last_frame) // 2
-            gap = surface_gap_mm(lp, animator.region, animator.lip, animator.origin, animator.up,
-                                 animator.front, [mid])[0]
-            closures.append({"kind": r.kind, "label": r.label, "start_s": r.start_s,
-                             "end_s": r.end_s, "frames": [r.first_frame, r.last_frame],
-                             "middle_frame": mid, "gap_mm": gap})
+    mixed, anim = _animate_with_strength(animator, coeffs, strengths, progress)
+    per_frame_s = (time.perf_counter() - t0) / max(anim["frames"], 1)
+    out = []
+    for tr, seal, c, st, (lp, corr, pn, partial) in zip(batch.tracks, seals, coeffs, strengths,
+                                                         mixed):
+        closures = _closure_rows(tr.requests.closures, settings, lp, animator, st)
         report = {**tr.report, "closures": closures, **_labiodental_report(tuck, tr, lp),
                   "sealed_frames": int(seal.sum()), "ramp_frames": int(partial.sum()),
                   "seal_ramp_ms": settings.seal_ramp_ms,
@@ -191,6 +169,32 @@ def speak(speaker, motion, transcripts: Sequence, settings: SpeakSettings | None
                          texture=speaker.texture)
         out.append(Utterance(ff, report, tr, seal, lp, st))
     return out
+
+
+def _animate_with_strength(animator, coeffs: list, strengths: list, progress=None):
+    """Animate several utterances in one run: each one's frames (those of strength > 0 sealed)
+    and, after them, its frames of strength strictly between 0 and 1 once more unsealed; then
+    each utterance's lips mixed (:func:`mix_ramp`).  coeffs: list of (T_i, P) float32;
+    strengths: list of (T_i,) float64 → ([(lips (T_i, V, 3), corrected (T_i,), penetration
+    (T_i,), partial (T_i,) bool)], the run's report)."""
+    from ..animation.animator import run_animation
+
+    run_c, run_s, parts = [], [], []
+    for c, st in zip(coeffs, strengths):
+        partial = (st > 0) & (st < 1)
+        run_c += [c, c[torch.from_numpy(partial)]]
+        run_s += [st > 0, np.zeros(int(partial.sum()), bool)]
+        parts.append(partial)
+    seal = torch.as_tensor(np.concatenate(run_s))
+    lips, corrected, anim = run_animation(animator, torch.cat(run_c), progress=progress,
+                                          seal=seal if bool(seal.any()) else None, per_frame=True)
+    pen = anim["penetration_after_mm"]
+    out, start = [], 0
+    for c, st, partial in zip(coeffs, strengths, parts):
+        n = len(c)
+        out.append((*mix_ramp(lips, corrected, pen, start, n, st, partial, animator), partial))
+        start += n + int(partial.sum())
+    return out, anim
 
 
 def ramp_frames(ramp_ms: float, fps) -> int:
@@ -293,15 +297,13 @@ def speak_continuum(speaker, motion, steps: Sequence[tuple], settings: SpeakSett
     with σ > 0 sealed, and its frames with 0 < σ < 1 once more unsealed).  The report is A's
     ``speak.json`` document plus ``continuum`` (partner, weight, alignment, knots) and, per
     closure of A and of B (``partner_closures``, at their warped frames), the strength σ and the
-    gap at its middle frame; ``max_penetration_mm`` is, at a mixed frame, the larger of its
-    sealed and unsealed lips' penetration (each made by the contact correction): a bound for
-    the mix, whose per-section overlap (the animator's own test applied to the mixed lips) stayed
-    below it on the /ba/–/da/ continua of the tests (≤ 0.009 mm against ≤ 0.016 mm reported).
+    gap at its middle frame; ``max_penetration_mm`` is, at a mixed frame, the animator's own
+    measure of the mixed lips (:func:`mix_ramp`).
     ``progress``, ``animator``: as for :func:`speak`.  The seal ramp (``seal_ramp_ms``) applies
     to σ as in :func:`speak`; A's labiodentals are tucked under the incisor edge with strength
     1 − w (B's are not yet).
     """
-    from ..animation.animator import LipAnimator, run_animation
+    from ..animation.animator import LipAnimator
     from ..speech.continuum import blend_tracks, check_weight
     from ..speech.track import Track, utterance_tracks
     from ..speech.transcripts import Transcript
@@ -327,7 +329,7 @@ def speak_continuum(speaker, motion, steps: Sequence[tuple], settings: SpeakSett
                              coarticulation=settings.coarticulation, phoneset=settings.phoneset)
     track_of = {id(t): tr for t, tr in zip(unique, batch.tracks)}
     tuck = _labiodental(animator, motion, settings)
-    conts, coeffs, seal, parts = [], [], [], []
+    conts, coeffs = [], []
     for a, b, w in items:
         c = blend_tracks(track_of[id(a)], a, track_of[id(b)], b, w, settings.rest)
         c = replace(c, strength=ramp_strength(c.strength, ramp_frames(settings.seal_ramp_ms,
@@ -337,22 +339,12 @@ def speak_continuum(speaker, motion, steps: Sequence[tuple], settings: SpeakSett
         if tuck is not None and w < 1 and labio.any():  # A's /f v/ tucked with strength 1 − w
             cf = cf + (1 - w) * (tuck.tuck(cf, torch.as_tensor(labio)) - cf)
             c = replace(c, coeffs=cf)
-        partial = (c.strength > 0) & (c.strength < 1)
         conts.append(c)
-        coeffs += [cf, cf[torch.from_numpy(partial)]]
-        seal += [c.strength > 0, np.zeros(int(partial.sum()), bool)]
-        parts.append(partial)
-    all_seal = torch.as_tensor(np.concatenate(seal))
-    lips, corrected, anim = run_animation(animator, torch.cat(coeffs), progress=progress,
-                                          seal=all_seal if bool(all_seal.any()) else None,
-                                          per_frame=True)
-    pen = anim["penetration_after_mm"]
-    per_frame_s = (time.perf_counter() - t0) / max(len(lips), 1)
-    out, start = [], 0
-    for (a, b, w), c, partial in zip(items, conts, parts):
-        n, m = len(c.time), int(partial.sum())
-        lp, corr, pn = mix_ramp(lips, corrected, pen, start, n, c.strength, partial)
-        start += n + m
+        coeffs.append(cf)
+    mixed, anim = _animate_with_strength(animator, coeffs, [c.strength for c in conts], progress)
+    per_frame_s = (time.perf_counter() - t0) / max(anim["frames"], 1)
+    out = []
+    for (a, b, w), c, (lp, corr, pn, partial) in zip(items, conts, mixed):
         ta, tb = track_of[id(a)], track_of[id(b)]
         report = {**ta.report, "continuum": c.report,
                   "closures": _closure_rows(ta.requests.closures, settings, lp, animator,
