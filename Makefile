@@ -50,13 +50,16 @@ test-latest:
 	$(LATEST)/bin/lint-imports
 	$(LATEST)/bin/python -m pytest -q -n 2 tests
 
-# Regenerate the lock with uv (kept in its own tool venv, so .venv holds only the lock).
+# Regenerate the lock with uv (kept in its own tool venv, so .venv holds only the lock). uv keeps
+# the pins already in the lock unless told: LOCK_ARGS=--upgrade (the default) takes the newest
+# releases, the ones `make test-latest` has just tested; LOCK_ARGS= keeps the old pins.
+LOCK_ARGS ?= --upgrade
 lock:
 	test -x .venv-tools/bin/uv || ($(PYTHON) -m venv .venv-tools && .venv-tools/bin/python -m pip install --quiet uv)
 	echo "torch==$(TORCH_LOCAL)" > .venv-tools/torch-constraint.txt
 	.venv-tools/bin/uv pip compile pyproject.toml --extra test --generate-hashes \
 	    --python-version 3.11 --annotation-style line \
-	    $(FIND_LINKS) -c .venv-tools/torch-constraint.txt -o requirements.lock
+	    $(FIND_LINKS) -c .venv-tools/torch-constraint.txt $(LOCK_ARGS) -o requirements.lock
 	@echo "requirements.lock regenerated; run make install && make test, then commit it"
 
 clean:
