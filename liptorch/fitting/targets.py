@@ -1,12 +1,23 @@
 """Speaker-adaptation targets (seed 3.1): the scan's surface curve in every section plane.
 
 For each section, the plane of the thickness correction (through P_o, containing e_d and e_h)
-cuts a crop of the scan around the mouth.  All planes are cut at once (vectorised signed
-distances, S × F_crop); each crossing triangle contributes one segment between two crossed mesh
-edges, so the segments of a section form a graph whose nodes are mesh edges.  The surface curve
-is the shortest path in that graph from the node nearest P_o to the node nearest P_i in (θ, z),
-cut exactly where it reaches P_i's (θ, z).  Targets are placed at equal arc length along it, as
-many as the model has visible samples (P_o and P_i included).
+cuts a crop of the scan around the mouth; each crossing triangle contributes one segment between
+two crossed mesh edges, so the segments of a section form a graph whose nodes are mesh edges.
+The surface curve is the shortest path in that graph from the node nearest P_o to the node
+nearest P_i in (θ, z), begun at P_o itself and cut exactly where it reaches P_i's (θ, z).
+Targets are placed at equal arc length along it, as many as the model has visible samples
+(P_o and P_i included).
+
+The default ``batched`` pass does every plane at once: the crop (the sphere of
+``crop_margin_mm``, narrowed to the box of the P_o points grown by ``box_margin_mm``: the lips'
+region; the curves stay within about 1 mm of that box) is kept as arrays, the signed distances
+to all planes are one (V_c, 3) @ (3, S) product, the (section, triangle) pairs that cross come
+from one sign test, the nodes of all sections are one ``np.unique`` of (section, edge) keys, and
+one Dijkstra runs over the block-diagonal graph of all sections from all starts at once
+(``min_only``: the sections' graphs are disjoint).  The paths' cuts and resampling are batched
+over padded polylines.  ``per-section`` is the reference loop it replaced (one graph and one
+Dijkstra per plane); both give the same targets (tests/test_fit_targets.py checks them against a
+per-plane ``trimesh.intersections.mesh_plane`` oracle).
 
 A section whose plane misses the scan near P_o or near P_i, or whose curve is broken by a hole,
 is *uncovered*: it keeps its thickness-corrected parameters and is reported.
@@ -24,19 +35,24 @@ from scipy.sparse.csgraph import dijkstra
 
 from ..errors import ScanError
 from ..geometry.polyline import project_on_polyline, resample_polyline
-from ..settings import check_float
+from ..settings import check_choice, check_float
 
 log = logging.getLogger(__name__)
+TARGET_METHODS = ("batched", "per-section")
 
 
 @dataclass
 class TargetSettings:
     crop_margin_mm: float = 20.0  # crop: within half mouth width + margin of the mouth centre
+    box_margin_mm: float = 8.0  # batched crop: also within this margin of the P_o's bounding box
     start_tol_mm: float = 1.5  # the scan must pass this close to P_o ...
     end_tol_mm: float = 1.5  # ... and to P_i in (θ, z)
+    method: str = "batched"  # "batched": all planes in one pass; "per-section": the reference loop
 
     def __post_init__(self):
+        self.method = check_choice("method", self.method, TARGET_METHODS)
         self.crop_margin_mm = check_float("crop_margin_mm", self.crop_margin_mm, 0.0, 200.0, unit="mm")
+        self.box_margin_mm = check_float("box_margin_mm", self.box_margin_mm, 0.0, 200.0, unit="mm")
         for k in ("start_tol_mm", "end_tol_mm"):
             setattr(self, k, check_float(k, getattr(self, k), 0.0, 50.0, lo_open=True, unit="mm"))
 
@@ -66,8 +82,161 @@ def extract_targets(scan: trimesh.Trimesh, p_o: np.ndarray, e_d: np.ndarray, e_h
 
     scan: the scan mesh (mm); p_o, e_d, e_h: (S, 3) section planes; q_inner: (S, 2) P_i in (θ, z)
     mm; to_q: callable (N, 3) → (N, 2) world → (θ, z) mm; n_targets: M_v.
+    ``settings.method`` picks the batched pass (default) or the per-section reference loop.
     """
     settings = settings or TargetSettings()
+    if settings.method == "per-section":
+        return _extract_per_section(scan, p_o, e_d, e_h, q_inner, to_q, n_targets, settings)
+    S = len(p_o)
+    V, F = _crop_arrays(scan, p_o, settings)  # (V_c, 3), (F_c, 3) over the crop's own vertices
+    normal = np.cross(e_d, e_h)
+    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+    sd = V @ normal.T - (p_o * normal).sum(1)  # (V_c, S) signed distances to every plane
+    sd[sd == 0] = 1e-12
+    pos = sd > 0
+    # crossing triangles of every plane: (pair) = (section, triangle) with a vertex on each side
+    side = pos[F]  # (F_c, 3, S)
+    n_pos = side.sum(1, dtype=np.int8)  # (F_c, S)
+    f_idx, s_idx = np.nonzero((n_pos == 1) | (n_pos == 2))
+    tri = F[f_idx]  # (P, 3)
+    sp = side[f_idx, :, s_idx]  # (P, 3) the triangle's vertex sides for its plane
+    # the lone vertex (alone on its side) and the two edges from it, the triangle's crossed edges
+    lone = np.where(n_pos[f_idx, s_idx] == 1, sp.argmax(1), (~sp).argmax(1))
+    rows = np.arange(len(tri))
+    v0 = tri[rows, lone]
+    v1 = tri[rows, (lone + 1) % 3]
+    v2 = tri[rows, (lone + 2) % 3]
+    nv = np.int64(len(V))
+    key1 = (s_idx * nv + np.minimum(v0, v1)) * nv + np.maximum(v0, v1)
+    key2 = (s_idx * nv + np.minimum(v0, v2)) * nv + np.maximum(v0, v2)
+    keys, inv = np.unique(np.r_[key1, key2], return_inverse=True)  # nodes: (section, crossed edge)
+    n_nodes = len(keys)
+    node_s = keys // (nv * nv)
+    na = (keys // nv) % nv
+    nb = keys % nv
+    sa, sb = sd[na, node_s], sd[nb, node_s]
+    w = sa / (sa - sb)
+    node_pos = V[na] + w[:, None] * (V[nb] - V[na])  # (N, 3)
+    u, t = inv[: len(tri)], inv[len(tri):]
+    length = np.linalg.norm(node_pos[u] - node_pos[t], axis=1) + 1e-9
+    graph = coo_matrix((np.r_[length, length], (np.r_[u, t], np.r_[t, u])), (n_nodes, n_nodes)).tocsr()
+    first = np.searchsorted(node_s, np.arange(S + 1))  # nodes of section s: first[s]:first[s+1]
+    has = first[1:] > first[:-1]
+    d_start = np.linalg.norm(node_pos - p_o[node_s], axis=1)
+    start = _group_argmin(d_start, node_s, first, has)
+    ok = has.copy()
+    ok[has] = d_start[start[has]] <= settings.start_tol_mm
+    points = np.full((S, n_targets, 3), np.nan)
+    valid = np.zeros(S, bool)
+    curves: list = [None] * S
+    if ok.any():
+        dist, pred, _ = dijkstra(graph, indices=start[ok], return_predecessors=True, min_only=True)
+        # the sections' graphs are disjoint: a node reached at all is reached from its own start
+        ends_v = np.unique(np.r_[na, nb])
+        q_v = np.zeros((len(V), 2))
+        q_v[ends_v] = to_q(V[ends_v])
+        q_nodes = q_v[na] + w[:, None] * (q_v[nb] - q_v[na])
+        d_end = np.linalg.norm(q_nodes - q_inner[node_s], axis=1)
+        d_end[~np.isfinite(dist)] = np.inf
+        end = _group_argmin(d_end, node_s, first, has)
+        ok[has] &= np.isfinite(d_end[end[has]]) & (d_end[end[has]] <= settings.end_tol_mm)
+        sec = np.flatnonzero(ok)
+        if len(sec):
+            polys = _chains(pred.tolist(), start, end, sec, node_pos, p_o)
+            cut = _cut_all(polys, to_q, q_inner[sec])
+            pts = _resample_all(cut, n_targets)
+            for k, s in enumerate(sec):
+                curves[s] = cut[k]
+                points[s] = pts[k]
+            valid[sec] = True
+    n_bad = int((~valid).sum())
+    if n_bad:
+        log.info("%d of %d sections are not covered by the scan: %s", n_bad, S, np.flatnonzero(~valid).tolist())
+    return Targets(points, valid, curves)
+
+
+def _crop_arrays(scan: trimesh.Trimesh, p_o: np.ndarray, settings: TargetSettings) -> tuple[np.ndarray, np.ndarray]:
+    """The crop of :func:`_crop` as arrays: (V_c, 3) vertices (those of the kept triangles, in
+    scan order) and (F_c, 3) triangles over them, without building a mesh."""
+    center = p_o.mean(0)
+    radius = 0.5 * float(np.linalg.norm(p_o.max(0) - p_o.min(0))) + settings.crop_margin_mm
+    verts = np.asarray(scan.vertices)
+    faces = np.asarray(scan.faces)
+    d = verts - center
+    keep = np.einsum("vk,vk->v", d, d) < radius * radius
+    lo, hi = p_o.min(0) - settings.box_margin_mm, p_o.max(0) + settings.box_margin_mm
+    keep &= ((verts > lo) & (verts < hi)).all(1)
+    fmask = keep[faces].all(1)
+    if not fmask.any():
+        raise ScanError(f"scan: expected surface around the mouth (within {radius:.0f} mm of "
+                        f"{np.round(center, 1).tolist()} and {settings.box_margin_mm:g} mm of the outer lip "
+                        f"contour's bounding box), got none: the scan does not cover the mouth")
+    used, F = np.unique(faces[fmask], return_inverse=True)
+    return verts[used], F.reshape(-1, 3)
+
+
+def _group_argmin(values: np.ndarray, group: np.ndarray, first: np.ndarray, has: np.ndarray) -> np.ndarray:
+    """Per group (nodes sorted by group; group g is first[g]:first[g+1]) the index of its smallest
+    value (ties: the first); -1 for empty groups.  → (G,) int64."""
+    order = np.lexsort((np.arange(len(values)), values, group))  # by group, then value, then index
+    out = np.full(len(first) - 1, -1, np.int64)
+    out[has] = order[first[:-1][has]]
+    return out
+
+
+def _chains(pred: list, start: np.ndarray, end: np.ndarray, sec: np.ndarray, node_pos: np.ndarray,
+            p_o: np.ndarray) -> list:
+    """The shortest path of each section in ``sec`` from its start to its end node (Dijkstra's
+    predecessors), as a polyline that begins at P_o instead of the start node."""
+    polys = []
+    for s in sec:
+        a, node = int(start[s]), int(end[s])
+        chain = [node]
+        while node != a:
+            node = pred[node]
+            chain.append(node)
+        chain.reverse()
+        polys.append(np.vstack([p_o[s], node_pos[chain[1:]] if len(chain) > 1 else node_pos[chain]]))
+    return polys
+
+
+def _pad(polys: list) -> tuple[np.ndarray, np.ndarray]:
+    """Polylines of different lengths → (K, L, D) padded with each one's last point, (K,) lengths."""
+    n = np.array([len(p) for p in polys])
+    L = int(n.max())
+    out = np.empty((len(polys), L, polys[0].shape[1]))
+    for k, p in enumerate(polys):
+        out[k, : len(p)] = p
+        out[k, len(p):] = p[-1]
+    return out, n
+
+
+def _cut_all(polys: list, to_q, q_target: np.ndarray) -> list:
+    """:func:`_cut_at` for K polylines at once (one nearest-point search over the padded batch)."""
+    pad, n = _pad(polys)
+    K, L, _ = pad.shape
+    q = to_q(pad.reshape(-1, 3)).reshape(K, L, 2)
+    _, seg, t = project_on_polyline(torch.from_numpy(np.asarray(q_target, dtype=np.float64))[:, None],
+                                    torch.from_numpy(q))
+    seg, t = seg[:, 0].numpy(), t[:, 0].numpy()
+    past = seg > n - 2  # a padding segment (zero length, at the last point) won a tie: the last point
+    seg = np.where(past, n - 2, seg)
+    t = np.where(past, 1.0, t)
+    rows = np.arange(K)
+    end = pad[rows, seg] + t[:, None] * (pad[rows, seg + 1] - pad[rows, seg])
+    return [np.vstack([polys[k][: seg[k] + 1], end[k][None]]) for k in range(K)]
+
+
+def _resample_all(polys: list, n: int) -> np.ndarray:
+    """(K,) polylines → (K, n, 3) each equally spaced in arc length (one batched call; the
+    padding repeats the last point, which adds no arc length)."""
+    pad, _ = _pad(polys)
+    return resample_polyline(torch.from_numpy(pad), n).numpy()
+
+
+def _extract_per_section(scan: trimesh.Trimesh, p_o: np.ndarray, e_d: np.ndarray, e_h: np.ndarray,
+                    q_inner: np.ndarray, to_q, n_targets: int, settings: TargetSettings | None = None) -> Targets:
+    """The per-section reference loop (the pre-batching path): one graph and one Dijkstra per plane."""
     S = len(p_o)
     center = p_o.mean(0)
     radius = 0.5 * float(np.linalg.norm(p_o.max(0) - p_o.min(0))) + settings.crop_margin_mm
