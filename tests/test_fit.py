@@ -166,3 +166,40 @@ def test_cli_fit_export_end_to_end(tmp_path, ict_case, capsys):
     err = capsys.readouterr().err
     assert err.startswith("error: ") and err.count("\n") == 1 and "version" in err
     assert not (tmp_path / "x.ply").exists()
+
+
+def test_seed_jacobian_matches_autograd_and_finite_differences():
+    """The closed-form Levenberg–Marquardt Jacobian against autograd (through extreme_t's Newton
+    steps) and central differences of seed_residual.  Probed: without the extreme point's motion
+    (the ∂t*/∂b term) it is off by 2.4 mm per unit, far outside 1e-7."""
+    from liptorch.fitting.fit import SectionProblem, seed_jacobian
+    from liptorch.geometry.curves import DEFAULT_LOWER, DEFAULT_UPPER
+
+    g = torch.Generator().manual_seed(0)
+    base = torch.tensor([DEFAULT_UPPER, DEFAULT_LOWER] * 4, dtype=torch.float64)
+    params = base + 0.08 * torch.randn(base.shape, generator=g, dtype=torch.float64)
+    C, mv = len(params), 9
+    prob = SectionProblem(torch.rand(C, mv, 2, generator=g, dtype=torch.float64),
+                          2 + 6 * torch.rand(C, 2, generator=g, dtype=torch.float64),
+                          params.clone(), torch.arange(C), torch.arange(C))
+    J = seed_jacobian(params, prob)
+    assert J.shape == (C, 2 * mv, 6)
+    auto = torch.autograd.functional.jacobian(lambda p: seed_residual(p, prob).reshape(C, -1), params)
+    auto = torch.stack([auto[c, :, c] for c in range(C)])  # sections are independent: the diagonal blocks
+    torch.testing.assert_close(J, auto, rtol=0, atol=1e-7)
+    h = 1e-6
+    fd = torch.stack([(seed_residual(params + h * e, prob) - seed_residual(params - h * e, prob)).reshape(C, -1) / (2 * h)
+                      for e in torch.eye(6, dtype=torch.float64)], -1)
+    torch.testing.assert_close(J, fd, rtol=0, atol=1e-6)
+
+
+def test_analytic_and_autograd_jacobians_fit_alike(ict_case, ict_fit):
+    """The fit with the autograd reference Jacobian and the per-section reference targets lands
+    on the same parameters as the default fit (to 1e-8 in normalised units).  Probed: with the
+    closed-form Jacobian missing its ∂t*/∂b term the fit ends 1.2 units away."""
+    from liptorch.fitting.targets import TargetSettings
+
+    ref = fit_speaker(ict_case["scan"], ict_case["contours"],
+                      settings=FitSettings(jacobian="autograd", targets=TargetSettings(method="per-section")))
+    assert ref.report["covered_sections"] == ict_fit.report["covered_sections"]
+    torch.testing.assert_close(ict_fit.params, ref.params, rtol=0, atol=1e-8)

@@ -15,7 +15,6 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components, dijkstra
 from scipy.spatial import cKDTree
 
-from liptorch.errors import ConfigError
 from liptorch.fitting.targets import TargetSettings, extract_targets, q_function
 from liptorch.geometry.contours import contours_from_dict
 from liptorch.geometry.cylinder import CylinderFrame
@@ -153,9 +152,3 @@ def test_holed_scan_leaves_the_band_uncovered():
     assert band.any() and not got.valid[band].any()
     assert got.valid[case["p_o"][:, 0] < 0].all()
 
-
-def test_target_settings_are_checked():
-    with pytest.raises(ConfigError, match="method"):
-        TargetSettings(method="fast")
-    with pytest.raises(ConfigError, match="box_margin_mm"):
-        TargetSettings(box_margin_mm=-1.0)

@@ -68,9 +68,12 @@ BAD = [
     (FitSettings, "lm_iters", 20.0, "expected an integer in [0, 10000]"),
     (FitSettings, "lbfgs_iters", True, "expected an integer in [0, 10000], got True"),
     (FitSettings, "targets", {}, "expected a TargetSettings, got dict"),
+    (FitSettings, "jacobian", "numeric", "expected one of analytic, autograd, got 'numeric'"),
     (TargetSettings, "crop_margin_mm", -1.0, "expected a finite number of mm in [0, 200]"),
     (TargetSettings, "start_tol_mm", 0.0, "expected a finite number of mm in (0, 50], got 0.0"),
     (TargetSettings, "end_tol_mm", INF, "expected a finite number of mm in (0, 50]"),
+    (TargetSettings, "box_margin_mm", -1.0, "expected a finite number of mm in [0, 200], got -1.0"),
+    (TargetSettings, "method", "fast", "expected one of batched, per-section, got 'fast'"),
     # ScanSettings
     (ScanSettings, "axis_origin", (0, 0), "expected 3 finite numbers"),
     (ScanSettings, "axis_direction", (0, 0, 0), "expected a non-zero vector"),

@@ -18,8 +18,10 @@ smoothness term are what keep the inside of the mouth anatomically shaped.
 
 Solver: with the sample parameters t_sm frozen, the seed residual is linear in the control
 points, so one batched least-squares solve (normal equations, 3 × 3 per coordinate and section)
-gives the start; L-BFGS (torch autograd, strong-Wolfe line search) then minimises E with the
-true t*(p).  The baseline ``nelder-mead`` runs scipy's Nelder–Mead per section on the seed
+gives one start; batched Levenberg–Marquardt from it and from the thickness parameters then
+minimises E with the true t*(p) (the seed rows' Jacobian in closed form, :func:`seed_jacobian`;
+``jacobian="autograd"`` is the reference), and L-BFGS (torch autograd, strong-Wolfe line
+search) polishes the full objective when w_curve > 0.  The baseline ``nelder-mead`` runs scipy's Nelder–Mead per section on the seed
 objective from the same start with fminsearch's defaults (TolX = TolFun = 1e-4, at most
 200 × 6 iterations and evaluations).
 """
@@ -46,6 +48,7 @@ from .targets import TargetSettings, Targets, extract_targets, q_function
 
 log = logging.getLogger(__name__)
 OPTIMIZERS = ("autograd", "nelder-mead")
+JACOBIANS = ("analytic", "autograd")
 
 
 @dataclass
@@ -56,10 +59,12 @@ class FitSettings:
     w_prior: float = 0.0002
     lm_iters: int = 20
     lbfgs_iters: int = 30
+    jacobian: str = "analytic"  # the Levenberg–Marquardt Jacobian: closed form, or autograd (the reference)
     targets: TargetSettings = field(default_factory=TargetSettings)
 
     def __post_init__(self):
         self.optimizer = check_choice("optimizer", self.optimizer, OPTIMIZERS)
+        self.jacobian = check_choice("jacobian", self.jacobian, JACOBIANS)
         for k in ("w_curve", "w_smooth", "w_prior"):  # relative to the data term (weight 1)
             setattr(self, k, check_float(k, getattr(self, k), 0.0, 1000.0))
         self.lm_iters = check_int("lm_iters", self.lm_iters, 0, 10000)  # 0: the linear start only
@@ -97,13 +102,48 @@ class SectionProblem:
     next: torch.Tensor
 
 
-def seed_residual(params: torch.Tensor, prob: SectionProblem) -> torch.Tensor:
-    """(C, 6) → (C, M_v, 2) mm residuals of the model's visible samples against the targets."""
+def seed_residual(params: torch.Tensor, prob: SectionProblem, t_star: torch.Tensor | None = None) -> torch.Tensor:
+    """(C, 6) → (C, M_v, 2) mm residuals of the model's visible samples against the targets.
+
+    t_star: (C,) the sections' extreme parameters if already known (``curves.extreme_t(params)``)."""
     mv = prob.target_ab.shape[1]
-    t_star = curves.extreme_t(params)
+    if t_star is None:
+        t_star = curves.extreme_t(params)
     t = t_star.unsqueeze(-1) * torch.linspace(0, 1, mv, dtype=params.dtype, device=params.device)
     ab = curves.curve_points(params, t)
     return (ab - prob.target_ab) * prob.scale.unsqueeze(1)
+
+
+def seed_jacobian(params: torch.Tensor, prob: SectionProblem, t_star: torch.Tensor | None = None) -> torch.Tensor:
+    """Closed-form Jacobian of :func:`seed_residual`: (C, 6) → (C, M_v·2, 6), rows in the order of
+    ``seed_residual(params, prob).reshape(C, -1)`` (sample-major, then a, b).
+
+    The residual of sample m is (C(t_m) − T_m)·(d, h) with t_m = t*·m/(M_v − 1).  C is linear in
+    the control points: ∂C_a/∂a_j = ∂C_b/∂b_j = N_j(t_m).  The extreme point moves with the
+    heights: b'(t*) = 0 gives ∂t*/∂b_j = −N'_j(t*)/b''(t*) (implicit differentiation; with the
+    same guarded b'' as :func:`curves.extreme_t`'s Newton steps, and 0 where t* is clamped), and
+    each sample follows with dC/dt(t_m)·m/(M_v − 1).
+    """
+    C, mv = len(params), prob.target_ab.shape[1]
+    if t_star is None:
+        t_star = curves.extreme_t(params)
+    u = torch.linspace(0, 1, mv, dtype=params.dtype, device=params.device)
+    t = t_star.unsqueeze(-1) * u  # (C, Mv)
+    ctrl = curves.control_polygon(params)  # (C, 5, 2)
+    n0 = bspline.basis(t)[..., 1:4]  # (C, Mv, 3): the interior control points' weights
+    dc = bspline.basis(t, 1) @ ctrl  # (C, Mv, 2) dC/dt
+    b = ctrl[..., 1]  # (C, 5)
+    d1 = bspline.basis(t_star, 1)  # (C, 5)
+    d2 = (bspline.basis(t_star, 2) * b).sum(-1)
+    d2 = torch.where(d2 < -1e-9, d2, torch.full_like(d2, -1e-9))
+    free = (t_star > 1e-4) & (t_star < 1 - 1e-4)
+    dt_db = torch.where(free[:, None], -d1[:, 1:4] / d2[:, None], torch.zeros_like(d1[:, 1:4]))  # (C, 3)
+    J = params.new_zeros(C, mv, 2, 6)
+    J[:, :, 0, 0::2] = n0  # C_a by a_j
+    J[:, :, 1, 1::2] = n0  # C_b by b_j
+    J[:, :, :, 1::2] += (dc * u[:, None]).unsqueeze(-1) * dt_db[:, None, None, :]  # through t* (b_j only)
+    J = J * prob.scale[:, None, :, None]
+    return J.reshape(C, 2 * mv, 6)
 
 
 def _curve_distance(params: torch.Tensor, prob: SectionProblem, n: int = 48) -> torch.Tensor:
@@ -207,45 +247,52 @@ def optimize_autograd(prob: SectionProblem, s: FitSettings) -> torch.Tensor:
 
 
 def _levenberg_marquardt(prob: SectionProblem, x: torch.Tensor, s: FitSettings) -> torch.Tensor:
-    """Batched Levenberg–Marquardt over all sections, Jacobians by autograd.
+    """Batched Levenberg–Marquardt over all sections.
 
-    Sections' seed residuals are independent, so all Jacobians come from ONE reverse pass: the
-    parameters are replicated once per residual row (2·M_v copies) and copy j only feeds row j.
-    The prior's rows are linear; the smoothness rows are linearised around the neighbours'
+    The seed rows' Jacobian is :func:`seed_jacobian`'s closed form (``jacobian="analytic"``) or,
+    the reference, autograd: sections' seed residuals are independent, so all Jacobians come from
+    ONE reverse pass, the parameters replicated once per residual row (2·M_v copies) and copy j
+    only feeding row j.  The prior's rows are linear; the smoothness rows are linearised around the neighbours'
     current values (block Jacobi), which keeps every section's normal equations 6 × 6.
     """
     C, mv = len(x), prob.target_ab.shape[1]
     n_rows = 2 * mv
-    tiled = _tile(prob, n_rows)
     D = prob.scale.repeat(1, 3)
     reg_J = [s.w_prior ** 0.5 * D] + ([(2 * s.w_smooth) ** 0.5 * D] if s.w_smooth else [])
     reg_J = torch.cat([torch.diag_embed(d) for d in reg_J], 1)  # (C, 6 or 12, 6)
 
     def rows(p):
-        return torch.cat([seed_residual(p, prob).reshape(C, -1) / mv ** 0.5, _regular_rows(p, prob, s)], -1)
+        t_star = curves.extreme_t(p)
+        return torch.cat([seed_residual(p, prob, t_star).reshape(C, -1) / mv ** 0.5, _regular_rows(p, prob, s)],
+                         -1), t_star
 
-    def seed_jacobian(p):
+    def autograd_jacobian(p):
         rep = p.detach().expand(n_rows, C, 6).clone().requires_grad_(True)
-        res = seed_residual(rep.reshape(-1, 6), tiled).reshape(n_rows, C, n_rows)
-        torch.diagonal(res, dim1=0, dim2=2).sum().backward()
+        with torch.enable_grad():
+            res = seed_residual(rep.reshape(-1, 6), tiled).reshape(n_rows, C, n_rows)
+            torch.diagonal(res, dim1=0, dim2=2).sum().backward()
         return rep.grad.permute(1, 0, 2) / mv ** 0.5  # (C, 2·Mv, 6)
 
+    if s.jacobian == "autograd":
+        tiled = _tile(prob, n_rows)
     mu = torch.full((C,), 1e-3, dtype=x.dtype, device=x.device)
-    r = rows(x)
+    x = x.detach()
+    r, t_star = rows(x)
     f = (r * r).sum(-1)
     for _ in range(s.lm_iters):
-        J = torch.cat([seed_jacobian(x), reg_J], 1)
+        Js = seed_jacobian(x, prob, t_star) / mv ** 0.5 if s.jacobian == "analytic" else autograd_jacobian(x)
+        J = torch.cat([Js, reg_J], 1)
         JtJ = J.transpose(1, 2) @ J
         g = (J.transpose(1, 2) @ r.unsqueeze(-1)).squeeze(-1)
         A = JtJ + mu[:, None, None] * torch.diag_embed(torch.diagonal(JtJ, dim1=1, dim2=2) + 1e-9)
         x_new = x + torch.linalg.solve(A, -g)
-        with torch.no_grad():
-            r_new = rows(x_new)
+        r_new, t_new = rows(x_new)
         f_new = (r_new * r_new).sum(-1)
         ok = f_new < f
         gain = ((f - f_new) / f.clamp_min(1e-18)).clamp_min(0)
         x = torch.where(ok[:, None], x_new, x)
         r = torch.where(ok[:, None], r_new, r)
+        t_star = torch.where(ok, t_new, t_star)
         f = torch.where(ok, f_new, f)
         mu = torch.where(ok, mu * 0.3, mu * 10).clamp(1e-9, 1e6)
         if bool((ok & (gain < 1e-7) | ~ok & (mu > 1e4)).all()):
