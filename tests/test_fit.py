@@ -100,6 +100,13 @@ def test_scan_errors(ict_case):
     v[5] = np.nan
     with pytest.raises(ScanError, match="NaN"):
         fit_speaker(trimesh.Trimesh(v, bad.faces, process=False), c)
+    # triangles without area: refused; a surface after 1024 degenerate triangles still counts
+    scan = ict_case["scan"]
+    flat = np.repeat(scan.faces[:, :1], 3, axis=1)  # every triangle one vertex three times
+    with pytest.raises(ScanError, match="of zero area"):
+        fit_speaker(trimesh.Trimesh(scan.vertices, flat, process=False), c)
+    late = np.vstack([flat[:2000], scan.faces])
+    assert fit_speaker(trimesh.Trimesh(scan.vertices, late, process=False), c).report["covered_sections"] > 40
 
 
 def test_speaker_file_roundtrip_and_versions(tmp_path, ict_case, ict_fit):

@@ -197,10 +197,15 @@ def check_mesh_arrays(verts: np.ndarray, faces: np.ndarray, label: str = "mesh")
     lo, hi = int(faces.min()), int(faces.max())
     if lo < 0 or hi >= len(verts):
         raise ScanError(f"{label}: expected face vertex indices in 0..{len(verts) - 1}, got {lo}..{hi}")
+    if not (_any_area(verts, faces[:1024]) or _any_area(verts, faces)):  # the first triangles decide, as a rule
+        raise ScanError(f"{label}: expected triangles with a surface, got {len(faces)} triangles of zero area")
+
+
+def _any_area(verts: np.ndarray, faces: np.ndarray) -> bool:
+    """Whether any of the triangles (F, 3) over verts (V, 3) has a non-zero area."""
     tri = verts[faces]
     area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
-    if not float(area.sum()) > 0:
-        raise ScanError(f"{label}: expected triangles with a surface, got {len(faces)} triangles of zero area")
+    return float(area.sum()) > 0
 
 
 def check_scan(mesh: trimesh.Trimesh, name: str = "scan") -> None:

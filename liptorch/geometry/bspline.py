@@ -46,12 +46,18 @@ def _coef_table() -> np.ndarray:
     return table
 
 
+@functools.lru_cache(maxsize=16)
+def _coef_tensor(dtype: torch.dtype, device: torch.device) -> torch.Tensor:
+    """:func:`_coef_table` as a tensor, made once per dtype and device (read only)."""
+    return torch.as_tensor(_coef_table(), dtype=dtype, device=device)
+
+
 def basis(t: torch.Tensor, derivative: int = 0) -> torch.Tensor:
     """Basis functions (or their derivatives) at parameters t.
 
     t: (...,) float in [0, 1] → (..., K) with K = 5.  Differentiable in t.
     """
-    coef = torch.as_tensor(_coef_table(), dtype=t.dtype, device=t.device)  # (2, 4, K)
+    coef = _coef_tensor(t.dtype, t.device)  # (2, 4, K)
     span = (t >= 0.5).long()
     c = coef[span]  # (..., 4, K)
     if derivative == 0:
