@@ -68,6 +68,16 @@ EXPRESSIONS = [
     {"jawOpen": 0.1, "mouthPucker": 0.3},
 ]
 
+# The five held-out faces of issue 12 (neutral twice, smile, jawOpen, funnel 0.4, pucker 0.5):
+# experiments/bench_fit.py times the fit on these.
+ISSUE12_EXPRESSIONS = [
+    {},
+    {},
+    {"jawOpen": 0.25, "mouthSmile": 0.5},
+    {"jawOpen": 0.15, "mouthFunnel": 0.4},
+    {"mouthPucker": 0.5},
+]
+
 MEASURES = ("vis→scan", "vis→scan~", "vis→true", "vis→true~", "in→true", "in→lip")
 STATS = ("mean", "rms", "p95")
 SURFACE_SAMPLES = 4000
@@ -117,8 +127,8 @@ def _submesh(mesh: trimesh.Trimesh, vmask: np.ndarray) -> trimesh.Trimesh:
     return trimesh.Trimesh(mesh.vertices, mesh.faces[keep], process=False)
 
 
-def ict_faces(n: int, seed: int, scan_seed0: int = 0):
-    """Yield n ICT faces (or (label, error) for faces that cannot be built)."""
+def ict_faces(n: int, seed: int, scan_seed0: int = 0, expressions: list | None = None):
+    """Yield n ICT faces, their expressions cycled from ``expressions`` (default EXPRESSIONS)."""
     from liptorch.sources.ict import ICTModel, face_mesh, ict_contours, lip_region_mask
     from liptorch.sources.ict.faces import mouth_scan_settings
 
@@ -126,7 +136,8 @@ def ict_faces(n: int, seed: int, scan_seed0: int = 0):
     lips = lip_region_mask(model)
     ids = np.random.default_rng([seed, 0x1C7]).integers(1, 100_000, size=n)
     for i, ident in enumerate(ids):
-        expr = EXPRESSIONS[i % len(EXPRESSIONS)]
+        exprs = EXPRESSIONS if expressions is None else expressions
+        expr = exprs[i % len(exprs)]
         label = f"ict id{ident} " + (",".join(f"{k}={v:g}" for k, v in expr.items()) or "neutral")
         verts = model.face(model.identity_weights(int(ident)), expr)
         doc = ict_contours(model, verts)
