@@ -81,3 +81,35 @@ def _cross(s1, s2) -> bool:
         return np.sign((b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]))
     return (orient(s1[0], s1[1], s2[0]) != orient(s1[0], s1[1], s2[1])
             and orient(s2[0], s2[1], s1[0]) != orient(s2[0], s2[1], s1[1]))
+
+
+def test_span_polynomials_match_de_boor():
+    """b(t) = Σ_j poly[span, j] t^j on each span equals de Boor's recursion (the reference)."""
+    rng = np.random.default_rng(4)
+    values = rng.normal(size=(6, 5))
+    poly = bspline.span_polynomials(torch.from_numpy(values)).numpy()  # (6, 2, 4)
+    assert poly.shape == (6, 2, 4)
+    for t in (0.0, 0.13, 0.4999, 0.5, 0.77, 1.0):
+        got = poly[:, int(t >= 0.5)] @ np.array([1, t, t * t, t ** 3])
+        ref = [bspline.de_boor(v[:, None], t)[0] for v in values]
+        np.testing.assert_allclose(got, ref, rtol=0, atol=1e-12)
+
+
+def test_extreme_t_is_the_highest_point():
+    """t* against scipy: the root of b'(t) (scipy's BSpline derivative, brentq) in the bracket of
+    the highest of 2001 dense samples.  Probed: two Newton steps instead of four leave t* off by
+    1.1e-8, a b'' with 5 c3 t instead of 6 c3 t by 1.4e-8, both outside 1e-9."""
+    from scipy.optimize import brentq
+
+    g = torch.Generator().manual_seed(1)
+    base = torch.tensor([curves.DEFAULT_UPPER, curves.DEFAULT_LOWER] * 8, dtype=torch.float64)
+    params = base + 0.1 * torch.randn(base.shape, generator=g, dtype=torch.float64)
+    t_star = curves.extreme_t(params).numpy()
+    ctrl = curves.control_polygon(params).numpy()
+    dense = np.linspace(0, 1, 2001)
+    for c, ts in zip(ctrl, t_star):
+        b = BSpline(np.array(bspline.KNOTS), c[:, 1], 3)
+        i = int(np.argmax(b(dense)))
+        assert 0 < i < len(dense) - 1
+        ref = brentq(b.derivative(), dense[i - 1], dense[i + 1], xtol=1e-14)
+        assert abs(ts - ref) < 1e-9, (ts, ref)

@@ -11,7 +11,7 @@ Targets are placed at equal arc length along it, as many as the model has visibl
 The default ``batched`` pass does every plane at once: the crop (the sphere of
 ``crop_margin_mm``, narrowed to the box of the P_o points grown by ``box_margin_mm``: the lips'
 region; the curves stay within about 1 mm of that box) is kept as arrays, the signed distances
-to all planes are one (V_c, 3) @ (3, S) product, the (section, triangle) pairs that cross come
+to all planes are one (V_c, S) array, the (section, triangle) pairs that cross come
 from one sign test, the nodes of all sections are one ``np.unique`` of (section, edge) keys, and
 one Dijkstra runs over the block-diagonal graph of all sections from all starts at once
 (``min_only``: the sections' graphs are disjoint).  The paths' cuts and resampling are batched
@@ -91,7 +91,8 @@ def extract_targets(scan: trimesh.Trimesh, p_o: np.ndarray, e_d: np.ndarray, e_h
     V, F = _crop_arrays(scan, p_o, settings)  # (V_c, 3), (F_c, 3) over the crop's own vertices
     normal = np.cross(e_d, e_h)
     normal /= np.linalg.norm(normal, axis=1, keepdims=True)
-    sd = V @ normal.T - (p_o * normal).sum(1)  # (V_c, S) signed distances to every plane
+    # (V_c, S) signed distances to every plane (by components: a BLAS product of this shape is slower)
+    sd = V[:, :1] * normal[:, 0] + V[:, 1:2] * normal[:, 1] + V[:, 2:] * normal[:, 2] - (p_o * normal).sum(1)
     sd[sd == 0] = 1e-12
     pos = sd > 0
     # crossing triangles of every plane: (pair) = (section, triangle) with a vertex on each side
@@ -162,11 +163,13 @@ def _crop_arrays(scan: trimesh.Trimesh, p_o: np.ndarray, settings: TargetSetting
     radius = 0.5 * float(np.linalg.norm(p_o.max(0) - p_o.min(0))) + settings.crop_margin_mm
     verts = np.asarray(scan.vertices)
     faces = np.asarray(scan.faces)
-    d = verts - center
-    keep = np.einsum("vk,vk->v", d, d) < radius * radius
     lo, hi = p_o.min(0) - settings.box_margin_mm, p_o.max(0) + settings.box_margin_mm
-    keep &= ((verts > lo) & (verts < hi)).all(1)
-    fmask = keep[faces].all(1)
+    box = np.flatnonzero((verts[:, 0] > lo[0]) & (verts[:, 0] < hi[0]) & (verts[:, 1] > lo[1])
+                         & (verts[:, 1] < hi[1]) & (verts[:, 2] > lo[2]) & (verts[:, 2] < hi[2]))
+    d = verts[box] - center
+    keep = np.zeros(len(verts), bool)
+    keep[box[np.einsum("vk,vk->v", d, d) < radius * radius]] = True
+    fmask = keep[faces[:, 0]] & keep[faces[:, 1]] & keep[faces[:, 2]]
     if not fmask.any():
         raise ScanError(f"scan: expected surface around the mouth (within {radius:.0f} mm of "
                         f"{np.round(center, 1).tolist()} and {settings.box_margin_mm:g} mm of the outer lip "

@@ -72,6 +72,24 @@ def basis(t: torch.Tensor, derivative: int = 0) -> torch.Tensor:
     return (mono.unsqueeze(-2) @ c).squeeze(-2)
 
 
+@functools.lru_cache(maxsize=16)
+def grid_basis(n: int, dtype: torch.dtype, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
+    """n equally spaced parameters on [0, 1] and their basis, (n,) and (n, K); made once per
+    n, dtype and device (read only)."""
+    t = torch.linspace(0, 1, n, dtype=dtype, device=device)
+    return t, basis(t)
+
+
+def span_polynomials(values: torch.Tensor) -> torch.Tensor:
+    """Monomial coefficients of the curve of scalar control values on each span.
+
+    values: (..., K) → (..., 2, 4): on span s (t < 0.5: 0, else 1) the curve is
+    ``Σ_j out[..., s, j] t^j``.  Differentiable in values.
+    """
+    coef = _coef_tensor(values.dtype, values.device)  # (2, 4, K)
+    return (coef @ values.unsqueeze(-1).unsqueeze(-3)).squeeze(-1)
+
+
 def evaluate(ctrl: torch.Tensor, t: torch.Tensor, derivative: int = 0) -> torch.Tensor:
     """Curve points.
 

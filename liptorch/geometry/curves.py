@@ -36,18 +36,23 @@ def control_polygon(params: torch.Tensor) -> torch.Tensor:
 def extreme_t(params: torch.Tensor, grid: int = 33, newton: int = 4) -> torch.Tensor:
     """Parameter t* of the curve's greatest height.  params: (..., 6) → (..., ).
 
-    A grid search picks the basin; Newton steps on b'(t) = 0 refine it (differentiable).
+    A grid search picks the basin; Newton steps on b'(t) = 0 refine it (differentiable).  The
+    steps evaluate b' and b'' from the height's monomial coefficients on each span (the basis
+    table times the heights, once), not from the basis functions at every step.
     """
     b_ctrl = control_polygon(params)[..., 1]  # (..., 5)
-    tg = torch.linspace(0, 1, grid, dtype=params.dtype, device=params.device)
+    tg, basis_grid = bspline.grid_basis(grid, params.dtype, params.device)
     with torch.no_grad():
-        bg = bspline.basis(tg) @ b_ctrl.unsqueeze(-1)  # (..., grid, 1)
+        bg = basis_grid @ b_ctrl.unsqueeze(-1)  # (..., grid, 1)
         t = tg[bg.squeeze(-1).argmax(-1)]
     lo, hi = 1.0 / (grid - 1), 1 - 1.0 / (grid - 1)
     t = t.clamp(lo, hi)
+    poly = bspline.span_polynomials(b_ctrl)  # (..., 2, 4): b(t) = Σ_j poly[span, j] t^j
     for _ in range(newton):
-        d1 = (bspline.basis(t, 1) * b_ctrl).sum(-1)
-        d2 = (bspline.basis(t, 2) * b_ctrl).sum(-1)
+        c = torch.where((t >= 0.5).unsqueeze(-1), poly[..., 1, :], poly[..., 0, :])  # (..., 4)
+        c1, c2, c3 = c[..., 1], c[..., 2], c[..., 3]
+        d1 = c1 + t * (2 * c2 + 3 * c3 * t)
+        d2 = 2 * c2 + 6 * c3 * t
         step = d1 / torch.where(d2 < -1e-9, d2, torch.full_like(d2, -1e-9))
         t = (t - step).clamp(1e-4, 1 - 1e-4)
     return t
