@@ -6,12 +6,16 @@
 Faces: ICT identities (``identity_weights(seed)``, seeds drawn from ``--seed``) posed with the
 expressions of issue 12 (neutral, neutral, jawOpen 0.25 + smile 0.5, jawOpen 0.15 + funnel 0.4,
 pucker 0.5; ``--expressions accuracy`` cycles experiments/fit_accuracy.py's list instead),
-virtually scanned with 0.1 mm noise; synthetic speakers with ``default_scan_settings``.
+virtually scanned with 0.1 mm noise (``--scan mouth``: θ ±60°, z ±40 mm about the mouth axis, as
+in fit_accuracy.py; ``--scan whole``: the whole face, as the README's ``liptorch scan face.ply
+--noise-mm 0.1``); synthetic speakers with ``default_scan_settings``.
 
 **New vs old, side by side.**  On every face the whole fit (``fit_speaker`` wall time: section
 planes, targets, optimisation, report) runs ``--repeats`` times with the defaults (batched targets,
 closed-form Levenberg–Marquardt Jacobian) and ``--repeats`` times with the old path
-(``TargetSettings(method="per-section")``, ``FitSettings(jacobian="autograd")``), alternating, each
+(``TargetSettings(method="per-section")``, ``FitSettings(jacobian="autograd")``; it shares the
+B-spline evaluation and the scan check, made faster too, with the new one, so the ratio is less
+than against the code before issue 12 item 5), alternating, each
 on a fresh copy of the scan (no trimesh caches carried over); the report's ``targets_s`` /
 ``optimize_s`` give the halves.  Per face: medians over the repeats; then medians over faces, the
 old/new ratio, and the largest parameter difference of the two paths.  One warm-up fit runs first.
@@ -192,6 +196,9 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0, help="seeds the faces (as in fit_accuracy.py)")
     ap.add_argument("--expressions", choices=("issue12", "accuracy"), default="issue12",
                     help="the ICT faces' expressions: issue 12's five (default) or fit_accuracy.py's list")
+    ap.add_argument("--scan", choices=("mouth", "whole"), default="mouth",
+                    help="the ICT faces' virtual scan: the mouth (θ ±60°, z ±40 mm; default) or the whole face "
+                         "(the README's liptorch scan route)")
     ap.add_argument("--no-nelder-mead", action="store_true", help="skip the Nelder–Mead comparison (~20 s a face)")
     ap.add_argument("--verbose", "-v", action="store_true", help="print every whole-fit repeat")
     args = ap.parse_args(argv)
@@ -199,7 +206,8 @@ def main(argv=None) -> int:
     t_start = time.perf_counter()
     config = LipConfig()
     nm = not args.no_nelder_mead
-    print(f"bench_fit: {args.faces} ICT ({args.expressions} expressions) + {args.synthetic} synthetic faces, "
+    print(f"bench_fit: {args.faces} ICT ({args.expressions} expressions, {args.scan} scans) + {args.synthetic} "
+          f"synthetic faces, "
           f"{args.repeats} whole-fit repeats per path; torch {torch.__version__}, {os.cpu_count()} CPUs, torch "
           f"threads in fit: 1; {_load()}")
 
@@ -207,7 +215,7 @@ def main(argv=None) -> int:
     if args.faces > 0:
         if DATA.resolve().exists():
             exprs = ISSUE12_EXPRESSIONS if args.expressions == "issue12" else EXPRESSIONS
-            faces += list(ict_faces(args.faces, args.seed, expressions=exprs))
+            faces += list(ict_faces(args.faces, args.seed, expressions=exprs, scan=args.scan))
         else:
             print(f"ICT data missing at {DATA.resolve()}: ICT faces skipped")
     if args.synthetic > 0:

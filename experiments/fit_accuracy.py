@@ -127,8 +127,14 @@ def _submesh(mesh: trimesh.Trimesh, vmask: np.ndarray) -> trimesh.Trimesh:
     return trimesh.Trimesh(mesh.vertices, mesh.faces[keep], process=False)
 
 
-def ict_faces(n: int, seed: int, scan_seed0: int = 0, expressions: list | None = None):
-    """Yield n ICT faces, their expressions cycled from ``expressions`` (default EXPRESSIONS)."""
+def ict_faces(n: int, seed: int, scan_seed0: int = 0, expressions: list | None = None, scan: str = "mouth"):
+    """Yield n ICT faces, their expressions cycled from ``expressions`` (default EXPRESSIONS).
+
+    scan: "mouth" (``mouth_scan_settings``: θ ±60°, z ±40 mm about the contours' axis) or
+    "whole" (the README's route ``liptorch scan face.ply --noise-mm 0.1``: ScanSettings' defaults,
+    the whole face)."""
+    from liptorch.sources.scanner import ScanSettings
+
     from liptorch.sources.ict import ICTModel, face_mesh, ict_contours, lip_region_mask
     from liptorch.sources.ict.faces import mouth_scan_settings
 
@@ -141,7 +147,8 @@ def ict_faces(n: int, seed: int, scan_seed0: int = 0, expressions: list | None =
         label = f"ict id{ident} " + (",".join(f"{k}={v:g}" for k, v in expr.items()) or "neutral")
         verts = model.face(model.identity_weights(int(ident)), expr)
         doc = ict_contours(model, verts)
-        settings = mouth_scan_settings(doc, noise_mm=0.1, seed=scan_seed0 + i)
+        settings = (mouth_scan_settings(doc, noise_mm=0.1, seed=scan_seed0 + i) if scan == "mouth"
+                    else ScanSettings(noise_mm=0.1, seed=scan_seed0 + i))
         scan = scan_mesh(face_mesh(model, verts), settings)
         true = face_mesh(model, verts, regions="all")  # mesh vertex i = model vertex i
         yield Face("ict", label, scan, doc, true, _submesh(true, lips), {"identity": int(ident), "expr": expr})
