@@ -9,10 +9,10 @@ Targets are placed at equal arc length along it, as many as the model has visibl
 (P_o and P_i included).
 
 The default ``batched`` pass does every plane at once: the crop (the sphere of
-``crop_margin_mm``, narrowed to the box of the P_o points grown by ``box_margin_mm``: the lips'
-region; the curves stay within about 1 mm of that box) is kept as arrays, the signed distances
-to all planes are one (V_c, S) array, the (section, triangle) pairs that cross come
-from one sign test, the nodes of all sections are one ``np.unique`` of (section, edge) keys, and
+``crop_margin_mm``, narrowed to the box of the P_o points grown by ``box_margin_mm``, the lips'
+region; on ICT faces a 1.5 mm margin already gives the same targets, 1 mm not always) is kept as
+arrays, the signed distances to all planes are one (V_c, S) array, the (section, triangle) pairs
+that cross come from one sign test, the nodes of all sections are one ``np.unique`` of (section, edge) keys, and
 one Dijkstra runs over the block-diagonal graph of all sections from all starts at once
 (``min_only``: the sections' graphs are disjoint).  The paths' cuts and resampling are batched
 over padded polylines.  ``per-section`` is the reference loop it replaced (one graph and one
