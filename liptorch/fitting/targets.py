@@ -12,9 +12,9 @@ The default ``batched`` pass does every plane at once: the crop (the sphere of
 ``crop_margin_mm``, narrowed to the box of the P_o points grown by ``box_margin_mm``, the lips'
 region; on ICT faces a 1.5 mm margin already gives the same targets, 1 mm not always) is kept as
 arrays, the signed distances to all planes are one (V_c, S) array, the (section, triangle) pairs
-that cross come from one sign test, the nodes of all sections are one ``np.unique`` of (section, edge) keys, and
-one Dijkstra runs over the block-diagonal graph of all sections from all starts at once
-(``min_only``: the sections' graphs are disjoint).  The paths' cuts and resampling are batched
+that cross come from one sign test, the nodes of all sections are one ``np.unique`` of
+(section, edge) keys, and one Dijkstra runs over the block-diagonal graph of all sections from
+all starts at once (``min_only``: the sections' graphs are disjoint).  The paths' cuts and resampling are batched
 over padded polylines.  ``per-section`` is the reference loop it replaced (one graph and one
 Dijkstra per plane); both give the same targets (tests/test_fit_targets.py checks them against a
 per-plane ``trimesh.intersections.mesh_plane`` oracle).
