@@ -133,11 +133,12 @@ def ict_faces(n: int, seed: int, scan_seed0: int = 0, expressions: list | None =
     scan: "mouth" (``mouth_scan_settings``: θ ±60°, z ±40 mm about the contours' axis) or
     "whole" (the README's route ``liptorch scan face.ply --noise-mm 0.1``: ScanSettings' defaults,
     the whole face)."""
-    from liptorch.sources.scanner import ScanSettings
-
     from liptorch.sources.ict import ICTModel, face_mesh, ict_contours, lip_region_mask
     from liptorch.sources.ict.faces import mouth_scan_settings
+    from liptorch.sources.scanner import ScanSettings
 
+    if scan not in ("mouth", "whole"):
+        raise ValueError(f"scan: expected 'mouth' or 'whole', got {scan!r}")
     model = ICTModel.from_npz(DATA.resolve())
     lips = lip_region_mask(model)
     ids = np.random.default_rng([seed, 0x1C7]).integers(1, 100_000, size=n)
@@ -149,9 +150,9 @@ def ict_faces(n: int, seed: int, scan_seed0: int = 0, expressions: list | None =
         doc = ict_contours(model, verts)
         settings = (mouth_scan_settings(doc, noise_mm=0.1, seed=scan_seed0 + i) if scan == "mouth"
                     else ScanSettings(noise_mm=0.1, seed=scan_seed0 + i))
-        scan = scan_mesh(face_mesh(model, verts), settings)
+        scanned = scan_mesh(face_mesh(model, verts), settings)
         true = face_mesh(model, verts, regions="all")  # mesh vertex i = model vertex i
-        yield Face("ict", label, scan, doc, true, _submesh(true, lips), {"identity": int(ident), "expr": expr})
+        yield Face("ict", label, scanned, doc, true, _submesh(true, lips), {"identity": int(ident), "expr": expr})
 
 
 def synthetic_faces(n: int, seed: int):
