@@ -46,12 +46,18 @@ def _coef_table() -> np.ndarray:
     return table
 
 
+@functools.lru_cache(maxsize=16)
+def _coef_tensor(dtype: torch.dtype, device: torch.device) -> torch.Tensor:
+    """:func:`_coef_table` as a tensor, made once per dtype and device (read only)."""
+    return torch.as_tensor(_coef_table(), dtype=dtype, device=device)
+
+
 def basis(t: torch.Tensor, derivative: int = 0) -> torch.Tensor:
     """Basis functions (or their derivatives) at parameters t.
 
     t: (...,) float in [0, 1] → (..., K) with K = 5.  Differentiable in t.
     """
-    coef = torch.as_tensor(_coef_table(), dtype=t.dtype, device=t.device)  # (2, 4, K)
+    coef = _coef_tensor(t.dtype, t.device)  # (2, 4, K)
     span = (t >= 0.5).long()
     c = coef[span]  # (..., 4, K)
     if derivative == 0:
@@ -64,6 +70,24 @@ def basis(t: torch.Tensor, derivative: int = 0) -> torch.Tensor:
     else:
         raise ValueError(f"derivative: expected 0, 1 or 2, got {derivative}")
     return (mono.unsqueeze(-2) @ c).squeeze(-2)
+
+
+@functools.lru_cache(maxsize=16)
+def grid_basis(n: int, dtype: torch.dtype, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
+    """n equally spaced parameters on [0, 1] and their basis, (n,) and (n, K); made once per
+    n, dtype and device (read only)."""
+    t = torch.linspace(0, 1, n, dtype=dtype, device=device)
+    return t, basis(t)
+
+
+def span_polynomials(values: torch.Tensor) -> torch.Tensor:
+    """Monomial coefficients of the curve of scalar control values on each span.
+
+    values: (..., K) → (..., 2, 4): on span s (t < 0.5: 0, else 1) the curve is
+    ``Σ_j out[..., s, j] t^j``.  Differentiable in values.
+    """
+    coef = _coef_tensor(values.dtype, values.device)  # (2, 4, K)
+    return (coef @ values.unsqueeze(-1).unsqueeze(-3)).squeeze(-1)
 
 
 def evaluate(ctrl: torch.Tensor, t: torch.Tensor, derivative: int = 0) -> torch.Tensor:
