@@ -68,6 +68,27 @@ EXPRESSIONS = [
     {"jawOpen": 0.1, "mouthPucker": 0.3},
 ]
 
+# The expression families of issue 12 (one face of each per held-out identity with --families).
+FAMILIES = {
+    "neutral": {},
+    "smile": {"mouthSmile": 0.5},
+    "jawOpen": {"jawOpen": 0.25},
+    "funnel": {"mouthFunnel": 0.4},
+    "pucker": {"mouthPucker": 0.5},
+    "jawOpen+smile": {"jawOpen": 0.25, "mouthSmile": 0.5},
+    "jawOpen+funnel": {"jawOpen": 0.15, "mouthFunnel": 0.4},
+}
+
+
+def identity_in_modes(n_identity: int, modes: tuple[int, int], seed: int) -> np.ndarray:
+    """(I,) identity weights N(0, 1) on modes [lo, hi) only, zero elsewhere (held-out identities:
+    a face built from modes a learned prior never saw)."""
+    lo, hi = modes
+    w = np.zeros(n_identity)
+    w[lo:hi] = np.random.default_rng([seed, lo, hi, 0x1D]).standard_normal(hi - lo)
+    return w
+
+
 MEASURES = ("vis→scan", "vis→scan~", "vis→true", "vis→true~", "in→true", "in→lip")
 STATS = ("mean", "rms", "p95")
 SURFACE_SAMPLES = 4000
@@ -117,18 +138,27 @@ def _submesh(mesh: trimesh.Trimesh, vmask: np.ndarray) -> trimesh.Trimesh:
     return trimesh.Trimesh(mesh.vertices, mesh.faces[keep], process=False)
 
 
-def ict_faces(n: int, seed: int, scan_seed0: int = 0):
-    """Yield n ICT faces (or (label, error) for faces that cannot be built)."""
+def ict_faces(n: int, seed: int, scan_seed0: int = 0, modes: tuple[int, int] | None = None,
+              families: bool = False):
+    """Yield n ICT faces.
+
+    ``modes`` (lo, hi): identities drawn on identity modes [lo, hi) only (default: all modes,
+    ``identity_weights(seed)``).  ``families``: face i has identity i // 7 and expression family
+    i % 7 of :data:`FAMILIES` (default: the :data:`EXPRESSIONS` cycle)."""
     from liptorch.sources.ict import ICTModel, face_mesh, ict_contours, lip_region_mask
     from liptorch.sources.ict.faces import mouth_scan_settings
 
     model = ICTModel.from_npz(DATA.resolve())
     lips = lip_region_mask(model)
     ids = np.random.default_rng([seed, 0x1C7]).integers(1, 100_000, size=n)
-    for i, ident in enumerate(ids):
-        expr = EXPRESSIONS[i % len(EXPRESSIONS)]
-        label = f"ict id{ident} " + (",".join(f"{k}={v:g}" for k, v in expr.items()) or "neutral")
-        verts = model.face(model.identity_weights(int(ident)), expr)
+    fam = list(FAMILIES.items())
+    for i in range(n):
+        ident = int(ids[i // len(fam)] if families else ids[i])
+        expr = fam[i % len(fam)][1] if families else EXPRESSIONS[i % len(EXPRESSIONS)]
+        w = model.identity_weights(ident) if modes is None else identity_in_modes(model.n_identity, modes, ident)
+        label = (f"ict id{ident}" + (f"[m{modes[0]}-{modes[1] - 1}] " if modes else " ")
+                 + (",".join(f"{k}={v:g}" for k, v in expr.items()) or "neutral"))
+        verts = model.face(w, expr)
         doc = ict_contours(model, verts)
         settings = mouth_scan_settings(doc, noise_mm=0.1, seed=scan_seed0 + i)
         scan = scan_mesh(face_mesh(model, verts), settings)
@@ -315,8 +345,23 @@ def main(argv=None) -> int:
     ap.add_argument("--faces", type=int, default=10, help="ICT faces (default 10; 0 to skip)")
     ap.add_argument("--synthetic", type=int, default=5, help="synthetic speakers (default 5; 0 to skip)")
     ap.add_argument("--seed", type=int, default=0, help="seeds the ICT identities and the synthetic speakers")
+    ap.add_argument("--identity-modes", default=None, metavar="LO:HI",
+                    help="draw ICT identities on identity modes [LO, HI) only (e.g. 40:50, the modes the "
+                         "learned lip prior holds out; default: all modes)")
+    ap.add_argument("--families", action="store_true",
+                    help="ICT faces cycle the expression families of issue 12 (neutral, smile, jawOpen, "
+                         "funnel 0.4, pucker 0.5, two mixes), --faces/7 identities")
     ap.add_argument("--verbose", "-v", action="store_true", help="per-face lines")
     args = ap.parse_args(argv)
+    modes = None
+    if args.identity_modes is not None:
+        try:
+            lo, hi = (int(v) for v in args.identity_modes.split(":"))
+        except ValueError:
+            ap.error(f"--identity-modes: expected LO:HI (two integers), got {args.identity_modes!r}")
+        if not 0 <= lo < hi <= 50:
+            ap.error(f"--identity-modes: expected 0 <= LO < HI <= 50, got {args.identity_modes!r}")
+        modes = (lo, hi)
     warnings.filterwarnings("ignore", category=RuntimeWarning)
     t0 = time.perf_counter()
     config, settings = LipConfig(), FitSettings()
@@ -327,7 +372,7 @@ def main(argv=None) -> int:
         if not DATA.resolve().exists():
             print(f"ICT data missing at {DATA.resolve()}: ICT faces skipped")
         else:
-            r = run_set("ICT faces", ict_faces(args.faces, args.seed), config, settings, args.verbose)
+            r = run_set("ICT faces", ict_faces(args.faces, args.seed, modes=modes, families=args.families), config, settings, args.verbose)
             ok.append(r is not None and r["ok"])
     if args.synthetic > 0:
         # speaker seeds 1 + seed·N … (seed 0 would be the default speaker; sets of different --seed do not overlap)
