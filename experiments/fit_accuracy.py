@@ -281,6 +281,28 @@ def check(name: str, value: float, op: str, limit: float, per_face: list[float])
     return ok
 
 
+def print_hidden(results: list[dict], labels: list[str]) -> None:
+    """Issue 12 item 2: the hidden lip's error of the thickness and adapted stages per expression,
+    and how much worse adaptation made it (adapted − thickness, mm; acceptance ≤ 0.05)."""
+    groups: dict[str, list[dict]] = {}
+    for lb, r in zip(labels, results):
+        groups.setdefault(lb.split(" ", 2)[-1], []).append(r)
+    print("  hidden lip by expression (mean over faces of the per-face mean, mm; 'worst +' = the largest "
+          "adapted − thickness of a face):")
+    print(f"    {'expression':<28} {'n':>2} | in→true thick  adapt  worst+ | in→lip thick  adapt  worst+")
+    for key, rs in groups.items():
+        cells = []
+        for meas in ("in→true", "in→lip"):
+            th = np.array([r["thickness"][meas]["mean"] for r in rs])
+            ad = np.array([r["adapted"][meas]["mean"] for r in rs])
+            cells.append(f"{th.mean():12.3f} {ad.mean():6.3f} {np.max(ad - th):+7.3f}")
+        print(f"    {key:<28} {len(rs):>2} | {cells[0]} | {cells[1]}")
+    for meas in ("in→true", "in→lip"):
+        worst = max(r["adapted"][meas]["mean"] - r["thickness"][meas]["mean"] for r in results)
+        print(f"  [{'PASS' if worst <= 0.05 else 'FAIL'}] adapted never > 0.05 mm worse inside than thickness "
+              f"({meas}): worst {worst:+.3f} mm")
+
+
 def summarise(title: str, results: list[dict], labels: list[str], verbose: bool) -> dict:
     agg = print_aggregate(title, results)
     ratios = [r["thickness"]["vis→scan"]["mean"] / r["adapted"]["vis→scan"]["mean"] for r in results]
@@ -299,6 +321,7 @@ def summarise(title: str, results: list[dict], labels: list[str], verbose: bool)
             if a > t:
                 worse.append(f"{lb} {meas} (adapted {a:.3f} > thickness {t:.3f})")
     print("  adapted worse than thickness (mean): " + ("never" if not worse else "\n    " + "\n    ".join(worse)))
+    print_hidden(results, labels)
     print(f"  fit wall time: median {np.median([r['t_fit'] for r in results]):.3f} s, "
           f"median fit residual {np.median([r['fit'].report['residual_rms_mm_median'] for r in results]):.3f} mm")
     print("  targets (adapted stage):")
@@ -351,6 +374,11 @@ def main(argv=None) -> int:
     ap.add_argument("--families", action="store_true",
                     help="ICT faces cycle the expression families of issue 12 (neutral, smile, jawOpen, "
                          "funnel 0.4, pucker 0.5, two mixes), --faces/7 identities")
+    ap.add_argument("--control-prior", choices=("seed", "learned"), default=None,
+                    help="LipConfig.control_prior: the default control points (default: LipConfig's)")
+    ap.add_argument("--fit-prior", choices=("fixed", "learned"), default=None,
+                    help="FitSettings.prior: the fit's pull toward the defaults (default: FitSettings')")
+    ap.add_argument("--w-learned", type=float, default=None, help="FitSettings.w_learned")
     ap.add_argument("--verbose", "-v", action="store_true", help="per-face lines")
     args = ap.parse_args(argv)
     modes = None
@@ -365,6 +393,14 @@ def main(argv=None) -> int:
     warnings.filterwarnings("ignore", category=RuntimeWarning)
     t0 = time.perf_counter()
     config, settings = LipConfig(), FitSettings()
+    if args.control_prior is not None:
+        config.control_prior = args.control_prior
+    if args.fit_prior is not None:
+        settings.prior = args.fit_prior
+    if args.w_learned is not None:
+        settings.w_learned = args.w_learned
+    print(f"fit_accuracy: control_prior {config.control_prior}, fit prior {settings.prior}"
+          f" (w_prior {settings.w_prior:g}, w_learned {settings.w_learned:g})")
     print(f"fit_accuracy: {args.faces} ICT faces, {args.synthetic} synthetic speakers, seed {args.seed}; "
           f"torch {torch.__version__}, trimesh {trimesh.__version__}")
     ok = []

@@ -46,6 +46,7 @@ from .targets import TargetSettings, Targets, extract_targets, q_function
 
 log = logging.getLogger(__name__)
 OPTIMIZERS = ("autograd", "nelder-mead")
+PRIORS = ("fixed", "learned")
 
 
 @dataclass
@@ -54,13 +55,20 @@ class FitSettings:
     w_curve: float = 0.0
     w_smooth: float = 0.002
     w_prior: float = 0.0002
+    # "fixed": the isotropic pull w_prior Σ|D(p − p⁰)|² toward the thickness-corrected defaults;
+    # "learned": the Mahalanobis pull w_learned Σ (p − p⁰)ᵀ Λ_s (p − p⁰), Λ_s the learned
+    # precision of section s (liptorch/data/lip_prior_v1.npz): hidden control points follow the
+    # visible ones only as far as their learned correlation says
+    prior: str = "fixed"
+    w_learned: float = 0.002
     lm_iters: int = 20
     lbfgs_iters: int = 30
     targets: TargetSettings = field(default_factory=TargetSettings)
 
     def __post_init__(self):
         self.optimizer = check_choice("optimizer", self.optimizer, OPTIMIZERS)
-        for k in ("w_curve", "w_smooth", "w_prior"):  # relative to the data term (weight 1)
+        self.prior = check_choice("prior", self.prior, PRIORS)
+        for k in ("w_curve", "w_smooth", "w_prior", "w_learned"):  # relative to the data term (weight 1)
             setattr(self, k, check_float(k, getattr(self, k), 0.0, 1000.0))
         self.lm_iters = check_int("lm_iters", self.lm_iters, 0, 10000)  # 0: the linear start only
         self.lbfgs_iters = check_int("lbfgs_iters", self.lbfgs_iters, 0, 10000)
@@ -87,7 +95,9 @@ class SectionProblem:
     """The normalised fitting problem of the covered sections (C of them).
 
     target_ab: (C, M_v, 2) targets in (a, b) units; scale: (C, 2) = (d, h) mm; start: (C, 6);
-    prev, next: (C,) neighbour indices among the covered sections (self where none).
+    prev, next: (C,) neighbour indices among the covered sections (self where none);
+    prior_chol: (C, 6, 6) Lᵀ of the learned precision Λ = L Lᵀ (normalised units), or None for
+    the fixed isotropic prior.
     """
 
     target_ab: torch.Tensor
@@ -95,6 +105,7 @@ class SectionProblem:
     start: torch.Tensor
     prev: torch.Tensor
     next: torch.Tensor
+    prior_chol: torch.Tensor | None = None
 
 
 def seed_residual(params: torch.Tensor, prob: SectionProblem) -> torch.Tensor:
@@ -125,10 +136,19 @@ def objective(params: torch.Tensor, prob: SectionProblem, s: FitSettings) -> tor
     if s.w_smooth:
         diff = (params - params[prob.next]) * D
         e = e + s.w_smooth * (diff * diff).sum()
-    if s.w_prior:
+    if prob.prior_chol is not None:
+        e = e + (_prior_rows(params, prob, s) ** 2).sum()
+    elif s.w_prior:
         dp = (params - prob.start) * D
         e = e + s.w_prior * (dp * dp).sum()
     return e
+
+
+def _prior_rows(params: torch.Tensor, prob: SectionProblem, s: FitSettings) -> torch.Tensor:
+    """(C, 6) residual rows of the prior: √w_prior · D (p − p⁰) mm, or √w_learned · Lᵀ (p − p⁰)."""
+    if prob.prior_chol is not None:
+        return s.w_learned ** 0.5 * (prob.prior_chol @ (params - prob.start).unsqueeze(-1)).squeeze(-1)
+    return s.w_prior ** 0.5 * (params - prob.start) * prob.scale.repeat(1, 3)
 
 
 def linear_start(prob: SectionProblem, w_prior: float) -> torch.Tensor:
@@ -170,7 +190,7 @@ def build_problem(targets: Targets, p_o, e_d, e_h, depth, height, start: torch.T
 def _regular_rows(params: torch.Tensor, prob: SectionProblem, s: FitSettings) -> torch.Tensor:
     """(C, 12) mm residual rows of the prior and (block-Jacobi) smoothness terms."""
     D = prob.scale.repeat(1, 3)
-    rows = [s.w_prior ** 0.5 * (params - prob.start) * D]
+    rows = [_prior_rows(params, prob, s)]
     if s.w_smooth:
         nb = 0.5 * (params[prob.next] + params[prob.prev]).detach()
         rows.append((2 * s.w_smooth) ** 0.5 * (params - nb) * D)
@@ -182,7 +202,8 @@ def _tile(prob: SectionProblem, n: int) -> SectionProblem:
     C = len(prob.start)
     return SectionProblem(prob.target_ab.repeat(n, 1, 1), prob.scale.repeat(n, 1), prob.start.repeat(n, 1),
                           prob.prev.repeat(n) + C * torch.arange(n).repeat_interleave(C),
-                          prob.next.repeat(n) + C * torch.arange(n).repeat_interleave(C))
+                          prob.next.repeat(n) + C * torch.arange(n).repeat_interleave(C),
+                          None if prob.prior_chol is None else prob.prior_chol.repeat(n, 1, 1))
 
 
 def optimize_autograd(prob: SectionProblem, s: FitSettings) -> torch.Tensor:
@@ -218,8 +239,10 @@ def _levenberg_marquardt(prob: SectionProblem, x: torch.Tensor, s: FitSettings) 
     n_rows = 2 * mv
     tiled = _tile(prob, n_rows)
     D = prob.scale.repeat(1, 3)
-    reg_J = [s.w_prior ** 0.5 * D] + ([(2 * s.w_smooth) ** 0.5 * D] if s.w_smooth else [])
-    reg_J = torch.cat([torch.diag_embed(d) for d in reg_J], 1)  # (C, 6 or 12, 6)
+    prior_J = (s.w_learned ** 0.5 * prob.prior_chol if prob.prior_chol is not None
+               else torch.diag_embed(s.w_prior ** 0.5 * D))
+    reg_J = torch.cat([prior_J] + ([torch.diag_embed((2 * s.w_smooth) ** 0.5 * D)] if s.w_smooth else []),
+                      1)  # (C, 6 or 12, 6)
 
     def rows(p):
         return torch.cat([seed_residual(p, prob).reshape(C, -1) / mv ** 0.5, _regular_rows(p, prob, s)], -1)
@@ -340,6 +363,11 @@ def _fit(scan: trimesh.Trimesh, contours: Contours, config: LipConfig, settings:
     residual = np.full(len(start), np.nan)
     t1 = time.perf_counter()
     prob, idx = build_problem(targets, g["p_o"], g["e_d"], g["e_h"], g["depth"], g["height"], start, config.layout)
+    if settings.prior == "learned":
+        from ..geometry.prior import prior_precision
+
+        chol = torch.linalg.cholesky(prior_precision(config.layout).to(start.dtype))  # Λ = L Lᵀ
+        prob.prior_chol = chol.transpose(-1, -2)[torch.as_tensor(idx)].contiguous()
     if settings.optimizer == "autograd":
         fitted = optimize_autograd(prob, settings)
     else:

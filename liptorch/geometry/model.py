@@ -25,13 +25,14 @@ from . import curves
 from .contours import Contours
 from .cylinder import CylinderFrame
 from ..errors import ConfigError, ContourError, LiptorchError
-from ..settings import check_bool, check_float, check_floats, check_int
+from ..settings import check_bool, check_choice, check_float, check_floats, check_int
 from .polyline import resample_polyline
 from .sections import LOWER, SectionGeometry, SectionLayout, section_geometry
 from .surface import build_faces, uvs, vertex_labels, vertex_normals, vertices
 from .thickness import correspondences, extreme_point, turn_toward
 
 STAGES = ("basic", "thickness", "adapted")
+CONTROL_PRIORS = ("seed", "learned")
 #: upper bounds that keep a model's tensors small: at most 402 · 128 vertices (1.2 MB float64) a frame
 MAX_SECTIONS_PER_LIP = 200
 MAX_SAMPLES = 128
@@ -61,6 +62,10 @@ class LipConfig:
     texture_fold: float = 0.5
     upper_params: tuple = curves.DEFAULT_UPPER
     lower_params: tuple = curves.DEFAULT_LOWER
+    # default control points: "seed" (upper_params / lower_params, drawn after MRI profiles) or
+    # "learned" (per section, the mean of liptorch/data/lip_prior_v1.npz: curves fitted to the
+    # true ICT lips, inside included; upper_params / lower_params are then unused)
+    control_prior: str = "seed"
 
     def __post_init__(self):
         """Every field checked (one-line ``ConfigError``); numbers and tuples normalised."""
@@ -96,6 +101,7 @@ class LipConfig:
         # is no lip
         for name in ("upper_params", "lower_params"):
             setattr(self, name, check_floats(name, getattr(self, name), 6, -5.0, 5.0))
+        self.control_prior = check_choice("control_prior", self.control_prior, CONTROL_PRIORS)
         object.__setattr__(self, "_checked", True)
 
     def __setattr__(self, name: str, value) -> None:
@@ -133,7 +139,13 @@ class LipMesh:
 
 
 def default_params(config: LipConfig) -> torch.Tensor:
-    """(S, 6) float64 default control parameters (upper values for the upper lip and corners)."""
+    """(S, 6) float64 default control parameters: ``control_prior="seed"``: upper values for the
+    upper lip and corners, lower values for the lower lip; ``"learned"``: the learned per-section
+    mean (:func:`liptorch.geometry.prior.prior_params`)."""
+    if config.control_prior == "learned":
+        from .prior import prior_params
+
+        return prior_params(config.layout)
     kind = config.layout.kind()
     up = torch.tensor(config.upper_params, dtype=torch.float64)
     lo = torch.tensor(config.lower_params, dtype=torch.float64)

@@ -1,0 +1,69 @@
+"""The learned interior prior (issue 12): its packaged file, its validation, and the fit it drives."""
+import numpy as np
+import pytest
+import torch
+import trimesh
+
+from liptorch.errors import ConfigError, LiptorchError
+from liptorch.fitting.fit import FitSettings, fit_speaker
+from liptorch.geometry.contours import contours_from_dict
+from liptorch.geometry.model import LipConfig, LipModel, default_params
+from liptorch.geometry.prior import FORMAT, PriorFileError, default_path, load_prior, prior_params, prior_precision
+from liptorch.sources.scanner import scan_mesh
+
+from conftest import require_ict, rewrite_npz
+
+
+def test_packaged_prior_loads_and_records_its_training():
+    p = load_prior()
+    assert str(p["format"]) == FORMAT
+    assert p["train_identity_modes"].tolist() == [0, 40]  # modes 40..49 held out
+    assert {"neutral", "smile", "jawOpen", "funnel", "pucker"} <= set(p["families"].tolist())
+    assert int(p["n_faces"]) >= 100
+    assert str(p["script"]) == "experiments/learn_lip_prior.py"
+    cfg = LipConfig()
+    S = cfg.layout.n_sections
+    assert prior_params(cfg.layout).shape == (S, 6)
+    lam = prior_precision(cfg.layout)
+    assert lam.shape == (S, 6, 6) and bool((torch.linalg.eigvalsh(lam) > 0).all())
+    # another layout is served too (interpolated along each lip)
+    assert prior_params(LipConfig(n_upper=12, n_lower=7).layout).shape == (21, 6)
+
+
+@pytest.mark.parametrize("change, message", [
+    ({"format": np.array("liptorch.lip_prior/0")}, "format must be 'liptorch.lip_prior/1'"),
+    ({"cov_lower": None}, "missing keys ['cov_lower']"),
+    ({"x_upper": lambda x: x[::-1].copy()}, "x_upper must rise strictly from 0 to 1"),
+    ({"mean_upper": lambda m: m[:-1]}, "mean_upper must have shape"),
+    ({"mean_lower": lambda m: m * 100}, "mean_lower must lie in [-5, 5]"),
+    ({"cov_upper": lambda c: -c}, "cov_upper must be positive definite"),
+    ({"cov_lower": lambda c: c + np.triu(np.ones((6, 6)), 1)}, "cov_lower must be symmetric"),
+])
+def test_bad_prior_file_is_one_line_error(tmp_path, change, message):
+    bad = rewrite_npz(default_path(), tmp_path / "bad.npz", **change)
+    with pytest.raises(PriorFileError) as e:
+        load_prior(bad)
+    assert message in str(e.value) and "\n" not in str(e.value) and str(bad) in str(e.value)
+    assert isinstance(e.value, LiptorchError)
+
+
+def test_not_an_npz_is_one_line_error(tmp_path):
+    bad = tmp_path / "junk.npz"
+    bad.write_bytes(b"not a zip")
+    with pytest.raises(PriorFileError) as e:
+        load_prior(bad)
+    assert "\n" not in str(e.value)
+
+
+def test_settings_refuse_unknown_priors():
+    with pytest.raises(ConfigError, match="control_prior: expected one of seed, learned, got 'mri'"):
+        LipConfig(control_prior="mri")
+    with pytest.raises(ConfigError, match="prior: expected one of fixed, learned"):
+        FitSettings(prior="gaussian")
+
+
+def test_learned_defaults_replace_the_seed_ones():
+    seed = default_params(LipConfig())
+    learned = default_params(LipConfig(control_prior="learned"))
+    assert torch.equal(learned, prior_params(LipConfig().layout))
+    assert (learned - seed).abs().max() > 0.05
