@@ -379,6 +379,7 @@ def main(argv=None) -> int:
     ap.add_argument("--fit-prior", choices=("fixed", "learned"), default=None,
                     help="FitSettings.prior: the fit's pull toward the defaults (default: FitSettings')")
     ap.add_argument("--w-learned", type=float, default=None, help="FitSettings.w_learned")
+    ap.add_argument("--w-hidden", type=float, default=None, help="FitSettings.w_hidden")
     ap.add_argument("--verbose", "-v", action="store_true", help="per-face lines")
     args = ap.parse_args(argv)
     modes = None
@@ -399,8 +400,10 @@ def main(argv=None) -> int:
         settings.prior = args.fit_prior
     if args.w_learned is not None:
         settings.w_learned = args.w_learned
+    if args.w_hidden is not None:
+        settings.w_hidden = args.w_hidden
     print(f"fit_accuracy: control_prior {config.control_prior}, fit prior {settings.prior}"
-          f" (w_prior {settings.w_prior:g}, w_learned {settings.w_learned:g})")
+          f" (w_prior {settings.w_prior:g}, w_learned {settings.w_learned:g}, w_hidden {settings.w_hidden:g})")
     print(f"fit_accuracy: {args.faces} ICT faces, {args.synthetic} synthetic speakers, seed {args.seed}; "
           f"torch {torch.__version__}, trimesh {trimesh.__version__}")
     ok = []

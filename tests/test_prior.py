@@ -67,3 +67,63 @@ def test_learned_defaults_replace_the_seed_ones():
     learned = default_params(LipConfig(control_prior="learned"))
     assert torch.equal(learned, prior_params(LipConfig().layout))
     assert (learned - seed).abs().max() > 0.05
+
+
+@pytest.fixture(scope="module")
+def ict_faces():
+    """Fixture faces (identity modes 0..9 only: training modes of the prior, so this checks the
+    mechanism, not the held-out accuracy, which experiments/fit_accuracy.py measures) with their
+    scans and true faces (all regions: lips, mouth socket, teeth)."""
+    from liptorch.sources.ict import ICTModel, face_mesh, ict_contours
+    from liptorch.sources.ict.faces import mouth_scan_settings
+
+    model = ICTModel.from_npz(require_ict())
+    out = []
+    for k, (seed, expr) in enumerate([(5, {}), (7, {"mouthFunnel": 0.4}), (11, {"jawOpen": 0.2, "mouthSmile": 0.4})]):
+        verts = model.face(model.identity_weights(seed), expr)
+        doc = ict_contours(model, verts)
+        scan = scan_mesh(face_mesh(model, verts), mouth_scan_settings(doc, noise_mm=0.1, seed=k))
+        out.append((contours_from_dict(doc), scan, face_mesh(model, verts, regions="all")))
+    return out
+
+
+def _hidden_error(model, contours, true, stage):
+    with torch.no_grad():
+        mesh = model(contours, stage)
+    v = mesh.verts.double().numpy()[mesh.region.numpy() == 1]
+    return float(trimesh.proximity.closest_point(true, v)[1].mean())
+
+
+def test_hidden_hold_never_hurts_the_inside(ict_faces):
+    """Adapted with the learned prior and the hidden-half hold (w_hidden = 3): the hidden lip (mean
+    distance to the true ICT face) never more than 0.05 mm worse than the thickness stage,
+    and adaptation still brings the visible lip closer to the scan than thickness alone.
+    Probe: with w_hidden = 0 (the fit's hidden control points follow the visible fit) the worst
+    adapted − thickness on these faces is well above 0.05 mm (see the probe test below)."""
+    cfg = LipConfig(control_prior="learned")
+    for contours, scan, true in ict_faces:
+        fit = fit_speaker(scan, contours, cfg, FitSettings(prior="learned", w_hidden=3.0))
+        m = LipModel(cfg)
+        with torch.no_grad():
+            m.params.copy_(fit.params)
+        thick = _hidden_error(m, contours, true, "thickness")
+        adapted = _hidden_error(m, contours, true, "adapted")
+        assert adapted <= thick + 0.05, (thick, adapted)
+        assert adapted < 1.5
+        rep = fit.report
+        assert rep["residual_rms_mm_median"] < 0.75 * rep["residual_rms_mm_thickness_median"], rep
+
+
+def test_without_the_hold_the_inside_gets_worse(ict_faces):
+    """The probe of the 0.05 mm bound above: without the hold (w_hidden = 0) at least one fixture
+    face's hidden lip gets more than 0.05 mm worse, so the bound does guard something."""
+    cfg = LipConfig(control_prior="learned")
+    worst = -1.0
+    for contours, scan, true in ict_faces:
+        fit = fit_speaker(scan, contours, cfg, FitSettings(prior="learned", w_hidden=0.0))
+        m = LipModel(cfg)
+        with torch.no_grad():
+            m.params.copy_(fit.params)
+        worst = max(worst, _hidden_error(m, contours, true, "adapted")
+                    - _hidden_error(m, contours, true, "thickness"))
+    assert worst > 0.05

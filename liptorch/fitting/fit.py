@@ -61,6 +61,9 @@ class FitSettings:
     # visible ones only as far as their learned correlation says
     prior: str = "fixed"
     w_learned: float = 0.002
+    # hold the hidden half: w_hidden Σ_s mean_m |D_s N(t⁰_m) (c − c⁰)|², the start curve's hidden
+    # samples (t⁰_m beyond its extreme point) kept in place unless the visible evidence pays for moving them
+    w_hidden: float = 0.0
     lm_iters: int = 20
     lbfgs_iters: int = 30
     targets: TargetSettings = field(default_factory=TargetSettings)
@@ -68,7 +71,7 @@ class FitSettings:
     def __post_init__(self):
         self.optimizer = check_choice("optimizer", self.optimizer, OPTIMIZERS)
         self.prior = check_choice("prior", self.prior, PRIORS)
-        for k in ("w_curve", "w_smooth", "w_prior", "w_learned"):  # relative to the data term (weight 1)
+        for k in ("w_curve", "w_smooth", "w_prior", "w_learned", "w_hidden"):  # relative to the data term (weight 1)
             setattr(self, k, check_float(k, getattr(self, k), 0.0, 1000.0))
         self.lm_iters = check_int("lm_iters", self.lm_iters, 0, 10000)  # 0: the linear start only
         self.lbfgs_iters = check_int("lbfgs_iters", self.lbfgs_iters, 0, 10000)
@@ -97,7 +100,8 @@ class SectionProblem:
     target_ab: (C, M_v, 2) targets in (a, b) units; scale: (C, 2) = (d, h) mm; start: (C, 6);
     prev, next: (C,) neighbour indices among the covered sections (self where none);
     prior_chol: (C, 6, 6) Lᵀ of the learned precision Λ = L Lᵀ (normalised units), or None for
-    the fixed isotropic prior.
+    the fixed isotropic prior; hidden_basis: (C, M − M_v, 3) B-spline weights of the interior
+    control points at the start curve's hidden samples, or None (no hidden-half term).
     """
 
     target_ab: torch.Tensor
@@ -106,6 +110,7 @@ class SectionProblem:
     prev: torch.Tensor
     next: torch.Tensor
     prior_chol: torch.Tensor | None = None
+    hidden_basis: torch.Tensor | None = None
 
 
 def seed_residual(params: torch.Tensor, prob: SectionProblem) -> torch.Tensor:
@@ -136,12 +141,29 @@ def objective(params: torch.Tensor, prob: SectionProblem, s: FitSettings) -> tor
     if s.w_smooth:
         diff = (params - params[prob.next]) * D
         e = e + s.w_smooth * (diff * diff).sum()
+    if s.w_hidden and prob.hidden_basis is not None:
+        e = e + (_hidden_rows(params, prob, s) ** 2).sum()
     if prob.prior_chol is not None:
         e = e + (_prior_rows(params, prob, s) ** 2).sum()
     elif s.w_prior:
         dp = (params - prob.start) * D
         e = e + s.w_prior * (dp * dp).sum()
     return e
+
+
+def _hidden_rows(params: torch.Tensor, prob: SectionProblem, s: FitSettings) -> torch.Tensor:
+    """(C, 2·M_h) mm rows of the hidden-half term: √(w_hidden / M_h) · D N_h (c − c⁰)."""
+    nh = prob.hidden_basis
+    dc = (params - prob.start).reshape(-1, 3, 2)
+    return ((s.w_hidden / nh.shape[1]) ** 0.5 * (nh @ dc) * prob.scale.unsqueeze(1)).reshape(len(params), -1)
+
+
+def _hidden_jacobian(prob: SectionProblem, s: FitSettings) -> torch.Tensor:
+    """(C, 2·M_h, 6) constant Jacobian of :func:`_hidden_rows`."""
+    nh = prob.hidden_basis
+    eye = torch.eye(2, dtype=nh.dtype, device=nh.device)
+    J = torch.einsum("cmj,ck,kl->cmkjl", nh, prob.scale, eye) * (s.w_hidden / nh.shape[1]) ** 0.5
+    return J.reshape(len(nh), -1, 6)
 
 
 def _prior_rows(params: torch.Tensor, prob: SectionProblem, s: FitSettings) -> torch.Tensor:
@@ -191,6 +213,8 @@ def _regular_rows(params: torch.Tensor, prob: SectionProblem, s: FitSettings) ->
     """(C, 12) mm residual rows of the prior and (block-Jacobi) smoothness terms."""
     D = prob.scale.repeat(1, 3)
     rows = [_prior_rows(params, prob, s)]
+    if s.w_hidden and prob.hidden_basis is not None:
+        rows.append(_hidden_rows(params, prob, s))
     if s.w_smooth:
         nb = 0.5 * (params[prob.next] + params[prob.prev]).detach()
         rows.append((2 * s.w_smooth) ** 0.5 * (params - nb) * D)
@@ -203,7 +227,8 @@ def _tile(prob: SectionProblem, n: int) -> SectionProblem:
     return SectionProblem(prob.target_ab.repeat(n, 1, 1), prob.scale.repeat(n, 1), prob.start.repeat(n, 1),
                           prob.prev.repeat(n) + C * torch.arange(n).repeat_interleave(C),
                           prob.next.repeat(n) + C * torch.arange(n).repeat_interleave(C),
-                          None if prob.prior_chol is None else prob.prior_chol.repeat(n, 1, 1))
+                          None if prob.prior_chol is None else prob.prior_chol.repeat(n, 1, 1),
+                          None if prob.hidden_basis is None else prob.hidden_basis.repeat(n, 1, 1))
 
 
 def optimize_autograd(prob: SectionProblem, s: FitSettings) -> torch.Tensor:
@@ -241,8 +266,10 @@ def _levenberg_marquardt(prob: SectionProblem, x: torch.Tensor, s: FitSettings) 
     D = prob.scale.repeat(1, 3)
     prior_J = (s.w_learned ** 0.5 * prob.prior_chol if prob.prior_chol is not None
                else torch.diag_embed(s.w_prior ** 0.5 * D))
-    reg_J = torch.cat([prior_J] + ([torch.diag_embed((2 * s.w_smooth) ** 0.5 * D)] if s.w_smooth else []),
-                      1)  # (C, 6 or 12, 6)
+    reg_J = torch.cat([prior_J]
+                      + ([_hidden_jacobian(prob, s)] if s.w_hidden and prob.hidden_basis is not None else [])
+                      + ([torch.diag_embed((2 * s.w_smooth) ** 0.5 * D)] if s.w_smooth else []),
+                      1)  # (C, rows of _regular_rows, 6), in its order
 
     def rows(p):
         return torch.cat([seed_residual(p, prob).reshape(C, -1) / mv ** 0.5, _regular_rows(p, prob, s)], -1)
@@ -368,6 +395,10 @@ def _fit(scan: trimesh.Trimesh, contours: Contours, config: LipConfig, settings:
 
         chol = torch.linalg.cholesky(prior_precision(config.layout).to(start.dtype))  # Λ = L Lᵀ
         prob.prior_chol = chol.transpose(-1, -2)[torch.as_tensor(idx)].contiguous()
+    if settings.w_hidden:
+        t_s = curves.extreme_t(prob.start)
+        t_h = curves.sample_t(t_s, config.samples, mv)[:, mv:]  # the start curve's hidden samples
+        prob.hidden_basis = bspline.basis(t_h)[..., 1:4].contiguous()
     if settings.optimizer == "autograd":
         fitted = optimize_autograd(prob, settings)
     else:
