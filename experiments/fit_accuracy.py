@@ -78,6 +78,27 @@ ISSUE12_EXPRESSIONS = [
     {"mouthPucker": 0.5},
 ]
 
+# The expression families of issue 12 (one face of each per held-out identity with --families).
+FAMILIES = {
+    "neutral": {},
+    "smile": {"mouthSmile": 0.5},
+    "jawOpen": {"jawOpen": 0.25},
+    "funnel": {"mouthFunnel": 0.4},
+    "pucker": {"mouthPucker": 0.5},
+    "jawOpen+smile": {"jawOpen": 0.25, "mouthSmile": 0.5},
+    "jawOpen+funnel": {"jawOpen": 0.15, "mouthFunnel": 0.4},
+}
+
+
+def identity_in_modes(n_identity: int, modes: tuple[int, int], seed: int) -> np.ndarray:
+    """(I,) identity weights N(0, 1) on modes [lo, hi) only, zero elsewhere (held-out identities:
+    a face built from modes a learned prior never saw)."""
+    lo, hi = modes
+    w = np.zeros(n_identity)
+    w[lo:hi] = np.random.default_rng([seed, lo, hi, 0x1D]).standard_normal(hi - lo)
+    return w
+
+
 MEASURES = ("vis→scan", "vis→scan~", "vis→true", "vis→true~", "in→true", "in→lip")
 STATS = ("mean", "rms", "p95")
 SURFACE_SAMPLES = 4000
@@ -127,12 +148,16 @@ def _submesh(mesh: trimesh.Trimesh, vmask: np.ndarray) -> trimesh.Trimesh:
     return trimesh.Trimesh(mesh.vertices, mesh.faces[keep], process=False)
 
 
-def ict_faces(n: int, seed: int, scan_seed0: int = 0, expressions: list | None = None, scan: str = "mouth"):
-    """Yield n ICT faces, their expressions cycled from ``expressions`` (default EXPRESSIONS).
+def ict_faces(n: int, seed: int, scan_seed0: int = 0, expressions: list | None = None,
+              scan: str = "mouth", modes: tuple[int, int] | None = None, families: bool = False):
+    """Yield n ICT faces.
 
-    scan: "mouth" (``mouth_scan_settings``: θ ±60°, z ±40 mm about the contours' axis) or
-    "whole" (the README's route ``liptorch scan face.ply --noise-mm 0.1``: ScanSettings' defaults,
-    the whole face)."""
+    ``expressions``: cycled (default :data:`EXPRESSIONS`); ``families``: face i has identity
+    i // 7 and expression family i % 7 of :data:`FAMILIES` instead.  ``modes`` (lo, hi):
+    identities drawn on identity modes [lo, hi) only (default: all modes,
+    ``identity_weights(seed)``).  scan: "mouth" (``mouth_scan_settings``: θ ±60°, z ±40 mm about
+    the contours' axis) or "whole" (the README's route ``liptorch scan face.ply --noise-mm 0.1``:
+    ScanSettings' defaults, the whole face)."""
     from liptorch.sources.ict import ICTModel, face_mesh, ict_contours, lip_region_mask
     from liptorch.sources.ict.faces import mouth_scan_settings
     from liptorch.sources.scanner import ScanSettings
@@ -142,11 +167,15 @@ def ict_faces(n: int, seed: int, scan_seed0: int = 0, expressions: list | None =
     model = ICTModel.from_npz(DATA.resolve())
     lips = lip_region_mask(model)
     ids = np.random.default_rng([seed, 0x1C7]).integers(1, 100_000, size=n)
-    for i, ident in enumerate(ids):
-        exprs = EXPRESSIONS if expressions is None else expressions
-        expr = exprs[i % len(exprs)]
-        label = f"ict id{ident} " + (",".join(f"{k}={v:g}" for k, v in expr.items()) or "neutral")
-        verts = model.face(model.identity_weights(int(ident)), expr)
+    fam = list(FAMILIES.items())
+    exprs = EXPRESSIONS if expressions is None else expressions
+    for i in range(n):
+        ident = int(ids[i // len(fam)] if families else ids[i])
+        expr = fam[i % len(fam)][1] if families else exprs[i % len(exprs)]
+        w = model.identity_weights(ident) if modes is None else identity_in_modes(model.n_identity, modes, ident)
+        label = (f"ict id{ident}" + (f"[m{modes[0]}-{modes[1] - 1}] " if modes else " ")
+                 + (",".join(f"{k}={v:g}" for k, v in expr.items()) or "neutral"))
+        verts = model.face(w, expr)
         doc = ict_contours(model, verts)
         settings = (mouth_scan_settings(doc, noise_mm=0.1, seed=scan_seed0 + i) if scan == "mouth"
                     else ScanSettings(noise_mm=0.1, seed=scan_seed0 + i))
@@ -270,6 +299,28 @@ def check(name: str, value: float, op: str, limit: float, per_face: list[float])
     return ok
 
 
+def print_hidden(results: list[dict], labels: list[str]) -> None:
+    """Issue 12 item 2: the hidden lip's error of the thickness and adapted stages per expression,
+    and how much worse adaptation made it (adapted − thickness, mm; acceptance ≤ 0.05)."""
+    groups: dict[str, list[dict]] = {}
+    for lb, r in zip(labels, results):
+        groups.setdefault(lb.split(" ", 2)[-1], []).append(r)
+    print("  hidden lip by expression (mean over faces of the per-face mean, mm; 'worst +' = the largest "
+          "adapted − thickness of a face):")
+    print(f"    {'expression':<28} {'n':>2} | in→true thick  adapt  worst+ | in→lip thick  adapt  worst+")
+    for key, rs in groups.items():
+        cells = []
+        for meas in ("in→true", "in→lip"):
+            th = np.array([r["thickness"][meas]["mean"] for r in rs])
+            ad = np.array([r["adapted"][meas]["mean"] for r in rs])
+            cells.append(f"{th.mean():12.3f} {ad.mean():6.3f} {np.max(ad - th):+7.3f}")
+        print(f"    {key:<28} {len(rs):>2} | {cells[0]} | {cells[1]}")
+    for meas in ("in→true", "in→lip"):
+        worst = max(r["adapted"][meas]["mean"] - r["thickness"][meas]["mean"] for r in results)
+        print(f"  [{'PASS' if worst <= 0.05 else 'FAIL'}] adapted never > 0.05 mm worse inside than thickness "
+              f"({meas}): worst {worst:+.3f} mm")
+
+
 def summarise(title: str, results: list[dict], labels: list[str], verbose: bool) -> dict:
     agg = print_aggregate(title, results)
     ratios = [r["thickness"]["vis→scan"]["mean"] / r["adapted"]["vis→scan"]["mean"] for r in results]
@@ -288,6 +339,7 @@ def summarise(title: str, results: list[dict], labels: list[str], verbose: bool)
             if a > t:
                 worse.append(f"{lb} {meas} (adapted {a:.3f} > thickness {t:.3f})")
     print("  adapted worse than thickness (mean): " + ("never" if not worse else "\n    " + "\n    ".join(worse)))
+    print_hidden(results, labels)
     print(f"  fit wall time: median {np.median([r['t_fit'] for r in results]):.3f} s, "
           f"median fit residual {np.median([r['fit'].report['residual_rms_mm_median'] for r in results]):.3f} mm")
     print("  targets (adapted stage):")
@@ -334,11 +386,42 @@ def main(argv=None) -> int:
     ap.add_argument("--faces", type=int, default=10, help="ICT faces (default 10; 0 to skip)")
     ap.add_argument("--synthetic", type=int, default=5, help="synthetic speakers (default 5; 0 to skip)")
     ap.add_argument("--seed", type=int, default=0, help="seeds the ICT identities and the synthetic speakers")
+    ap.add_argument("--identity-modes", default=None, metavar="LO:HI",
+                    help="draw ICT identities on identity modes [LO, HI) only (e.g. 40:50, the modes the "
+                         "learned lip prior holds out; default: all modes)")
+    ap.add_argument("--families", action="store_true",
+                    help="ICT faces cycle the expression families of issue 12 (neutral, smile, jawOpen, "
+                         "funnel 0.4, pucker 0.5, two mixes), --faces/7 identities")
+    ap.add_argument("--control-prior", choices=("seed", "learned"), default=None,
+                    help="LipConfig.control_prior: the default control points (default: LipConfig's)")
+    ap.add_argument("--fit-prior", choices=("fixed", "learned"), default=None,
+                    help="FitSettings.prior: the fit's pull toward the defaults (default: FitSettings')")
+    ap.add_argument("--w-learned", type=float, default=None, help="FitSettings.w_learned")
+    ap.add_argument("--w-hidden", type=float, default=None, help="FitSettings.w_hidden")
     ap.add_argument("--verbose", "-v", action="store_true", help="per-face lines")
     args = ap.parse_args(argv)
+    modes = None
+    if args.identity_modes is not None:
+        try:
+            lo, hi = (int(v) for v in args.identity_modes.split(":"))
+        except ValueError:
+            ap.error(f"--identity-modes: expected LO:HI (two integers), got {args.identity_modes!r}")
+        if not 0 <= lo < hi <= 50:
+            ap.error(f"--identity-modes: expected 0 <= LO < HI <= 50, got {args.identity_modes!r}")
+        modes = (lo, hi)
     warnings.filterwarnings("ignore", category=RuntimeWarning)
     t0 = time.perf_counter()
     config, settings = LipConfig(), FitSettings()
+    if args.control_prior is not None:
+        config.control_prior = args.control_prior
+    if args.fit_prior is not None:
+        settings.prior = args.fit_prior
+    if args.w_learned is not None:
+        settings.w_learned = args.w_learned
+    if args.w_hidden is not None:
+        settings.w_hidden = args.w_hidden
+    print(f"fit_accuracy: control_prior {config.control_prior}, fit prior {settings.prior}"
+          f" (w_prior {settings.w_prior:g}, w_learned {settings.w_learned:g}, w_hidden {settings.w_hidden:g})")
     print(f"fit_accuracy: {args.faces} ICT faces, {args.synthetic} synthetic speakers, seed {args.seed}; "
           f"torch {torch.__version__}, trimesh {trimesh.__version__}")
     ok = []
@@ -346,7 +429,7 @@ def main(argv=None) -> int:
         if not DATA.resolve().exists():
             print(f"ICT data missing at {DATA.resolve()}: ICT faces skipped")
         else:
-            r = run_set("ICT faces", ict_faces(args.faces, args.seed), config, settings, args.verbose)
+            r = run_set("ICT faces", ict_faces(args.faces, args.seed, modes=modes, families=args.families), config, settings, args.verbose)
             ok.append(r is not None and r["ok"])
     if args.synthetic > 0:
         # speaker seeds 1 + seed·N … (seed 0 would be the default speaker; sets of different --seed do not overlap)
