@@ -22,7 +22,6 @@ import shutil
 import sys
 import tempfile
 import traceback
-import zipfile
 from pathlib import Path
 
 import numpy as np

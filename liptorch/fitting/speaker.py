@@ -25,7 +25,6 @@ import numpy as np
 import torch
 
 from ..geometry.contours import KEYS, Contours, TextureMap
-from ..geometry.cylinder import CylinderFrame
 from ..errors import SpeakerFileError
 from ..io.outputs import atomic_path
 from ..geometry.model import LipConfig, LipModel

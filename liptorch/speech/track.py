@@ -122,7 +122,6 @@ def utterance_tracks(transcripts: Sequence[Transcript], motion, fps, table=None,
                               f"{', '.join(missing)}")
     B = len(items)
     N = max(len(t.phones) for t in items)
-    T = max(g.count for g in grids)
     dtype, device = motion.mean.dtype, motion.mean.device
     centres = torch.zeros(B, N, dtype=torch.float64)
     mask = torch.zeros(B, N, dtype=torch.bool)
