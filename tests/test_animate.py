@@ -302,15 +302,21 @@ def slice_overlap_oracle(verts, an, width: float) -> np.ndarray:
 def test_no_vertical_overlap_in_any_slice(rig, backend, monkeypatch):
     """After contact correction the lips never overlap in a vertical slice up to 1 mm wide
     (checked by the numpy oracle at 0.25, 0.5 and 1 mm and 8 slice offsets), also on lips driven
-    into each other (mouthPress 1, rolled upper lip); the report's penetration says the same.
-    Probe: without the slice separation the pressed frames overlap by more than 0.1 mm."""
+    into each other (mouthPress 1, rolled upper lip), and no margin lies inside the other lip's
+    margin line by more than 0.001 mm; the report's penetration says the same.  Probes: without
+    the margin step 0.005 mm is left, without the slice separation the pressed frames overlap by
+    more than 0.1 mm in 1 mm slices."""
     import liptorch.animation.animator as animator_module
 
     an, co = rig["animator"], rig["coeffs"]
     res = an(co)
     for width in (0.25, 0.5, 1.0):
         assert slice_overlap_oracle(res.verts, an, width).max() <= 1e-6, width
-    assert float(res.penetration_after.max()) <= 0.02
+    pu, pl = margin_penetration(res.verts, an)  # the margin lines too (numpy oracle)
+    assert np.maximum(pu.max(1), pl.max(1)).max() <= 1e-3
+    assert float(res.penetration_after.max()) <= 1e-3
+    monkeypatch.setattr(an, "MARGIN_PASSES", 0)  # probe: without the margin step 0.005 mm is left
+    assert float(an(co).penetration_after.max()) > 2e-3
     monkeypatch.setattr(animator_module, "separate", lambda verts, *a, **k: (
         verts, torch.zeros(verts.shape[0], dtype=torch.bool)))
     raw = an(co)

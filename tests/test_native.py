@@ -263,10 +263,12 @@ for cfg in (LipConfig(), LipConfig(n_upper=4, n_lower=2, samples=4, visible_samp
         ref32 = an(co.float().double())
         for dt, want in ((torch.float64, ref), (torch.float32, ref32)):
             out = rig.run(kernel, co.to(dt), contact, 2)
-            if contact:  # the animator's last step on both backends (animation/separation.py)
+            if contact:  # the animator's last step on both backends (animation/separation.py),
+                # on the kernel's float64 output as LipAnimator runs it
                 from liptorch.animation.animator import AnimationResult
-                out = an._separate(AnimationResult(*(t.double() if t.is_floating_point() else t
-                                                     for t in out)))
+                out64 = rig.run(kernel, co.to(dt).double(), contact, 2)
+                assert float((out[0].double() - out64[0]).abs().max()) < 4e-6
+                out = an._separate(AnimationResult(*out64))
                 out = (out.verts, out.flagged, out.corrected)
             err = float((out[0].double() - want.verts).abs().max())
             assert err < (1e-9 if dt == torch.float64 else 4e-6), (cfg, contact, dt, err)

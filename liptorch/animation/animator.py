@@ -198,6 +198,8 @@ class LipAnimator(nn.Module):
         measure and the slice overlap left (mm)."""
         dt = res.verts.dtype  # in float64 whatever the dtype: the bins must not follow rounding
         verts, moved = separate(res.verts.double(), self.lip, self.origin, self.up, self.front)
+        verts, lifted = self._part_margins(verts)
+        moved = moved | lifted
         verts = verts.to(dt)
         corrected = res.corrected
         if bool(moved.any()):
@@ -208,6 +210,62 @@ class LipAnimator(nn.Module):
         return AnimationResult(verts, res.flagged, corrected, res.penetration_before,
                                self.penetration(verts).to(res.penetration_after.dtype))
 
+    #: the margin step's passes and its falloff along a section (samples beside the margin)
+    MARGIN_PASSES = 3
+    MARGIN_FALLOFF = (0.5, 1.0, 0.5)
+
+    def _part_margins(self, verts: torch.Tensor):
+        """The last step of contact: where a lip margin still lies inside the other lip's margin
+        line (the margin measure of :meth:`penetration`, what the section passes leave where the
+        two lips' sections interpolate the pseudo inner contour differently), that margin moves
+        out of it along the up axis, with its neighbouring samples of the section
+        (``MARGIN_FALLOFF``), in ``MARGIN_PASSES`` passes.  Upper margins only rise and lower
+        ones only sink, so the slice separation's guarantee stays.  verts: (B, V, 3) float64 →
+        (verts, moved (B,) bool)."""
+        B = verts.shape[0]
+        M, mv = self.config.samples, self.config.visible_samples
+        S = self.config.layout.n_sections
+        up = self.up.to(verts.dtype)
+        su, sl = self.strip_upper[1:-1], self.strip_lower[1:-1]  # the corners are shared: kept
+        fall = torch.zeros(M, dtype=verts.dtype, device=verts.device)
+        k = len(self.MARGIN_FALLOFF) // 2
+        for i, w in enumerate(self.MARGIN_FALLOFF):
+            j = mv - 1 + i - k
+            if 0 <= j < M:
+                fall[j] = w
+        moved = torch.zeros(B, dtype=torch.bool, device=verts.device)
+        for _ in range(self.MARGIN_PASSES):
+            pen_u, pen_l = self._margin_overlaps(verts)
+            lift_u, sink_l = pen_u[:, 1:-1].clamp_min(0), pen_l[:, 1:-1].clamp_min(0)
+            if not bool((lift_u > 1e-6).any() or (sink_l > 1e-6).any()):
+                break
+            dz = torch.zeros(B, S, dtype=verts.dtype, device=verts.device)
+            dz[:, su] = lift_u
+            dz[:, sl] = -sink_l
+            verts = verts + (dz[:, :, None] * fall).reshape(B, S * M, 1) * up
+            moved = moved | (dz != 0).any(1)
+        return verts, moved
+
+    def _margin_overlaps(self, verts: torch.Tensor):
+        """(B, V, 3) → how far each upper-strip margin lies below the lower lip's margin line and
+        each lower-strip margin above the upper lip's, (B, Nu+2), (B, Nl+2) mm (0 where the other
+        line does not reach; each lip's margins sorted by θ, linear between them)."""
+        dt = verts.dtype
+        M, mv = self.config.samples, self.config.visible_samples
+        ext = verts.reshape(verts.shape[0], -1, M, 3)[:, :, mv - 1]
+        frame = CylinderFrame(*(t.to(dt) for t in (self.origin, self.up, self.front)))
+        q = q_coords(frame.to_cyl(ext), torch.ones(verts.shape[0], dtype=dt, device=verts.device))
+        qu, ql = q[:, self.strip_upper], q[:, self.strip_lower]
+
+        def inside(a, b):  # b's margin line at a's margins minus a's heights, where b reaches
+            tb, order = torch.sort(b[..., 0], 1)
+            zb = torch.gather(b[..., 1], 1, order)
+            at = interp_monotone(a[..., 0], tb, zb.unsqueeze(-1)).squeeze(-1)
+            reach = (a[..., 0] >= tb[:, :1]) & (a[..., 0] <= tb[:, -1:])
+            return torch.where(reach, at - a[..., 1], torch.zeros_like(at))
+
+        return inside(qu, ql), -inside(ql, qu)
+
     def penetration(self, verts: torch.Tensor) -> torch.Tensor:
         """verts: (B, V, 3) lips → (B,) mm ≥ 0, liptorch's own penetration measure: how far a lip
         margin lies inside the other lip's margin line at the same θ (each lip's margins sorted
@@ -216,22 +274,8 @@ class LipAnimator(nn.Module):
         :func:`.separation.slice_overlap`), is 0 after :func:`.separation.separate` by
         construction (proved in its docstring; ``tests/test_animate.py`` checks it with an
         independent oracle), so it is not measured again per frame."""
-        dt = verts.dtype
-        M, mv = self.config.samples, self.config.visible_samples
-        ext = verts.reshape(verts.shape[0], -1, M, 3)[:, :, mv - 1]
-        frame = CylinderFrame(*(t.to(dt) for t in (self.origin, self.up, self.front)))
-        q = q_coords(frame.to_cyl(ext), torch.ones(verts.shape[0], dtype=dt, device=verts.device))
-        qu, ql = q[:, self.strip_upper], q[:, self.strip_lower]
-
-        def inside(a, b):  # a's margins below b's margin line, where b reaches (b sorted by θ)
-            tb, order = torch.sort(b[..., 0], 1)
-            zb = torch.gather(b[..., 1], 1, order)
-            at = interp_monotone(a[..., 0], tb, zb.unsqueeze(-1)).squeeze(-1)
-            reach = (a[..., 0] >= tb[:, :1]) & (a[..., 0] <= tb[:, -1:])
-            return torch.where(reach, at - a[..., 1], torch.zeros_like(at))
-
-        return torch.maximum(inside(qu, ql).max(1).values,
-                             (-inside(ql, qu)).max(1).values).clamp_min(0)
+        pen_u, pen_l = self._margin_overlaps(verts)
+        return torch.maximum(pen_u.max(1).values, pen_l.max(1).values).clamp_min(0)
 
     def _correct(self, q: torch.Tensor, geo, seal: torch.Tensor | None = None):
         """Contact correction of flagged frames.  q: (F, S, 2) lip margins in (θ, z); seal: (F,)
