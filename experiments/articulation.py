@@ -44,8 +44,8 @@ every criterion met on both identities; README "Measured" has the discussion):
 identity  closures    gap at closures     track gap  open   width  overlap      capture      27 s
                       (median / max)      (median)   gap    ratio  bin/interp   sealed       wall s
 ========  ==========  ==================  =========  =====  =====  ===========  ===========  =======
-4242      44/44       0.00 / 0.00 mm      2.87 mm    13.7   0.874  0.000/0.073  190/190      2.25
-3         44/44       0.00 / 0.00 mm      0.61 mm    11.1   0.876  0.000/0.041  190/190      2.07
+4242      44/44       0.00 / 0.00 mm      2.87 mm    13.7   0.874  0.000/0.014  190/190      2.19
+3         44/44       0.00 / 0.00 mm      0.61 mm    11.1   0.876  0.000/0.032  190/190      2.16
 ========  ==========  ==================  =========  =====  =====  ===========  ===========  =======
 """
 from __future__ import annotations
