@@ -55,6 +55,29 @@ def ict_animation_rig(seed: int, postures: int = 40, components: int = 12) -> di
     return {"model": model, "w": w, "contours": contours, "fit": fit, "motion": motion}
 
 
+def ict_cli_speaker(d: Path, visemes: bool = False) -> Path:
+    """The fixture's ICT identity 3 the README's way, through the CLI, into folder ``d``:
+    ``ict``, ``scan`` (axis at the contours' origin height), ``fit`` → ``speaker.pt``,
+    ``postures --count 30`` (``--visemes`` if asked) and ``motion --components 10`` →
+    ``motion.npz``.  Returns ``d``."""
+    import json
+
+    from liptorch.cli import main
+
+    npz = require_ict()
+    assert main(["ict", "--npz", str(npz), "--seed", "3", "-o", str(d / "ict")]) == 0
+    origin_y = json.loads((d / "ict" / "contours.json").read_text())["axis"]["origin"][1]
+    assert main(["scan", str(d / "ict" / "face.ply"), "-o", str(d / "scan.ply"),
+                 "--axis-origin", f"0,{origin_y},0"]) == 0
+    assert main(["fit", "--scan", str(d / "scan.ply"), "--contours", str(d / "ict" / "contours.json"),
+                 "-o", str(d / "speaker.pt")]) == 0
+    assert main(["postures", "--ict-npz", str(npz), "--seed", "3", "--count", "30",
+                 *(["--visemes"] if visemes else []), "-o", str(d / "postures.npz")]) == 0
+    assert main(["motion", str(d / "postures.npz"), "-o", str(d / "motion.npz"),
+                 "--components", "10"]) == 0
+    return d
+
+
 def rewrite_npz(src, dst, **changes):
     """Copy an .npz with ``changes``: None deletes a key, a callable maps the old array, anything
     else replaces it.  For the file-validation tests."""

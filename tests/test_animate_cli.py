@@ -10,21 +10,12 @@ from liptorch.cli import main
 from liptorch.motion.sequences import ARKIT_NAMES
 from liptorch.media.framesfile import load_frames
 
-from conftest import require_ict
+from conftest import ict_cli_speaker
 
 
 @pytest.fixture(scope="module")
 def files(tmp_path_factory):
-    npz = require_ict()
-    d = tmp_path_factory.mktemp("anim")
-    assert main(["ict", "--npz", str(npz), "--seed", "3", "-o", str(d / "ict")]) == 0
-    assert main(["scan", str(d / "ict" / "face.ply"), "-o", str(d / "scan.ply"),
-                 "--axis-origin", "0,{},0".format(json.loads((d / "ict" / "contours.json").read_text())["axis"]["origin"][1])]) == 0
-    assert main(["fit", "--scan", str(d / "scan.ply"), "--contours", str(d / "ict" / "contours.json"),
-                 "-o", str(d / "speaker.pt")]) == 0
-    assert main(["postures", "--ict-npz", str(npz), "--seed", "3", "--count", "30", "-o", str(d / "postures.npz")]) == 0
-    assert main(["motion", str(d / "postures.npz"), "-o", str(d / "motion.npz"), "--components", "10"]) == 0
-    return d
+    return ict_cli_speaker(tmp_path_factory.mktemp("anim"))
 
 
 def test_animate_coeffs(files, capsys):
