@@ -291,3 +291,45 @@ def test_stopped_run_resumes(data, tmp_path, monkeypatch):
     res = stimulus.make_stimuli(manifest, out, settings)
     assert res.skipped == ["r0", "r1"] and res.made == ["r2"] and not res.failed
     assert list(_index(out)) == ["r0", "r1", "r2"]
+
+
+@pytest.mark.parametrize("where", ["after the rename", "inside the index write"])
+def test_interrupt_between_stimulus_and_index(data, tmp_path, monkeypatch, where):
+    """Ctrl-C after a row's .mp4 is renamed into place but before the index lists it (the race
+    CI's SIGINT test hit): the folder and the index agree afterwards, and a resume makes the row."""
+    import liptorch.media.stimuli as stimulus
+
+    d = data["dir"]
+    manifest = _manifest(tmp_path, [(f"r{i}", str(d / "frames.npz"), "", "", "", str(d / "a.wav"),
+                                     "av", "") for i in range(3)])
+    out = tmp_path / "out"
+    settings = stimulus.StimuliSettings(video=stimulus.VideoSettings(width=160, height=120))
+    real_render, real_index = stimulus.render_video, stimulus._write_index
+    calls = []
+
+    def render(ff, path, vs, progress=None):
+        res = real_render(ff, path, vs, progress)
+        calls.append(path.name)
+        if len(calls) == 2 and where == "after the rename":
+            raise KeyboardInterrupt
+        return res
+
+    def write_index(path, rows):
+        if len(calls) == 2 and where == "inside the index write" and len(rows) == 2:
+            calls.append("stop")
+            raise KeyboardInterrupt
+        return real_index(path, rows)
+
+    monkeypatch.setattr(stimulus, "render_video", render)
+    monkeypatch.setattr(stimulus, "_write_index", write_index)
+    with pytest.raises(KeyboardInterrupt):
+        stimulus.make_stimuli(manifest, out, settings)
+    kept = ["r0"] if where == "after the rename" else ["r0", "r1"]  # r1 finished: it stays
+    idx = _index(out)
+    assert list(idx) == kept and all(idx[n]["sha256"] == _sha(out / f"{n}.mp4") for n in kept)
+    assert sorted(p.name for p in out.glob("*.mp4")) == [f"{n}.mp4" for n in kept]
+    _no_temp_files(out)
+    monkeypatch.setattr(stimulus, "render_video", real_render)
+    monkeypatch.setattr(stimulus, "_write_index", real_index)
+    res = stimulus.make_stimuli(manifest, out, settings)
+    assert res.skipped == kept and res.made == ["r1", "r2"][len(kept) - 1:] and not res.failed

@@ -287,6 +287,23 @@ def read_index(path: str | os.PathLike) -> dict[str, IndexRow]:
     return out
 
 
+
+def _settle_interrupted(name: str, out: Path, done: dict, old: dict) -> None:
+    """After an interruption inside row ``name``: its ``.mp4``, when it is not the file the
+    index records (made this run but not yet indexed), is removed, and so is its stale index
+    row, so that the index written next lists exactly the finished stimuli in the folder."""
+    if not _NAME.match(name):
+        return
+    target = out / f"{name}.mp4"
+    if not target.is_file():
+        return
+    known = done.get(name) or old.get(name)
+    if known is not None and known.status == "ok" and known.sha256 == _sha256_file(target):
+        return
+    target.unlink()
+    old.pop(name, None)
+    log.info("interrupted: removed %s, finished but not yet in the index", target)
+
 def _write_index(path: Path, rows: Sequence[IndexRow]) -> None:
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
@@ -579,71 +596,78 @@ def make_stimuli(manifest: str | os.PathLike, out_dir: str | os.PathLike,
         _write_index(index_path, current)
 
     for row in rows:
-        entry = IndexRow(name=row.name, condition=row.condition)
-        what = "error"
-        plan = None
+        finished = False
         try:
-            if not _NAME.match(row.name):
-                raise ConfigError(f"name: expected letters, digits and ._- (a file name), got "
-                                  f"{row.name!r}")
-            if row.name in seen:
-                raise ConfigError(f"name: expected unique names, got {row.name!r} twice")
-            seen.add(row.name)
-            plan = _plan(row, man.parent, s.video.camera)
-            target = out / f"{row.name}.mp4"
-            inputs = _inputs_hash(row, plan, s.video, s.speak if plan.key else None)
-            prev = old.get(row.name)
-            if (prev is not None and prev.status == "ok" and prev.inputs_sha256 == inputs
-                    and target.is_file() and prev.sha256 == _sha256_file(target)):
-                entry = prev
-                what = "skipped"
-            else:
-                ff = cache.frames(plan)
-                vs = replace(s.video, camera=plan.camera,
-                             audio=None if plan.audio is None else str(plan.audio),
-                             audio_offset_ms=plan.offset_ms if plan.kind == "offset" else 0.0,
-                             png_dir=None, static_frame=0 if plan.kind == "audio-only" else None)
-                fps_out = vs.fps if vs.fps is not None else ff.fps
-                n_out = len(output_frame_map(ff.time, ff.fps, fps_out))
-                bar = progress_factory(row.name, n_out) if progress_factory else None
-                try:
-                    res = render_video(ff, target, vs, progress=bar)
-                finally:
-                    if bar is not None and hasattr(bar, "close"):
-                        bar.close()
-                entry = IndexRow(
-                    name=row.name, file=target.name, condition=row.condition,
-                    duration_s=f"{res.duration_s:.6f}", frames=str(res.frames),
-                    fps=f"{res.fps.numerator}/{res.fps.denominator}",
-                    audio_offset_ms="" if res.audio_offset_ms is None
-                    else f"{res.audio_offset_ms:g}",
-                    sha256=_sha256_file(target), status="ok", error="", inputs_sha256=inputs)
-                what = "made"
-        except (LiptorchError, OSError) as exc:  # a bad row fails alone, with its reason
-            reason = (str(exc) if isinstance(exc, LiptorchError) else
-                      f"{type(exc).__name__}: {' '.join(str(exc).split())}")
-            reason = f"manifest line {row.line}: {reason}"
-            entry = IndexRow(name=row.name, condition=row.condition, status="error",
-                             error=reason)
-            log.info("row %s failed: %s", row.name, reason)
-            stale = out / f"{row.name}.mp4"
+            entry = IndexRow(name=row.name, condition=row.condition)
+            what = "error"
+            plan = None
             try:
-                if _NAME.match(row.name) and row.name not in done and stale.is_file():
-                    stale.unlink()  # never leave an old stimulus behind a row that now fails
-                    log.info("removed the old %s of the failed row", stale)
-            except OSError as err:
-                log.info("could not remove the old %s of the failed row: %s", stale, err)
-        finally:
-            if plan is not None:
-                cache.done(plan.key)
-        if what == "error":
-            failed.append(row.name)
-            if row.name not in done:  # a duplicate name must not hide the first row's result
+                if not _NAME.match(row.name):
+                    raise ConfigError(f"name: expected letters, digits and ._- (a file name), got "
+                                      f"{row.name!r}")
+                if row.name in seen:
+                    raise ConfigError(f"name: expected unique names, got {row.name!r} twice")
+                seen.add(row.name)
+                plan = _plan(row, man.parent, s.video.camera)
+                target = out / f"{row.name}.mp4"
+                inputs = _inputs_hash(row, plan, s.video, s.speak if plan.key else None)
+                prev = old.get(row.name)
+                if (prev is not None and prev.status == "ok" and prev.inputs_sha256 == inputs
+                        and target.is_file() and prev.sha256 == _sha256_file(target)):
+                    entry = prev
+                    what = "skipped"
+                else:
+                    ff = cache.frames(plan)
+                    vs = replace(s.video, camera=plan.camera,
+                                 audio=None if plan.audio is None else str(plan.audio),
+                                 audio_offset_ms=plan.offset_ms if plan.kind == "offset" else 0.0,
+                                 png_dir=None, static_frame=0 if plan.kind == "audio-only" else None)
+                    fps_out = vs.fps if vs.fps is not None else ff.fps
+                    n_out = len(output_frame_map(ff.time, ff.fps, fps_out))
+                    bar = progress_factory(row.name, n_out) if progress_factory else None
+                    try:
+                        res = render_video(ff, target, vs, progress=bar)
+                    finally:
+                        if bar is not None and hasattr(bar, "close"):
+                            bar.close()
+                    entry = IndexRow(
+                        name=row.name, file=target.name, condition=row.condition,
+                        duration_s=f"{res.duration_s:.6f}", frames=str(res.frames),
+                        fps=f"{res.fps.numerator}/{res.fps.denominator}",
+                        audio_offset_ms="" if res.audio_offset_ms is None
+                        else f"{res.audio_offset_ms:g}",
+                        sha256=_sha256_file(target), status="ok", error="", inputs_sha256=inputs)
+                    what = "made"
+            except (LiptorchError, OSError) as exc:  # a bad row fails alone, with its reason
+                reason = (str(exc) if isinstance(exc, LiptorchError) else
+                          f"{type(exc).__name__}: {' '.join(str(exc).split())}")
+                reason = f"manifest line {row.line}: {reason}"
+                entry = IndexRow(name=row.name, condition=row.condition, status="error",
+                                 error=reason)
+                log.info("row %s failed: %s", row.name, reason)
+                stale = out / f"{row.name}.mp4"
+                try:
+                    if _NAME.match(row.name) and row.name not in done and stale.is_file():
+                        stale.unlink()  # never leave an old stimulus behind a row that now fails
+                        log.info("removed the old %s of the failed row", stale)
+                except OSError as err:
+                    log.info("could not remove the old %s of the failed row: %s", stale, err)
+            finally:
+                if plan is not None:
+                    cache.done(plan.key)
+            if what == "error":
+                failed.append(row.name)
+                if row.name not in done:  # a duplicate name must not hide the first row's result
+                    done[row.name] = entry
+            else:
+                (made if what == "made" else skipped).append(row.name)
                 done[row.name] = entry
-        else:
-            (made if what == "made" else skipped).append(row.name)
-            done[row.name] = entry
-        write_index()
+            write_index()
+            finished = True
+        finally:
+            if not finished:  # interrupted (Ctrl-C, SIGTERM): the index and the folder agree
+                _settle_interrupted(row.name, out, done, old)
+                write_index()
         if on_row is not None:
             on_row(entry, what)
     write_index()
