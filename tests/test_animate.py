@@ -90,7 +90,8 @@ def test_lips_meet_where_corrected(rig, backend, monkeypatch):
     the other lip anywhere across the mouth, corrected sections are closed, not opened (the lips
     touch there: |gap| ≤ 0.1 mm), and sections not corrected are untouched.  The slice separation
     after it (animation/separation.py) only moves vertices along the up axis, in frames with
-    contact, by at most 1.5 mm (measured 1.14 mm on the rolled upper lip, 0.13 mm elsewhere)."""
+    contact, by at most 2 mm (measured 1.51 mm on the rolled upper lip since it also keeps the
+    lips apart along the triangles' edges, 1.14 mm at vertices only)."""
     import liptorch.animation.animator as animator_module
 
     an, co = rig["animator"], rig["coeffs"]
@@ -120,7 +121,7 @@ def test_lips_meet_where_corrected(rig, backend, monkeypatch):
     up = an.up.double()
     along = d @ up
     assert float((d - along[..., None] * up).abs().max()) <= 1e-9
-    assert float(along.abs().max()) <= 1.5 and float(along[[0, 4, 5]].abs().max()) == 0.0
+    assert float(along.abs().max()) <= 2.0 and float(along[[0, 4, 5]].abs().max()) == 0.0
     assert torch.equal(final.corrected | res.corrected, final.corrected)
 
 
@@ -305,7 +306,8 @@ def test_no_vertical_overlap_in_any_slice(rig, backend, monkeypatch):
     into each other (mouthPress 1, rolled upper lip), and no margin lies inside the other lip's
     margin line by more than 0.001 mm; the report's penetration says the same.  Probes: without
     the margin step 0.005 mm is left, without the slice separation the pressed frames overlap by
-    more than 0.1 mm in 1 mm slices."""
+    more than 0.1 mm in 1 mm slices.  (On ICT 4242 / 3 pressed and rolled lips the margin step
+    is needed with the edge samples too: 0.05 / 0.06 mm are left without it.)"""
     import liptorch.animation.animator as animator_module
 
     an, co = rig["animator"], rig["coeffs"]
@@ -315,7 +317,9 @@ def test_no_vertical_overlap_in_any_slice(rig, backend, monkeypatch):
     pu, pl = margin_penetration(res.verts, an)  # the margin lines too (numpy oracle)
     assert np.maximum(pu.max(1), pl.max(1)).max() <= 1e-3
     assert float(res.penetration_after.max()) <= 1e-3
-    monkeypatch.setattr(an, "MARGIN_PASSES", 0)  # probe: without the margin step 0.005 mm is left
+    vertices_only = animator_module.separate  # probe: without the margin step (and without the
+    monkeypatch.setattr(an, "MARGIN_PASSES", 0)  # edge samples, which part these margins alone)
+    monkeypatch.setattr(animator_module, "separate", lambda *a, edges=None, **k: vertices_only(*a, **k))
     assert float(an(co).penetration_after.max()) > 2e-3
     monkeypatch.setattr(animator_module, "separate", lambda verts, *a, **k: (
         verts, torch.zeros(verts.shape[0], dtype=torch.bool)))
@@ -349,3 +353,54 @@ def test_separation_gradcheck_and_batching():
         torch.testing.assert_close(one[0], out[f], rtol=0, atol=0)
     v = verts[:2].clone().requires_grad_(True)
     assert torch.autograd.gradcheck(lambda t: separate(t, lip, o, up, front)[0], (v,), eps=1e-7, atol=1e-6)
+    # with edge samples (each lip a chain, 0.52 mm apart: one sample per edge)
+    chain = torch.arange(n - 1)
+    edges = torch.cat([torch.stack([chain, chain + 1], 1), torch.stack([chain, chain + 1], 1) + n])
+    out_e, moved_e = separate(verts, lip, o, up, front, edges=edges)
+    assert moved_e.tolist() == [True, True, False] and torch.equal(out_e[2], verts[2])
+    for f in range(3):
+        one, _ = separate(verts[f:f + 1], lip, o, up, front, edges=edges)
+        torch.testing.assert_close(one[0], out_e[f], rtol=0, atol=0)
+    assert torch.autograd.gradcheck(lambda t: separate(t, lip, o, up, front, edges=edges)[0], (v,),
+                                    eps=1e-7, atol=1e-6)
+
+
+def surface_overlap_oracle(verts, an) -> np.ndarray:
+    """Independent oracle, numpy brute force: (T,) the largest amount by which the lower lip's
+    surface (linear along its edges between two lower-lip vertices) lies above an upper-lip
+    vertex at the same lateral position, or a lower-lip vertex above the upper lip's surface."""
+    v = np.asarray(verts, np.float64)
+    o, up, front = (np.asarray(t, np.float64) for t in (an.origin, an.up, an.front))
+    side = np.cross(up, front)
+    side /= np.linalg.norm(side)
+    h, x = (v - o) @ up, (v - o) @ side
+    upper = np.asarray(an.lip) == 0
+    f = np.asarray(an.faces)
+    e = np.unique(np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), 1), axis=0)
+    worst = np.full(len(v), -np.inf)
+    for t in range(len(v)):
+        for edges, query, sign in ((e[~upper[e].any(1)], np.flatnonzero(upper), 1.0),
+                                   (e[upper[e].all(1)], np.flatnonzero(~upper), -1.0)):
+            xa, xb = x[t, edges[:, 0]], x[t, edges[:, 1]]
+            ha, hb = h[t, edges[:, 0]], h[t, edges[:, 1]]
+            xq = x[t, query][:, None]
+            inside = (np.minimum(xa, xb) <= xq) & (xq <= np.maximum(xa, xb)) & (xa != xb)
+            w = np.where(inside, (xq - xa) / np.where(xa != xb, xb - xa, 1.0), 0.0)
+            surf = ha + w * (hb - ha)  # (Q, E)
+            d = sign * (surf - h[t, query][:, None])
+            if inside.any():
+                worst[t] = max(worst[t], float(d[inside].max()))
+    return worst
+
+
+def test_no_overlap_along_the_triangles(rig, backend, monkeypatch):
+    """No upper-lip vertex lies below the lower lip's surface at the same lateral position (nor
+    a lower-lip vertex above the upper surface), by the brute-force oracle: the separation's
+    edge samples.  Probe: without them (vertices only) the pressed frames cross by > 0.05 mm."""
+    import liptorch.animation.animator as animator_module
+
+    an, co = rig["animator"], rig["coeffs"]
+    assert surface_overlap_oracle(an(co).verts, an).max() <= 1e-6
+    vertices_only = animator_module.separate
+    monkeypatch.setattr(animator_module, "separate", lambda *a, edges=None, **k: vertices_only(*a, **k))
+    assert surface_overlap_oracle(an(co).verts, an).max() > 0.05

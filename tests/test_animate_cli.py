@@ -252,8 +252,10 @@ def test_speak_closures_ramp_in_and_out(files):
 def test_speak_sealed_surfaces_do_not_cross(files, monkeypatch):
     """The sealed lips' *surfaces* do not cross either: each visible vertex against the other
     lip's triangles at the same lateral position (liptorch.speech.measure, exact on the
-    triangles) stays within 0.1 mm on every frame of a sentence.  Probe: sealing the corner
-    sections too (SEAL_CORNER_MARGIN = 0) raises it past the bound."""
+    triangles) stays within 0.01 mm on every frame of a sentence (0.000 measured): the
+    separation's edge samples.  Probe: with a vertices-only separation the surfaces cross
+    (0.02 mm; 0.03 mm with the corner sections sealed too)."""
+    import liptorch.animation.animator as animator_module
     from pathlib import Path
 
     from liptorch.animation.animator import LipAnimator
@@ -267,7 +269,7 @@ def test_speak_sealed_surfaces_do_not_cross(files, monkeypatch):
                          / "mfa_pam_moon_arpa_short_crlf.TextGrid")
     spk, mot = load_speaker(files / "speaker.pt"), load_motion(files / "motion.npz")
 
-    def worst():  # measured 0.034 mm; 0.42 mm with the corners sealed too
+    def worst():
         (u,) = speak(spk, mot, [tr], SpeakSettings())
         f = u.frames
         inter = overlap_interpolated_mm(f.lips, f.lip, f.lip_faces, f.axis, f.region, True)
@@ -276,6 +278,9 @@ def test_speak_sealed_surfaces_do_not_cross(files, monkeypatch):
         return float(inter.max()), float(np.nanmax(binned))
 
     inter, binned = worst()
-    assert inter <= 0.1 and binned <= 1e-6, (inter, binned)
+    assert inter <= 0.01 and binned <= 1e-6, (inter, binned)
+    vertices_only = animator_module.separate
+    monkeypatch.setattr(animator_module, "separate", lambda *a, edges=None, **k: vertices_only(*a, **k))
+    probe = worst()[0]
     monkeypatch.setattr(LipAnimator, "SEAL_CORNER_MARGIN", 0.0)
-    assert worst()[0] > 0.1
+    assert probe > 0.01 and worst()[0] > 0.01, probe

@@ -184,8 +184,8 @@ def test_overlaps_of_apart_and_crossing_lips():
     apart, lip, region, faces = template(gap=3.0)
     crossed, _, _, _ = template(gap=-0.3)  # margins cross by 0.3 mm at x = 0 (both have x = 0)
     lips = np.stack([apart, crossed])
-    # apart: only the shared corners touch (0); crossed: 0.3 at the middle
-    assert overlap_interpolated_mm(lips, lip, faces, AXIS) == pytest.approx([0.0, 0.3], abs=1e-9)
+    # apart: 3 mm of clearance (the shared corners are the upper lip's); crossed: 0.3 at the middle
+    assert overlap_interpolated_mm(lips, lip, faces, AXIS) == pytest.approx([-3.0, 0.3], abs=1e-9)
     assert overlap_binned_mm(lips, lip, AXIS)[1] == pytest.approx(0.3, abs=1e-9)
     assert overlap_binned_mm(lips, lip, AXIS)[0] < 0
     assert middle_gap_mm(lips, lip, AXIS) == pytest.approx([3.0, -0.3])
@@ -218,7 +218,7 @@ def test_visible_only_overlap_skips_the_inside():
     faces2 = np.concatenate([faces, [[k, j, n]]])
     assert overlap_interpolated_mm(lips2, lip2, faces2, AXIS) == pytest.approx([0.5], abs=1e-9)
     assert overlap_interpolated_mm(lips2, lip2, faces2, AXIS, region2, visible_only=True) == \
-        pytest.approx([0.0], abs=1e-9)
+        pytest.approx([-3.0], abs=1e-9)  # the visible lips' 3 mm of clearance
 
 
 def test_measure_errors_are_one_line():

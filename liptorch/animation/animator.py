@@ -119,6 +119,9 @@ class LipAnimator(nn.Module):
         self.register_buffer("contour_mean", motion.mean[idx].double().reshape(-1))
         self.register_buffer("contour_components", motion.components[:, idx].double().reshape(motion.n_components, -1))
         self.register_buffer("faces", build_faces(config.layout, M))
+        fe = self.faces.long()  # the mesh's unique edges: the separation samples them
+        fe = torch.cat([fe[:, [0, 1]], fe[:, [1, 2]], fe[:, [2, 0]]]).sort(1).values
+        self.register_buffer("edges", torch.unique(fe, dim=0), persistent=False)
         for k, v in vertex_labels(config.layout, M, mv).items():
             self.register_buffer(k, v)
         up, lo = config.layout.strips()
@@ -197,7 +200,8 @@ class LipAnimator(nn.Module):
         moved sections join ``corrected``, and ``penetration_after`` is the larger of the margin
         measure and the slice overlap left (mm)."""
         dt = res.verts.dtype  # in float64 whatever the dtype: the bins must not follow rounding
-        verts, moved = separate(res.verts.double(), self.lip, self.origin, self.up, self.front)
+        verts, moved = separate(res.verts.double(), self.lip, self.origin, self.up, self.front,
+                                edges=self.edges)
         verts, lifted = self._part_margins(verts)
         moved = moved | lifted
         verts = verts.to(dt)
@@ -270,10 +274,11 @@ class LipAnimator(nn.Module):
         """verts: (B, V, 3) lips → (B,) mm ≥ 0, liptorch's own penetration measure: how far a lip
         margin lies inside the other lip's margin line at the same θ (each lip's margins sorted
         by θ, linear between them).  The other measure, the slice overlap (the upper lip's lowest
-        vertex below the lower lip's highest in a vertical slice up to 1 mm wide,
-        :func:`.separation.slice_overlap`), is 0 after :func:`.separation.separate` by
-        construction (proved in its docstring; ``tests/test_animate.py`` checks it with an
-        independent oracle), so it is not measured again per frame."""
+        point below the lower lip's highest in a vertical slice up to 1 mm wide, vertices and
+        points along the mesh edges, :func:`.separation.slice_overlap`), is 0 after
+        :func:`.separation.separate` by construction (proved in its docstring;
+        ``tests/test_animate.py`` checks it, and the surface overlap along the triangles, with
+        independent oracles), so it is not measured again per frame."""
         pen_u, pen_l = self._margin_overlaps(verts)
         return torch.maximum(pen_u.max(1).values, pen_l.max(1).values).clamp_min(0)
 

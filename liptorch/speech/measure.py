@@ -272,8 +272,12 @@ def overlap_binned_mm(lips, lip, axis, bin_mm: float = OVERLAP_BIN_MM, region=No
 
 def _lip_edges(faces, upper: np.ndarray, sel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The unique edges ``(E, 2)`` of the upper lip's and of the lower lip's triangles among the
-    selected vertices: a triangle with a lower-lip vertex is the lower lip's (the corners are
-    labelled upper but shared), the others the upper lip's."""
+    selected vertices: a triangle with a lower-lip vertex is the lower lip's, the others the
+    upper lip's.  The corner sections are labelled upper but shared by both lips' triangles, so
+    the lower lip's edges are those between two lower-lip vertices: an edge of a corner section,
+    or one from a corner to the lower lip, would compare the upper lip with its own corner
+    (where the upper lip's last sections fold under the corner section, 0.5–1 mm on lips
+    pressed and rolled)."""
     f = np.asarray(faces)
     n = upper.shape[0]
     if f.ndim != 2 or f.shape[1] != 3 or f.shape[0] < 1 or not np.issubdtype(f.dtype, np.integer):
@@ -285,9 +289,11 @@ def _lip_edges(faces, upper: np.ndarray, sel: np.ndarray) -> tuple[np.ndarray, n
     f = f[sel[f].all(axis=1)]
     lower_tri = (~upper[f]).any(axis=1)
     out = []
-    for tris in (f[~lower_tri], f[lower_tri]):
+    for lower, tris in ((False, f[~lower_tri]), (True, f[lower_tri])):
         e = np.concatenate([tris[:, [0, 1]], tris[:, [1, 2]], tris[:, [2, 0]]])
         e = np.unique(np.sort(e, axis=1), axis=0)
+        if lower:  # only edges between two lower-lip vertices (see the docstring)
+            e = e[(~upper[e]).all(axis=1)]
         if e.shape[0] == 0:
             raise FrameInputError("faces: expected triangles of both lips, found none of one")
         out.append(e)
@@ -339,7 +345,8 @@ def overlap_interpolated_mm(lips, lip, faces, axis, region=None,
     ``lip_faces``): for every upper-lip vertex, the lower lip surface's highest height at the
     same lateral position (linear on the triangles) minus the vertex's height, and for every
     lower-lip vertex its height minus the upper lip surface's lowest there; the greatest, mm.
-    ≈ 0 where the lips touch (the shared corners touch always), > 0 where one crosses the other
+    ≈ 0 where the lips touch, < 0 where they are apart everywhere (the shared corner sections
+    count as the upper lip's: see :func:`_lip_edges`), > 0 where one crosses the other
     as seen from the front."""
     a, upper, reg, o, up, side = _lip_arrays(lips, lip, axis, region)
     sel = _visible(reg, visible_only, a.shape[1])
