@@ -193,6 +193,9 @@ def _index(out):
 
 
 def test_stimuli_manifest_bad_rows_fail_alone_and_rerun_skips(data, tmp_path, capsys):
+    import socket
+
+    from liptorch.media.backend import backend_info
     from liptorch.media.video import probe
 
     d = data["dir"]
@@ -212,11 +215,13 @@ def test_stimuli_manifest_bad_rows_fail_alone_and_rerun_skips(data, tmp_path, ca
     assert list(idx) == [r[0] for r in ROWS]
     assert list(next(iter(idx.values()))) == ["name", "file", "condition", "duration_s",
                                               "frames", "fps", "audio_offset_ms", "sha256",
-                                              "status", "error", "inputs_sha256"]
+                                              "status", "error", "inputs_sha256",
+                                              "gl_renderer", "node"]
     for name in GOOD:
         row = idx[name]
         video = out / f"{name}.mp4"
         assert row["status"] == "ok" and row["file"] == f"{name}.mp4" and row["error"] == ""
+        assert row["gl_renderer"] == backend_info().renderer and row["node"] == socket.gethostname()
         assert row["sha256"] == _sha(video)
         assert row["frames"] == str(N) and row["fps"] == "25/1"
         assert float(row["duration_s"]) == pytest.approx(N / FPS)

@@ -63,13 +63,18 @@ video.  Paths are relative to the manifest's folder.
 * ``camera``: ``front``, ``three-quarter``, ``profile``, or empty for the run's default.
 
 Outputs: ``DIR/<name>.mp4`` per row, and ``DIR/index.csv`` with the columns
-``name,file,condition,duration_s,frames,fps,audio_offset_ms,sha256,status,error,inputs_sha256``:
+``name,file,condition,duration_s,frames,fps,audio_offset_ms,sha256,status,error,inputs_sha256,
+gl_renderer,node``:
 ``file`` the video's name relative to DIR, ``duration_s`` = frames / fps, ``fps`` as
 ``num/den``, ``sha256`` of the video, ``status`` ``ok`` or ``error`` (then ``error`` holds the
 row's one-line message and the other fields are empty), ``inputs_sha256`` a checksum of the
 row's fields, the render settings and the bytes of every input file (for transcript rows also
 the transcript columns, the bytes of the transcript and of its blend partner, and the speak
-settings: a changed TextGrid re-makes the row).  index.csv is rewritten
+settings: a changed TextGrid re-makes the row), ``gl_renderer`` the ``GL_RENDERER`` of the
+OpenGL context that rendered the row (a GPU's name, or ``llvmpipe ...``: a silent fall-back to
+software rendering is visible) and ``node`` where it was rendered (the host name; with
+``engine="ray"`` also the Ray node id).  An index.csv of the older layout (without the last two
+columns) is still read, so it resumes.  index.csv is rewritten
 atomically after every row.  A row is **skipped** (reported as done) when index.csv says
 ``ok``, its video exists, the video's sha256 equals the recorded one and the inputs checksum is
 unchanged, so a stopped run resumes where it stopped and a changed row or input is re-made.
@@ -102,7 +107,7 @@ from .stimulus import CAMERAS, VideoSettings, output_frame_map, render_video
 
 log = logging.getLogger(__name__)
 
-__all__ = ["INDEX_COLUMNS", "MANIFEST_COLUMNS", "TRANSCRIPT_COLUMNS", "IndexRow", "ManifestRow", "StimuliResult", "StimuliSettings", "make_stimuli", "parse_condition", "read_index", "read_manifest"]
+__all__ = ["ENGINES", "INDEX_COLUMNS", "MANIFEST_COLUMNS", "TRANSCRIPT_COLUMNS", "IndexRow", "ManifestRow", "StimuliResult", "StimuliSettings", "make_stimuli", "parse_condition", "read_index", "read_manifest"]
 
 
 MANIFEST_COLUMNS = ("name", "frames", "speaker", "motion", "coeffs", "audio", "condition",
@@ -113,7 +118,11 @@ TRANSCRIPT_COLUMNS = ("transcript", "tier", "blend")
 
 
 INDEX_COLUMNS = ("name", "file", "condition", "duration_s", "frames", "fps", "audio_offset_ms",
-                 "sha256", "status", "error", "inputs_sha256")
+                 "sha256", "status", "error", "inputs_sha256", "gl_renderer", "node")
+
+#: the header of index files written before ``gl_renderer`` and ``node`` (read as well, so
+#: they still resume; their rows get the two columns empty)
+_INDEX_COLUMNS_V1 = INDEX_COLUMNS[:11]
 
 
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
@@ -161,6 +170,8 @@ class IndexRow:
     status: str = ""
     error: str = ""
     inputs_sha256: str = ""
+    gl_renderer: str = ""
+    node: str = ""
 
     def as_list(self) -> list[str]:
         return [getattr(self, c) for c in INDEX_COLUMNS]
@@ -277,12 +288,12 @@ def read_index(path: str | os.PathLike) -> dict[str, IndexRow]:
     except (ConfigError, csv.Error) as exc:
         log.info("index %s unreadable (%s): every row will be made again", p, exc)
         return {}
-    if not rows or tuple(rows[0]) != INDEX_COLUMNS:
+    if not rows or tuple(rows[0]) not in (INDEX_COLUMNS, _INDEX_COLUMNS_V1):
         log.info("index %s has another header: every row will be made again", p)
         return {}
     out = {}
     for rec in rows[1:]:
-        if len(rec) == len(INDEX_COLUMNS):
+        if len(rec) == len(rows[0]):
             out[rec[0]] = IndexRow(*rec)
     return out
 
@@ -550,10 +561,181 @@ class _RowCache:
             self._frames.pop(key, None)
 
 
+def _exc_text(exc: LiptorchError | OSError) -> str:
+    """A row's failure as one line (without the manifest line, which the driver adds)."""
+    if isinstance(exc, LiptorchError):
+        return str(exc)
+    return f"{type(exc).__name__}: {' '.join(str(exc).split())}"
+
+
+def _row_video(plan: _Plan, video: VideoSettings) -> VideoSettings:
+    """The row's :class:`VideoSettings`: the run's template with the row's camera, audio,
+    offset and (audio-only) static frame."""
+    return replace(video, camera=plan.camera,
+                   audio=None if plan.audio is None else str(plan.audio),
+                   audio_offset_ms=plan.offset_ms if plan.kind == "offset" else 0.0,
+                   png_dir=None, static_frame=0 if plan.kind == "audio-only" else None)
+
+
+def _render_row(plan: _Plan, cache: _RowCache, video: VideoSettings, target: Path, name: str,
+                progress_factory: Callable[[str, int], Any] | None = None):
+    """Animate (or load) the row's frames and render them to ``target``: the
+    :class:`~liptorch.media.stimulus.VideoResult`.  The one rendering step of both engines
+    (the Ray engine runs it on a worker, on copies of the inputs)."""
+    ff = cache.frames(plan)
+    vs = _row_video(plan, video)
+    fps_out = vs.fps if vs.fps is not None else ff.fps
+    n_out = len(output_frame_map(ff.time, ff.fps, fps_out))
+    bar = progress_factory(name, n_out) if progress_factory else None
+    try:
+        return render_video(ff, target, vs, progress=bar)
+    finally:
+        if bar is not None and hasattr(bar, "close"):
+            bar.close()
+
+
+def _gl_renderer() -> str:
+    """``GL_RENDERER`` of this process's OpenGL context ('' before one was made)."""
+    from .backend import backend_info
+
+    info = backend_info()
+    return "" if info is None else info.renderer
+
+
+def _hostname() -> str:
+    import socket
+
+    return socket.gethostname()
+
+
+@dataclass
+class _Job:
+    """A valid row of a run: its plan, inputs checksum, output path and, when it is already
+    done (index.csv, video and inputs unchanged), its index row (``skip``)."""
+
+    row: ManifestRow
+    plan: _Plan
+    inputs_sha256: str
+    target: Path
+    skip: IndexRow | None = None
+
+
+class _Run:
+    """The bookkeeping of one manifest run, whatever renders its rows: the manifest, the old
+    and the new index, what was made, skipped and failed (both engines share it, so the index
+    semantics are the same)."""
+
+    def __init__(self, manifest, out_dir, settings: StimuliSettings | None):
+        self.s = settings if settings is not None else StimuliSettings()
+        self.man = Path(manifest)
+        self.out = check_output_dir(out_dir, arg="out_dir")
+        self.index_path = check_output_file(self.out / "index.csv", arg="out_dir: index.csv")
+        self.rows = read_manifest(self.man)
+        try:
+            self.out.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise ConfigError(f"out_dir: cannot create {self.out} "
+                              f"({exc.strerror or exc})") from None
+        self.old = read_index(self.index_path)
+        self.names = [r.name for r in self.rows]
+        self.done: dict[str, IndexRow] = {}
+        self.made: list[str] = []
+        self.skipped: list[str] = []
+        self.failed: list[str] = []
+        self._seen: set[str] = set()
+        self.uses: dict[tuple, int] = {}
+        for row in self.rows:  # how many rows show each transcript animation (bad rows fail later)
+            try:
+                key = _plan(row, self.man.parent, self.s.video.camera).key
+            except LiptorchError:
+                key = None
+            if key is not None:
+                self.uses[key] = self.uses.get(key, 0) + 1
+
+    def write_index(self) -> None:
+        current = []
+        for n in dict.fromkeys(self.names):
+            if n in self.done:
+                current.append(self.done[n])
+            elif n in self.old:
+                current.append(self.old[n])
+        _write_index(self.index_path, current)
+
+    def prepare(self, row: ManifestRow) -> _Job:
+        """Check the row and whether it is done already (LiptorchError/OSError: a bad row)."""
+        if not _NAME.match(row.name):
+            raise ConfigError(f"name: expected letters, digits and ._- (a file name), got "
+                              f"{row.name!r}")
+        if row.name in self._seen:
+            raise ConfigError(f"name: expected unique names, got {row.name!r} twice")
+        self._seen.add(row.name)
+        plan = _plan(row, self.man.parent, self.s.video.camera)
+        target = self.out / f"{row.name}.mp4"
+        inputs = _inputs_hash(row, plan, self.s.video, self.s.speak if plan.key else None)
+        job = _Job(row, plan, inputs, target)
+        prev = self.old.get(row.name)
+        if (prev is not None and prev.status == "ok" and prev.inputs_sha256 == inputs
+                and target.is_file() and prev.sha256 == _sha256_file(target)):
+            job.skip = prev
+        return job
+
+    def made_entry(self, job: _Job, res, sha256: str, gl_renderer: str, node: str) -> IndexRow:
+        """The index row of a video just put at ``job.target`` (``res``: its VideoResult)."""
+        return IndexRow(
+            name=job.row.name, file=job.target.name, condition=job.row.condition,
+            duration_s=f"{res.duration_s:.6f}", frames=str(res.frames),
+            fps=f"{res.fps.numerator}/{res.fps.denominator}",
+            audio_offset_ms="" if res.audio_offset_ms is None else f"{res.audio_offset_ms:g}",
+            sha256=sha256, status="ok", error="", inputs_sha256=job.inputs_sha256,
+            gl_renderer=gl_renderer, node=node)
+
+    def failed_entry(self, row: ManifestRow, reason: str, remove_stale: bool = True) -> IndexRow:
+        """The index row of a failed row; its older video is deleted (``remove_stale``)."""
+        reason = f"manifest line {row.line}: {reason}"
+        log.info("row %s failed: %s", row.name, reason)
+        stale = self.out / f"{row.name}.mp4"
+        try:
+            if (remove_stale and _NAME.match(row.name) and row.name not in self.done
+                    and stale.is_file()):
+                stale.unlink()  # never leave an old stimulus behind a row that now fails
+                log.info("removed the old %s of the failed row", stale)
+        except OSError as err:
+            log.info("could not remove the old %s of the failed row: %s", stale, err)
+        return IndexRow(name=row.name, condition=row.condition, status="error", error=reason)
+
+    def record(self, row: ManifestRow, entry: IndexRow, what: str) -> None:
+        """Note the row's outcome (``made``, ``skipped``, ``error``) and rewrite index.csv."""
+        if what == "error":
+            self.failed.append(row.name)
+            if row.name not in self.done:  # a duplicate name must not hide the first row's result
+                self.done[row.name] = entry
+        else:
+            (self.made if what == "made" else self.skipped).append(row.name)
+            self.done[row.name] = entry
+        self.write_index()
+
+    def interrupted(self, name: str | None) -> None:
+        """Ctrl-C/SIGTERM (inside row ``name``, or between rows for None): the index written
+        now lists exactly the finished stimuli in the folder."""
+        if name is not None:
+            _settle_interrupted(name, self.out, self.done, self.old)
+        self.write_index()
+
+    def result(self) -> StimuliResult:
+        self.write_index()
+        ordered = [self.done[n] for n in dict.fromkeys(self.names) if n in self.done]
+        return StimuliResult(rows=ordered, made=self.made, skipped=self.skipped,
+                             failed=self.failed, index_path=self.index_path)
+
+
+ENGINES = ("serial", "ray")
+
+
 def make_stimuli(manifest: str | os.PathLike, out_dir: str | os.PathLike,
                  settings: StimuliSettings | None = None,
                  on_row: Callable[[IndexRow, str], None] | None = None,
-                 progress_factory: Callable[[str, int], Any] | None = None) -> StimuliResult:
+                 progress_factory: Callable[[str, int], Any] | None = None,
+                 engine: str = "serial", ray: Any = None) -> StimuliResult:
     """Make every row of ``manifest`` into ``out_dir`` (see the module docstring).
 
     ``on_row(index_row, what)`` is called after each row with ``what`` in ``made``,
@@ -561,116 +743,51 @@ def make_stimuli(manifest: str | os.PathLike, out_dir: str | os.PathLike,
     per-row progress callable ``(n) -> None`` (and may have a ``close()``).  Returns a
     :class:`StimuliResult`; rows that failed are in ``failed`` (the run itself does not raise
     for them).
+
+    ``engine``: ``"serial"`` (the default: one row after another in this process) or ``"ray"``
+    (rows as Ray tasks, :mod:`liptorch.media.ray_engine`, with ``ray`` a
+    :class:`~liptorch.media.ray_engine.RaySettings`, None for its defaults): the same videos,
+    index and resume; there ``on_row`` follows the order the rows finish in and a row's
+    progress is reported once, when it is done.
     """
-    s = settings if settings is not None else StimuliSettings()
-    man = Path(manifest)
-    out = check_output_dir(out_dir, arg="out_dir")
-    index_path = check_output_file(out / "index.csv", arg="out_dir: index.csv")
-    rows = read_manifest(man)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise ConfigError(f"out_dir: cannot create {out} ({exc.strerror or exc})") from None
-    old = read_index(index_path)
-    names = [r.name for r in rows]
-    done: dict[str, IndexRow] = {}
-    made, skipped, failed = [], [], []
-    seen: set[str] = set()
-    uses: dict[tuple, int] = {}
-    for row in rows:  # how many rows show each transcript animation (bad rows fail below)
-        try:
-            key = _plan(row, man.parent, s.video.camera).key
-        except LiptorchError:
-            key = None
-        if key is not None:
-            uses[key] = uses.get(key, 0) + 1
-    cache = _RowCache(s.speak, uses)
+    if engine not in ENGINES:
+        raise ConfigError(f"engine: expected one of {', '.join(ENGINES)}, got {engine!r}")
+    if ray is not None and engine != "ray":
+        raise ConfigError(f"ray: expected it with engine='ray', got engine={engine!r}")
+    run = _Run(manifest, out_dir, settings)
+    if engine == "ray":
+        from .ray_engine import run_ray
 
-    def write_index() -> None:
-        current = []
-        for n in dict.fromkeys(names):
-            if n in done:
-                current.append(done[n])
-            elif n in old:
-                current.append(old[n])
-        _write_index(index_path, current)
-
-    for row in rows:
+        run_ray(run, ray, on_row, progress_factory)
+        return run.result()
+    cache = _RowCache(run.s.speak, run.uses)
+    host = _hostname()
+    for row in run.rows:
         finished = False
         try:
-            entry = IndexRow(name=row.name, condition=row.condition)
             what = "error"
             plan = None
             try:
-                if not _NAME.match(row.name):
-                    raise ConfigError(f"name: expected letters, digits and ._- (a file name), got "
-                                      f"{row.name!r}")
-                if row.name in seen:
-                    raise ConfigError(f"name: expected unique names, got {row.name!r} twice")
-                seen.add(row.name)
-                plan = _plan(row, man.parent, s.video.camera)
-                target = out / f"{row.name}.mp4"
-                inputs = _inputs_hash(row, plan, s.video, s.speak if plan.key else None)
-                prev = old.get(row.name)
-                if (prev is not None and prev.status == "ok" and prev.inputs_sha256 == inputs
-                        and target.is_file() and prev.sha256 == _sha256_file(target)):
-                    entry = prev
-                    what = "skipped"
+                job = run.prepare(row)
+                plan = job.plan
+                if job.skip is not None:
+                    entry, what = job.skip, "skipped"
                 else:
-                    ff = cache.frames(plan)
-                    vs = replace(s.video, camera=plan.camera,
-                                 audio=None if plan.audio is None else str(plan.audio),
-                                 audio_offset_ms=plan.offset_ms if plan.kind == "offset" else 0.0,
-                                 png_dir=None, static_frame=0 if plan.kind == "audio-only" else None)
-                    fps_out = vs.fps if vs.fps is not None else ff.fps
-                    n_out = len(output_frame_map(ff.time, ff.fps, fps_out))
-                    bar = progress_factory(row.name, n_out) if progress_factory else None
-                    try:
-                        res = render_video(ff, target, vs, progress=bar)
-                    finally:
-                        if bar is not None and hasattr(bar, "close"):
-                            bar.close()
-                    entry = IndexRow(
-                        name=row.name, file=target.name, condition=row.condition,
-                        duration_s=f"{res.duration_s:.6f}", frames=str(res.frames),
-                        fps=f"{res.fps.numerator}/{res.fps.denominator}",
-                        audio_offset_ms="" if res.audio_offset_ms is None
-                        else f"{res.audio_offset_ms:g}",
-                        sha256=_sha256_file(target), status="ok", error="", inputs_sha256=inputs)
+                    res = _render_row(plan, cache, run.s.video, job.target, row.name,
+                                      progress_factory)
+                    entry = run.made_entry(job, res, _sha256_file(job.target), _gl_renderer(),
+                                           host)
                     what = "made"
             except (LiptorchError, OSError) as exc:  # a bad row fails alone, with its reason
-                reason = (str(exc) if isinstance(exc, LiptorchError) else
-                          f"{type(exc).__name__}: {' '.join(str(exc).split())}")
-                reason = f"manifest line {row.line}: {reason}"
-                entry = IndexRow(name=row.name, condition=row.condition, status="error",
-                                 error=reason)
-                log.info("row %s failed: %s", row.name, reason)
-                stale = out / f"{row.name}.mp4"
-                try:
-                    if _NAME.match(row.name) and row.name not in done and stale.is_file():
-                        stale.unlink()  # never leave an old stimulus behind a row that now fails
-                        log.info("removed the old %s of the failed row", stale)
-                except OSError as err:
-                    log.info("could not remove the old %s of the failed row: %s", stale, err)
+                entry = run.failed_entry(row, _exc_text(exc))
             finally:
                 if plan is not None:
                     cache.done(plan.key)
-            if what == "error":
-                failed.append(row.name)
-                if row.name not in done:  # a duplicate name must not hide the first row's result
-                    done[row.name] = entry
-            else:
-                (made if what == "made" else skipped).append(row.name)
-                done[row.name] = entry
-            write_index()
+            run.record(row, entry, what)
             finished = True
         finally:
             if not finished:  # interrupted (Ctrl-C, SIGTERM): the index and the folder agree
-                _settle_interrupted(row.name, out, done, old)
-                write_index()
+                run.interrupted(row.name)
         if on_row is not None:
             on_row(entry, what)
-    write_index()
-    ordered = [done[n] for n in dict.fromkeys(names) if n in done]
-    return StimuliResult(rows=ordered, made=made, skipped=skipped, failed=failed,
-                         index_path=index_path)
+    return run.result()
