@@ -37,7 +37,7 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(VENV)/bin/lint-imports  # the stages import downward only (pyproject.toml)
-	$(PY) -m pytest -q -n 2 tests
+	$(PY) -m pytest -q -n 2 --dist loadgroup tests  # loadgroup: one Ray runtime (test_stimuli_ray)
 
 # The newest release of every dependency (torch stays the CPU build), the whole suite there.
 test-latest:
@@ -48,7 +48,7 @@ test-latest:
 	    -c $(LATEST)/torch-constraint.txt $(PIP_ARGS) -e ".[test,ray]"
 	$(LATEST)/bin/python .ci/lockcheck.py --diff requirements.lock
 	$(LATEST)/bin/lint-imports
-	$(LATEST)/bin/python -m pytest -q -n 2 tests
+	$(LATEST)/bin/python -m pytest -q -n 2 --dist loadgroup tests
 
 # Regenerate the lock with uv (kept in its own tool venv, so .venv holds only the lock). uv keeps
 # the pins already in the lock unless told: LOCK_ARGS=--upgrade (the default) takes the newest

@@ -6,6 +6,11 @@ transcripts into a visual continuum step (the ``transcript``, ``tier`` and ``ble
 ``--speech-fps``, ``--rest``, ``--visemes`` and ``--synth-seed`` are ``liptorch speak``'s
 options for those rows.
 
+``--engine ray`` renders the rows as Ray tasks (:mod:`liptorch.media.ray_engine`): on the cluster
+at ``--ray-address HOST:PORT`` (``ray start --head`` there), or on a local Ray runtime with
+``--workers`` CPUs; the same videos, index.csv and resume as the serial engine (the default).
+One progress bar counts the videos, with the frames rendered so far beside it.
+
 Failed rows are printed (one line each, on stdout) and recorded in index.csv; the other rows are still
 made; the exit status is 2 when any row failed.  A re-run skips the rows already made.
 """
@@ -37,6 +42,17 @@ def add_parser(sub) -> None:
     p.add_argument("--synth-seed", type=int, default=None,
                    help="the built-in synthetic speaker's seed, for transcript rows of a motion "
                         "model without ICT expression modes")
+    p.add_argument("--engine", choices=("serial", "ray"), default="serial",
+                   help="serial: one row after another here (default); ray: rows as Ray tasks "
+                        "(pip install liptorch[ray])")
+    p.add_argument("--ray-address", metavar="HOST:PORT", default=None,
+                   help="--engine ray: the Ray cluster's head (default: a local Ray runtime)")
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="--engine ray: rows rendered at once (default: every CPU)")
+    p.add_argument("--max-retries", type=int, default=2, metavar="N",
+                   help="--engine ray: retries of a row whose worker died (default 2)")
+    p.add_argument("--gpus-per-row", type=float, default=0.0, metavar="G",
+                   help="--engine ray: GPUs each row's task asks for (default 0: CPU rendering)")
     p.set_defaults(func=run)
 
 
@@ -56,14 +72,30 @@ def run(a) -> None:
         raise ConfigError(f"--visemes: expected an existing JSON file, got {a.visemes!r}")
     speak = SpeakSettings(fps=parse_fps(a.speech_fps, "--speech-fps"), rest=a.rest,
                           visemes=a.visemes, synth_seed=check_seed("--synth-seed", a.synth_seed))
-    n_rows = len(read_manifest(a.manifest))
-    rows_bar = tqdm(total=n_rows, desc="stimuli", unit="video", disable=None)
+    ray = None
+    if a.engine == "ray":
+        from ..media.ray_engine import RaySettings
 
-    def frames_bar(name: str, total: int):
-        return _Bar(tqdm(total=total, desc=name, unit="frame", leave=False, disable=None))
+        try:
+            ray = RaySettings(address=a.ray_address, workers=a.workers,
+                              max_retries=a.max_retries, gpus_per_row=a.gpus_per_row)
+        except ConfigError as exc:  # name the option, not the field
+            field, _, rest = str(exc).partition(":")
+            raise ConfigError(f"--{'ray-address' if field == 'address' else field.replace('_', '-')}:"
+                              f"{rest}") from None
+    else:
+        for flag, value, default in (("--ray-address", a.ray_address, None),
+                                     ("--workers", a.workers, None),
+                                     ("--max-retries", a.max_retries, 2),
+                                     ("--gpus-per-row", a.gpus_per_row, 0.0)):
+            if value != default:
+                raise ConfigError(f"{flag}: expected it with --engine ray, got {flag} {value} "
+                                  f"with --engine {a.engine}")
+    n_rows = len(read_manifest(a.manifest))
+    bar = _SetBar(tqdm(total=n_rows, desc="stimuli", unit="video", disable=None))
 
     def on_row(entry, what: str) -> None:
-        rows_bar.update()
+        bar.row_done()
         if what == "error":  # on stdout: stderr keeps the run's one error line
             tqdm.write(f"failed {entry.name or '(no name)'}: {entry.error}")
         elif what == "skipped":
@@ -74,10 +106,9 @@ def run(a) -> None:
 
     try:
         res = make_stimuli(a.manifest, a.output, StimuliSettings(video=video, speak=speak),
-                           on_row=on_row,
-                           progress_factory=frames_bar)
+                           on_row=on_row, progress_factory=bar.frames, engine=a.engine, ray=ray)
     finally:
-        rows_bar.close()
+        bar.close()
     print(f"{res.index_path}: {len(res.made)} made, {len(res.skipped)} skipped, "
           f"{len(res.failed)} failed")
     if res.failed:
@@ -86,14 +117,24 @@ def run(a) -> None:
                             f"{res.index_path}")
 
 
-class _Bar:
-    """A tqdm bar as the per-row progress callable of make_stimuli."""
+class _SetBar:
+    """One tqdm bar for the whole set: the videos done of all, the frames rendered in the
+    postfix (make_stimuli's progress_factory is :meth:`frames`)."""
 
     def __init__(self, bar):
         self._bar = bar
+        self._frames = 0
 
-    def __call__(self, n: int) -> None:
-        self._bar.update(n)
+    def frames(self, name: str, total: int):
+        def step(n: int) -> None:
+            self._frames += n
+            self._bar.set_postfix_str(f"{self._frames} frames", refresh=False)
+            self._bar.refresh()
+
+        return step
+
+    def row_done(self) -> None:
+        self._bar.update()
 
     def close(self) -> None:
         self._bar.close()

@@ -689,7 +689,8 @@ class _Run:
             sha256=sha256, status="ok", error="", inputs_sha256=job.inputs_sha256,
             gl_renderer=gl_renderer, node=node)
 
-    def failed_entry(self, row: ManifestRow, reason: str, remove_stale: bool = True) -> IndexRow:
+    def failed_entry(self, row: ManifestRow, reason: str, remove_stale: bool = True,
+                     node: str = "") -> IndexRow:
         """The index row of a failed row; its older video is deleted (``remove_stale``)."""
         reason = f"manifest line {row.line}: {reason}"
         log.info("row %s failed: %s", row.name, reason)
@@ -701,7 +702,8 @@ class _Run:
                 log.info("removed the old %s of the failed row", stale)
         except OSError as err:
             log.info("could not remove the old %s of the failed row: %s", stale, err)
-        return IndexRow(name=row.name, condition=row.condition, status="error", error=reason)
+        return IndexRow(name=row.name, condition=row.condition, status="error", error=reason,
+                        node=node)
 
     def record(self, row: ManifestRow, entry: IndexRow, what: str) -> None:
         """Note the row's outcome (``made``, ``skipped``, ``error``) and rewrite index.csv."""
