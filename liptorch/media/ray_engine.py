@@ -135,12 +135,16 @@ class RaySettings:
 @dataclass
 class RayStats:
     """What a Ray run moved: ``put_bytes`` (inputs into the object store, each file once),
-    ``put_files``, ``video_bytes`` (finished videos back to the driver), ``tasks`` submitted."""
+    ``put_files``, ``video_bytes`` (finished videos back to the driver), ``tasks`` submitted,
+    and ``driver_s``: the driver's own time per finished row, summed (fetching the result,
+    writing and hashing the video, rewriting index.csv: what bounds the rows/s one driver can
+    take in)."""
 
     put_bytes: int = 0
     put_files: int = 0
     video_bytes: int = 0
     tasks: int = 0
+    driver_s: float = 0.0
 
 
 def _import_ray():
@@ -433,9 +437,11 @@ def _drive(ray, run: _Run, jobs: list[_Job], rs: RaySettings, on_row, progress_f
             (ref,), _ = ray.wait(list(pending), num_returns=1)
             job = pending.pop(ref)
             current = job.row.name
+            t0 = time.perf_counter()
             entry, what, frames = _collect(ray, run, job, ref, inputs.pop(ref), died, attempts,
                                            stats)
             run.record(job.row, entry, what)
+            stats.driver_s += time.perf_counter() - t0
             current = None
             if frames and progress_factory is not None:
                 bar = progress_factory(job.row.name, frames)
@@ -460,7 +466,6 @@ def _drive(ray, run: _Run, jobs: list[_Job], rs: RaySettings, on_row, progress_f
 def _collect(ray, run: _Run, job: _Job, ref, files: list[Path], died, attempts: int,
              stats: RayStats) -> tuple[Any, str, int]:
     """A finished task's row: (index row, what, frames)."""
-    t0 = time.perf_counter()
     try:
         out = ray.get(ref)
     except died as exc:
@@ -482,6 +487,5 @@ def _collect(ray, run: _Run, job: _Job, ref, files: list[Path], died, attempts: 
     res = out["result"]
     entry = run.made_entry(job, res, hashlib.sha256(data).hexdigest(), out["gl_renderer"],
                            out["node"])
-    log.debug("%s: %d bytes back in %.3f s", job.row.name, len(data), time.perf_counter() - t0)
     return entry, "made", res.frames
 
