@@ -457,7 +457,8 @@ def _drive(ray, run: _Run, jobs: list[_Job], rs: RaySettings, on_row, progress_f
                 ray.cancel(ref)
             log.info("cancelled %d running and %d waiting rows", len(pending), len(queue))
             try:  # a moment for the cancelled workers to remove their temporary folders
-                ray.wait(list(pending), num_returns=len(pending), timeout=_CANCEL_WAIT_S)
+                if pending:
+                    ray.wait(list(pending), num_returns=len(pending), timeout=_CANCEL_WAIT_S)
             except KeyboardInterrupt:  # a second Ctrl-C: stop waiting
                 pass
             run.interrupted(current)
