@@ -37,7 +37,7 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(VENV)/bin/lint-imports  # the stages import downward only (pyproject.toml)
-	$(PY) -m pytest -q -n 2 tests
+	$(PY) -m pytest -q -n 2 --dist loadgroup tests  # loadgroup: one Ray runtime (test_stimuli_ray)
 
 # The newest release of every dependency (torch stays the CPU build), the whole suite there.
 test-latest:
@@ -45,10 +45,10 @@ test-latest:
 	echo "torch==$(TORCH_LOCAL)" > $(LATEST)/torch-constraint.txt
 	$(LATEST)/bin/python -m pip install --quiet --upgrade pip
 	$(LATEST)/bin/python -m pip install --quiet --upgrade --upgrade-strategy eager \
-	    -c $(LATEST)/torch-constraint.txt $(PIP_ARGS) -e ".[test]"
+	    -c $(LATEST)/torch-constraint.txt $(PIP_ARGS) -e ".[test,ray]"
 	$(LATEST)/bin/python .ci/lockcheck.py --diff requirements.lock
 	$(LATEST)/bin/lint-imports
-	$(LATEST)/bin/python -m pytest -q -n 2 tests
+	$(LATEST)/bin/python -m pytest -q -n 2 --dist loadgroup tests
 
 # Regenerate the lock with uv (kept in its own tool venv, so .venv holds only the lock). uv keeps
 # the pins already in the lock unless told: LOCK_ARGS=--upgrade (the default) takes the newest
@@ -57,7 +57,7 @@ LOCK_ARGS ?= --upgrade
 lock:
 	test -x .venv-tools/bin/uv || ($(PYTHON) -m venv .venv-tools && .venv-tools/bin/python -m pip install --quiet uv)
 	echo "torch==$(TORCH_LOCAL)" > .venv-tools/torch-constraint.txt
-	.venv-tools/bin/uv pip compile pyproject.toml --extra test --generate-hashes \
+	.venv-tools/bin/uv pip compile pyproject.toml --extra test --extra ray --generate-hashes \
 	    --python-version 3.11 --annotation-style line \
 	    $(FIND_LINKS) -c .venv-tools/torch-constraint.txt $(LOCK_ARGS) -o requirements.lock
 	@echo "requirements.lock regenerated; run make install && make test, then commit it"
