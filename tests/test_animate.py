@@ -53,7 +53,10 @@ def rig():
     model, w, contours, fit, motion = r["model"], r["w"], r["contours"], r["fit"], r["motion"]
     exprs = [{}, {"mouthPress": 1.0}, {"jawOpen": 0.3, "mouthClose": 0.3}, {"mouthRollUpper": 1.0, "mouthPress": 0.6},
              {"jawOpen": 0.4}, {"jawOpen": 0.25, "mouthFunnel": 0.5}, {"mouthPress": 0.5, "mouthSmile": 0.4}]
-    faces = torch.tensor(np.stack([model.face(w, e) for e in exprs]), dtype=torch.float64)
+    from liptorch.sources.ict.smoothpaths import contour_points
+
+    cp = contour_points(model)  # the motion model's faces end with the smooth contour points
+    faces = torch.tensor(np.stack([cp.extend(model.face(w, e)) for e in exprs]), dtype=torch.float64)
     coeffs = motion.project(faces).double()
     animator = LipAnimator(fit.params, LipConfig(), contours.frame, motion)
     return {"animator": animator, "coeffs": coeffs, "motion": motion, "params": fit.params, "frame": contours.frame}

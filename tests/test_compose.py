@@ -22,9 +22,12 @@ JAW = (0.0, 0.15, 0.35, 0.5, 0.25, 0.0)  # jawOpen per frame: closed, opening, o
 OPEN, CLOSED = 3, 0
 
 
-def build_ict_frames(jaw=JAW, fps=25, identity=3, postures=30, components=8):
-    """A small FramesFile of an ICT speaker (no texture) and the pieces it was made from."""
+def build_ict_frames(jaw=JAW, fps=25, identity=3, postures=30, components=8, smooth=True):
+    """A small FramesFile of an ICT speaker (no texture) and the pieces it was made from;
+    ``smooth=False``: the outer contours along mesh edges (the face cut along whole triangles)."""
     import torch
+
+    from liptorch.geometry.contour_smoothing import ContourSmoothing
 
     from liptorch.geometry.contours import contours_from_dict
     from liptorch.motion.arkit import arkit_to_coeffs
@@ -36,9 +39,10 @@ def build_ict_frames(jaw=JAW, fps=25, identity=3, postures=30, components=8):
     from liptorch.fitting.speaker import Speaker
 
     model = ICTModel.from_npz(require_ict())
-    ps = ict_postures(model, identity, postures)
+    smoothing = ContourSmoothing(enabled=smooth)
+    ps = ict_postures(model, identity, postures, smoothing=smoothing)
     motion = fit_motion(ps, components)
-    contours = contours_from_dict(ict_contours(model, ps.neutral.astype(np.float64)))
+    contours = contours_from_dict(ict_contours(model, ps.neutral.astype(np.float64), smoothing))
     cfg = LipConfig()
     speaker = Speaker(contours, cfg, default_params(cfg), default_params(cfg), {})
     w = torch.zeros(len(jaw), len(motion.expression_names))
@@ -53,6 +57,12 @@ def ict():
     return build_ict_frames()
 
 
+@pytest.fixture(scope="module")
+def ict_raw():
+    """The same speaker with the edge-path contours (the cut along whole triangles)."""
+    return build_ict_frames(smooth=False)
+
+
 def _textured_face_only(ff):
     """The face region alone (no mouth socket, teeth ...), no region names, with a texture:
     the layout of a synthetic speaker (the mouth gets the pouch)."""
@@ -63,8 +73,16 @@ def _textured_face_only(ff):
     yy, xx = np.mgrid[0:64, 0:128]
     tex = np.where((((yy // 8) + (xx // 8)) % 2)[..., None] == 1, [40, 60, 230],
                    [230, 220, 60]).astype(np.uint8)
+    # the smooth contour points (after the model's vertices) come along, renumbered after b
+    paths = {k: np.asarray(v, dtype=np.int64) for k, v in ff.paths.items()}
+    extra = np.unique(np.concatenate(list(paths.values())))
+    extra = extra[extra >= b]
+    ids = np.concatenate([np.arange(b), extra])
+    remap = np.full(ff.n_face_vertices, -1, dtype=np.int64)
+    remap[ids] = np.arange(len(ids))
     return validate_frames(dataclasses.replace(
-        ff, face_mean=ff.face_mean[:b], face_components=ff.face_components[:, :b],
+        ff, face_mean=ff.face_mean[ids], face_components=ff.face_components[:, ids],
+        paths={k: remap[v].astype(np.int32) for k, v in paths.items()},
         face_faces=ff.face_faces[keep], regions={}, face_region=(0, b), texture=tex,
         texture_theta_range=(-math.pi / 2, math.pi / 2), texture_z_range=(-100.0, 100.0)))
 
@@ -156,14 +174,20 @@ def _edge_set(edges):
     return {tuple(e) for e in np.sort(np.asarray(edges), axis=1).tolist()}
 
 
-def test_stitched_mesh_has_no_gap(ict):
+@pytest.mark.parametrize("which", ["ict", "ict_raw"])
+def test_stitched_mesh_has_no_gap(which, request):
     from liptorch.media.compose import Composer, boundary_edges
+    from liptorch.media.junction import junction_gap
 
-    ff = ict["ff"]
+    ff = request.getfixturevalue(which)["ff"]
+    smooth = which == "ict"
     comp = Composer(ff)
     top = comp.topology
     nf = ff.n_face_vertices
-    assert comp.part_names == ["skin", "lips", "seam", "mouth", "teeth", "gums_tongue"]
+    assert top.cut == ("contour" if smooth else "triangles") and top.lip_rim == smooth
+    # along the smooth contour the seam strip is the lips' own rim (lips part)
+    assert comp.part_names == ["skin", "lips", *([] if smooth else ["seam"]), "mouth", "teeth",
+                               "gums_tongue"]
     assert top.rim is not None and not top.pouch  # ICT: the lips are bridged to the socket rim
     # the cut: the face's own lip region (about 1000 vertices around the mouth) is gone
     assert 1000 < top.removed.sum() < 4000
@@ -179,7 +203,8 @@ def test_stitched_mesh_has_no_gap(ict):
         t1 |= _edge_set(np.stack([ids[:-1], ids[1:]], 1))
     # skin + seam + lips: open only where the skin itself is open (its boundary away from the
     # contour) and at the lips' t = 1 inner end; nothing open on the contour or the lips' t = 0
-    sl = _edge_set(boundary_edges(comp.combined_faces(["skin", "seam", "lips"])))
+    parts = ["skin", "lips"] + ([] if smooth else ["seam"])
+    sl = _edge_set(boundary_edges(comp.combined_faces(parts)))
     assert sl == (skin_b - outer_edges) | t1
     t0_ids = set((nf + np.concatenate([np.asarray(s) * m for s in top.strips])).tolist())
     assert not any(a in t0_ids or b in t0_ids for a, b in sl)
@@ -188,7 +213,7 @@ def test_stitched_mesh_has_no_gap(ict):
     everything = _edge_set(boundary_edges(comp.combined_faces()))
     assert everything == _edge_set(boundary_edges(ff.face_faces))
     # consistently oriented: no directed edge is used twice
-    f = comp.combined_faces(["skin", "seam", "lips", "mouth"])
+    f = comp.combined_faces(parts + ["mouth"])
     directed = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
     assert len(np.unique(directed, axis=0)) == len(directed)
     # zero width in every frame: the lips' t = 0 points lie on the face's outer contour
@@ -201,14 +226,20 @@ def test_stitched_mesh_has_no_gap(ict):
             ab = b - a
             t = np.clip(((pts[:, None] - a) * ab).sum(-1) / (ab * ab).sum(-1), 0, 1)
             d = np.linalg.norm(pts[:, None] - (a + t[..., None] * ab), axis=-1).min(1)
-            # exactly on it, but for the corners of the zigzag edge path that the lip model's
-            # arc-length resampling cuts (a few tenths of a mm at most)
-            assert d.max() < 0.3 and np.median(d) < 0.01, (k, key, d.max())
+            # exactly on it, but for what the lip model's arc-length resampling (64 points)
+            # cuts: a few tenths of a mm at the corners of the zigzag edge path, a few hundredths
+            # on the smooth contour (probe: 0.03 fails on the smooth contour, it measures 0.044)
+            assert d.max() < (0.05 if smooth else 0.3) and np.median(d) < 0.01, (k, key, d.max())
+    # the junction gap, read from the parts' boundaries (issue 12: <= 0.1 mm in every frame);
+    # the old cut leaves the skin-coloured seam strip, up to 1.8 mm wide, between them
+    gap = junction_gap(comp)
+    assert (gap <= 0.1).all() if smooth else gap.max() > 1.0, gap
     # per-frame vertices follow the parts
     verts = comp.frame_verts(OPEN)
     assert [v.shape for v in verts] == [(p.n_verts, 3) for p in comp.parts()]
     assert all(v.dtype == np.float32 for v in verts)
-    np.testing.assert_array_equal(verts[1], ff.lips[OPEN])
+    n_chain = len(np.unique(outer)) if smooth else 0
+    np.testing.assert_array_equal(verts[1][n_chain:], ff.lips[OPEN])
 
 
 def test_pouch_and_texture_without_regions(ict):
@@ -237,10 +268,10 @@ def test_pouch_and_texture_without_regions(ict):
     assert (lips_center - pouch) @ ff.axis[2] > 10.0  # behind the lips
 
 
-def test_sparse_paths_are_joined_along_edges_and_bad_ones_reported(ict):
+def test_sparse_paths_are_joined_along_edges_and_bad_ones_reported(ict_raw):
     from liptorch.media.compose import Composer, boundary_edges
 
-    ff = ict["ff"]
+    ff = ict_raw["ff"]
     full = Composer(ff).topology
     sparse = dict(ff.paths)
     for key in ("outer_upper", "outer_lower"):  # every other vertex, like a synthetic speaker's
@@ -346,3 +377,37 @@ def test_render_mouth_changes_and_no_gaps(gl, ict):
     blue = (img[..., 2] > img[..., 0] + 40).mean()
     yellow = (img[..., 0] > img[..., 2] + 60).mean()
     assert blue > 0.05 and yellow > 0.05
+
+
+# ---- the golden image at mouth framing (issue 12, item 4) ---------------------------------------
+
+GW, GH = 320, 240  # issue 12's 960x720 mouth framing, scaled down; the rim still shows
+
+
+def _mouth_frames(ff):
+    """The closed (0) and open (3) frames side by side at mouth framing, front camera."""
+    from liptorch.media.compose import Composer
+    from liptorch.media.renderer import FaceRenderer, RenderSettings
+
+    comp = Composer(ff)
+    center, radius = comp.framing("mouth")
+    s = RenderSettings(width=GW, height=GH, camera="front", target_center=center,
+                       target_radius=radius)
+    with FaceRenderer(comp.parts(), s) as r:
+        return np.concatenate([r.render(comp.frame_verts(k), frame=k) for k in (CLOSED, OPEN)], 1)
+
+
+def test_golden_mouth_framing_smooth_border(gl, ict, ict_raw):
+    """The fixture's ICT identity 3 composed with the smooth contour cut, closed and open, against
+    tests/golden/compose_ict_mouth.png (the comparison of tests/test_render.py).  Probe: the same
+    speaker with the old cut (edge-path contours, the face cut along whole triangles, the
+    skin-coloured seam) must fail it — measured: 20 805 of 153 600 pixels differ by more than 2
+    levels, up to 153, along the upper lip's stepped border and the corners' pale rim."""
+    from test_render import UPDATE, compare_golden, image_mismatch, load_golden
+
+    img = _mouth_frames(ict["ff"])
+    compare_golden("compose_ict_mouth", img)
+    if UPDATE:
+        return
+    old = _mouth_frames(ict_raw["ff"])
+    assert image_mismatch(load_golden("compose_ict_mouth"), old) is not None

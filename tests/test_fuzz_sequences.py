@@ -344,7 +344,7 @@ def test_animate_refuses_mismatched_models_and_outputs(rig, out, capsys, tmp_pat
     seq = rig["dir"] / "seq.npz"
     msg = expect_refused(_animate(rig, "--coeffs", seq, "-o", out / "f.npz",
                                   speaker="synthetic.pt"), capsys, out, "topology")
-    assert "39/39/41/35" in msg and "41/41/41/41" in msg  # both counts named
+    assert "99/85/41/35" in msg and "41/41/41/41" in msg  # both counts named (smooth outer contours)
     metres = rewrite(rig["dir"] / "motion.npz", tmp_path / "mm.npz", mean=lambda m: m / 1000)
     expect_refused(["animate", rig["dir"] / "speaker.pt", metres, "--coeffs", seq, "-o",
                     out / "f.npz"], capsys, out, "mouth", "mm")

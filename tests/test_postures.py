@@ -65,8 +65,11 @@ def test_mouth_expression_names_exist(model):
 
 
 def test_ict_postures_shapes_and_identity(model, ict_set):
+    from liptorch.sources.ict.smoothpaths import contour_points
+
     ps = ict_set
-    v = model.n_vertices
+    cp = contour_points(model)
+    v = model.n_vertices + cp.n_points  # the smooth outer contour points come after the model's
     assert ps.verts.shape == (COUNT, v, 3) and ps.verts.dtype == np.float32
     assert ps.faces.shape == model.faces.shape and ps.faces.dtype == np.int32
     assert ps.axis.shape == (3, 3) and ps.axis.dtype == np.float64
@@ -74,17 +77,16 @@ def test_ict_postures_shapes_and_identity(model, ict_set):
     assert ps.expression_modes.shape == (model.n_expressions, v, 3)
     assert ps.expression_names == list(model.expression_names)
     assert ps.face_region == model.regions["face"] and ps.regions == model.regions
-    paths = model.lip_paths()
     for k in PATH_KEYS:
-        np.testing.assert_array_equal(getattr(ps, k), paths[k])
+        np.testing.assert_array_equal(getattr(ps, k), cp.paths[k])
     # posture 0: the neutral face of the `liptorch ict --seed SEED` identity
-    neutral = model.face(model.identity_weights(SEED))
+    neutral = cp.extend(model.face(model.identity_weights(SEED)))
     np.testing.assert_allclose(ps.verts[0], neutral, atol=1e-3)
     np.testing.assert_allclose(ps.neutral, neutral, atol=1e-3)
     assert not np.any(ps.expr_weights[0])
     # every posture is the ICT face of its weights
-    faces = model.faces_from_weights(ps.expr_weights.astype(np.float64),
-                                     model.identity_weights(SEED))
+    faces = cp.extend(model.faces_from_weights(ps.expr_weights.astype(np.float64),
+                                               model.identity_weights(SEED)))
     np.testing.assert_allclose(ps.verts, faces, atol=2e-3)
     np.testing.assert_allclose(ps.neutral + np.einsum("e,evc->vc", ps.expr_weights[5],
                                                       ps.expression_modes), ps.verts[5], atol=2e-3)

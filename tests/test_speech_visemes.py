@@ -150,8 +150,8 @@ def test_ict_targets_from_the_motion_model_equal_those_posed_on_the_model(ict, r
     a = ict_target_faces(rig["motion"])
     b = viseme_faces_ict(ict, rig["w"])
     assert list(a) == list(b)
-    for k in a:
-        assert np.abs(a[k] - b[k]).max() < 2e-3  # float32 storage of the posture set (mm)
+    for k in a:  # (the motion model's faces end with the smooth contour points)
+        assert np.abs(a[k][:len(b[k])] - b[k]).max() < 2e-3  # float32 storage of the posture set (mm)
 
 
 def test_synthetic_targets_follow_its_articulations(synth):
@@ -278,7 +278,7 @@ def test_viseme_postures_join_the_posture_set(rig, ict):
     # the weights are in the posture set's expression order: neutral + w @ modes is the posture
     rebuilt = ps.neutral[None] + np.einsum("ce,evk->cvk", vp.expr_weights, ps.expression_modes)
     assert np.abs(rebuilt - vp.verts).max() < 1e-3
-    assert np.abs(vp.verts[vp.names.index("viseme:open")]
+    assert np.abs(vp.verts[vp.names.index("viseme:open")][:ict.n_vertices]
                   - ict.face(ict.identity_weights(3), {"jawOpen": 0.42})).max() < 1e-3
     joined = append_visemes(ps, vp)
     assert joined.n_postures == 40 + len(vp.names) and joined.expr_weights.shape[0] == 50

@@ -16,12 +16,16 @@ def add_parser(sub) -> None:
                    help="expression weights in [0, 1] (ARKit blendshapes), e.g. jawOpen=0.3")
     s.add_argument("--pack", metavar="NPZ",
                    help="also write the loaded model as a packed npz (load it later with --npz)")
+    s.add_argument("--raw-contours", action="store_true",
+                   help="outer lip contours along mesh edges (the staircase) instead of the smooth "
+                        "contour points (for comparison; pair with postures --raw-contours)")
     s.add_argument("-o", "--output", required=True, help="output folder")
     s.set_defaults(func=run)
 
 
 def run(a) -> None:
     from ..io.outputs import check_output_dir, check_output_file, output_folder
+    from ..geometry.contour_smoothing import ContourSmoothing
     from ..sources.ict import ICTModel, write_ict
 
     if (a.npz is None) == (a.facekit is None):
@@ -41,7 +45,8 @@ def run(a) -> None:
         expressions[name] = w
     model = ICTModel.from_npz(a.npz) if a.npz else ICTModel.from_facekit(a.facekit)
     with output_folder(out):  # all files or none
-        paths = write_ict(model, out, seed=a.seed, expressions=expressions)
+        paths = write_ict(model, out, seed=a.seed, expressions=expressions,
+                          smoothing=ContourSmoothing(enabled=not a.raw_contours))
     if pack is not None:
         paths["pack"] = model.save_npz(pack)
     for k, p in paths.items():

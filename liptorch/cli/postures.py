@@ -32,6 +32,9 @@ def add_parser(sub) -> None:
                    help="append a posture per viseme target (the default table, or TABLE.json)")
     s.add_argument("--viseme-weight", type=float, default=None, metavar="W",
                    help="PCA weight of each viseme posture (default 0.5 x --count)")
+    s.add_argument("--raw-contours", action="store_true",
+                   help="outer lip contours along mesh edges instead of the smooth contour points "
+                        "(for comparison; the speaker's contours must match: ict --raw-contours)")
     s.add_argument("-o", "--output", required=True, help="postures.npz")
     s.set_defaults(func=run)
 
@@ -41,6 +44,7 @@ def run(a) -> None:
     from ..sources.ict import ICTModel
     from ..io.outputs import check_output_file
     from ..io.postureset import MAX_POSTURE_WEIGHT, MAX_POSTURES_BYTES, save_postures
+    from ..geometry.contour_smoothing import ContourSmoothing
     from ..motion.postures import ict_postures
 
     check_output_file(a.output, arg="-o/--output", suffixes=(".npz",))
@@ -71,7 +75,8 @@ def run(a) -> None:
                           f"limit of a posture set), got {a.count}")
     # progress bars only on a terminal (disable=None), so piped stderr keeps one-line errors
     with tqdm(total=a.count, unit="posture", desc="postures", leave=False, disable=None) as bar:
-        ps = ict_postures(model, a.seed, a.count, rng_seed=a.rng_seed, progress=bar.update)
+        ps = ict_postures(model, a.seed, a.count, rng_seed=a.rng_seed, progress=bar.update,
+                          smoothing=ContourSmoothing(enabled=not a.raw_contours))
     n_random = ps.n_postures
     if table is not None:
         from ..speech.visemes import append_visemes, viseme_postures

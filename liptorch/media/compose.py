@@ -17,6 +17,15 @@ Topology (computed once per :class:`Composer`, see :func:`compose_topology`):
   whose consecutive vertices are not mesh edges (a synthetic speaker's contours take every
   third mesh column) are first joined up along the shortest face-region edge paths
   (:func:`densify_paths`).
+* **Cut along a smooth contour.**  When the outer paths run through vertices that no face
+  triangle uses (the smooth contour points of :mod:`liptorch.sources.ict.smoothpaths`: points on
+  face edges, appended after the model's vertices), each is matched to the face edge it lies on
+  (:func:`~liptorch.media.seams.contour_point_edges`, on the mean face) and the face triangles
+  the contour crosses are split along it (:func:`~liptorch.media.seams.split_along_contour`: each
+  crossed triangle's polygon, with the points on its edges, cut by the contour's chords into
+  convex pieces, each fanned): the hole's boundary is then the smooth contour itself, every
+  frame, since the points are fixed combinations of two face vertices.  The lip region flood
+  fill runs on the split mesh.  Otherwise (edge paths) the cut is along whole triangles.
 * **Seam.**  Sample 0 (t = 0, the point P_o on the outer contour) of every lip section lies on
   the face's outer contour polyline (the lip model resamples exactly that polyline).  A zipper
   strip joins the face's contour loop and the lips' t = 0 loop (sections in the order of
@@ -25,7 +34,11 @@ Topology (computed once per :class:`Composer`, see :func:`compose_topology`):
   face and lips.  Its triangles have zero width (up to the few hundredths of a mm, at most a few
   tenths where the lips' arc-length resampling cuts a corner of the zigzag edge path of the
   contour), and the strip is topologically closed on both sides, so there is never a gap,
-  whatever the frame.
+  whatever the frame.  Along a smooth contour (untextured lips) the strip joins the face's
+  contour chain to the lips' *second* samples instead and belongs to the lips part, lip
+  coloured: it replaces the lips' first row, so the lip surface starts exactly on the face's
+  boundary (no skin-coloured sliver where the lips' sparse P_o chords cut the curve: up to
+  0.75 mm at the corners of a 20-section lower lip) and its triangles are of the lips' size.
 * **Mouth interior.**  Where removing the lips exposed an edge of another surface (ICT: the rim
   of the mouth socket), a second zipper strip joins the lips' t = 1 loop (their inner end, P_b)
   to that rim, rendered dark.  Without such a rim (e.g. a synthetic face whose whole mouth lies
@@ -44,7 +57,8 @@ Render parts (in draw order; see :meth:`Composer.parts`):
                 :mod:`liptorch.media.framesfile` gives the mapping).
 ``lips``        the lip model; visible part (region 0) lip coloured or textured through the fixed
                 ``lip_uv``, the inside (region 1) darker and redder; double sided.
-``seam``        the zipper strip, skin coloured, double sided.
+``seam``        the zipper strip, skin coloured, double sided (not there when it is the lips'
+                rim, the cut along a smooth contour).
 ``mouth``       the mouth interior strip or pouch, dark, double sided.
 ``teeth``       ICT ``teeth`` (ivory), when present.
 ``gums_tongue`` ICT ``gums_tongue`` (pink), when present.
@@ -66,8 +80,8 @@ from ..geometry.sections import SectionLayout
 from .framesfile import FramesFile
 from .renderer import RenderPart
 from .seams import (
-    _arc, _loops, _project_arc, _wind, boundary_edges, cylindrical_uv, densify_paths,
-    lip_region_triangles, zipper,
+    _arc, _loops, _project_arc, _wind, boundary_edges, contour_point_edges, cylindrical_uv,
+    densify_paths, lip_region_triangles, split_along_contour, zipper,
 )
 
 log = logging.getLogger(__name__)
@@ -127,6 +141,12 @@ class CompositionTopology:
     strips: tuple[list[int], list[int]]
     lip_t0: dict[str, np.ndarray]
     lip_t1: dict[str, np.ndarray]
+    #: "contour": the face split along smooth contour points; "triangles": cut along whole
+    #: triangles of edge paths
+    cut: str = "triangles"
+    #: the seam strip joins the face's chain to the lips' second samples and belongs to the lips
+    #: part, replacing their first row (the contour cut of untextured lips)
+    lip_rim: bool = False
 
     @property
     def n_combined(self) -> int:
@@ -165,33 +185,57 @@ def compose_topology(ff: FramesFile, frame: int = 0) -> CompositionTopology:
     faces = ff.face_faces.astype(np.int64)
     face = ff.face_verts(frame, frame + 1)[0].astype(np.float64)
     lips = ff.lips[frame].astype(np.float64)
-    paths = densify_paths(faces, ff.face_region, face,
-                          {k: v.astype(np.int64) for k, v in ff.paths.items()})
+    raw = {k: v.astype(np.int64) for k, v in ff.paths.items()}
+    outer_ids = np.concatenate([raw["outer_upper"], raw["outer_lower"]])
+    in_mesh = np.zeros(nf, dtype=bool)
+    in_mesh[faces.ravel()] = True
+    floating = np.unique(outer_ids[~in_mesh[outer_ids]])
+    a_reg, b_reg = ff.face_region
+    if len(floating):
+        # the smooth contour (contour points on edges): split the triangles it crosses
+        mean = ff.face_mean.astype(np.float64)
+        in_face = ((faces >= a_reg) & (faces < b_reg)).all(axis=1)
+        e, w = contour_point_edges(mean[floating], mean, faces[in_face])
+        on_edge = {int(p): (int(a), int(b), float(x)) for p, (a, b), x in zip(floating, e, w)}
+        cut, replaced, parent = split_along_contour(
+            faces, mean, [raw["outer_upper"], raw["outer_lower"]], on_edge)
+        in_region = np.concatenate([in_face[~replaced], in_face[parent]])
+        paths = raw
+    else:
+        paths = densify_paths(faces, ff.face_region, face, raw)
+        cut, replaced, in_region = faces, np.zeros(len(faces), dtype=bool), None
 
-    lip_tri = lip_region_triangles(faces, ff.face_region, paths, nf)
+    lip_tri = lip_region_triangles(cut, ff.face_region, paths, nf, in_region)
     outer_v = np.zeros(nf, dtype=bool)
     outer_v[np.concatenate([paths["outer_upper"], paths["outer_lower"]])] = True
     used = np.zeros(nf, dtype=bool)
-    used[faces[lip_tri].ravel()] = True
+    used[cut[lip_tri].ravel()] = True
     interior_v = used & ~outer_v
-    removed = lip_tri | interior_v[faces].any(axis=1)
-    skin = faces[~removed]
+    removed_cut = lip_tri | interior_v[cut].any(axis=1)
+    skin = cut[~removed_cut]
+    removed = replaced.copy()
+    removed[~replaced] = removed_cut[:int((~replaced).sum())]
 
     m, layout = _lip_layout(ff)
     up, lo = layout.strips()
     t0 = {"upper": nf + np.asarray(up) * m, "lower": nf + np.asarray(lo) * m}
     t1 = {"upper": nf + np.asarray(up) * m + m - 1, "lower": nf + np.asarray(lo) * m + m - 1}
 
-    # seam: face contour chains and lip t = 0 chains, corner A -> corner B
+    # seam: face contour chains and lip t = 0 chains, corner A -> corner B.  Along the smooth
+    # contour the strip joins the face's chain to the lips' second samples instead: it replaces
+    # the lips' first row (P_o to sample 1), so the lip surface starts on the face's boundary
+    # with triangles of the lips' own size (no slivers, whose normals would be noise)
+    lip_rim = bool(len(floating)) and not ff.has_texture  # textured lips keep their own UVs
     seam_parts = []
     for key, name in (("outer_upper", "upper"), ("outer_lower", "lower")):
         chain = paths[key]
         poly = face[chain]
         s_face = _arc(poly)
-        pts = lips[t0[name] - nf]
+        row = t0[name] + 1 if lip_rim else t0[name]
+        pts = lips[t0[name] - nf]  # where each section meets the contour: P_o, on the chain
         s_lip = _project_arc(pts, poly)
         s_lip[0], s_lip[-1] = 0.0, 1.0
-        seam_parts.append(_wind(zipper(chain, s_face, t0[name], s_lip), chain, skin))
+        seam_parts.append(_wind(zipper(chain, s_face, row, s_lip), chain, skin))
     seam = np.concatenate(seam_parts)
 
     # mouth interior: the rim exposed by the cut, else a pouch
@@ -223,7 +267,8 @@ def compose_topology(ff: FramesFile, frame: int = 0) -> CompositionTopology:
                                outer={k: paths[k] for k in ("outer_upper", "outer_lower")},
                                skin_faces=skin, seam=seam,
                                interior=interior, rim=rim, pouch=pouch, samples=m,
-                               strips=(up, lo), lip_t0=t0, lip_t1=t1)
+                               strips=(up, lo), lip_t0=t0, lip_t1=t1,
+                               cut="contour" if len(floating) else "triangles", lip_rim=lip_rim)
 
 
 def _bridge(rim: np.ndarray, face: np.ndarray, lips: np.ndarray, t1: dict, nf: int,
@@ -331,6 +376,9 @@ class Composer:
         lip_faces = ff.lip_faces.astype(np.int64) + nf
         lids = np.arange(nf, nf + top.n_lips)
         inside = ff.region == 1
+        # along a smooth contour the seam strip is the lips' own rim: lip coloured and lit
+        # with the lips (one part, so their normals are shared), reaching the face's boundary
+        rim_in_lips = top.lip_rim
         if ff.has_texture:
             lcol = np.ones((top.n_lips, 3), np.float32)
             lcol[inside] = col.lips_inside_textured
@@ -339,9 +387,17 @@ class Composer:
             lcol = np.tile(np.asarray(col.lips, np.float32), (top.n_lips, 1))
             lcol[inside] = col.lips_inside
             kw = dict(colors=lcol)
+        if rim_in_lips:
+            chain = np.unique(np.concatenate([top.outer["outer_upper"], top.outer["outer_lower"]]))
+            lids = np.concatenate([chain, lids])
+            first_row = ((lip_faces - nf) % top.samples == 0).any(axis=1)
+            lip_faces = np.concatenate([lip_faces[~first_row], top.seam])
+            kw["colors"] = np.concatenate(
+                [np.tile(np.asarray(col.lips, np.float32), (len(chain), 1)), lcol])
         specs.append(("lips", lip_faces, kw | {"ids": lids, "double_sided": True}))
 
-        specs.append(("seam", top.seam, {"colors": col.skin, "double_sided": True}))
+        if not rim_in_lips:
+            specs.append(("seam", top.seam, {"colors": col.skin, "double_sided": True}))
         specs.append(("mouth", top.interior, {"colors": col.mouth, "double_sided": True}))
         for name, f in groups:
             specs.append((name, f, {"colors": getattr(col, name)}))

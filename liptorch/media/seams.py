@@ -15,7 +15,8 @@ from ..geometry.polyline import arc_length, project_on_polyline
 
 log = logging.getLogger(__name__)
 
-__all__ = ["densify_paths", "lip_region_triangles", "zipper", "boundary_edges", "cylindrical_uv"]
+__all__ = ["densify_paths", "lip_region_triangles", "zipper", "boundary_edges", "cylindrical_uv",
+           "contour_point_edges", "split_along_contour"]
 
 
 # --------------------------------------------------------------------------------------------
@@ -99,17 +100,19 @@ def densify_paths(faces: np.ndarray, face_region: tuple[int, int], verts: np.nda
 
 
 def lip_region_triangles(faces: np.ndarray, face_region: tuple[int, int],
-                         paths: dict[str, np.ndarray], n_vertices: int) -> np.ndarray:
+                         paths: dict[str, np.ndarray], n_vertices: int,
+                         in_region: np.ndarray | None = None) -> np.ndarray:
     """``(Ff,) bool``: the face-region triangles inside the outer lip contour.
 
-    Flood fill over triangles of the face region (all three corners in ``face_region``) that
+    Flood fill over triangles of the face region (all three corners in ``face_region``, or
+    the triangles ``in_region (Ff,) bool`` says) that
     share an edge, never crossing an edge of ``outer_upper`` / ``outer_lower``, from the
     triangles that touch ``inner_upper`` / ``inner_lower``.  Raises FrameInputError when the
     outer paths do not follow mesh edges or when the fill leaks past the outer contour.
     """
     faces = np.asarray(faces, dtype=np.int64)
     lo, hi = face_region
-    in_face = ((faces >= lo) & (faces < hi)).all(axis=1)
+    in_face = ((faces >= lo) & (faces < hi)).all(axis=1) if in_region is None else in_region
     fidx = np.flatnonzero(in_face)
     sub = faces[fidx]
     n = n_vertices
@@ -234,3 +237,140 @@ def cylindrical_uv(points: np.ndarray, axis: np.ndarray, theta_range: tuple[floa
     z = d @ up
     (tlo, thi), (zlo, zhi) = theta_range, z_range
     return np.stack([(theta - tlo) / (thi - tlo), (z - zlo) / (zhi - zlo)], 1).astype(np.float32)
+
+
+# --------------------------------------------------------------------------------------------
+# the face cut along a smooth contour (contour points on edges)
+# --------------------------------------------------------------------------------------------
+
+def contour_point_edges(points: np.ndarray, verts: np.ndarray, faces: np.ndarray,
+                        tol_mm: float = 1e-3) -> tuple[np.ndarray, np.ndarray]:
+    """The mesh edge each of ``points (K, 3)`` lies on: ``(edges (K, 2), w (K,))`` with
+    ``point = (1 − w)·verts[a] + w·verts[b]`` (the least-squares w on the nearest edge of
+    ``faces``).  A point farther than ``tol_mm`` from every edge is a FrameInputError."""
+    e = np.unique(np.sort(_edges(np.asarray(faces, dtype=np.int64)), 1), axis=0)
+    a, b = verts[e[:, 0]].astype(np.float64), verts[e[:, 1]].astype(np.float64)
+    ab = b - a
+    ll = np.maximum((ab * ab).sum(1), 1e-18)
+    lo, hi = np.minimum(a, b), np.maximum(a, b)
+    out_e = np.zeros((len(points), 2), dtype=np.int64)
+    out_w = np.zeros(len(points))
+    for k, p in enumerate(np.asarray(points, dtype=np.float64)):
+        cand = np.flatnonzero(((p >= lo - 0.01) & (p <= hi + 0.01)).all(1))
+        if not len(cand):
+            raise FrameInputError(f"contour point {k}: expected it on an edge of the face mesh, "
+                                  f"got none within 0.01 mm")
+        t = np.clip(((p - a[cand]) * ab[cand]).sum(1) / ll[cand], 0, 1)
+        d = np.linalg.norm(a[cand] + t[:, None] * ab[cand] - p, axis=1)
+        j = int(np.argmin(d))
+        if d[j] > tol_mm:
+            raise FrameInputError(f"contour point {k}: expected it on an edge of the face mesh "
+                                  f"(within {tol_mm:g} mm), got {d[j]:.3g} mm from the nearest")
+        out_e[k], out_w[k] = e[cand[j]], t[j]
+    return out_e, out_w
+
+
+def split_along_contour(faces: np.ndarray, verts: np.ndarray, loops: list[np.ndarray],
+                        on_edge: dict[int, tuple[int, int, float]]
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Split the triangles that contour chains cross, so that every chain step is a mesh edge.
+
+    ``faces (F, 3)``; ``verts (V', 3)`` positions (of every id, the contour points included;
+    used to pick non-degenerate triangulations); ``loops``: chains of vertex ids (mesh vertices
+    or contour points); ``on_edge``: contour point id → (a, b, w), the edge it lies on and where.
+    Returns ``(new_faces (F', 3), replaced (F,) bool, parent (F' − (~replaced).sum(),) int64)``:
+    the triangles of ``faces`` that were not split followed by the pieces of the split ones (each
+    piece keeps its parent's winding), which of ``faces`` were split, and each piece's parent.  A chain step whose two ends share no triangle is a
+    FrameInputError.
+    """
+    faces = np.asarray(faces, dtype=np.int64)
+    edge_tris: dict[tuple[int, int], list[int]] = {}
+    vert_tris: dict[int, list[int]] = {}
+    for f, (a, b, c) in enumerate(faces.tolist()):
+        for u, v in ((a, b), (b, c), (c, a)):
+            edge_tris.setdefault((min(u, v), max(u, v)), []).append(f)
+        for u in (a, b, c):
+            vert_tris.setdefault(u, []).append(f)
+    # points on each edge, sorted by w from the smaller id
+    by_edge: dict[tuple[int, int], list[tuple[float, int]]] = {}
+    for pid, (a, b, w) in on_edge.items():
+        key = (min(a, b), max(a, b))
+        if key not in edge_tris:
+            raise FrameInputError(f"contour point {pid}: expected its edge ({a}, {b}) in the face "
+                                  f"mesh, got no triangle with it")
+        by_edge.setdefault(key, []).append((w if a < b else 1.0 - w, pid))
+    for v in by_edge.values():
+        v.sort()
+
+    def tris_of(pid: int) -> set[int]:
+        if pid in on_edge:
+            a, b, _ = on_edge[pid]
+            return set(edge_tris[(min(a, b), max(a, b))])
+        return set(vert_tris.get(pid, []))
+
+    def same_edge(x: int, y: int) -> bool:
+        ex = {on_edge[x][0], on_edge[x][1]} if x in on_edge else {x}
+        ey = {on_edge[y][0], on_edge[y][1]} if y in on_edge else {y}
+        return (len(ex) == 2 and ey <= ex) or (len(ey) == 2 and ex <= ey)
+
+    chords: dict[int, list[tuple[int, int]]] = {}
+    for loop in loops:
+        for x, y in zip(loop[:-1].tolist(), loop[1:].tolist()):
+            if same_edge(x, y):
+                continue  # runs along an edge: that edge is split at both, nothing to cut
+            common = tris_of(x) & tris_of(y)
+            if not common:
+                raise FrameInputError(f"contour: expected consecutive points {x} and {y} on one "
+                                      f"triangle of the face mesh, got none shared")
+            chords.setdefault(min(common), []).append((x, y))
+    touched = set(chords)
+    for key in by_edge:
+        touched.update(edge_tris[key])
+    replaced = np.zeros(len(faces), dtype=bool)
+    pieces: list[tuple[int, int, int]] = []
+    parent: list[int] = []
+    for f in sorted(touched):
+        a, b, c = faces[f].tolist()
+        poly: list[int] = []
+        for u, v in ((a, b), (b, c), (c, a)):
+            poly.append(u)
+            pts = [pid for _, pid in by_edge.get((min(u, v), max(u, v)), [])]
+            poly.extend(pts if u < v else pts[::-1])
+        polys = [poly]
+        for x, y in chords.get(f, []):
+            found = False
+            for i, pg in enumerate(polys):
+                if x in pg and y in pg:
+                    found = True
+                    ix, iy = sorted((pg.index(x), pg.index(y)))
+                    if iy - ix in (1, len(pg) - 1):
+                        continue  # already an edge of this piece
+                    polys[i:i + 1] = [pg[ix:iy + 1], pg[iy:] + pg[:ix + 1]]
+                    break
+            if not found:
+                raise FrameInputError(f"contour: chord {x}-{y} does not split triangle {f}")
+        replaced[f] = True
+        for pg in polys:
+            tri = _fan(pg, verts)
+            pieces.extend(tri)
+            parent.extend([f] * len(tri))
+    new = np.concatenate([faces[~replaced], np.asarray(pieces, dtype=np.int64).reshape(-1, 3)])
+    return new, replaced, np.asarray(parent, dtype=np.int64)
+
+
+def _fan(poly: list[int], verts: np.ndarray) -> list[tuple[int, int, int]]:
+    """Triangulate a convex polygon (vertex ids in order) as a fan from the apex that makes its
+    smallest triangle largest (no zero-area triangles where points are collinear)."""
+    n = len(poly)
+    if n == 3:
+        return [tuple(poly)]
+    p = verts[poly].astype(np.float64)
+    best, best_i = -1.0, 0
+    for i in range(n):
+        o = p[i]
+        areas = [np.linalg.norm(np.cross(p[(i + j) % n] - o, p[(i + j + 1) % n] - o))
+                 for j in range(1, n - 1)]
+        if min(areas) > best:
+            best, best_i = min(areas), i
+    r = poly[best_i:] + poly[:best_i]
+    return [(r[0], r[j], r[j + 1]) for j in range(1, n - 1)]

@@ -85,7 +85,7 @@ def posture_weights(expression_names, count: int, rng: np.random.Generator) -> n
 
 
 def ict_postures(model, seed: int | None, count: int, rng_seed: int | None = None,
-                 chunk: int = 32, progress=None) -> PostureSet:
+                 chunk: int = 32, progress=None, smoothing=None) -> PostureSet:
     """``count`` postures of one ICT speaker.
 
     ``model``: a :class:`liptorch.sources.ict.ICTModel`; ``seed``: the identity, as for
@@ -94,7 +94,19 @@ def ict_postures(model, seed: int | None, count: int, rng_seed: int | None = Non
     (:func:`posture_weights`), deterministic from ``rng_seed`` (default: from ``seed``).
     ``axis`` is :func:`liptorch.sources.ict.scanner_axis` of the neutral face.  The faces are posed
     ``chunk`` at a time; ``progress(n)`` (optional) is called after each chunk with its size.
+
+    ``smoothing``: a :class:`~liptorch.geometry.contour_smoothing.ContourSmoothing` (default:
+    on).  When on, the smooth outer contour points of :mod:`liptorch.sources.ict.smoothpaths`
+    are appended after the model's vertices of every posture (and of ``neutral`` and
+    ``expression_modes``) and the outer paths index them, so the motion model, the animator and
+    the composition all use the smooth contour; off, the paths are the edge paths.
     """
+    from ..geometry.contour_smoothing import ContourSmoothing
+
+    if smoothing is None:
+        smoothing = ContourSmoothing()
+    if not isinstance(smoothing, ContourSmoothing):
+        raise ConfigError(f"smoothing: expected a ContourSmoothing, got {type(smoothing).__name__}")
     from ..sources.ict import scanner_axis
 
     if isinstance(count, bool) or not isinstance(count, numbers.Integral) or count < 1:
@@ -121,6 +133,13 @@ def ict_postures(model, seed: int | None, count: int, rng_seed: int | None = Non
             progress(stop - start)
     ax = scanner_axis(model, neutral)
     paths = model.lip_paths()
+    modes = model.expression_modes * np.float32(10.0)
+    if smoothing.enabled:
+        from ..sources.ict.smoothpaths import contour_points
+
+        cp = contour_points(model, smoothing)
+        verts, neutral, modes = cp.extend(verts), cp.extend(neutral), cp.extend(modes)
+        paths = cp.paths
     ps = PostureSet(
         verts=verts,
         faces=model.faces.astype(np.int32),
@@ -130,8 +149,9 @@ def ict_postures(model, seed: int | None, count: int, rng_seed: int | None = Non
         face_region=tuple(int(x) for x in model.regions["face"]),
         regions={k: (int(a), int(b)) for k, (a, b) in model.regions.items()},
         neutral=neutral.astype(np.float32),
-        expression_modes=(model.expression_modes * np.float32(10.0)).astype(np.float32),
+        expression_modes=modes.astype(np.float32),
         expression_names=list(model.expression_names),
     )
-    log.info("ICT postures: identity seed %s, %d postures, %d vertices", seed, count, n_v)
+    log.info("ICT postures: identity seed %s, %d postures, %d vertices (%s contours)", seed, count,
+             ps.n_vertices, "smooth" if smoothing.enabled else "edge-path")
     return ps

@@ -13,7 +13,9 @@ import trimesh
 from ...errors import ConfigError
 from ...io.outputs import atomic_path
 from .lippaths import lip_vertex_masks, region_faces
+from ...geometry.contour_smoothing import ContourSmoothing
 from .model import ICTModel
+from .smoothpaths import contour_points
 from .obj import CONTOUR_FORMAT, CONTOUR_KEYS
 
 log = logging.getLogger(__name__)
@@ -55,16 +57,28 @@ def mouth_scan_settings(contours_doc: dict, noise_mm: float = 0.1, seed: int = 0
                         theta_range_deg=(-60, 60), z_range_mm=(-40, 40))
 
 
-def ict_contours(model: ICTModel, verts_mm) -> dict:
+def ict_contours(model: ICTModel, verts_mm, smoothing: ContourSmoothing = ContourSmoothing()) -> dict:
     """The lip contours of a posed face in the contour-file format (``liptorch-contours/1``).
 
     ``verts_mm: (V, 3) float`` in millimetres.  Returns ``{"format", "units": "mm", "axis",
     "outer_upper", "outer_lower", "inner_upper", "inner_lower"}``, each contour a list of
-    ``[x, y, z]`` (directions as in :meth:`ICTModel.lip_paths`); JSON-serialisable.
+    ``[x, y, z]`` (directions as in :meth:`ICTModel.lip_paths`); JSON-serialisable.  The outer
+    contours are the smooth contour points of :mod:`.smoothpaths` (``smoothing.enabled``, the
+    default), else the edge paths' vertices.  ``verts_mm`` may also be a face with the contour
+    points appended (``(V + Nc, 3)``, the faces of :func:`~liptorch.motion.postures.ict_postures`):
+    the points are recomputed from its first V vertices.
     """
-    v = _check_verts(model, verts_mm)
-    paths = model.lip_paths()
+    v = np.asarray(verts_mm)
+    if smoothing.enabled and v.ndim == 2 and len(v) > model.n_vertices:
+        if len(v) == model.n_vertices + contour_points(model, smoothing).n_points:
+            v = v[:model.n_vertices]
+    v = _check_verts(model, v)
     out = {"format": CONTOUR_FORMAT, "units": "mm", "axis": scanner_axis(model, v)}
+    if smoothing.enabled:
+        cp = contour_points(model, smoothing)
+        v, paths = cp.extend(v), cp.paths
+    else:
+        paths = model.lip_paths()
     for key in CONTOUR_KEYS:
         out[key] = v[paths[key]].tolist()
     return out
@@ -126,13 +140,14 @@ def lip_masks(model: ICTModel) -> dict[str, np.ndarray]:
 
 
 def write_ict(model: ICTModel, out_dir: str | os.PathLike, seed: int | None = None,
-              expressions: Mapping[str, float] | None = None) -> dict[str, Path]:
+              expressions: Mapping[str, float] | None = None,
+              smoothing: ContourSmoothing = ContourSmoothing()) -> dict[str, Path]:
     """Write one posed ICT face to ``out_dir``; returns ``{"face", "gt", "contours"}`` paths.
 
     ``face.ply``: the face region (the simulated scan), ``gt.ply``: all regions (ground truth
     with the inside of the mouth), ``contours.json``: :func:`ict_contours`.  All in mm, each
     written atomically.  ``seed`` picks the identity (:meth:`ICTModel.identity_weights`),
-    ``expressions`` as for :meth:`ICTModel.face`.
+    ``expressions`` as for :meth:`ICTModel.face`, ``smoothing`` as for :func:`ict_contours`.
     """
     out = Path(out_dir)
     verts = model.face(model.identity_weights(seed), expressions)
@@ -141,7 +156,7 @@ def write_ict(model: ICTModel, out_dir: str | os.PathLike, seed: int | None = No
     for key, regions in (("face", ("face",)), ("gt", "all")):
         meshes[key] = face_mesh(model, verts, regions)
         meshes[key].metadata.pop("ict_vertex_ids", None)
-    contours = ict_contours(model, verts)
+    contours = ict_contours(model, verts, smoothing)
     from ...geometry.contours import contours_from_dict
 
     contours_from_dict(contours, source="ICT contours")  # refused before anything is written
