@@ -132,8 +132,12 @@ def test_contour_points_lie_on_edges_and_follow_the_smooth_curve(model):
             assert bool((qs[1:, 0] > qs[:-1, 0]).all()), (seed, k)  # θ never runs back
             from liptorch.geometry.polyline import project_on_polyline
             d = torch.linalg.vector_norm(project_on_polyline(qr, qs)[0] - qr, dim=-1)
-            assert float(d.max()) < 1.0, (seed, k)  # within the tolerance of the path
+            # close to the path: 0.40-0.69 mm here; probe: knot_spacing_mm 8 or 12 (a flattened
+            # bow) gives 0.82-0.87 mm and fails
+            assert float(d.max()) < 0.75, (seed, k)
             # smoother: the largest turn between neighbouring segments is far below the path's
+            # (0.25-0.58 against 0.92-1.73 rad; probe: knot_spacing_mm 0.6, i.e. no smoothing,
+            # turns by 1.70-1.76 and runs back in θ: both assertions fail)
             assert _turn(qs[None]) < 0.5 * _turn(qr[None]), (seed, k, _turn(qs[None]), _turn(qr[None]))
         for k in ("inner_upper", "inner_lower"):
             torch.testing.assert_close(getattr(smooth, k), getattr(raw, k))
