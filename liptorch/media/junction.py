@@ -135,14 +135,13 @@ def rim_position(comp) -> np.ndarray:
     rv = np.unique(rim)
     o, up, front = (np.asarray(ff.axis[i], dtype=np.float64) for i in range(3))
     side = np.cross(up, front)
-    nf = comp.topology.n_face
+    # face vertices from the mean face, lip vertices from the mean lips (combined ids)
     mean = np.concatenate([ff.face_mean.astype(np.float64), ff.lips.mean(0).astype(np.float64)])
-    d = mean[np.minimum(rv, len(mean) - 1)] - o
+    d = mean[rv] - o
     th = np.arctan2(d @ side, d @ front)
     ou = comp.topology.outer["outer_upper"]
     ends = mean[[ou[0], ou[-1]]] - o
     t0, t1 = np.arctan2(ends @ side, ends @ front)
-    del nf
     return (th - t0) / (t1 - t0)
 
 
