@@ -35,6 +35,13 @@ key                    shape, dtype        meaning
                                            PCA (> 0; absent: all 1)
 =====================  ==================  =====================================================
 
+ICT posture sets made with the smooth outer contours (the default of ``liptorch postures``;
+:mod:`liptorch.sources.ict.smoothpaths`) hold more vertices than the mesh's triangles use: after
+the model's vertices come the smooth contour points, each on a mesh edge, which no triangle
+uses; ``outer_upper``/``outer_lower`` index them (corner vertex, points, corner vertex), and
+``verts``, ``neutral`` and ``expression_modes`` have their rows.  ``--raw-contours`` sets hold
+the edge paths of the mesh instead.
+
 ``neutral``, ``expression_modes`` and ``expression_names`` come together or not at all; with
 them an ARKit weight vector ``e: (E,)`` gives the face ``neutral + Σ e_j expression_modes[j]``
 (:func:`liptorch.motion.sequences.arkit_to_coeffs`).  The full mesh is kept (teeth and tongue are needed
