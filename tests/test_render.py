@@ -351,11 +351,23 @@ def test_gl_error_names_the_frame(gl):
     parts, verts = make_scene()
     with FaceRenderer(parts, settings("front")) as r:
         r.render(verts, frame=0)
-        # sabotage the VBO: a buffer name GL never generated (binding it is GL_INVALID_OPERATION in
-        # a core profile, whatever else this process allocated; a deleted name may be reused)
-        r._states[0].primitive._buffers[0] = 0x7FFFFFF0
+        # sabotage the draw with a GL call that is an error in every profile and context
+        # (GL_INVALID_ENUM: no such capability), whether PyOpenGL raises it at once or the flag
+        # waits for glGetError.  (A never-generated VBO name was not enough: binding it is an
+        # error in a core profile only, and the suite's order sometimes gave a context where it
+        # was not.)
+        real = r._renderer.render
+
+        def broken(*a, **k):
+            from OpenGL import GL
+            GL.glEnable(0x7FFF)
+            return real(*a, **k)
+
+        r._renderer.render = broken
         with pytest.raises(RenderError, match=r"render \(frame 5\): OpenGL error"):
             r.render(verts, frame=5)
+        r._renderer.render = real
+        r.render(verts, frame=6)  # the error does not stick: the next frame renders
 
 
 def test_bad_vertices_raise(gl):
