@@ -36,7 +36,10 @@ is lowered to at most the lowest c within half a window of any of its samples, a
 likewise).  A sample point then lies between its moved endpoints' heights, so the pair argument
 holds for sample points as for vertices, and with ``step_mm`` below the window no upper vertex
 lies below the lower lip's *surface* (linear on its edges) at the same lateral position, nor a
-lower vertex above the upper surface.  The corner sections are labelled upper and shared: an
+lower vertex above the upper surface.  An upper edge wholly above the lower lip's highest vertex
+(or a lower one wholly below the upper lip's lowest) carries no samples in that frame: it lies
+above every point of the other lip, and the moves only part the lips further.  The corner
+sections are labelled upper and shared: an
 edge between two upper-labelled vertices is the upper lip's; the edges from a corner to the
 lower lip carry no samples (their points next to the corner are the corner section itself,
 whose samples span the lip's height at one lateral place, and would part the lips at every
@@ -75,12 +78,22 @@ class _Samples:
     depend on the other frames of its batch; the slots an edge does not need in a frame are
     invalid."""
 
-    def __init__(self, x: torch.Tensor, lip: torch.Tensor, edges: torch.Tensor, step_mm: float):
+    def __init__(self, x: torch.Tensor, h: torch.Tensor, lip: torch.Tensor, edges: torch.Tensor,
+                 step_mm: float):
         up_v = lip == 0
         e = edges.to(device=x.device, dtype=torch.long)
         e = e[up_v[e[:, 0]] == up_v[e[:, 1]]]  # not from a (shared) corner to the lower lip
         span = (x[:, e[:, 0]] - x[:, e[:, 1]]).abs()                 # (B, E)
         n = torch.ceil(span / step_mm).long().clamp_min(1) - 1        # interior points per edge
+        # An upper edge wholly above the lower lip's highest vertex (a lower one wholly below the
+        # upper lip's lowest) lies above (below) every point of the other lip, before and after
+        # the moves: its samples are not needed in that frame.
+        ha, hb = h[:, e[:, 0]], h[:, e[:, 1]]
+        top_lower = h[:, ~up_v].amax(1, keepdim=True)
+        low_upper = h[:, up_v].amin(1, keepdim=True)
+        near = torch.where(up_v[e[:, 0]], torch.minimum(ha, hb) < top_lower,
+                           torch.maximum(ha, hb) > low_upper)
+        n = torch.where(near, n, 0)
         n_max = n.amax(0)
         keep = n_max > 0
         e, n, n_max = e[keep], n[:, keep], n_max[keep]
@@ -124,7 +137,7 @@ def _windowed(verts: torch.Tensor, lip: torch.Tensor, origin, up, front, window_
         x0 = x.min(1, keepdim=True).values
         k = ((x - x0) / bin_mm).floor().long()
         if edges is not None and len(edges):
-            smp = _Samples(x, lip, edges, step_mm)
+            smp = _Samples(x, h, lip, edges, step_mm)
             ks = ((smp.heights(x) - x0) / bin_mm).floor().long()
         nb = int(k.max()) + 1
     pts_h, pts_k, pts_up = h, k, lip == 0
