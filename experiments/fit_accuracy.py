@@ -315,10 +315,21 @@ def print_hidden(results: list[dict], labels: list[str]) -> None:
             ad = np.array([r["adapted"][meas]["mean"] for r in rs])
             cells.append(f"{th.mean():12.3f} {ad.mean():6.3f} {np.max(ad - th):+7.3f}")
         print(f"    {key:<28} {len(rs):>2} | {cells[0]} | {cells[1]}")
+    print("  per face: hidden lip in→true (thickness → adapted, adapted − thickness), adapted vis→scan RMS, "
+          "vis→true mean (mm):")
+    for lb, r in zip(labels, results):
+        th, ad = r["thickness"]["in→true"]["mean"], r["adapted"]["in→true"]["mean"]
+        print(f"    {lb:<44} {th:6.3f} → {ad:6.3f} ({ad - th:+.3f})   vis→scan RMS {r['adapted']['vis→scan']['rms']:.3f}"
+              f"   vis→true {r['adapted']['vis→true']['mean']:.3f}")
     for meas in ("in→true", "in→lip"):
         worst = max(r["adapted"][meas]["mean"] - r["thickness"][meas]["mean"] for r in results)
         print(f"  [{'PASS' if worst <= 0.05 else 'FAIL'}] adapted never > 0.05 mm worse inside than thickness "
               f"({meas}): worst {worst:+.3f} mm")
+    checks = [("every face: hidden lip in→true ≤ 1.5 mm", max(r["adapted"]["in→true"]["mean"] for r in results), 1.5),
+              ("every face: visible→scan RMS ≤ 0.20 mm", max(r["adapted"]["vis→scan"]["rms"] for r in results), 0.20),
+              ("every face: visible→true mean ≤ 0.15 mm", max(r["adapted"]["vis→true"]["mean"] for r in results), 0.15)]
+    for name, worst, limit in checks:
+        print(f"  [{'PASS' if worst <= limit else 'FAIL'}] {name}: worst {worst:.3f} mm")
 
 
 def summarise(title: str, results: list[dict], labels: list[str], verbose: bool) -> dict:
@@ -397,6 +408,7 @@ def main(argv=None) -> int:
     ap.add_argument("--fit-prior", choices=("fixed", "learned"), default=None,
                     help="FitSettings.prior: the fit's pull toward the defaults (default: FitSettings')")
     ap.add_argument("--w-learned", type=float, default=None, help="FitSettings.w_learned")
+    ap.add_argument("--w-conditional", type=float, default=None, help="FitSettings.w_conditional")
     ap.add_argument("--w-hidden", type=float, default=None, help="FitSettings.w_hidden")
     ap.add_argument("--verbose", "-v", action="store_true", help="per-face lines")
     args = ap.parse_args(argv)
@@ -418,10 +430,13 @@ def main(argv=None) -> int:
         settings.prior = args.fit_prior
     if args.w_learned is not None:
         settings.w_learned = args.w_learned
+    if args.w_conditional is not None:
+        settings.w_conditional = args.w_conditional
     if args.w_hidden is not None:
         settings.w_hidden = args.w_hidden
     print(f"fit_accuracy: control_prior {config.control_prior}, fit prior {settings.prior}"
-          f" (w_prior {settings.w_prior:g}, w_learned {settings.w_learned:g}, w_hidden {settings.w_hidden:g})")
+          f" (w_prior {settings.w_prior:g}, w_learned {settings.w_learned:g}, w_conditional "
+          f"{settings.w_conditional:g}, w_hidden {settings.w_hidden:g})")
     print(f"fit_accuracy: {args.faces} ICT faces, {args.synthetic} synthetic speakers, seed {args.seed}; "
           f"torch {torch.__version__}, trimesh {trimesh.__version__}")
     ok = []

@@ -103,7 +103,8 @@ def test_lips_meet_where_corrected(rig, backend, monkeypatch):
     pu1, pl1 = margin_penetration(res.verts, an)
     before = np.maximum(pu0.max(1), pl0.max(1))
     pressed = [1, 2, 3, 6]
-    assert (before[pressed] > 0.1).all() and (before[[0, 4, 5]] <= 1e-9).all()  # the corners meet: 0
+    # the open frames do not overlap (the neutral frame 0 touches: its margins within 0.02 mm)
+    assert (before[pressed] > 0.1).all() and (before[[4, 5]] <= 1e-9).all() and before[0] <= 0.02
     assert (np.maximum(pu1.max(1), pl1.max(1)) <= 0.1).all()
     np.testing.assert_allclose(res.penetration_before.numpy(), before.clip(0), atol=1e-9)
     up_s, lo_s = an.config.layout.strips()
@@ -120,7 +121,7 @@ def test_lips_meet_where_corrected(rig, backend, monkeypatch):
     up = an.up.double()
     along = d @ up
     assert float((d - along[..., None] * up).abs().max()) <= 1e-9
-    assert float(along.abs().max()) <= 1.5 and float(along[[0, 4, 5]].abs().max()) == 0.0
+    assert float(along.abs().max()) <= 1.5 and float(along[[4, 5]].abs().max()) == 0.0
     assert torch.equal(final.corrected | res.corrected, final.corrected)
 
 
@@ -200,7 +201,7 @@ def test_run_animation_report(rig, backend):
     pu1, pl1 = margin_penetration(lips, an)
     before, after = np.maximum(pu0.max(1), pl0.max(1)), np.maximum(pu1.max(1), pl1.max(1))
     assert rep["frames"] == 7
-    assert rep["contact_frames"] == int((before > 1e-6).sum()) == 4
+    assert rep["contact_frames"] == int((before > 1e-6).sum()) == 5  # the pressed four and the neutral frame 0
     assert rep["max_penetration_before_mm"] == pytest.approx(before.max(), abs=1e-5)
     assert rep["max_penetration_after_mm"] == pytest.approx(after.max(), abs=1e-5)
     assert rep["max_penetration_after_mm"] <= 0.1 < rep["max_penetration_before_mm"]
@@ -304,7 +305,7 @@ def test_no_vertical_overlap_in_any_slice(rig, backend, monkeypatch):
     (checked by the numpy oracle at 0.25, 0.5 and 1 mm and 8 slice offsets), also on lips driven
     into each other (mouthPress 1, rolled upper lip), and no margin lies inside the other lip's
     margin line by more than 0.001 mm; the report's penetration says the same.  Probes: without
-    the margin step 0.005 mm is left, without the slice separation the pressed frames overlap by
+    the margin step 0.0015 mm is left, without the slice separation the pressed frames overlap by
     more than 0.1 mm in 1 mm slices."""
     import liptorch.animation.animator as animator_module
 
@@ -315,8 +316,8 @@ def test_no_vertical_overlap_in_any_slice(rig, backend, monkeypatch):
     pu, pl = margin_penetration(res.verts, an)  # the margin lines too (numpy oracle)
     assert np.maximum(pu.max(1), pl.max(1)).max() <= 1e-3
     assert float(res.penetration_after.max()) <= 1e-3
-    monkeypatch.setattr(an, "MARGIN_PASSES", 0)  # probe: without the margin step 0.005 mm is left
-    assert float(an(co).penetration_after.max()) > 2e-3
+    monkeypatch.setattr(an, "MARGIN_PASSES", 0)  # probe: without the margin step 0.0015 mm is left
+    assert float(an(co).penetration_after.max()) > 1e-3
     monkeypatch.setattr(animator_module, "separate", lambda verts, *a, **k: (
         verts, torch.zeros(verts.shape[0], dtype=torch.bool)))
     raw = an(co)

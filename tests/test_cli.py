@@ -56,7 +56,7 @@ def test_synth_scan_and_fit_chain(tmp_path):
     from liptorch.fitting.speaker import load_speaker
 
     sp = load_speaker(tmp_path / "s.pt")
-    assert sp.config == LipConfig() and tuple(sp.params.shape) == (62, 6)
+    assert sp.config == LipConfig() and tuple(sp.params.shape) == (62, 15)
     assert sp.texture.shape == np.asarray(Image.open(out / "texture.png")).shape[:2] + (3,)
     rep = sp.report
     assert rep["sections"] == 62 and rep["covered_sections"] >= 56 and not set(rep["uncovered_sections"]) - set(range(62))

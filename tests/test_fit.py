@@ -117,7 +117,7 @@ def test_speaker_file_roundtrip_and_versions(tmp_path, ict_case, ict_fit):
     sp = load_speaker(path)
     torch.testing.assert_close(sp.params, ict_fit.params.double())
     doc = torch.load(path, weights_only=True)
-    for version, needle in ((2, "newer"), (0, "version 1")):
+    for version, needle in ((3, "newer"), (0, "version 1 or 2")):
         doc["version"] = version
         torch.save(doc, tmp_path / "v.pt")
         with pytest.raises(SpeakerFileError, match=needle):
@@ -176,28 +176,35 @@ def test_cli_fit_export_end_to_end(tmp_path, ict_case, capsys):
 
 
 def test_seed_jacobian_matches_autograd_and_finite_differences():
-    """The closed-form Levenberg–Marquardt Jacobian against autograd (through extreme_t's Newton
-    steps) and central differences of seed_residual.  Probed: without the extreme point's motion
-    (the ∂t*/∂b term) it is off by 2.4 mm per unit, far outside 1e-7."""
+    """The closed-form Levenberg–Marquardt Jacobian (by the 14 control coordinates; τ fixed)
+    against autograd and central differences of seed_residual, on curves whose margin lies
+    before and after the seed's knot 0.5.  Probed: with the columns shifted by one control point
+    (n0 = basis[..., 0:-2]) it is off by 8 mm per unit."""
     from liptorch.fitting.fit import SectionProblem, seed_jacobian
-    from liptorch.geometry.curves import DEFAULT_LOWER, DEFAULT_UPPER
+    from liptorch.geometry.curves import DEFAULT_LOWER, DEFAULT_UPPER, N_COORDS, TAU, upgrade
 
     g = torch.Generator().manual_seed(0)
     base = torch.tensor([DEFAULT_UPPER, DEFAULT_LOWER] * 4, dtype=torch.float64)
-    params = base + 0.08 * torch.randn(base.shape, generator=g, dtype=torch.float64)
+    base[0, 1] += 0.5  # margin before 0.5
+    params = upgrade(base)
+    params[:, :N_COORDS] += 0.08 * torch.randn(len(params), N_COORDS, generator=g, dtype=torch.float64)
+    assert bool((params[:, TAU] < 0.5).any()) and bool((params[:, TAU] > 0.5).any())
     C, mv = len(params), 9
     prob = SectionProblem(torch.rand(C, mv, 2, generator=g, dtype=torch.float64),
                           2 + 6 * torch.rand(C, 2, generator=g, dtype=torch.float64),
                           params.clone(), torch.arange(C), torch.arange(C))
     J = seed_jacobian(params, prob)
-    assert J.shape == (C, 2 * mv, 6)
-    auto = torch.autograd.functional.jacobian(lambda p: seed_residual(p, prob).reshape(C, -1), params)
+    assert J.shape == (C, 2 * mv, N_COORDS)
+    tau = params[:, TAU:]
+    res = lambda x: seed_residual(torch.cat([x, tau], -1), prob).reshape(C, -1)  # noqa: E731
+    x = params[:, :N_COORDS]
+    auto = torch.autograd.functional.jacobian(res, x)
     auto = torch.stack([auto[c, :, c] for c in range(C)])  # sections are independent: the diagonal blocks
     torch.testing.assert_close(J, auto, rtol=0, atol=1e-7)
     h = 1e-6
-    fd = torch.stack([(seed_residual(params + h * e, prob) - seed_residual(params - h * e, prob)).reshape(C, -1) / (2 * h)
-                      for e in torch.eye(6, dtype=torch.float64)], -1)
+    fd = torch.stack([(res(x + h * e) - res(x - h * e)) / (2 * h) for e in torch.eye(N_COORDS, dtype=torch.float64)], -1)
     torch.testing.assert_close(J, fd, rtol=0, atol=1e-6)
+    assert float(J[..., 8:].abs().max()) == 0.0  # the hidden half never enters the visible residual
 
 
 def test_analytic_and_autograd_jacobians_fit_alike(ict_case, ict_fit):
@@ -210,3 +217,22 @@ def test_analytic_and_autograd_jacobians_fit_alike(ict_case, ict_fit):
                       settings=FitSettings(jacobian="autograd", targets=TargetSettings(method="per-section")))
     assert ref.report["covered_sections"] == ict_fit.report["covered_sections"]
     torch.testing.assert_close(ict_fit.params, ref.params, rtol=0, atol=1e-8)
+
+
+def test_version_1_speaker_file_loads_with_its_old_lips():
+    """tests/data/speaker_v1.pt was written by liptorch f71599d (the seed's five-point curves,
+    params (62, 6)); speaker_v1_lips.npz holds the lips that code made of it (basic, thickness,
+    adapted).  Read now, its params are mapped to (62, 15) and every stage's vertices are the
+    old ones to float64 rounding (1e-9 mm; probed: knots without the seed's 0.5, κ = τ/2 for
+    every τ, so that the seed's curves are no longer represented exactly, move them by 0.001 mm)."""
+    from pathlib import Path
+
+    data = Path(__file__).parent / "data"
+    sp = load_speaker(data / "speaker_v1.pt")
+    assert sp.params.shape == (62, 15) and sp.start_params.shape == (62, 15)
+    old = np.load(data / "speaker_v1_lips.npz")
+    m = sp.model()
+    for stage in ("basic", "thickness", "adapted"):
+        with torch.no_grad():
+            v = m(sp.contours, stage).verts.double().numpy()
+        np.testing.assert_allclose(v, old[stage], rtol=0, atol=1e-9, err_msg=stage)

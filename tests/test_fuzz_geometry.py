@@ -267,7 +267,7 @@ def _speaker_cases(base: Path, payload_target: Path) -> dict[str, bytes]:
         "wrong_structure_list": saved([1, 2, 3]),
         "format_tensor": changed(format=torch.zeros(3)),
         "version_tensor": changed(version=torch.ones(1)),
-        "version_2": changed(version=2),
+        "version_3": changed(version=3),
         "nan_params": changed(params=nan_params),
         "nan_contour": changed(contours=nan_contour),
         "zero_axis": changed(axis=lambda d: dict(d["axis"], direction=torch.zeros(3, dtype=torch.float64))),

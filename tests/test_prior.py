@@ -23,21 +23,22 @@ def test_packaged_prior_loads_and_records_its_training():
     assert str(p["script"]) == "experiments/learn_lip_prior.py"
     cfg = LipConfig()
     S = cfg.layout.n_sections
-    assert prior_params(cfg.layout).shape == (S, 6)
+    assert prior_params(cfg.layout).shape == (S, 15)
     lam = prior_precision(cfg.layout)
-    assert lam.shape == (S, 6, 6) and bool((torch.linalg.eigvalsh(lam) > 0).all())
+    assert lam.shape == (S, 14, 14) and bool((torch.linalg.eigvalsh(lam) > 0).all())
     # another layout is served too (interpolated along each lip)
-    assert prior_params(LipConfig(n_upper=12, n_lower=7).layout).shape == (21, 6)
+    assert prior_params(LipConfig(n_upper=12, n_lower=7).layout).shape == (21, 15)
 
 
 @pytest.mark.parametrize("change, message", [
-    ({"format": np.array("liptorch.lip_prior/0")}, "format must be 'liptorch.lip_prior/1'"),
+    ({"format": np.array("liptorch.lip_prior/1")}, "format must be 'liptorch.lip_prior/2'"),
     ({"cov_lower": None}, "missing keys ['cov_lower']"),
     ({"x_upper": lambda x: x[::-1].copy()}, "x_upper must rise strictly from 0 to 1"),
     ({"mean_upper": lambda m: m[:-1]}, "mean_upper must have shape"),
     ({"mean_lower": lambda m: m * 100}, "mean_lower must lie in [-5, 5]"),
     ({"cov_upper": lambda c: -c}, "cov_upper must be positive definite"),
-    ({"cov_lower": lambda c: c + np.triu(np.ones((6, 6)), 1)}, "cov_lower must be symmetric"),
+    ({"cov_lower": lambda c: c + np.triu(np.ones((14, 14)), 1)}, "cov_lower must be symmetric"),
+    ({"mean_upper": lambda m: np.concatenate([m[:, :-1], np.ones((len(m), 1))], 1)}, "margin knots τ"),
 ])
 def test_bad_prior_file_is_one_line_error(tmp_path, change, message):
     bad = rewrite_npz(default_path(), tmp_path / "bad.npz", **change)
@@ -66,7 +67,9 @@ def test_learned_defaults_replace_the_seed_ones():
     seed = default_params(LipConfig())
     learned = default_params(LipConfig(control_prior="learned"))
     assert torch.equal(learned, prior_params(LipConfig().layout))
-    assert (learned - seed).abs().max() > 0.05
+    from liptorch.geometry.curves import upgrade
+
+    assert (learned - upgrade(seed)).abs().max() > 0.05
 
 
 @pytest.fixture(scope="module")
@@ -94,18 +97,25 @@ def _hidden_error(model, contours, true, stage):
     return float(trimesh.proximity.closest_point(true, v)[1].mean())
 
 
-def test_hidden_hold_never_hurts_the_inside(ict_faces):
-    """Adapted with the learned prior and the hidden-half hold (w_hidden = 3): the hidden lip (mean
-    distance to the true ICT face) never more than 0.05 mm worse than the thickness stage,
-    and adaptation still brings the visible lip closer to the scan than thickness alone.
-    Probe: with w_hidden = 0 (the fit's hidden control points follow the visible fit) the worst
-    adapted − thickness on these faces is well above 0.05 mm (see the probe test below)."""
+def _fit(contours, scan, cfg, **kw):
+    fit = fit_speaker(scan, contours, cfg, FitSettings(prior="learned", **kw))
+    m = LipModel(cfg)
+    with torch.no_grad():
+        m.params.copy_(fit.params)
+    return fit, m
+
+
+def test_learned_prior_fit_never_hurts_the_inside(ict_faces):
+    """Adapted with the learned prior (the hidden half at its conditional mean given the fitted
+    visible side): the hidden lip (mean distance to the true ICT face) is never more than
+    0.05 mm worse than the thickness stage's, and adaptation brings the visible lip closer to the
+    scan than thickness alone.  (The bound held on these faces with the old five-point curve
+    only with the hidden hold w_hidden = 3, at the price of the visible fit; probed here:
+    replacing the fitted hidden half by the start's plus a 0.1 (normalised) push of C5–C7 makes
+    a face 0.05 mm worse, see test_the_inside_bound_is_tight_enough.)"""
     cfg = LipConfig(control_prior="learned")
     for contours, scan, true in ict_faces:
-        fit = fit_speaker(scan, contours, cfg, FitSettings(prior="learned", w_hidden=3.0))
-        m = LipModel(cfg)
-        with torch.no_grad():
-            m.params.copy_(fit.params)
+        fit, m = _fit(contours, scan, cfg)
         thick = _hidden_error(m, contours, true, "thickness")
         adapted = _hidden_error(m, contours, true, "adapted")
         assert adapted <= thick + 0.05, (thick, adapted)
@@ -114,16 +124,51 @@ def test_hidden_hold_never_hurts_the_inside(ict_faces):
         assert rep["residual_rms_mm_median"] < 0.75 * rep["residual_rms_mm_thickness_median"], rep
 
 
-def test_without_the_hold_the_inside_gets_worse(ict_faces):
-    """The probe of the 0.05 mm bound above: without the hold (w_hidden = 0) at least one fixture
-    face's hidden lip gets more than 0.05 mm worse, so the bound does guard something."""
+def test_the_inside_bound_is_tight_enough(ict_faces):
+    """The probe of the 0.05 mm bound above: the same fits with the hidden half C5–C7 pushed by
+    0.1 (normalised units) make at least one face's hidden lip more than 0.05 mm worse than the
+    thickness stage's, so the bound does guard the hidden half."""
+    from liptorch.geometry.curves import HIDDEN
+
     cfg = LipConfig(control_prior="learned")
     worst = -1.0
     for contours, scan, true in ict_faces:
-        fit = fit_speaker(scan, contours, cfg, FitSettings(prior="learned", w_hidden=0.0))
-        m = LipModel(cfg)
+        _, m = _fit(contours, scan, cfg)
         with torch.no_grad():
-            m.params.copy_(fit.params)
-        worst = max(worst, _hidden_error(m, contours, true, "adapted")
-                    - _hidden_error(m, contours, true, "thickness"))
+            m.params[:, list(HIDDEN)] += 0.1
+        worst = max(worst, _hidden_error(m, contours, true, "adapted") - _hidden_error(m, contours, true, "thickness"))
     assert worst > 0.05
+
+
+def test_fit_moves_the_hidden_half_only_as_the_prior_says(ict_faces):
+    """On a fixture face the scan moves the visible side and the hidden half follows the learned
+    conditional mean given it: the fitted C5–C7 equal μ_h + B (v − μ_v) to 0.03 (normalised; the
+    smoothness term across sections pulls a little), while the visible side moved from the start.
+    Probed: without the conditional term (w_conditional = 0) the hidden half stays near the
+    start, 0.2 from the conditional mean."""
+    from liptorch.geometry.curves import HIDDEN, VISIBLE
+    from liptorch.geometry.prior import prior_conditional
+
+    cfg = LipConfig(control_prior="learned")
+    contours, scan, _ = ict_faces[1]
+    fit, _ = _fit(contours, scan, cfg)
+    idx = torch.as_tensor(np.flatnonzero(fit.targets.valid))
+    cond = {k: v[idx] for k, v in prior_conditional(cfg.layout).items()}
+    v, h = list(VISIBLE), list(HIDDEN)
+    p, p0 = fit.params[idx], fit.start[idx]
+    want = cond["mean"][:, h] + (cond["gain"] @ (p[:, v] - cond["mean"][:, v]).unsqueeze(-1)).squeeze(-1)
+    assert float((p[:, h] - want).abs().max()) < 0.03
+    assert float((p[:, v] - p0[:, v]).abs().mean()) > 0.02
+
+
+def test_the_conditional_brings_the_inside_closer_to_the_truth(ict_faces):
+    """Behaviour: over the fixture faces, the adapted hidden lip is on average more than 0.04 mm
+    closer to the true ICT face than the thickness stage's (the hidden half follows what the
+    visible fit says about it).  Probed: without the conditional term (w_conditional = 0, the
+    hidden half held at the start) the gain is 0.005 mm."""
+    cfg = LipConfig(control_prior="learned")
+    gain = []
+    for contours, scan, true in ict_faces:
+        _, m = _fit(contours, scan, cfg)
+        gain.append(_hidden_error(m, contours, true, "thickness") - _hidden_error(m, contours, true, "adapted"))
+    assert float(np.mean(gain)) > 0.04, gain

@@ -67,6 +67,7 @@ BAD = [
     (FitSettings, "w_prior", "0.1", "expected a finite number in [0, 1000], got '0.1'"),
     (FitSettings, "prior", "gaussian", "expected one of fixed, learned, got 'gaussian'"),
     (FitSettings, "w_learned", -1.0, "expected a finite number in [0, 1000], got -1.0"),
+    (FitSettings, "w_conditional", 2000.0, "expected a finite number in [0, 1000], got 2000.0"),
     (FitSettings, "w_hidden", NAN, "expected a finite number in [0, 1000]"),
     (FitSettings, "lm_iters", -1, "expected an integer in [0, 10000], got -1"),
     (FitSettings, "lm_iters", 20.0, "expected an integer in [0, 10000]"),

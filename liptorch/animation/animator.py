@@ -71,7 +71,7 @@ class LipAnimator(nn.Module):
     the speaker's curve samples, the cylinder frame, triangles and labels.
     ``forward(coeffs: (T, P))`` → :class:`AnimationResult`; T is processed in chunks of ``chunk``.
 
-    params: (S, 6) the speaker's section-local control parameters; config: its
+    params: (S, 15) (or the seed's (S, 6)) the speaker's section-local control parameters; config: its
     :class:`~liptorch.geometry.model.LipConfig`; frame: its scanner cylinder frame; motion: a
     :class:`~liptorch.motion.pca.MotionModel` (only its contour rows are kept); contact: detect and
     correct lip contact; contact_passes, contact_tol_mm: see :meth:`_correct`; backend: where
@@ -100,9 +100,9 @@ class LipAnimator(nn.Module):
         self._native_rig = None
         self.contact_passes, self.contact_tol_mm = contact_passes, contact_tol_mm
         S, M, mv = config.layout.n_sections, config.samples, config.visible_samples
-        if tuple(params.shape) != (S, 6):
-            raise ConfigError(f"params: expected ({S}, 6), got {tuple(params.shape)}")
-        p = params.detach().double()
+        if params.dim() != 2 or params.shape[0] != S or params.shape[1] not in (curves.N_PARAMS, curves.LEGACY_N_PARAMS):
+            raise ConfigError(f"params: expected ({S}, {curves.N_PARAMS}), got {tuple(params.shape)}")
+        p = curves.upgrade(params.detach().double())  # the seed's (S, 6): the same curves
         meet = curves.solve_middle_height(p)
         for name, q in (("ab_fit", p), ("ab_meet", meet)):
             t = curves.sample_t(curves.extreme_t(q), M, mv)

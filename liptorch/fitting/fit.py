@@ -1,29 +1,39 @@
 """Speaker adaptation (seed 3.2): fit the section control points to the scan, all sections at once.
 
-Unknowns: the six in-plane coordinates (a1, b1, a2, b2, a3, b3) of the three interior control
-points of every covered section (P_o and P_b stay fixed), in the section-local units of
-:mod:`liptorch.geometry.curves`, in the planes of the thickness correction.
+Unknowns: the fourteen in-plane coordinates (a1, b1, …, a7, b7) of the seven interior control
+points of every covered section (P_o and P_b stay fixed; the margin knot τ of the start curve
+too), in the section-local units of :mod:`liptorch.geometry.curves`, in the planes of the
+thickness correction.
 
 Objective (mm²), summed over covered sections s::
 
     E = Σ_s mean_m |C_s(t_sm) − T_sm|²                       seed objective (fixed correspondences)
       + w_curve Σ_s mean_m dist(T_sm, C_s)²                   point-to-curve term
       + w_smooth Σ_(s,s') |D (p_s − p_s')|²                   neighbouring sections (same lip)
-      + w_prior Σ_s |D (p_s − p⁰_s)|²                          keep an inside of the mouth
+      + w_prior Σ_s |D (p_s − p⁰_s)|²                          keep an inside of the mouth (prior "fixed")
 
-where t_sm = t*_s · m / (M_v − 1) are the model's visible samples (t* the extreme point), T_sm the
-targets, D = diag(d, h, d, h, d, h) turns normalised coordinates into mm, and p⁰ the
+where t_sm = τ_s · m / (M_v − 1) are the model's visible samples (τ the lip margin), T_sm the
+targets, D = diag(d, h, …, d, h) turns normalised coordinates into mm, and p⁰ the
 thickness-corrected defaults.  The scan only constrains the visible part; the prior and the
 smoothness term are what keep the inside of the mouth anatomically shaped.
 
-Solver: with the sample parameters t_sm frozen, the seed residual is linear in the control
-points, so one batched least-squares solve (normal equations, 3 × 3 per coordinate and section)
-gives one start; batched Levenberg–Marquardt from it and from the thickness parameters then
-minimises E with the true t*(p) (the seed rows' Jacobian in closed form, :func:`seed_jacobian`;
+With ``prior="learned"`` (the learned lip prior, :func:`liptorch.geometry.prior.prior_conditional`)
+the last term is the learned Gaussian split in two: the visible side v (C1–C3 and the margin
+point M) is pulled toward the thickness start by its marginal Mahalanobis distance,
+w_learned (v − v⁰)ᵀ Σ_vv⁻¹ (v − v⁰), and the hidden half h (C5–C7, acting past the lip margin
+only) toward its conditional mean given v, w_conditional |Lᵀ(h − μ_h − B (v − μ_v))|² with
+Λ_h|v = L Lᵀ: the scan moves the visible points, and the inside follows them exactly as far as
+the learned correlation says (the data term never sees h, so nothing else moves it).
+
+Solver: the sample parameters t_sm = τ·m/(M_v − 1) are fixed, so the seed residual is linear in
+the control points: one batched least-squares solve (normal equations, 4 × 4 per coordinate and
+section) gives one start; batched Levenberg–Marquardt from it and from the thickness
+parameters then minimises E (the seed rows' Jacobian in closed form, :func:`seed_jacobian`;
 ``jacobian="autograd"`` is the reference), and L-BFGS (torch autograd, strong-Wolfe line
-search) polishes the full objective when w_curve > 0.  The baseline ``nelder-mead`` runs scipy's Nelder–Mead per section on the seed
-objective from the same start with fminsearch's defaults (TolX = TolFun = 1e-4, at most
-200 × 6 iterations and evaluations).
+search) polishes the full objective when w_curve > 0.  The baseline ``nelder-mead`` runs scipy's
+Nelder–Mead per section on the seed objective (the visible side's 8 coordinates, all it sees)
+from the same start with fminsearch's defaults (TolX = TolFun = 1e-4, at most 200 × 8
+iterations and evaluations).
 """
 from __future__ import annotations
 
@@ -36,7 +46,7 @@ import numpy as np
 import torch
 import trimesh
 
-from ..geometry import bspline, curves
+from ..geometry import curves
 from ..geometry.contours import Contours
 from ..geometry.cylinder import CylinderFrame
 from ..geometry.polyline import nearest_on_polyline
@@ -59,11 +69,12 @@ class FitSettings:
     w_smooth: float = 0.002
     w_prior: float = 0.0002
     # "fixed": the isotropic pull w_prior Σ|D(p − p⁰)|² toward the thickness-corrected defaults;
-    # "learned": the Mahalanobis pull w_learned Σ (p − p⁰)ᵀ Λ_s (p − p⁰), Λ_s the learned
-    # precision of section s (liptorch/data/lip_prior_v1.npz): hidden control points follow the
-    # visible ones only as far as their learned correlation says
+    # "learned": the visible control points' marginal Mahalanobis pull (w_learned) and the hidden
+    # half's conditional Gaussian given them (w_conditional), liptorch/data/lip_prior_v2.npz: the
+    # hidden control points follow the visible ones only as far as their learned correlation says
     prior: str = "fixed"
     w_learned: float = 0.002
+    w_conditional: float = 1.0
     # hold the hidden half: w_hidden Σ_s mean_m |D_s N(t⁰_m) (c − c⁰)|², the start curve's hidden
     # samples (t⁰_m beyond its extreme point) kept in place unless the visible evidence pays for moving them
     w_hidden: float = 0.0
@@ -76,7 +87,7 @@ class FitSettings:
         self.optimizer = check_choice("optimizer", self.optimizer, OPTIMIZERS)
         self.jacobian = check_choice("jacobian", self.jacobian, JACOBIANS)
         self.prior = check_choice("prior", self.prior, PRIORS)
-        for k in ("w_curve", "w_smooth", "w_prior", "w_learned", "w_hidden"):  # relative to the data term (weight 1)
+        for k in ("w_curve", "w_smooth", "w_prior", "w_learned", "w_conditional", "w_hidden"):  # relative to the data term (weight 1)
             setattr(self, k, check_float(k, getattr(self, k), 0.0, 1000.0))
         self.lm_iters = check_int("lm_iters", self.lm_iters, 0, 10000)  # 0: the linear start only
         self.lbfgs_iters = check_int("lbfgs_iters", self.lbfgs_iters, 0, 10000)
@@ -86,7 +97,7 @@ class FitSettings:
 
 @dataclass
 class FitResult:
-    """params: (S, 6) fitted; start: (S, 6) thickness parameters; targets: the seed's targets;
+    """params: (S, 12) fitted; start: (S, 12) thickness parameters; targets: the seed's targets;
     residual_rms_mm: (S,) seed objective per section (NaN where uncovered); report: dict;
     geometry: the section planes the fit used."""
 
@@ -102,10 +113,11 @@ class FitResult:
 class SectionProblem:
     """The normalised fitting problem of the covered sections (C of them).
 
-    target_ab: (C, M_v, 2) targets in (a, b) units; scale: (C, 2) = (d, h) mm; start: (C, 6);
+    target_ab: (C, M_v, 2) targets in (a, b) units; scale: (C, 2) = (d, h) mm; start: (C, 12);
     prev, next: (C,) neighbour indices among the covered sections (self where none);
-    prior_chol: (C, 6, 6) Lᵀ of the learned precision Λ = L Lᵀ (normalised units), or None for
-    the fixed isotropic prior; hidden_basis: (C, M − M_v, 3) B-spline weights of the interior
+    prior_A, prior_c: (C, R, 12), (C, R): the prior's rows are ``prior_A p − prior_c`` (linear; the
+    learned prior's R = 12, :func:`learned_prior_rows`), or None for the fixed isotropic prior
+    (√w_prior · D (p − p⁰), built from the settings); hidden_basis: (C, M − M_v, 6) B-spline weights of the interior
     control points at the start curve's hidden samples, or None (no hidden-half term).
     """
 
@@ -114,12 +126,13 @@ class SectionProblem:
     start: torch.Tensor
     prev: torch.Tensor
     next: torch.Tensor
-    prior_chol: torch.Tensor | None = None
+    prior_A: torch.Tensor | None = None
+    prior_c: torch.Tensor | None = None
     hidden_basis: torch.Tensor | None = None
 
 
 def seed_residual(params: torch.Tensor, prob: SectionProblem, t_star: torch.Tensor | None = None) -> torch.Tensor:
-    """(C, 6) → (C, M_v, 2) mm residuals of the model's visible samples against the targets.
+    """(C, 12) → (C, M_v, 2) mm residuals of the model's visible samples against the targets.
 
     t_star: (C,) the sections' extreme parameters if already known (``curves.extreme_t(params)``)."""
     mv = prob.target_ab.shape[1]
@@ -131,35 +144,33 @@ def seed_residual(params: torch.Tensor, prob: SectionProblem, t_star: torch.Tens
 
 
 def seed_jacobian(params: torch.Tensor, prob: SectionProblem, t_star: torch.Tensor | None = None) -> torch.Tensor:
-    """Closed-form Jacobian of :func:`seed_residual`: (C, 6) → (C, M_v·2, 6), rows in the order of
-    ``seed_residual(params, prob).reshape(C, -1)`` (sample-major, then a, b).
+    """Closed-form Jacobian of :func:`seed_residual` by the control coordinates: (C, 15) →
+    (C, M_v·2, 14), rows in the order of ``seed_residual(params, prob).reshape(C, -1)``
+    (sample-major, then a, b), columns (a1, b1, …, a7, b7).
 
-    The residual of sample m is (C(t_m) − T_m)·(d, h) with t_m = t*·m/(M_v − 1).  C is linear in
-    the control points: ∂C_a/∂a_j = ∂C_b/∂b_j = N_j(t_m).  The extreme point moves with the
-    heights: b'(t*) = 0 gives ∂t*/∂b_j = −N'_j(t*)/b''(t*) (implicit differentiation; with the
-    same guarded b'' as :func:`curves.extreme_t`'s Newton steps, and 0 where t* is clamped), and
-    each sample follows with dC/dt(t_m)·m/(M_v − 1).
+    The residual of sample m is (C(t_m) − T_m)·(d, h) with t_m = τ·m/(M_v − 1): τ, the margin
+    knot, is fixed, and C is linear in the control points, ∂C_a/∂a_j = ∂C_b/∂b_j = N_j(t_m).
+    (t_star: unused, kept for the callers that pass the margin along.)
     """
     C, mv = len(params), prob.target_ab.shape[1]
-    if t_star is None:
-        t_star = curves.extreme_t(params)
     u = torch.linspace(0, 1, mv, dtype=params.dtype, device=params.device)
-    t = t_star.unsqueeze(-1) * u  # (C, Mv)
-    ctrl = curves.control_polygon(params)  # (C, 5, 2)
-    n0 = bspline.basis(t)[..., 1:4]  # (C, Mv, 3): the interior control points' weights
-    dc = bspline.basis(t, 1) @ ctrl  # (C, Mv, 2) dC/dt
-    b = ctrl[..., 1]  # (C, 5)
-    d1 = bspline.basis(t_star, 1)  # (C, 5)
-    d2 = (bspline.basis(t_star, 2) * b).sum(-1)
-    d2 = torch.where(d2 < -1e-9, d2, torch.full_like(d2, -1e-9))
-    free = (t_star > 1e-4) & (t_star < 1 - 1e-4)
-    dt_db = torch.where(free[:, None], -d1[:, 1:4] / d2[:, None], torch.zeros_like(d1[:, 1:4]))  # (C, 3)
-    J = params.new_zeros(C, mv, 2, 6)
+    t = curves.extreme_t(params).unsqueeze(-1) * u  # (C, Mv)
+    n0 = curves.basis(params, t)[..., 1:-1]  # (C, Mv, 7): the interior control points' weights
+    J = params.new_zeros(C, mv, 2, curves.N_COORDS)
     J[:, :, 0, 0::2] = n0  # C_a by a_j
     J[:, :, 1, 1::2] = n0  # C_b by b_j
-    J[:, :, :, 1::2] += (dc * u[:, None]).unsqueeze(-1) * dt_db[:, None, None, :]  # through t* (b_j only)
     J = J * prob.scale[:, None, :, None]
-    return J.reshape(C, 2 * mv, 6)
+    return J.reshape(C, 2 * mv, curves.N_COORDS)
+
+
+def _coords(params: torch.Tensor) -> torch.Tensor:
+    """(C, 15) → (C, 14): the control coordinates (τ dropped)."""
+    return params[..., :curves.N_COORDS]
+
+
+def _with_tau(x: torch.Tensor, prob: SectionProblem) -> torch.Tensor:
+    """(C, 14) control coordinates → (C, 15) params with the start's τ."""
+    return torch.cat([x, prob.start[..., curves.TAU:]], -1)
 
 
 def _curve_distance(params: torch.Tensor, prob: SectionProblem, n: int = 48) -> torch.Tensor:
@@ -177,16 +188,16 @@ def objective(params: torch.Tensor, prob: SectionProblem, s: FitSettings) -> tor
     e = (r * r).sum(-1).mean(-1).sum()
     if s.w_curve:
         e = e + s.w_curve * (_curve_distance(params, prob) ** 2).mean(-1).sum()
-    D = prob.scale.repeat(1, 3)  # (C, 6) = (d, h, d, h, d, h)
+    D = prob.scale.repeat(1, curves.N_FREE)  # (C, 14) = (d, h, …, d, h)
     if s.w_smooth:
-        diff = (params - params[prob.next]) * D
+        diff = _coords(params - params[prob.next]) * D
         e = e + s.w_smooth * (diff * diff).sum()
     if s.w_hidden and prob.hidden_basis is not None:
         e = e + (_hidden_rows(params, prob, s) ** 2).sum()
-    if prob.prior_chol is not None:
+    if prob.prior_A is not None:
         e = e + (_prior_rows(params, prob, s) ** 2).sum()
     elif s.w_prior:
-        dp = (params - prob.start) * D
+        dp = _coords(params - prob.start) * D
         e = e + s.w_prior * (dp * dp).sum()
     return e
 
@@ -194,39 +205,70 @@ def objective(params: torch.Tensor, prob: SectionProblem, s: FitSettings) -> tor
 def _hidden_rows(params: torch.Tensor, prob: SectionProblem, s: FitSettings) -> torch.Tensor:
     """(C, 2·M_h) mm rows of the hidden-half term: √(w_hidden / M_h) · D N_h (c − c⁰)."""
     nh = prob.hidden_basis
-    dc = (params - prob.start).reshape(-1, 3, 2)
+    dc = _coords(params - prob.start).reshape(-1, curves.N_FREE, 2)
     return ((s.w_hidden / nh.shape[1]) ** 0.5 * (nh @ dc) * prob.scale.unsqueeze(1)).reshape(len(params), -1)
 
 
 def _hidden_jacobian(prob: SectionProblem, s: FitSettings) -> torch.Tensor:
-    """(C, 2·M_h, 6) constant Jacobian of :func:`_hidden_rows`."""
+    """(C, 2·M_h, 14) constant Jacobian of :func:`_hidden_rows`."""
     nh = prob.hidden_basis
     eye = torch.eye(2, dtype=nh.dtype, device=nh.device)
     J = torch.einsum("cmj,ck,kl->cmkjl", nh, prob.scale, eye) * (s.w_hidden / nh.shape[1]) ** 0.5
-    return J.reshape(len(nh), -1, 6)
+    return J.reshape(len(nh), -1, curves.N_COORDS)
 
 
 def _prior_rows(params: torch.Tensor, prob: SectionProblem, s: FitSettings) -> torch.Tensor:
-    """(C, 6) residual rows of the prior: √w_prior · D (p − p⁰) mm, or √w_learned · Lᵀ (p − p⁰)."""
-    if prob.prior_chol is not None:
-        return s.w_learned ** 0.5 * (prob.prior_chol @ (params - prob.start).unsqueeze(-1)).squeeze(-1)
-    return s.w_prior ** 0.5 * (params - prob.start) * prob.scale.repeat(1, 3)
+    """(C, R) residual rows of the prior: √w_prior · D (p − p⁰) mm, or the learned prior's
+    ``prior_A p − prior_c``."""
+    if prob.prior_A is not None:
+        return (prob.prior_A @ _coords(params).unsqueeze(-1)).squeeze(-1) - prob.prior_c
+    return s.w_prior ** 0.5 * _coords(params - prob.start) * prob.scale.repeat(1, curves.N_FREE)
+
+
+def learned_prior_rows(cond: dict, start: torch.Tensor, s: FitSettings) -> tuple[torch.Tensor, torch.Tensor]:
+    """The learned prior's linear rows ``A x − c`` (C, 14) of the covered sections, x the control
+    coordinates (params without τ).
+
+    cond: :func:`liptorch.geometry.prior.prior_conditional` of those sections (mean (C, 15), gain
+    (C, 6, 8), hidden_precision (C, 6, 6), visible_precision (C, 8, 8)); start: (C, 15) the
+    thickness parameters.  Rows 0–7: √w_learned · L_vᵀ (v − v⁰) (Σ_vv⁻¹ = L_v L_vᵀ); rows 8–13:
+    √w_conditional · L_hᵀ (h − μ_h − B (v − μ_v)) (Λ_h|v = L_h L_hᵀ).  → A (C, 14, 14), c (C, 14).
+    """
+    v, h = list(curves.VISIBLE), list(curves.HIDDEN)
+    dt = start.dtype
+    lv = torch.linalg.cholesky(cond["visible_precision"].to(dt)).transpose(-1, -2)  # (C, 8, 8)
+    lh = torch.linalg.cholesky(cond["hidden_precision"].to(dt)).transpose(-1, -2)  # (C, 4, 4)
+    gain, mean = cond["gain"].to(dt), cond["mean"].to(dt)
+    C = len(start)
+    A = start.new_zeros(C, curves.N_COORDS, curves.N_COORDS)
+    A[:, :len(v), v] = s.w_learned ** 0.5 * lv
+    A[:, len(v):, h] = s.w_conditional ** 0.5 * lh
+    A[:, len(v):, v] = -s.w_conditional ** 0.5 * lh @ gain
+    c_vis = s.w_learned ** 0.5 * (lv @ start[:, v].unsqueeze(-1)).squeeze(-1)
+    offset = mean[:, h] - (gain @ mean[:, v].unsqueeze(-1)).squeeze(-1)  # h − B v at the conditional mean
+    c_hid = s.w_conditional ** 0.5 * (lh @ offset.unsqueeze(-1)).squeeze(-1)
+    return A, torch.cat([c_vis, c_hid], -1)
 
 
 def linear_start(prob: SectionProblem, w_prior: float) -> torch.Tensor:
-    """Batched least squares with the sample parameters frozen at the start's t*."""
+    """Batched least squares of the seed rows (the sample parameters t = τ·m/(M_v − 1) are
+    fixed): the visible control points C1–C3 and M are solved, the hidden half (C5–C7, which the
+    visible samples never see) stays at the start."""
     p0 = prob.start
     mv = prob.target_ab.shape[1]
     t = curves.extreme_t(p0).unsqueeze(-1) * torch.linspace(0, 1, mv, dtype=p0.dtype, device=p0.device)
-    N = bspline.basis(t)  # (C, Mv, 5)
-    A = N[..., 1:4]  # unknown control points 1..3
+    N = curves.basis(p0, t)  # (C, Mv, K)
+    nv = len(curves.VISIBLE) // 2
+    A = N[..., 1:1 + nv]  # unknown control points C1..C4
+    held = N[..., 1 + nv:-1]  # C5, C6 at the start
     out = p0.clone()
     for k, fixed_end in ((0, 1.0), (1, 0.0)):  # a: P_b = (1, 0); b: 0 at both ends
-        rhs = prob.target_ab[..., k] - N[..., 4] * fixed_end  # (C, Mv)
+        fixed = (held @ p0[:, 2 * nv + k:curves.N_COORDS:2].unsqueeze(-1)).squeeze(-1)
+        rhs = prob.target_ab[..., k] - N[..., -1] * fixed_end - fixed  # (C, Mv)
         lam = w_prior * mv  # the same relative prior weight as in the objective
-        AtA = A.transpose(1, 2) @ A + lam * torch.eye(3, dtype=A.dtype, device=A.device)
-        Atb = (A.transpose(1, 2) @ rhs.unsqueeze(-1)).squeeze(-1) + lam * p0[:, k::2]
-        out[:, k::2] = torch.linalg.solve(AtA, Atb)
+        AtA = A.transpose(1, 2) @ A + lam * torch.eye(nv, dtype=A.dtype, device=A.device)
+        Atb = (A.transpose(1, 2) @ rhs.unsqueeze(-1)).squeeze(-1) + lam * p0[:, k:2 * nv:2]
+        out[:, k:2 * nv:2] = torch.linalg.solve(AtA, Atb)
     return out
 
 
@@ -250,14 +292,14 @@ def build_problem(targets: Targets, p_o, e_d, e_h, depth, height, start: torch.T
 
 
 def _regular_rows(params: torch.Tensor, prob: SectionProblem, s: FitSettings) -> torch.Tensor:
-    """(C, 12) mm residual rows of the prior and (block-Jacobi) smoothness terms."""
-    D = prob.scale.repeat(1, 3)
+    """(C, rows) mm residual rows of the prior and (block-Jacobi) smoothness terms."""
+    D = prob.scale.repeat(1, curves.N_FREE)
     rows = [_prior_rows(params, prob, s)]
     if s.w_hidden and prob.hidden_basis is not None:
         rows.append(_hidden_rows(params, prob, s))
     if s.w_smooth:
         nb = 0.5 * (params[prob.next] + params[prob.prev]).detach()
-        rows.append((2 * s.w_smooth) ** 0.5 * (params - nb) * D)
+        rows.append((2 * s.w_smooth) ** 0.5 * _coords(params - nb) * D)
     return torch.cat(rows, -1)
 
 
@@ -267,7 +309,8 @@ def _tile(prob: SectionProblem, n: int) -> SectionProblem:
     return SectionProblem(prob.target_ab.repeat(n, 1, 1), prob.scale.repeat(n, 1), prob.start.repeat(n, 1),
                           prob.prev.repeat(n) + C * torch.arange(n).repeat_interleave(C),
                           prob.next.repeat(n) + C * torch.arange(n).repeat_interleave(C),
-                          None if prob.prior_chol is None else prob.prior_chol.repeat(n, 1, 1),
+                          None if prob.prior_A is None else prob.prior_A.repeat(n, 1, 1),
+                          None if prob.prior_c is None else prob.prior_c.repeat(n, 1),
                           None if prob.hidden_basis is None else prob.hidden_basis.repeat(n, 1, 1))
 
 
@@ -299,13 +342,14 @@ def _levenberg_marquardt(prob: SectionProblem, x: torch.Tensor, s: FitSettings) 
     the reference, autograd: sections' seed residuals are independent, so all Jacobians come from
     ONE reverse pass, the parameters replicated once per residual row (2·M_v copies) and copy j
     only feeding row j.  The prior's rows are linear; the smoothness rows are linearised around the neighbours'
-    current values (block Jacobi), which keeps every section's normal equations 6 × 6.
+    current values (block Jacobi), which keeps every section's normal equations 12 × 12.
     """
     C, mv = len(x), prob.target_ab.shape[1]
     n_rows = 2 * mv
-    D = prob.scale.repeat(1, 3)
-    prior_J = (s.w_learned ** 0.5 * prob.prior_chol if prob.prior_chol is not None
-               else torch.diag_embed(s.w_prior ** 0.5 * D))
+    P = x.shape[-1]
+    D = prob.scale.repeat(1, curves.N_FREE)
+    pad = x.new_zeros(C, P - curves.N_COORDS)  # τ is not fitted
+    prior_J = prob.prior_A if prob.prior_A is not None else torch.diag_embed(s.w_prior ** 0.5 * D)
     reg_J = torch.cat([prior_J]
                       + ([_hidden_jacobian(prob, s)] if s.w_hidden and prob.hidden_basis is not None else [])
                       + ([torch.diag_embed((2 * s.w_smooth) ** 0.5 * D)] if s.w_smooth else []),
@@ -317,11 +361,11 @@ def _levenberg_marquardt(prob: SectionProblem, x: torch.Tensor, s: FitSettings) 
                          -1), t_star
 
     def autograd_jacobian(p):
-        rep = p.detach().expand(n_rows, C, 6).clone().requires_grad_(True)
+        rep = p.detach().expand(n_rows, C, P).clone().requires_grad_(True)
         with torch.enable_grad():
-            res = seed_residual(rep.reshape(-1, 6), tiled).reshape(n_rows, C, n_rows)
+            res = seed_residual(rep.reshape(-1, P), tiled).reshape(n_rows, C, n_rows)
             torch.diagonal(res, dim1=0, dim2=2).sum().backward()
-        return rep.grad.permute(1, 0, 2) / mv ** 0.5  # (C, 2·Mv, 6)
+        return rep.grad.permute(1, 0, 2)[..., :curves.N_COORDS] / mv ** 0.5  # (C, 2·Mv, 14)
 
     if s.jacobian == "autograd":
         tiled = _tile(prob, n_rows)
@@ -335,7 +379,7 @@ def _levenberg_marquardt(prob: SectionProblem, x: torch.Tensor, s: FitSettings) 
         JtJ = J.transpose(1, 2) @ J
         g = (J.transpose(1, 2) @ r.unsqueeze(-1)).squeeze(-1)
         A = JtJ + mu[:, None, None] * torch.diag_embed(torch.diagonal(JtJ, dim1=1, dim2=2) + 1e-9)
-        x_new = x + torch.linalg.solve(A, -g)
+        x_new = x + torch.cat([torch.linalg.solve(A, -g), pad], -1)
         r_new, t_new = rows(x_new)
         f_new = (r_new * r_new).sum(-1)
         ok = f_new < f
@@ -352,18 +396,19 @@ def _levenberg_marquardt(prob: SectionProblem, x: torch.Tensor, s: FitSettings) 
 
 def _lbfgs_polish(prob: SectionProblem, x: torch.Tensor, s: FitSettings) -> torch.Tensor:
     """L-BFGS on the full objective (with the point-to-curve term)."""
-    x = x.detach().requires_grad_(True)
+    tau = x[..., curves.TAU:].detach()
+    x = _coords(x).detach().requires_grad_(True)
     opt = torch.optim.LBFGS([x], lr=1.0, max_iter=s.lbfgs_iters, tolerance_grad=1e-9, tolerance_change=1e-12,
                             history_size=20, line_search_fn="strong_wolfe")
 
     def closure():
         opt.zero_grad()
-        e = objective(x, prob, s)
+        e = objective(torch.cat([x, tau], -1), prob, s)
         e.backward()
         return e
 
     opt.step(closure)
-    return x.detach()
+    return torch.cat([x.detach(), tau], -1)
 
 
 def optimize_nelder_mead(prob: SectionProblem, progress=None) -> torch.Tensor:
@@ -378,12 +423,14 @@ def optimize_nelder_mead(prob: SectionProblem, progress=None) -> torch.Tensor:
                              torch.zeros(1, dtype=torch.long), torch.zeros(1, dtype=torch.long))
 
         def f(v: np.ndarray) -> float:
-            r = seed_residual(torch.as_tensor(v, dtype=prob.start.dtype)[None], sub)
+            r = seed_residual(_with_tau(torch.as_tensor(v, dtype=prob.start.dtype)[None], sub), sub)
             return float((r * r).sum(-1).mean())
 
-        res = minimize(f, prob.start[c].numpy(), method="Nelder-Mead",
-                       options={"xatol": 1e-4, "fatol": 1e-4, "maxiter": 1200, "maxfev": 1200})
-        out[c] = torch.as_tensor(res.x, dtype=out.dtype)
+        n = 8  # the visible side C1–C3, M: the seed rows see nothing else
+        x0 = _coords(prob.start[c]).numpy()
+        res = minimize(lambda v: f(np.concatenate([v, x0[n:]])), x0[:n], method="Nelder-Mead",
+                       options={"xatol": 1e-4, "fatol": 1e-4, "maxiter": 200 * n, "maxfev": 200 * n})
+        out[c, :n] = torch.as_tensor(res.x, dtype=out.dtype)
         if progress is not None:
             progress(1)
     return out
@@ -438,14 +485,14 @@ def _fit(scan: trimesh.Trimesh, contours: Contours, config: LipConfig, settings:
     t1 = time.perf_counter()
     prob, idx = build_problem(targets, g["p_o"], g["e_d"], g["e_h"], g["depth"], g["height"], start, config.layout)
     if settings.prior == "learned":
-        from ..geometry.prior import prior_precision
+        from ..geometry.prior import prior_conditional
 
-        chol = torch.linalg.cholesky(prior_precision(config.layout).to(start.dtype))  # Λ = L Lᵀ
-        prob.prior_chol = chol.transpose(-1, -2)[torch.as_tensor(idx)].contiguous()
+        cond = {k: v[torch.as_tensor(idx)] for k, v in prior_conditional(config.layout).items()}
+        prob.prior_A, prob.prior_c = learned_prior_rows(cond, prob.start, settings)
     if settings.w_hidden:
         t_s = curves.extreme_t(prob.start)
         t_h = curves.sample_t(t_s, config.samples, mv)[:, mv:]  # the start curve's hidden samples
-        prob.hidden_basis = bspline.basis(t_h)[..., 1:4].contiguous()
+        prob.hidden_basis = curves.basis(prob.start, t_h)[..., 1:-1].contiguous()
     if settings.optimizer == "autograd":
         fitted = optimize_autograd(prob, settings)
     else:

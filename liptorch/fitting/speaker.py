@@ -3,12 +3,17 @@
 
 Contents (tensors and plain metadata only)::
 
-    {"format": "liptorch-speaker", "version": 1, "units": "mm",
+    {"format": "liptorch-speaker", "version": 2, "units": "mm",
      "axis": {"origin": (3,), "direction": (3,), "front": (3,)},
      "contours": {"outer_upper": (N, 3), ...}, "texture": {"theta_range": [lo, hi], "z_range": [lo, hi]},
-     "params": (S, 6) fitted, "start_params": (S, 6) thickness-corrected,
+     "params": (S, 15) fitted, "start_params": (S, 15) thickness-corrected,
      "config": {LipConfig fields}, "report": {fit report},
      "texture_image": (H, W, 3) uint8 (optional: the scan's cylindrical texture)}
+
+Version 2 holds the section curves of :mod:`liptorch.geometry.curves` (version 2: a margin knot
+and a hidden half of their own, params (S, 15)); version 1 files (the seed's five-point curves,
+params (S, 6)) are read too, their params mapped to the very same curves
+(:func:`liptorch.geometry.curves.upgrade`).
 """
 from __future__ import annotations
 
@@ -24,18 +29,21 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from ..geometry import curves
 from ..geometry.contours import KEYS, Contours, TextureMap
 from ..errors import SpeakerFileError
 from ..io.outputs import atomic_path
 from ..geometry.model import LipConfig, LipModel
 
 FORMAT = "liptorch-speaker"
-VERSION = 1
+VERSION = 2
+#: versions read (1: params (S, 6), the seed's curve; 2: params (S, 15))
+READ_VERSIONS = (1, 2)
 
 
 @dataclass
 class Speaker:
-    """contours: the scan's contours (one face); params: (S, 6) fitted; start_params: (S, 6)."""
+    """contours: the scan's contours (one face); params: (S, 15) fitted; start_params: (S, 15)."""
 
     contours: Contours
     config: LipConfig
@@ -166,10 +174,10 @@ def load_speaker(path: str | os.PathLike) -> Speaker:
         got = got if isinstance(got, str) else type(got).__name__
         raise SpeakerFileError(f"speaker: expected format '{FORMAT}', got {got[:60]!r}")
     version = doc.get("version")
-    if isinstance(version, bool) or not isinstance(version, int) or version != VERSION:
+    if isinstance(version, bool) or not isinstance(version, int) or version not in READ_VERSIONS:
         newer = isinstance(version, int) and not isinstance(version, bool) and version > VERSION
         shown = version if isinstance(version, (int, str, float, type(None))) else type(version).__name__
-        raise SpeakerFileError(f"speaker: expected version {VERSION}, got {shown!r}"
+        raise SpeakerFileError(f"speaker: expected version {' or '.join(map(str, READ_VERSIONS))}, got {shown!r}"
                                + (" (written by a newer liptorch: upgrade)" if newer else ""))
     if doc.get("units", "mm") != "mm":
         raise _fail(path, f"units: expected 'mm', got {doc.get('units')!r:.40}")
@@ -226,16 +234,25 @@ def load_speaker(path: str | os.PathLike) -> Speaker:
     except (TypeError, ValueError, RuntimeError, IndexError, ZeroDivisionError, OverflowError) as exc:
         raise _fail(path, f"config: not a valid LipConfig ({type(exc).__name__}: {' '.join(str(exc).split())[:100]})") from None
     S = config.layout.n_sections
-    if "params" in doc and isinstance(doc["params"], torch.Tensor) and tuple(doc["params"].shape) != (S, 6):
-        raise SpeakerFileError(f"speaker.params: expected shape ({S}, 6), got {tuple(doc['params'].shape)}")
-    params = _tensor(path, "params", doc["params"], (S, 6))
-    start = _tensor(path, "start_params", doc["start_params"], (S, 6))
+    K = curves.N_PARAMS if version == 2 else curves.LEGACY_N_PARAMS
+    if "params" in doc and isinstance(doc["params"], torch.Tensor) and tuple(doc["params"].shape) != (S, K):
+        raise SpeakerFileError(f"speaker.params: expected shape ({S}, {K}) (version {version}), "
+                               f"got {tuple(doc['params'].shape)}")
+    params = _tensor(path, "params", doc["params"], (S, K))
+    start = _tensor(path, "start_params", doc["start_params"], (S, K))
     for name, t in (("params", params), ("start_params", start)):
         big = float(t.abs().max())
         if big > MAX_PARAM:
             raise _fail(path, f"{name}: expected section-local control points within ±{MAX_PARAM:g}, got {big:.3g}")
-    if tuple(model.params.shape) != (S, 6):
-        raise _fail(path, f"config: gives params of shape {tuple(model.params.shape)}, expected ({S}, 6)")
+    if version == 2:
+        for name, t in (("params", params), ("start_params", start)):
+            tau = t[:, curves.TAU]
+            if not bool(((tau > 0.01) & (tau < 0.99)).all()):
+                raise _fail(path, f"{name}: expected margin knots τ (column {curves.TAU}) in (0.01, 0.99), "
+                                  f"got {float(tau.min()):.3g} to {float(tau.max()):.3g}")
+    params, start = curves.upgrade(params), curves.upgrade(start)  # version 1: the same curves
+    if tuple(model.params.shape) != (S, curves.N_PARAMS):
+        raise _fail(path, f"config: gives params of shape {tuple(model.params.shape)}, expected ({S}, {curves.N_PARAMS})")
     report = doc.get("report", {})
     if not isinstance(report, dict):
         raise _fail(path, f"report: expected a dict, got {type(report).__name__}")

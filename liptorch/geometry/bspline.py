@@ -111,3 +111,45 @@ def de_boor(ctrl: np.ndarray, t: float, knots=KNOTS, p: int = DEGREE) -> np.ndar
             alpha = 0.0 if denom == 0 else (t - knots[j + k - p]) / denom
             d[j] = (1.0 - alpha) * d[j - 1] + alpha * d[j]
     return d[p]
+
+
+def knot_basis(t: torch.Tensor, knots: torch.Tensor, p: int = DEGREE, derivative: int = 0) -> torch.Tensor:
+    """Basis functions of degree p on per-curve knot vectors (Cox–de Boor, vectorised).
+
+    t: (..., M) parameters in [knots[0], knots[-1]]; knots: (..., n_knots) non-decreasing, clamped
+    (the first and last p + 1 equal), broadcast against t's leading dims → (..., M, K),
+    K = n_knots − p − 1.  Each t lies in the half-open knot interval [k_i, k_{i+1}) (the last
+    non-empty one closed at the end).  Differentiable in t; ``derivative`` 0, 1 or 2.
+    """
+    if derivative not in (0, 1, 2):
+        raise ValueError(f"derivative: expected 0, 1 or 2, got {derivative}")
+    kn = knots.unsqueeze(-2)  # (..., 1, n)
+    tt = t.unsqueeze(-1)  # (..., M, 1)
+    n = knots.shape[-1]
+    lo, hi = kn[..., :-1], kn[..., 1:]  # (..., 1, n − 1)
+    inside = (tt >= lo) & (tt < hi)
+    last = (hi == kn[..., -1:]) & (lo < hi) & (tt >= kn[..., -1:])  # t at the end: the last non-empty interval
+    N = (inside | last).to(t.dtype)  # (..., M, n − 1): degree 0
+
+    def ratio(num, den):
+        return torch.where(den > 0, num / torch.where(den > 0, den, torch.ones_like(den)), torch.zeros_like(num))
+
+    def raise_degree(N, q, deriv):
+        """degree q − 1 → q (of the function, or of its derivative when deriv)."""
+        k_i, k_iq = kn[..., :n - q - 1], kn[..., q:n - 1]
+        k_i1, k_iq1 = kn[..., 1:n - q], kn[..., q + 1:n]
+        left, right = N[..., :-1], N[..., 1:]
+        if deriv:
+            return q * (ratio(left, k_iq - k_i) - ratio(right, k_iq1 - k_i1))
+        return ratio((tt - k_i) * left, k_iq - k_i) + ratio((k_iq1 - tt) * right, k_iq1 - k_i1)
+
+    levels = [N]
+    for q in range(1, p + 1):
+        levels.append(raise_degree(levels[-1], q, False))
+    if derivative == 0:
+        return levels[p]
+    # derivatives: N'_{i,p} from the degree p − 1 basis; N'' from N' of degree p − 1
+    if derivative == 1:
+        return raise_degree(levels[p - 1], p, True)
+    d1 = raise_degree(levels[p - 2], p - 1, True)  # first derivative of the degree p − 1 basis
+    return raise_degree(d1, p, True)

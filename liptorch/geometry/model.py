@@ -60,10 +60,11 @@ class LipConfig:
     smooth_max_shift_mm: float = 0.15
     turn_iters: int = 2  # fixed-point iterations of the plane turn (θ error 5e-5 mm after 2)
     texture_fold: float = 0.5
+    # the seed's control points: 6 numbers (its five-point curve, curves.upgrade) or 15 (version 2)
     upper_params: tuple = curves.DEFAULT_UPPER
     lower_params: tuple = curves.DEFAULT_LOWER
     # default control points: "seed" (upper_params / lower_params, drawn after MRI profiles) or
-    # "learned" (per section, the mean of liptorch/data/lip_prior_v1.npz: curves fitted to the
+    # "learned" (per section, the mean of liptorch/data/lip_prior_v2.npz: curves fitted to the
     # true ICT lips, inside included; upper_params / lower_params are then unused)
     control_prior: str = "seed"
 
@@ -100,7 +101,10 @@ class LipConfig:
         # control points (a, b) in units of (depth, lip height); a curve reaching 5 depths away
         # is no lip
         for name in ("upper_params", "lower_params"):
-            setattr(self, name, check_floats(name, getattr(self, name), 6, -5.0, 5.0))
+            v = getattr(self, name)
+            n = (curves.N_PARAMS if not isinstance(v, (str, bytes)) and hasattr(v, "__len__")
+                 and len(v) == curves.N_PARAMS else curves.LEGACY_N_PARAMS)
+            setattr(self, name, check_floats(name, v, n, -5.0, 5.0))
         self.control_prior = check_choice("control_prior", self.control_prior, CONTROL_PRIORS)
         object.__setattr__(self, "_checked", True)
 
@@ -122,7 +126,7 @@ class LipMesh:
 
     verts: (..., V, 3) mm; uv: (..., V, 2); t: (..., V) curve parameter; faces: (F, 3) int64;
     region, lip, section: (V,) int64; geometry: section planes (leading dims flattened to B);
-    params: (B, S, 6) control parameters used; q_inner: (B, S, 2) P_i in (θ, z) mm or None.
+    params: (B, S, 15) control parameters used; q_inner: (B, S, 2) P_i in (θ, z) mm or None.
     """
 
     verts: torch.Tensor
@@ -139,9 +143,10 @@ class LipMesh:
 
 
 def default_params(config: LipConfig) -> torch.Tensor:
-    """(S, 6) float64 default control parameters: ``control_prior="seed"``: upper values for the
-    upper lip and corners, lower values for the lower lip; ``"learned"``: the learned per-section
-    mean (:func:`liptorch.geometry.prior.prior_params`)."""
+    """(S, 6) or (S, 15) float64 default control parameters: ``control_prior="seed"``: upper
+    values for the upper lip and corners, lower values for the lower lip (the seed's six
+    numbers: its thickness stage solves them as the seed did, :func:`curves.solve_middle_height`);
+    ``"learned"``: the learned per-section mean (S, 15) (:func:`liptorch.geometry.prior.prior_params`)."""
     if config.control_prior == "learned":
         from .prior import prior_params
 
@@ -149,6 +154,8 @@ def default_params(config: LipConfig) -> torch.Tensor:
     kind = config.layout.kind()
     up = torch.tensor(config.upper_params, dtype=torch.float64)
     lo = torch.tensor(config.lower_params, dtype=torch.float64)
+    if up.shape != lo.shape:
+        up, lo = curves.upgrade(up), curves.upgrade(lo)
     return torch.where((kind == LOWER)[:, None], lo, up)
 
 
@@ -188,7 +195,8 @@ def _flatten(contours: Contours) -> tuple[tuple, list[torch.Tensor], CylinderFra
 def section_planes(contours: Contours, config: LipConfig, params: torch.Tensor, stage: str):
     """Section geometry and control parameters of a stage.
 
-    params: (S, 6) or (B, S, 6) → (lead dims, geometry, params (B, S, 6), q_inner (B, S, 2) or None).
+    params: (S, 15) or (B, S, 15) (the seed's (..., 6) are upgraded, :func:`curves.upgrade`) →
+    (lead dims, geometry, params (B, S, 15), q_inner (B, S, 2) or None).
     """
     if stage not in STAGES:
         raise ConfigError(f"stage: expected one of {', '.join(STAGES)}, got {stage!r}")
@@ -203,9 +211,10 @@ def section_planes(contours: Contours, config: LipConfig, params: torch.Tensor, 
                            basic_height=(stage == "basic"))
     B, S = ou.shape[0], layout.n_sections
     params = params.to(dtype=ou.dtype, device=ou.device)
-    if params.shape[-2:] != (S, 6):
-        raise ConfigError(f"params: expected (..., {S}, 6), got {tuple(params.shape)}")
-    params = params.expand(B, S, 6) if params.dim() == 2 else params.reshape(B, S, 6)
+    K = curves.N_PARAMS
+    if params.dim() < 2 or params.shape[-2] != S or params.shape[-1] not in (K, curves.LEGACY_N_PARAMS):
+        raise ConfigError(f"params: expected (..., {S}, {K}), got {tuple(params.shape)}")
+    params = params.expand(B, S, params.shape[-1]) if params.dim() == 2 else params.reshape(B, S, params.shape[-1])
     q_i = None
     if stage != "basic":
         # The turned planes depend on the contours only: they are found with the default control
@@ -214,7 +223,7 @@ def section_planes(contours: Contours, config: LipConfig, params: torch.Tensor, 
         geo = turn_toward(geo, q_i, plane_extreme(config).to(ou), config.turn_iters)
         if stage == "thickness":
             params = curves.solve_middle_height(params)
-    return lead, geo, params, q_i
+    return lead, geo, curves.upgrade(params), q_i
 
 
 def surface_from_planes(geo: SectionGeometry, params: torch.Tensor, config: LipConfig, texture) -> tuple:
@@ -231,7 +240,7 @@ def generate(contours: Contours, params: torch.Tensor, config: LipConfig, stage:
              topology: dict | None = None) -> LipMesh:
     """Parameter-free lip model.
 
-    contours: polylines (..., N, 3) mm; params: (S, 6) or (..., S, 6) normalised control
+    contours: polylines (..., N, 3) mm; params: (S, 15) or (..., S, 15) normalised control
     parameters, used by every stage (:func:`default_params` gives the seed's basic and thickness
     models; for ``thickness`` b2 is re-solved).  → :class:`LipMesh` with verts (..., V, 3), V = S·M.
     """
@@ -249,7 +258,7 @@ class LipModel(nn.Module):
     """Lip model with the speaker's fitted control parameters.
 
     Buffers: ``faces`` (F, 3), ``region``/``lip``/``section`` (V,), ``x`` (S,), ``default_params``
-    (S, 6).  Parameter: ``params`` (S, 6), initialised to the defaults, set by speaker adaptation.
+    (S, 6) or (S, 15).  Parameter: ``params`` (S, 15), initialised to the defaults, set by speaker adaptation.
     """
 
     def __init__(self, config: LipConfig | None = None):
@@ -261,7 +270,7 @@ class LipModel(nn.Module):
             self.register_buffer(k, v)
         self.register_buffer("x", c.layout.x())
         self.register_buffer("default_params", default_params(c))
-        self.params = nn.Parameter(self.default_params.clone())
+        self.params = nn.Parameter(curves.upgrade(self.default_params).clone())
 
     @property
     def topology(self) -> dict:

@@ -56,7 +56,7 @@ def smooth_sections(v: torch.Tensor, layout: SectionLayout, passes: int) -> torc
 
 
 def extreme_point(params: torch.Tensor) -> torch.Tensor:
-    """Normalised (a, b) of the curve's extreme point.  params: (..., 6) → (..., 2)."""
+    """Normalised (a, b) of the curve's extreme point.  params: (..., 12) → (..., 2)."""
     t_star = curves.extreme_t(params)
     return curves.curve_points(params, t_star.unsqueeze(-1)).squeeze(-2)
 
