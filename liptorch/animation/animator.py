@@ -14,10 +14,10 @@ lips are rebuilt from them with the speaker's section-local control parameters. 
 4. contact correction: where the upper lip's margin lies below the lower lip's at the same θ, a
    pseudo inner contour is set at the middle height of the overlap,
    z_m(θ) = (Z_upper(θ) + Z_lower(θ)) / 2, and both lips get the thickness correction toward it
-   (planes turned to it; b2 solved so the curve's extreme point has exactly its height), so they
+   (planes turned to it; the margin raised so the curve's margin point has exactly its height), so they
    meet there.  Lips that were apart are untouched.
 
-The lip margin of a section is its extreme point (vertex ``visible_samples − 1``); Z_upper,
+The lip margin of a section is its margin point (vertex ``visible_samples − 1``, at τ); Z_upper,
 Z_lower are the piecewise-linear interpolants of the margins' z over their θ.  The
 bounding-box test never misses an overlap that the per-section test finds: an upper margin at
 θ_s below Z_lower(θ_s) lies in a group whose box reaches down to it, and Z_lower(θ_s) is at most
@@ -280,7 +280,7 @@ class LipAnimator(nn.Module):
     def _correct(self, q: torch.Tensor, geo, seal: torch.Tensor | None = None):
         """Contact correction of flagged frames.  q: (F, S, 2) lip margins in (θ, z); seal: (F,)
         bool or None → (e_h (F, S, 3), height (F, S) of the rebuilt planes, corrected (F, S),
-        penetration before (F,), after (F,)); the corrected sections use the b2-solved curve
+        penetration before (F,), after (F,)); the corrected sections use the margin-solved curve
         samples ``ab_meet``.
 
         A **seal** (a requested closure: a bilabial, a sealed rest) is the same mechanism asked

@@ -8,7 +8,8 @@ Stages (the seed's Figures 6, 7, 8):
 
 * ``basic``: planes ⟂ the outer contour, lip height from the outer contours, default control
   points (seed 2.1);
-* ``thickness``: planes turned toward the inner contour, lip height from it, b2 solved so every
+* ``thickness``: planes turned toward the inner contour, lip height from it, the margin raised
+  (the seed's curves: b2 solved; version 2: M, C3, C5 together, :func:`curves.solve_middle_height`) so every
   curve reaches its P_i (seed 2.2 (1));
 * ``adapted``: the thickness planes with the speaker's fitted control points (seed 3).
 """
@@ -50,7 +51,7 @@ class LipConfig:
     upper_density: float = 0.5
     lower_density: float = 0.0
     samples: int = 16  # M, samples per section curve
-    visible_samples: int = 8  # samples on [P_o, extreme point]
+    visible_samples: int = 8  # samples on [P_o, lip margin]
     resample: int = 64  # arc-length resampling of the outer contours (0.8 mm spacing on a 50 mm mouth)
     blend_x: float = 0.12  # corner blend width, in normalised x
     lip_height_upper: tuple[float, float] = (0.70, 0.45)  # basic height: min(κ·d, φ·gap)
@@ -166,7 +167,7 @@ def _plane_extreme(config_key: tuple) -> torch.Tensor:
 
 
 def plane_extreme(config: LipConfig) -> torch.Tensor:
-    """(S, 2) normalised extreme point of the default curves with b2 solved (defines the planes)."""
+    """(S, 2) normalised margin point of the default curves with the margin solved (defines the planes)."""
     return _plane_extreme(tuple(sorted(asdict(config).items())))
 
 
@@ -218,7 +219,7 @@ def section_planes(contours: Contours, config: LipConfig, params: torch.Tensor, 
     q_i = None
     if stage != "basic":
         # The turned planes depend on the contours only: they are found with the default control
-        # points (b2 solved), so every parameter set — fitted, or a new frame's — shares them.
+        # points (margin solved), so every parameter set — fitted, or a new frame's — shares them.
         q_i = correspondences(geo, iu, il, layout, config.smooth_passes, config.smooth_max_shift_mm)
         geo = turn_toward(geo, q_i, plane_extreme(config).to(ou), config.turn_iters)
         if stage == "thickness":
@@ -242,7 +243,7 @@ def generate(contours: Contours, params: torch.Tensor, config: LipConfig, stage:
 
     contours: polylines (..., N, 3) mm; params: (S, 15) or (..., S, 15) normalised control
     parameters, used by every stage (:func:`default_params` gives the seed's basic and thickness
-    models; for ``thickness`` b2 is re-solved).  → :class:`LipMesh` with verts (..., V, 3), V = S·M.
+    models; for ``thickness`` the margin height is re-solved).  → :class:`LipMesh` with verts (..., V, 3), V = S·M.
     """
     lead, geo, p, q_i = section_planes(contours, config, params, stage)
     verts, uv, t = surface_from_planes(geo, p, config, contours.texture)
