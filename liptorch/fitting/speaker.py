@@ -52,6 +52,12 @@ class Speaker:
     report: dict
     texture: "np.ndarray | None" = None  # (H, W, 3) uint8 cylindrical scan texture, if known
 
+    def __post_init__(self):
+        """The seed's (S, 6) params (default_params of the seed's defaults, an old fit) are taken
+        as the same curves in the current representation (:func:`curves.upgrade`)."""
+        self.params = curves.upgrade(self.params)
+        self.start_params = curves.upgrade(self.start_params)
+
     def model(self) -> LipModel:
         m = LipModel(self.config)
         with torch.no_grad():
