@@ -70,6 +70,10 @@ def _res(report: dict) -> tuple[float, float]:
 OLD = dict(jacobian="autograd", targets=TargetSettings(method="per-section"))  # the path before issue 12 item 5
 
 
+#: settings every timed fit shares (``--learned``: the learned prior)
+BASE: dict = {}
+
+
 def bench_face(face, config: LipConfig, repeats: int, nelder_mead: bool) -> dict:
     contours = contours_from_dict(face.doc)
     out = {}
@@ -85,7 +89,7 @@ def bench_face(face, config: LipConfig, repeats: int, nelder_mead: bool) -> dict
     runs = {"new": {"whole": [], "targets": [], "optimize": []}, "old": {"whole": [], "targets": [], "optimize": []}}
     params = {}
     for _ in range(repeats):
-        for path, fs in (("new", FitSettings()), ("old", FitSettings(**OLD))):
+        for path, fs in (("new", FitSettings(**BASE)), ("old", FitSettings(**BASE, **OLD))):
             scan = face.scan.copy()
             t0 = time.perf_counter()
             res = fit_speaker(scan, contours, config, fs)
@@ -201,10 +205,14 @@ def main(argv=None) -> int:
                          "(the README's liptorch scan route)")
     ap.add_argument("--no-nelder-mead", action="store_true", help="skip the Nelder–Mead comparison (~20 s a face)")
     ap.add_argument("--verbose", "-v", action="store_true", help="print every whole-fit repeat")
+    ap.add_argument("--learned", action="store_true",
+                    help="the learned lip prior: LipConfig(control_prior='learned'), FitSettings(prior='learned')")
     args = ap.parse_args(argv)
     warnings.filterwarnings("ignore", category=RuntimeWarning)
     t_start = time.perf_counter()
-    config = LipConfig()
+    config = LipConfig(control_prior="learned") if args.learned else LipConfig()
+    BASE.clear()
+    BASE.update({"prior": "learned"} if args.learned else {})
     nm = not args.no_nelder_mead
     print(f"bench_fit: {args.faces} ICT ({args.expressions} expressions, {args.scan} scans) + {args.synthetic} "
           f"synthetic faces, "
@@ -226,7 +234,7 @@ def main(argv=None) -> int:
 
     # warm-up (first torch / scipy calls, lazy imports), both paths
     t0 = time.perf_counter()
-    for fs in (FitSettings(), FitSettings(**OLD)):
+    for fs in (FitSettings(**BASE), FitSettings(**BASE, **OLD)):
         fit_speaker(faces[0].scan.copy(), contours_from_dict(faces[0].doc), config, fs)
     print(f"warm-up fits (first calls in the process, both paths): {time.perf_counter() - t0:.3f} s")
 
