@@ -24,8 +24,9 @@ thickness-corrected plane:
   TRUE lip surface (ICT lip region: the red of the lips and the part rolling into the mouth):
   the curve's hidden samples go to their closest points on the true lip mesh, projected into
   the section plane, and C5–C7 are solved by linear least squares with the curve parameters
-  fixed (a small ridge toward the current values keeps an unseen stretch where it is);
-  12 iterations.
+  fixed (a small ridge toward the current values keeps an unseen stretch where it is, and a
+  penalty on the hidden control polygon's second differences keeps the curve's deep end from
+  folding back over the lip); 12 iterations.
 
 The prior: per section, the mean and the covariance (+ 1e-4 on the diagonal) of these
 parameters over the training faces.
@@ -60,6 +61,9 @@ TRAIN_MODES = (0, 40)
 SAMPLES = 32
 ITERS = 12
 RIDGE = 1e-3
+#: weight of the hidden control polygon's second differences (M, C5, C6, C7, P_b) in the ICP: without
+#: it the curve's deep end, pulled toward the nearest lip surface, folds back over the lip (a loop)
+BEND = 0.05
 COV_EPS = 1e-4
 
 
@@ -88,6 +92,9 @@ def true_params(geo, fitted: torch.Tensor, covered: np.ndarray, true_lip: trimes
     free = torch.zeros(S, curves.N_FREE, dtype=torch.bool)
     free[:, curves.HIDDEN[0] // 2:] = True  # C5–C7
     free[~cov] = True
+    second = torch.zeros(3, curves.N_CTRL, dtype=torch.float64)  # rows j = C5, C6, C7: P_{j−1} − 2 P_j + P_{j+1}
+    for r, j in enumerate(range(curves.MARGIN + 2, curves.N_CTRL - 1)):
+        second[r, j - 1:j + 2] = torch.tensor([1.0, -2.0, 1.0], dtype=torch.float64)
     for _ in range(iters):
         pts = _plane_points(geo, p, t)
         cp, _, _ = trimesh.proximity.closest_point(true_lip, pts.reshape(-1, 3).numpy())
@@ -99,8 +106,11 @@ def true_params(geo, fitted: torch.Tensor, covered: np.ndarray, true_lip: trimes
             f = torch.nonzero(free[s]).flatten() + 1  # control point indices being solved
             A = N[s][:, f]
             rest = N[s] @ ctrl[s] - A @ ctrl[s][f]
-            AtA = A.T @ A + RIDGE * SAMPLES * torch.eye(len(f), dtype=torch.float64)
-            new[s][f] = torch.linalg.solve(AtA, A.T @ (tgt[s] - rest) + RIDGE * SAMPLES * ctrl[s][f])
+            Bf = second[:, f]
+            brest = second @ ctrl[s] - Bf @ ctrl[s][f]
+            AtA = A.T @ A + RIDGE * SAMPLES * torch.eye(len(f), dtype=torch.float64) + BEND * SAMPLES * Bf.T @ Bf
+            new[s][f] = torch.linalg.solve(AtA, A.T @ (tgt[s] - rest) + RIDGE * SAMPLES * ctrl[s][f]
+                                           - BEND * SAMPLES * Bf.T @ brest)
         p = torch.cat([new[:, 1:-1].reshape(S, -1).clamp(-5.0, 5.0), tau[:, None]], -1)
     return p.numpy()
 

@@ -145,7 +145,7 @@ def test_fit_moves_the_hidden_half_only_as_the_prior_says(ict_faces):
     (w_conditional = 1; the default 0.0005 balances it against the smoothness across sections),
     the hidden half follows the learned conditional mean given it: the fitted C5–C7 equal
     μ_h + B (v − μ_v) to 0.03 (normalised).  Probed: without the conditional term
-    (w_conditional = 0) the hidden half stays near the start, 0.6 from the conditional mean."""
+    (w_conditional = 0) the hidden half stays near the start, 0.21 from the conditional mean."""
     from liptorch.geometry.curves import HIDDEN, VISIBLE
     from liptorch.geometry.prior import prior_conditional
 
@@ -163,13 +163,27 @@ def test_fit_moves_the_hidden_half_only_as_the_prior_says(ict_faces):
 
 def test_the_conditional_brings_the_inside_closer_to_the_truth(ict_faces):
     """Behaviour: over the fixture faces, the adapted hidden lip (default settings) is on average
-    more than 0.012 mm closer to the true ICT face than the thickness stage's (measured 0.021:
+    more than 0.04 mm closer to the true ICT face than the thickness stage's (measured 0.084:
     the hidden half moves as the visible fit says about it).  Probed: without the conditional
     term (w_conditional = 0, the hidden half held by the smoothness term alone) the gain is
-    0.008 mm."""
+    0.013 mm."""
     cfg = LipConfig(control_prior="learned")
     gain = []
     for contours, scan, true in ict_faces:
         _, m = _fit(contours, scan, cfg)
         gain.append(_hidden_error(m, contours, true, "thickness") - _hidden_error(m, contours, true, "adapted"))
-    assert float(np.mean(gain)) > 0.012, gain
+    assert float(np.mean(gain)) > 0.04, gain
+
+
+def test_learned_mean_curves_do_not_fold():
+    """The packaged prior's mean curves (margin solved, as the thickness stage makes them) never
+    cross themselves in any section: the hidden half returns to P_b without looping over the lip.
+    Probed: the prior rebuilt without learn_lip_prior.py's bend penalty (BEND = 0, one training
+    identity) folds 58 of the 62 sections."""
+    from liptorch.geometry import curves
+    from test_bspline import _self_intersects
+
+    p = curves.solve_middle_height(prior_params(LipConfig().layout))
+    t = torch.linspace(0, 1, 200, dtype=torch.float64).expand(len(p), -1)
+    pts = curves.curve_points(p, t).numpy()
+    assert [s for s in range(len(p)) if _self_intersects(pts[s])] == []
