@@ -74,7 +74,7 @@ class FitSettings:
     # hidden control points follow the visible ones only as far as their learned correlation says
     prior: str = "fixed"
     w_learned: float = 0.002
-    w_conditional: float = 0.0005
+    w_conditional: float = 0.0001
     # hold the hidden half: w_hidden Σ_s mean_m |D_s N(t⁰_m) (c − c⁰)|², the start curve's hidden
     # samples (t⁰_m beyond its extreme point) kept in place unless the visible evidence pays for moving them
     w_hidden: float = 0.0
