@@ -14,10 +14,10 @@ lips are rebuilt from them with the speaker's section-local control parameters. 
 4. contact correction: where the upper lip's margin lies below the lower lip's at the same θ, a
    pseudo inner contour is set at the middle height of the overlap,
    z_m(θ) = (Z_upper(θ) + Z_lower(θ)) / 2, and both lips get the thickness correction toward it
-   (planes turned to it; b2 solved so the curve's extreme point has exactly its height), so they
+   (planes turned to it; the margin raised so the curve's margin point has exactly its height), so they
    meet there.  Lips that were apart are untouched.
 
-The lip margin of a section is its extreme point (vertex ``visible_samples − 1``); Z_upper,
+The lip margin of a section is its margin point (vertex ``visible_samples − 1``, at τ); Z_upper,
 Z_lower are the piecewise-linear interpolants of the margins' z over their θ.  The
 bounding-box test never misses an overlap that the per-section test finds: an upper margin at
 θ_s below Z_lower(θ_s) lies in a group whose box reaches down to it, and Z_lower(θ_s) is at most
@@ -71,7 +71,7 @@ class LipAnimator(nn.Module):
     the speaker's curve samples, the cylinder frame, triangles and labels.
     ``forward(coeffs: (T, P))`` → :class:`AnimationResult`; T is processed in chunks of ``chunk``.
 
-    params: (S, 6) the speaker's section-local control parameters; config: its
+    params: (S, 15) (or the seed's (S, 6)) the speaker's section-local control parameters; config: its
     :class:`~liptorch.geometry.model.LipConfig`; frame: its scanner cylinder frame; motion: a
     :class:`~liptorch.motion.pca.MotionModel` (only its contour rows are kept); contact: detect and
     correct lip contact; contact_passes, contact_tol_mm: see :meth:`_correct`; backend: where
@@ -100,9 +100,9 @@ class LipAnimator(nn.Module):
         self._native_rig = None
         self.contact_passes, self.contact_tol_mm = contact_passes, contact_tol_mm
         S, M, mv = config.layout.n_sections, config.samples, config.visible_samples
-        if tuple(params.shape) != (S, 6):
-            raise ConfigError(f"params: expected ({S}, 6), got {tuple(params.shape)}")
-        p = params.detach().double()
+        if params.dim() != 2 or params.shape[0] != S or params.shape[1] not in (curves.N_PARAMS, curves.LEGACY_N_PARAMS):
+            raise ConfigError(f"params: expected ({S}, {curves.N_PARAMS}), got {tuple(params.shape)}")
+        p = curves.upgrade(params.detach().double())  # the seed's (S, 6): the same curves
         meet = curves.solve_middle_height(p)
         for name, q in (("ab_fit", p), ("ab_meet", meet)):
             t = curves.sample_t(curves.extreme_t(q), M, mv)
@@ -285,7 +285,7 @@ class LipAnimator(nn.Module):
     def _correct(self, q: torch.Tensor, geo, seal: torch.Tensor | None = None):
         """Contact correction of flagged frames.  q: (F, S, 2) lip margins in (θ, z); seal: (F,)
         bool or None → (e_h (F, S, 3), height (F, S) of the rebuilt planes, corrected (F, S),
-        penetration before (F,), after (F,)); the corrected sections use the b2-solved curve
+        penetration before (F,), after (F,)); the corrected sections use the margin-solved curve
         samples ``ab_meet``.
 
         A **seal** (a requested closure: a bilabial, a sealed rest) is the same mechanism asked

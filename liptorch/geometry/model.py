@@ -8,7 +8,8 @@ Stages (the seed's Figures 6, 7, 8):
 
 * ``basic``: planes ⟂ the outer contour, lip height from the outer contours, default control
   points (seed 2.1);
-* ``thickness``: planes turned toward the inner contour, lip height from it, b2 solved so every
+* ``thickness``: planes turned toward the inner contour, lip height from it, the margin raised
+  (the seed's curves: b2 solved; version 2: M, C3, C5 together, :func:`curves.solve_middle_height`) so every
   curve reaches its P_i (seed 2.2 (1));
 * ``adapted``: the thickness planes with the speaker's fitted control points (seed 3).
 """
@@ -50,7 +51,7 @@ class LipConfig:
     upper_density: float = 0.5
     lower_density: float = 0.0
     samples: int = 16  # M, samples per section curve
-    visible_samples: int = 8  # samples on [P_o, extreme point]
+    visible_samples: int = 8  # samples on [P_o, lip margin]
     resample: int = 64  # arc-length resampling of the outer contours (0.8 mm spacing on a 50 mm mouth)
     blend_x: float = 0.12  # corner blend width, in normalised x
     lip_height_upper: tuple[float, float] = (0.70, 0.45)  # basic height: min(κ·d, φ·gap)
@@ -60,10 +61,11 @@ class LipConfig:
     smooth_max_shift_mm: float = 0.15
     turn_iters: int = 2  # fixed-point iterations of the plane turn (θ error 5e-5 mm after 2)
     texture_fold: float = 0.5
+    # the seed's control points: 6 numbers (its five-point curve, curves.upgrade) or 15 (version 2)
     upper_params: tuple = curves.DEFAULT_UPPER
     lower_params: tuple = curves.DEFAULT_LOWER
     # default control points: "seed" (upper_params / lower_params, drawn after MRI profiles) or
-    # "learned" (per section, the mean of liptorch/data/lip_prior_v1.npz: curves fitted to the
+    # "learned" (per section, the mean of liptorch/data/lip_prior_v2.npz: curves fitted to the
     # true ICT lips, inside included; upper_params / lower_params are then unused)
     control_prior: str = "seed"
 
@@ -100,7 +102,10 @@ class LipConfig:
         # control points (a, b) in units of (depth, lip height); a curve reaching 5 depths away
         # is no lip
         for name in ("upper_params", "lower_params"):
-            setattr(self, name, check_floats(name, getattr(self, name), 6, -5.0, 5.0))
+            v = getattr(self, name)
+            n = (curves.N_PARAMS if not isinstance(v, (str, bytes)) and hasattr(v, "__len__")
+                 and len(v) == curves.N_PARAMS else curves.LEGACY_N_PARAMS)
+            setattr(self, name, check_floats(name, v, n, -5.0, 5.0))
         self.control_prior = check_choice("control_prior", self.control_prior, CONTROL_PRIORS)
         object.__setattr__(self, "_checked", True)
 
@@ -122,7 +127,7 @@ class LipMesh:
 
     verts: (..., V, 3) mm; uv: (..., V, 2); t: (..., V) curve parameter; faces: (F, 3) int64;
     region, lip, section: (V,) int64; geometry: section planes (leading dims flattened to B);
-    params: (B, S, 6) control parameters used; q_inner: (B, S, 2) P_i in (θ, z) mm or None.
+    params: (B, S, 15) control parameters used; q_inner: (B, S, 2) P_i in (θ, z) mm or None.
     """
 
     verts: torch.Tensor
@@ -139,9 +144,10 @@ class LipMesh:
 
 
 def default_params(config: LipConfig) -> torch.Tensor:
-    """(S, 6) float64 default control parameters: ``control_prior="seed"``: upper values for the
-    upper lip and corners, lower values for the lower lip; ``"learned"``: the learned per-section
-    mean (:func:`liptorch.geometry.prior.prior_params`)."""
+    """(S, 6) or (S, 15) float64 default control parameters: ``control_prior="seed"``: upper
+    values for the upper lip and corners, lower values for the lower lip (the seed's six
+    numbers: its thickness stage solves them as the seed did, :func:`curves.solve_middle_height`);
+    ``"learned"``: the learned per-section mean (S, 15) (:func:`liptorch.geometry.prior.prior_params`)."""
     if config.control_prior == "learned":
         from .prior import prior_params
 
@@ -149,6 +155,8 @@ def default_params(config: LipConfig) -> torch.Tensor:
     kind = config.layout.kind()
     up = torch.tensor(config.upper_params, dtype=torch.float64)
     lo = torch.tensor(config.lower_params, dtype=torch.float64)
+    if up.shape != lo.shape:
+        up, lo = curves.upgrade(up), curves.upgrade(lo)
     return torch.where((kind == LOWER)[:, None], lo, up)
 
 
@@ -159,7 +167,7 @@ def _plane_extreme(config_key: tuple) -> torch.Tensor:
 
 
 def plane_extreme(config: LipConfig) -> torch.Tensor:
-    """(S, 2) normalised extreme point of the default curves with b2 solved (defines the planes)."""
+    """(S, 2) normalised margin point of the default curves with the margin solved (defines the planes)."""
     return _plane_extreme(tuple(sorted(asdict(config).items())))
 
 
@@ -188,7 +196,8 @@ def _flatten(contours: Contours) -> tuple[tuple, list[torch.Tensor], CylinderFra
 def section_planes(contours: Contours, config: LipConfig, params: torch.Tensor, stage: str):
     """Section geometry and control parameters of a stage.
 
-    params: (S, 6) or (B, S, 6) → (lead dims, geometry, params (B, S, 6), q_inner (B, S, 2) or None).
+    params: (S, 15) or (B, S, 15) (the seed's (..., 6) are upgraded, :func:`curves.upgrade`) →
+    (lead dims, geometry, params (B, S, 15), q_inner (B, S, 2) or None).
     """
     if stage not in STAGES:
         raise ConfigError(f"stage: expected one of {', '.join(STAGES)}, got {stage!r}")
@@ -203,18 +212,19 @@ def section_planes(contours: Contours, config: LipConfig, params: torch.Tensor, 
                            basic_height=(stage == "basic"))
     B, S = ou.shape[0], layout.n_sections
     params = params.to(dtype=ou.dtype, device=ou.device)
-    if params.shape[-2:] != (S, 6):
-        raise ConfigError(f"params: expected (..., {S}, 6), got {tuple(params.shape)}")
-    params = params.expand(B, S, 6) if params.dim() == 2 else params.reshape(B, S, 6)
+    K = curves.N_PARAMS
+    if params.dim() < 2 or params.shape[-2] != S or params.shape[-1] not in (K, curves.LEGACY_N_PARAMS):
+        raise ConfigError(f"params: expected (..., {S}, {K}), got {tuple(params.shape)}")
+    params = params.expand(B, S, params.shape[-1]) if params.dim() == 2 else params.reshape(B, S, params.shape[-1])
     q_i = None
     if stage != "basic":
         # The turned planes depend on the contours only: they are found with the default control
-        # points (b2 solved), so every parameter set — fitted, or a new frame's — shares them.
+        # points (margin solved), so every parameter set — fitted, or a new frame's — shares them.
         q_i = correspondences(geo, iu, il, layout, config.smooth_passes, config.smooth_max_shift_mm)
         geo = turn_toward(geo, q_i, plane_extreme(config).to(ou), config.turn_iters)
         if stage == "thickness":
             params = curves.solve_middle_height(params)
-    return lead, geo, params, q_i
+    return lead, geo, curves.upgrade(params), q_i
 
 
 def surface_from_planes(geo: SectionGeometry, params: torch.Tensor, config: LipConfig, texture) -> tuple:
@@ -231,9 +241,9 @@ def generate(contours: Contours, params: torch.Tensor, config: LipConfig, stage:
              topology: dict | None = None) -> LipMesh:
     """Parameter-free lip model.
 
-    contours: polylines (..., N, 3) mm; params: (S, 6) or (..., S, 6) normalised control
+    contours: polylines (..., N, 3) mm; params: (S, 15) or (..., S, 15) normalised control
     parameters, used by every stage (:func:`default_params` gives the seed's basic and thickness
-    models; for ``thickness`` b2 is re-solved).  → :class:`LipMesh` with verts (..., V, 3), V = S·M.
+    models; for ``thickness`` the margin height is re-solved).  → :class:`LipMesh` with verts (..., V, 3), V = S·M.
     """
     lead, geo, p, q_i = section_planes(contours, config, params, stage)
     verts, uv, t = surface_from_planes(geo, p, config, contours.texture)
@@ -249,7 +259,7 @@ class LipModel(nn.Module):
     """Lip model with the speaker's fitted control parameters.
 
     Buffers: ``faces`` (F, 3), ``region``/``lip``/``section`` (V,), ``x`` (S,), ``default_params``
-    (S, 6).  Parameter: ``params`` (S, 6), initialised to the defaults, set by speaker adaptation.
+    (S, 6) or (S, 15).  Parameter: ``params`` (S, 15), initialised to the defaults, set by speaker adaptation.
     """
 
     def __init__(self, config: LipConfig | None = None):
@@ -261,7 +271,7 @@ class LipModel(nn.Module):
             self.register_buffer(k, v)
         self.register_buffer("x", c.layout.x())
         self.register_buffer("default_params", default_params(c))
-        self.params = nn.Parameter(self.default_params.clone())
+        self.params = nn.Parameter(curves.upgrade(self.default_params).clone())
 
     @property
     def topology(self) -> dict:
