@@ -86,8 +86,10 @@ __all__ = ["EGL_CUDA_DEVICE_NV", "RaySettings", "RayStats", "egl_device_for_cuda
 
 EGL_CUDA_DEVICE_NV = 0x323A
 _INSTALL = "pip install liptorch[ray]"
+#: how long Ctrl-C waits for the cancelled rows' workers to remove their temporary folders
+#: (returns as soon as they have; 5 s was too short on a loaded 2-core machine)
+_CANCEL_WAIT_S = 15.0
 #: the fields of a row's plan that name input files (each travels through the object store)
-_CANCEL_WAIT_S = 5.0
 _FILE_FIELDS = ("frames", "speaker", "motion", "coeffs", "audio", "transcript", "blend")
 
 
