@@ -49,6 +49,8 @@ Both backends run it on their output, so they agree.  Shapes: B frames, V lip ve
 """
 from __future__ import annotations
 
+import math
+
 import torch
 import torch.nn.functional as F
 
@@ -202,8 +204,11 @@ def _may_touch(verts, lip, origin, up, front, edges, window_mm: float, bin_mm: f
         _, x, _ = _frame(verts, origin, up, front)
         e = edges.to(device=verts.device, dtype=torch.long)
         span = float((x[:, e[:, 0]] - x[:, e[:, 1]]).abs().max())
-        *_, eu, el, _, _ = _windowed(verts, lip, origin, up, front, 2 * (span + window_mm),
-                                     bin_mm)
+        # coarse bins (a wider reach only flags more frames): any two points less than
+        # span + window apart lie within r bins of each other
+        coarse = max(bin_mm, 0.5)
+        r = int(math.ceil((span + window_mm) / coarse)) + 1
+        *_, eu, el, _, _ = _windowed(verts, lip, origin, up, front, 2 * r * coarse, coarse)
         return (torch.isfinite(eu) & torch.isfinite(el) & (el > eu)).any(1)
 
 
