@@ -285,16 +285,21 @@ def test_seal_refusals(rig):
         an.backend = old
 
 
-def slice_overlap_oracle(verts, an, width: float) -> np.ndarray:
-    """Independent oracle, numpy only: (T,) the largest amount by which the lower lip's highest
-    vertex lies above the upper lip's lowest in a vertical slice ``width`` mm wide across the
-    mouth (lateral coordinate along up × front), over slices starting at 8 offsets."""
+def _heights_and_lateral(verts, an):
+    """numpy: the frames (T, V, 3), heights along up and lateral coordinates along up × front
+    (T, V), and the upper-lip mask (V,)."""
     v = np.asarray(verts, np.float64)
     o, up, front = (np.asarray(t, np.float64) for t in (an.origin, an.up, an.front))
     side = np.cross(up, front)
     side /= np.linalg.norm(side)
-    h, x = (v - o) @ up, (v - o) @ side
-    upper = np.asarray(an.lip) == 0
+    return v, (v - o) @ up, (v - o) @ side, np.asarray(an.lip) == 0
+
+
+def slice_overlap_oracle(verts, an, width: float) -> np.ndarray:
+    """Independent oracle, numpy only: (T,) the largest amount by which the lower lip's highest
+    vertex lies above the upper lip's lowest in a vertical slice ``width`` mm wide across the
+    mouth (lateral coordinate along up × front), over slices starting at 8 offsets."""
+    v, h, x, upper = _heights_and_lateral(verts, an)
     worst = np.zeros(len(v))
     for f in range(len(v)):
         for off in np.linspace(0, width, 8, endpoint=False):
@@ -373,12 +378,7 @@ def surface_overlap_oracle(verts, an) -> np.ndarray:
     """Independent oracle, numpy brute force: (T,) the largest amount by which the lower lip's
     surface (linear along its edges between two lower-lip vertices) lies above an upper-lip
     vertex at the same lateral position, or a lower-lip vertex above the upper lip's surface."""
-    v = np.asarray(verts, np.float64)
-    o, up, front = (np.asarray(t, np.float64) for t in (an.origin, an.up, an.front))
-    side = np.cross(up, front)
-    side /= np.linalg.norm(side)
-    h, x = (v - o) @ up, (v - o) @ side
-    upper = np.asarray(an.lip) == 0
+    v, h, x, upper = _heights_and_lateral(verts, an)
     f = np.asarray(an.faces)
     e = np.unique(np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), 1), axis=0)
     worst = np.full(len(v), -np.inf)
