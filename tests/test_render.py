@@ -358,10 +358,11 @@ def test_gl_error_names_the_frame(gl):
         # was not.)
         real = r._renderer.render
 
-        def broken(*a, **k):
+        def broken(*a, **k):  # after the draw, so nothing in pyrender can clear the flag
             from OpenGL import GL
+            out = real(*a, **k)
             GL.glEnable(0x7FFF)
-            return real(*a, **k)
+            return out
 
         r._renderer.render = broken
         with pytest.raises(RenderError, match=r"render \(frame 5\): OpenGL error"):

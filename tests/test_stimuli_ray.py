@@ -316,16 +316,33 @@ def test_interrupt_cancels_and_keeps_the_index_consistent(data, scratch, tmp_pat
             raise KeyboardInterrupt
         return real_index(path, rows)
 
+    cancelled = []
+    real_cancel = ray.cancel
+
+    def cancel(ref, *a, **k):  # the engine's cancels, passed through
+        cancelled.append(ref)
+        return real_cancel(ref, *a, **k)
+
     monkeypatch.setattr(stimuli, "_write_index", write_index)
+    monkeypatch.setattr(ray, "cancel", cancel)
     with pytest.raises(KeyboardInterrupt):
         stimuli.make_stimuli(manifest, out, settings, on_row=on_row, engine="ray",
                              ray=RaySettings(workers=2))
     monkeypatch.setattr(stimuli, "_write_index", real_index)
+    monkeypatch.setattr(ray, "cancel", real_cancel)
     assert bool(cut) == (where == "inside the index write")
+    # the running row (huge) was cancelled: its result is the cancellation, not a video
+    assert len(cancelled) == 1, cancelled
+    with pytest.raises((ray.exceptions.TaskCancelledError, ray.exceptions.RayTaskError)):
+        ray.get(cancelled[0], timeout=30)
     idx = _consistent(out)  # the row whose index write was cut is finished: it is listed
     assert [n for n, r in idx.items() if r["status"] == "ok"] == ["short"], idx
-    # huge was cancelled mid-row: its worker removed its folder while the driver waited for the
-    # cancellation (without ray.cancel huge would still be rendering: probed)
+    # and its worker removes its folder (the cancelled task's result can reach the driver before
+    # the worker's cleanup has run, so allow it a few seconds).  Probe: without ray.cancel in the
+    # engine, the cancels above are missing and huge's result is its video.
+    t0 = time.monotonic()
+    while list(scratch.glob("liptorch-ray-*")) and time.monotonic() - t0 < 8.0:
+        time.sleep(0.1)
     assert not list(scratch.glob("liptorch-ray-*"))
     _manifest(manifest, [rows[0], rows[2]])
     res = stimuli.make_stimuli(manifest, out, settings, engine="ray")
