@@ -161,7 +161,7 @@ def speak(speaker, motion, transcripts: Sequence, settings: SpeakSettings | None
         report = {**tr.report, "closures": closures, **_labiodental_report(tuck, tr, lp),
                   "sealed_frames": int(seal.sum()), "ramp_frames": int(partial.sum()),
                   "seal_ramp_ms": settings.seal_ramp_ms,
-                  "max_penetration_mm": float(pn.max()),
+                  "max_penetration_mm": abs(max(float(pn.max()), 0.0)),  # mm ≥ 0, never −0.0
                   "animation_frames_per_s": anim["frames_per_s"],
                   "frames_per_s": 1.0 / per_frame_s if per_frame_s > 0 else None,
                   "rest": settings.rest, "backend": anim["backend"]}
@@ -354,7 +354,7 @@ def speak_continuum(speaker, motion, steps: Sequence[tuple], settings: SpeakSett
                                                     ta.grid),
                   "sealed_frames": int((c.strength >= 1).sum()),
                   "partial_frames": int(partial.sum()),
-                  "max_penetration_mm": float(pn.max()),
+                  "max_penetration_mm": abs(max(float(pn.max()), 0.0)),  # mm ≥ 0, never −0.0
                   "animation_frames_per_s": anim["frames_per_s"],
                   "frames_per_s": 1.0 / per_frame_s if per_frame_s > 0 else None,
                   "rest": settings.rest, "backend": anim["backend"]}
