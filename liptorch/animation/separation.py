@@ -39,11 +39,10 @@ lies below the lower lip's *surface* (linear on its edges) at the same lateral p
 lower vertex above the upper surface.  An upper edge wholly above the lower lip's highest vertex
 (or a lower one wholly below the upper lip's lowest) carries no samples in that frame: it lies
 above every point of the other lip, and the moves only part the lips further.  The corner
-sections are labelled upper and shared: an
-edge between two upper-labelled vertices is the upper lip's; the edges from a corner to the
-lower lip carry no samples (their points next to the corner are the corner section itself,
-whose samples span the lip's height at one lateral place, and would part the lips at every
-corner of every frame).
+sections are labelled upper and shared: an edge between two upper-labelled vertices is the
+upper lip's; the edges from a corner to the lower lip carry no samples (their points next to the
+corner are the corner section itself, whose samples span the lip's height at one lateral place,
+and would part the lips at every corner of every frame).
 
 Both backends run it on their output, so they agree.  Shapes: B frames, V lip vertices, E edges.
 """
