@@ -291,8 +291,9 @@ def test_retries_exhausted_fail_the_row_alone(data, scratch, tmp_path, capsys):
 def test_interrupt_cancels_and_keeps_the_index_consistent(data, scratch, tmp_path, monkeypatch,
                                                           where):
     """Ctrl-C in the driver (after a row is indexed, or after its .mp4 is in place but before
-    the index lists it): the running tasks are cancelled (their workers clean up), index.csv
-    agrees with the folder, and a re-run makes the rest."""
+    the index lists it): the running tasks are cancelled (their workers killed), index.csv
+    agrees with the folder, and a re-run makes the rest and sweeps the killed worker's folder.
+    Probe: without ray.cancel in the engine the cancels are missing and huge's result is a video."""
     import liptorch.media.stimuli as stimuli
     from liptorch.media.ray_engine import RaySettings
 
@@ -331,22 +332,19 @@ def test_interrupt_cancels_and_keeps_the_index_consistent(data, scratch, tmp_pat
     monkeypatch.setattr(stimuli, "_write_index", real_index)
     monkeypatch.setattr(ray, "cancel", real_cancel)
     assert bool(cut) == (where == "inside the index write")
-    # the running row (huge) was cancelled: its result is the cancellation, not a video
+    # the running row (huge) was cancelled, its worker killed: its result is no video
     assert len(cancelled) == 1, cancelled
-    with pytest.raises((ray.exceptions.TaskCancelledError, ray.exceptions.RayTaskError)):
+    with pytest.raises((ray.exceptions.TaskCancelledError, ray.exceptions.WorkerCrashedError)):
         ray.get(cancelled[0], timeout=30)
     idx = _consistent(out)  # the row whose index write was cut is finished: it is listed
     assert [n for n, r in idx.items() if r["status"] == "ok"] == ["short"], idx
-    # and its worker removes its folder (the cancelled task's result can reach the driver before
-    # the worker's cleanup has run, so allow it a few seconds).  Probe: without ray.cancel in the
-    # engine, the cancels above are missing and huge's result is its video.
-    t0 = time.monotonic()
-    while list(scratch.glob("liptorch-ray-*")) and time.monotonic() - t0 < 8.0:
-        time.sleep(0.1)
-    assert not list(scratch.glob("liptorch-ray-*"))
     _manifest(manifest, [rows[0], rows[2]])
     res = stimuli.make_stimuli(manifest, out, settings, engine="ray")
     assert res.skipped == ["short"] and res.made == ["long"] and not res.failed
+    # the killed worker's folder went with the next task on the node.  (Why killed: a cancel
+    # without force=True interrupts the worker wherever it is; once it landed inside an import
+    # and that worker failed its next rows with AttributeError from networkx, on CI.)
+    assert not list(scratch.glob("liptorch-ray-*"))
 
 
 def test_egl_device_for_cuda():

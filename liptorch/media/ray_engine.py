@@ -42,7 +42,9 @@ Faults
   fails alone as in the serial engine.  Other exceptions are bugs: they stop the run, as in the
   serial engine.
 * Ctrl-C (KeyboardInterrupt, or :class:`liptorch.io.outputs.Terminated`) in the driver cancels
-  the remaining tasks (``ray.cancel``; their workers remove their temporary folders), leaves
+  the remaining tasks (``ray.cancel(force=True)``: a running row's worker process is killed, since
+  an interrupt inside a worker can land in the middle of an import and leave that process broken
+  for the rows it would take next; its temporary folder goes with the next task on its node), leaves
   index.csv consistent with the folder (a video written but not yet indexed is removed) and
   re-raises.
 
@@ -86,8 +88,7 @@ __all__ = ["EGL_CUDA_DEVICE_NV", "RaySettings", "RayStats", "egl_device_for_cuda
 
 EGL_CUDA_DEVICE_NV = 0x323A
 _INSTALL = "pip install liptorch[ray]"
-#: how long Ctrl-C waits for the cancelled rows' workers to remove their temporary folders
-#: (returns as soon as they have; 5 s was too short on a loaded 2-core machine)
+#: how long Ctrl-C waits for the cancelled rows' workers to be gone (returns as soon as they are)
 _CANCEL_WAIT_S = 15.0
 #: the fields of a row's plan that name input files (each travels through the object store)
 _FILE_FIELDS = ("frames", "speaker", "motion", "coeffs", "audio", "transcript", "blend")
@@ -456,9 +457,9 @@ def _drive(ray, run: _Run, jobs: list[_Job], rs: RaySettings, on_row, progress_f
     finally:
         if not finished:  # Ctrl-C, SIGTERM, a bug: stop the rest, the index and folder agree
             for ref in pending:
-                ray.cancel(ref)
+                ray.cancel(ref, force=True)
             log.info("cancelled %d running and %d waiting rows", len(pending), len(queue))
-            try:  # a moment for the cancelled workers to remove their temporary folders
+            try:  # a moment for the cancelled workers to be killed
                 if pending:
                     ray.wait(list(pending), num_returns=len(pending), timeout=_CANCEL_WAIT_S)
             except KeyboardInterrupt:  # a second Ctrl-C: stop waiting
