@@ -271,16 +271,13 @@ def task_spec(job: _Job, settings) -> tuple[dict, list[Path]]:
     return spec, files
 
 
-_swept = False
 
 
 def _sweep_dead_workers() -> None:
-    """Remove (once per process) the temporary folders of workers on this node that died
-    mid-row (SIGKILL, out of memory: they could not clean up)."""
-    global _swept
-    if _swept:
-        return
-    _swept = True
+    """Remove the temporary folders of workers on this node that died mid-row (SIGKILL, out of
+    memory, a cancelled row: they could not clean up).  Run at the start of every task (a glob
+    of the temp dir): a worker process takes many rows, and a folder left while it lived must
+    go with the next one.  A zombie (killed, not yet reaped) counts as dead."""
     root = Path(tempfile.gettempdir())
     for p in root.glob("liptorch-ray-*-*"):
         pid = p.name.split("-")[2]
@@ -288,12 +285,24 @@ def _sweep_dead_workers() -> None:
             continue
         try:
             os.kill(int(pid), 0)
-            continue  # alive (or another user's: PermissionError below)
         except ProcessLookupError:
-            shutil.rmtree(p, ignore_errors=True)
-            log.info("removed %s of a worker that died", p)
+            pass
         except PermissionError:
-            continue
+            continue  # another user's
+        else:
+            if not _is_zombie(int(pid)):
+                continue  # alive
+        shutil.rmtree(p, ignore_errors=True)
+        log.info("removed %s of a worker that died", p)
+
+
+def _is_zombie(pid: int) -> bool:
+    """Whether process ``pid`` has exited but is not reaped yet (Linux /proc; False elsewhere)."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return False
+    return stat[stat.rfind(")") + 2:stat.rfind(")") + 3] == "Z"
 
 
 def render_task(spec: dict, *blobs: bytes, gpu: bool = False) -> dict:
