@@ -106,12 +106,13 @@ def _existing_ancestor(path: Path, arg: str) -> Path:
 def _probe_writable(folder: Path, path: Path, arg: str) -> None:
     """Create and remove a temporary folder in ``folder``: the only check that root, read-only
     file systems and ACLs all answer truthfully."""
-    try:
-        probe = tempfile.mkdtemp(prefix=f"{TMP_PREFIX}{os.getpid()}-", dir=folder)
-    except OSError as exc:
-        raise OutputPathError(f"{arg}: expected a writable folder for {path}, got {folder} "
-                              f"({_reason(exc)})") from None
-    os.rmdir(probe)
+    with signals_deferred():  # SIGINT/SIGTERM between the two would leak the probe folder
+        try:
+            probe = tempfile.mkdtemp(prefix=f"{TMP_PREFIX}{os.getpid()}-", dir=folder)
+        except OSError as exc:
+            raise OutputPathError(f"{arg}: expected a writable folder for {path}, got {folder} "
+                                  f"({_reason(exc)})") from None
+        os.rmdir(probe)
 
 
 def _check_names(path: Path, arg: str) -> None:
@@ -273,7 +274,7 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
         sweep_stale(parent)
     tmp_dir = None
     try:
-        with _signals_deferred():  # a signal between mkdtemp and the assignment would leak the folder
+        with signals_deferred():  # a signal between mkdtemp and the assignment would leak the folder
             try:
                 tmp_dir = Path(tempfile.mkdtemp(prefix=f"{TMP_PREFIX}{os.getpid()}-", dir=path.parent))
             except OSError as exc:
@@ -297,7 +298,7 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
             _replace(done, path)
         ok = True
     finally:
-        with _signals_deferred():  # not cut short half-way by SIGINT/SIGTERM
+        with signals_deferred():  # not cut short half-way by SIGINT/SIGTERM
             if tmp_dir is not None:
                 shutil.rmtree(tmp_dir, ignore_errors=True)
             if not ok:
@@ -353,13 +354,13 @@ def output_group() -> Iterator[None]:
     try:
         yield
         raise_if_signalled()
-        with _signals_deferred():
+        with signals_deferred():
             for done, path, _, _ in pending:
                 _replace(done, path)
         ok = True
     finally:
         _group = None
-        with _signals_deferred():
+        with signals_deferred():
             for _, _, tmp_dir, created in reversed(pending):
                 shutil.rmtree(tmp_dir, ignore_errors=True)
                 if not ok:
@@ -375,7 +376,7 @@ def _remove_empty(folders: list[Path]) -> None:
 
 
 @contextlib.contextmanager
-def _signals_deferred() -> Iterator[None]:
+def signals_deferred() -> Iterator[None]:
     """Block SIGINT/SIGTERM in this thread for the block; one that arrives is delivered after it."""
     import signal
 

@@ -13,7 +13,7 @@ from typing import Any, Callable
 import numpy as np
 
 from ..errors import ConfigError, RenderError
-from ..io.outputs import TMP_PREFIX, check_output_dir, check_output_file, sweep_stale
+from ..io.outputs import TMP_PREFIX, check_output_dir, check_output_file, signals_deferred, sweep_stale
 from ..io.rates import MAX_FRAMES
 from .framesfile import FramesFile, load_frames
 
@@ -227,8 +227,9 @@ def render_video(frames_file: FramesFile | str | os.PathLike, out_path: str | os
             parent = Path(s.png_dir).parent
             parent.mkdir(parents=True, exist_ok=True)
             sweep_stale(parent)
-            png_tmp = Path(tempfile.mkdtemp(prefix=f"{TMP_PREFIX}{os.getpid()}-", dir=parent))
-            stack.callback(shutil.rmtree, png_tmp, True)
+            with signals_deferred():  # a signal between the two would leak the folder
+                png_tmp = Path(tempfile.mkdtemp(prefix=f"{TMP_PREFIX}{os.getpid()}-", dir=parent))
+                stack.callback(shutil.rmtree, png_tmp, True)
         renderer = stack.enter_context(FaceRenderer(composer.parts(), rs))
         writer = None
         if out_path is not None:  # closed (or, on an exception, aborted) before the renderer
