@@ -186,8 +186,8 @@ def separate(verts: torch.Tensor, lip: torch.Tensor, origin, up, front,
         if not bool(need.any()):
             return verts, torch.zeros(verts.shape[0], dtype=torch.bool, device=verts.device)
         if not bool(need.all()):
-            sub, moved_sub = separate(verts[need], lip, origin, up, front, window_mm, bin_mm,
-                                      edges, step_mm)
+            sub, moved_sub = _separate(verts[need], lip, origin, up, front, window_mm, bin_mm,
+                                       edges, step_mm)  # (the may-touch test is done)
             out = verts.clone()
             out[need] = sub
             moved = torch.zeros(verts.shape[0], dtype=torch.bool, device=verts.device)
