@@ -222,9 +222,12 @@ def test_speak_api_batch_equals_one_by_one(files):
 
 def test_speak_closures_ramp_in_and_out(files):
     """A closure is a gesture: with the default 50 ms seal ramp the lips close over the 3 frames
-    (60 fps) before every sealed run and open over the 3 after it, so the largest frame-to-frame
-    change of the gap at the middle of the mouth falls below the one-frame snap of
-    seal_ramp_ms=0; the sealed frames stay sealed and the mixed frames do not penetrate."""
+    (60 fps) before every sealed run and open over the 3 after it: at every edge of a sealed run
+    the frame-to-frame change of the gap at the middle of the mouth is less than half the
+    one-frame snap of seal_ramp_ms=0 (measured 0.15×: 0.2–0.9 mm against 1.4–6.0 mm), and the
+    ramp frames are closer than the snap's; the sealed frames stay sealed and the mixed frames do
+    not penetrate.  (The largest change over the whole sentence is no measure of it: a /b/ before
+    an open vowel opens by 4.8 mm a frame with the ramp too, the jaw's own speed.)"""
     from pathlib import Path
 
     from liptorch.fitting.speaker import load_speaker
@@ -243,8 +246,12 @@ def test_speak_closures_ramp_in_and_out(files):
     g0, g1 = _gap_mid(snap.lips, snap.frames), _gap_mid(ramp.lips, ramp.frames)
     assert (g1[ramp.seal] <= 0.5).all()
     np.testing.assert_allclose(g1[ramp.strength == 0], g0[ramp.strength == 0], atol=1e-4)
-    jump0, jump1 = np.abs(np.diff(g0)).max(), np.abs(np.diff(g1)).max()
-    assert jump0 > 4.0 and jump1 < 0.8 * jump0, (jump0, jump1)  # measured 6.4 → 4.9 mm
+    edges = np.nonzero(ramp.seal[1:] != ramp.seal[:-1])[0]  # frame i → i + 1 enters or leaves a seal
+    assert len(edges) >= 6 and np.array_equal(ramp.seal, snap.seal)
+    jump0, jump1 = np.abs(np.diff(g0))[edges], np.abs(np.diff(g1))[edges]
+    assert jump0.max() > 4.0 and (jump1 < 0.5 * jump0).all(), (jump0, jump1)
+    ramping = (ramp.strength > 0) & (ramp.strength < 1)
+    assert ramping.sum() >= 3 * len(edges) and (g1[ramping] < g0[ramping]).all()
     assert ramp.report["ramp_frames"] > 0 and snap.report["ramp_frames"] == 0
     assert ramp.report["max_penetration_mm"] <= 0.1
 
@@ -254,7 +261,8 @@ def test_speak_sealed_surfaces_do_not_cross(files, monkeypatch):
     lip's triangles at the same lateral position (liptorch.speech.measure, exact on the
     triangles) stays within 0.01 mm on every frame of a sentence (0.000 measured): the
     separation's edge samples.  Probe: with a vertices-only separation the surfaces cross
-    (0.02 mm; 0.03 mm with the corner sections sealed too)."""
+    (0.029 mm; 0.041 mm with the corner sections sealed too; of the test sentences, "Bob's mom"
+    is the one whose closures cross so with the learned control points)."""
     import liptorch.animation.animator as animator_module
     from pathlib import Path
 
@@ -266,7 +274,7 @@ def test_speak_sealed_surfaces_do_not_cross(files, monkeypatch):
     from liptorch.speech.transcripts import read_transcript
 
     tr = read_transcript(Path(__file__).parent / "data" / "speech"
-                         / "mfa_pam_moon_arpa_short_crlf.TextGrid")
+                         / "mfa_bob_mom_arpa_long.TextGrid")
     spk, mot = load_speaker(files / "speaker.pt"), load_motion(files / "motion.npz")
 
     def worst():

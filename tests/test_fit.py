@@ -175,6 +175,30 @@ def test_cli_fit_export_end_to_end(tmp_path, ict_case, capsys):
     assert not (tmp_path / "x.ply").exists()
 
 
+def test_cli_fit_prior_choice(tmp_path, ict_case, capsys):
+    """``fit --prior``: the learned prior by default, the seed's profile on request; the speaker
+    file keeps the choice, and the two fits differ inside the mouth, not on the visible lip."""
+    ict_case["scan"].export(tmp_path / "scan.ply")
+    (tmp_path / "c.json").write_text(json.dumps(ict_case["doc"]))
+    sp = {}
+    for prior in ("learned", "seed"):
+        extra = [] if prior == "learned" else ["--prior", "seed"]
+        assert main(["fit", "--scan", str(tmp_path / "scan.ply"), "--contours", str(tmp_path / "c.json"),
+                     "-o", str(tmp_path / f"{prior}.pt")] + extra) == 0
+        assert f"{prior} prior" in capsys.readouterr().out
+        sp[prior] = load_speaker(tmp_path / f"{prior}.pt")
+        assert sp[prior].config.control_prior == prior
+    with torch.no_grad():
+        v = {k: s.model()(s.contours, "adapted") for k, s in sp.items()}
+    d = (v["learned"].verts - v["seed"].verts).norm(dim=-1)
+    visible = v["learned"].region == 0
+    assert float(d[~visible].max()) > 0.5  # the inside of the mouth differs
+    assert float(d[visible].median()) < 0.1  # the scan pins the visible lip in both
+    assert main(["fit", "--scan", str(tmp_path / "scan.ply"), "--contours", str(tmp_path / "c.json"),
+                 "-o", str(tmp_path / "x.pt"), "--prior", "mri"]) == 2
+    assert "--prior" in capsys.readouterr().err
+
+
 def test_seed_jacobian_matches_autograd_and_finite_differences():
     """The closed-form Levenberg–Marquardt Jacobian (by the 14 control coordinates; τ fixed)
     against autograd and central differences of seed_residual, on curves whose margin lies

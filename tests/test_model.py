@@ -198,8 +198,11 @@ def test_gradcheck_contours_to_vertices():
     assert torch.autograd.gradcheck(f, tuple(tensors), atol=1e-5, rtol=1e-4)
 
 
-def test_gradcheck_params():
-    cfg = LipConfig(n_upper=4, n_lower=3, samples=6, visible_samples=3, resample=16)
+@pytest.mark.parametrize("control_prior", ["seed", "learned"])
+def test_gradcheck_params(control_prior):
+    # seed: the (S, 6) five-point params through the upgrade; learned: (S, 15), the margin knot τ
+    # included (its knots were once detached: the τ column's gradient was off by up to 30 mm)
+    cfg = LipConfig(n_upper=4, n_lower=3, samples=6, visible_samples=3, resample=16, control_prior=control_prior)
     c = contours_from_dict(analytic_contours_doc(n=9))
     p = default_params(cfg).clone().requires_grad_(True)
     assert torch.autograd.gradcheck(lambda q: generate(c, q, cfg, "adapted").verts, (p,), atol=1e-5, rtol=1e-4)

@@ -64,8 +64,11 @@ def test_settings_refuse_unknown_priors():
 
 
 def test_learned_defaults_replace_the_seed_ones():
-    seed = default_params(LipConfig())
+    """The learned means are the default control points; the seed's stay one setting away."""
+    seed = default_params(LipConfig(control_prior="seed"))
     learned = default_params(LipConfig(control_prior="learned"))
+    assert LipConfig().control_prior == "learned" and FitSettings().prior == "learned"
+    assert torch.equal(default_params(LipConfig()), learned)
     assert torch.equal(learned, prior_params(LipConfig().layout))
     from liptorch.geometry.curves import upgrade
 

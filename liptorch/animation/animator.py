@@ -253,7 +253,11 @@ class LipAnimator(nn.Module):
     def _margin_overlaps(self, verts: torch.Tensor):
         """(B, V, 3) → how far each upper-strip margin lies below the lower lip's margin line and
         each lower-strip margin above the upper lip's, (B, Nu+2), (B, Nl+2) mm (0 where the other
-        line does not reach; each lip's margins sorted by θ, linear between them)."""
+        line does not reach, and at the two corners, which both lines share).  A margin line is
+        linear between its margins in section order, θ made non-decreasing by a running maximum
+        (a margin that runs back past its neighbour, as next to a corner by a few hundredths of a
+        mm, is held at the neighbour's θ): the convention of the correction's per-section test on
+        both backends (:meth:`_overlap`), so ``penetration_before`` and ``_after`` measure alike."""
         dt = verts.dtype
         M, mv = self.config.samples, self.config.visible_samples
         ext = verts.reshape(verts.shape[0], -1, M, 3)[:, :, mv - 1]
@@ -262,18 +266,18 @@ class LipAnimator(nn.Module):
         qu, ql = q[:, self.strip_upper], q[:, self.strip_lower]
 
         def inside(a, b):  # b's margin line at a's margins minus a's heights, where b reaches
-            tb, order = torch.sort(b[..., 0], 1)
-            zb = torch.gather(b[..., 1], 1, order)
-            at = interp_monotone(a[..., 0], tb, zb.unsqueeze(-1)).squeeze(-1)
-            reach = (a[..., 0] >= tb[:, :1]) & (a[..., 0] <= tb[:, -1:])
+            ta, tb = torch.cummax(a[..., 0], 1).values, torch.cummax(b[..., 0], 1).values
+            at = interp_monotone(ta, tb, b[..., 1:]).squeeze(-1)
+            reach = (ta >= tb[:, :1]) & (ta <= tb[:, -1:])
+            reach[:, 0] = reach[:, -1] = False  # the corners: on both lines
             return torch.where(reach, at - a[..., 1], torch.zeros_like(at))
 
         return inside(qu, ql), -inside(ql, qu)
 
     def penetration(self, verts: torch.Tensor) -> torch.Tensor:
         """verts: (B, V, 3) lips → (B,) mm ≥ 0, liptorch's own penetration measure: how far a lip
-        margin lies inside the other lip's margin line at the same θ (each lip's margins sorted
-        by θ, linear between them).  The other measure, the slice overlap (the upper lip's lowest
+        margin lies inside the other lip's margin line at the same θ (each lip's margins in
+        section order, linear between them: :meth:`_margin_overlaps`).  The other measure, the slice overlap (the upper lip's lowest
         point below the lower lip's highest in a vertical slice up to 1 mm wide, vertices and
         points along the mesh edges, :func:`.separation.slice_overlap`), is 0 after
         :func:`.separation.separate` by construction (proved in its docstring;
@@ -424,9 +428,15 @@ class LipAnimator(nn.Module):
         keeps "the upper margin below the lower one at the same θ" and piecewise-linear
         interpolation intact), so a smiling or tilted mouth does not flag its corner groups.
         """
-        a, b = q[:, :1], q[:, self.config.layout.corner_b:self.config.layout.corner_b + 1]  # (B, 1, 2)
+        cb = self.config.layout.corner_b
+        a, b = q[:, :1], q[:, cb:cb + 1]  # (B, 1, 2)
         slope = (b[..., 1] - a[..., 1]) / (b[..., 0] - a[..., 0]).clamp_min(1e-9)
-        q = torch.stack([q[..., 0], q[..., 1] - a[..., 1] - slope * (q[..., 0] - a[..., 0])], -1)
+        z = q[..., 1] - a[..., 1] - slope * (q[..., 0] - a[..., 0])
+        # the corners, on the chord, at exactly 0: both lips' boxes hold them, and a rounding
+        # residue of ±1 ulp at corner b flagged a pair of boxes that only share a corner (on one
+        # backend, not the other: a group padded to both corners, in layouts of few sections)
+        z = torch.cat([z[:, :cb], torch.zeros_like(z[:, :1]), z[:, cb + 1:]], 1)
+        q = torch.stack([q[..., 0], z], -1)
         qu, ql = q[:, self.strip_upper], q[:, self.strip_lower]  # (B, Nu+2, 2)
 
         def boxes(qs, groups):

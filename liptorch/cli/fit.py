@@ -14,6 +14,10 @@ def add_parser(sub) -> None:
     p.add_argument("-o", "--output", required=True, help="speaker file (.pt)")
     p.add_argument("--optimizer", choices=("autograd", "nelder-mead"), default="autograd")
     p.add_argument("--depth-mm", type=float, default=12.0)
+    p.add_argument("--prior", choices=("learned", "seed"), default="learned",
+                   help="what the lips are where the scan cannot see: 'learned' (the default: the learned lip "
+                        "prior's mean control points and its conditional pull on the inside of the mouth) or "
+                        "'seed' (the seed's fixed MRI-drawn profile and an isotropic pull toward it)")
     p.add_argument("--texture", help="the scan's cylindrical texture image (PNG), kept in the speaker file")
     p.add_argument("--report", help="write the fit report (JSON)")
     p.add_argument("--plot", help="write a figure of the fit (PNG)")
@@ -49,7 +53,8 @@ def run(a) -> None:
                 raise ConfigError(f"{arg}: expected a file other than the other outputs, got {path}")
             outs.add(p.resolve())
     check_number("--depth-mm", a.depth_mm, 0.0, 100.0, lo_open=True)
-    config = LipConfig(depth_mm=a.depth_mm)
+    config = LipConfig(depth_mm=a.depth_mm, control_prior=a.prior)
+    settings = FitSettings(optimizer=a.optimizer, prior="learned" if a.prior == "learned" else "fixed")
     contours = load_contours(a.contours)
     scan = load_scan(a.scan, a.scan_units)
     texture = load_texture(a.texture) if a.texture else None
@@ -58,7 +63,7 @@ def run(a) -> None:
     slow = a.optimizer == "nelder-mead"  # the autograd fit takes well under a second
     with tqdm(total=config.layout.n_sections, unit="section", desc="Nelder–Mead", disable=None if slow else True,
               leave=False) as bar:
-        result = fit_speaker(scan, contours, config, FitSettings(optimizer=a.optimizer), progress=bar.update)
+        result = fit_speaker(scan, contours, config, settings, progress=bar.update)
     if not bool(torch.isfinite(result.params).all()):
         raise ConfigError(f"fit: the fit of {a.scan} gave NaN/inf parameters in "
                           f"{int((~torch.isfinite(result.params)).any(-1).sum())} sections (a degenerate scan?)")
@@ -73,7 +78,7 @@ def run(a) -> None:
 
             plot_fit(a.plot, result, result.geometry, config.layout.x().numpy(), config.layout.kind().numpy())
     print(f"wrote {a.output}: {rep['covered_sections']}/{rep['sections']} sections fitted "
-          f"({a.optimizer}), median residual {rep['residual_rms_mm_median']:.3f} mm "
+          f"({a.optimizer}, {a.prior} prior), median residual {rep['residual_rms_mm_median']:.3f} mm "
           f"(thickness only {rep['residual_rms_mm_thickness_median']:.3f} mm); targets {rep['targets_s']:.2f} s, "
           f"optimisation {rep['optimize_s']:.2f} s"
           + (f"; uncovered sections {rep['uncovered_sections']}" if rep["uncovered_sections"] else ""))

@@ -72,7 +72,7 @@ class FitSettings:
     # "learned": the visible control points' marginal Mahalanobis pull (w_learned) and the hidden
     # half's conditional Gaussian given them (w_conditional), liptorch/data/lip_prior_v2.npz: the
     # hidden control points follow the visible ones only as far as their learned correlation says
-    prior: str = "fixed"
+    prior: str = "learned"
     w_learned: float = 0.002
     w_conditional: float = 0.0001
     # hold the hidden half: w_hidden Σ_s mean_m |D_s N(t⁰_m) (c − c⁰)|², the start curve's hidden

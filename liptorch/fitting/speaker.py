@@ -232,6 +232,9 @@ def load_speaker(path: str | os.PathLike) -> Speaker:
         if k in _CONFIG_INT_MAX and not (isinstance(v, int) and not isinstance(v, bool) and 0 <= v <= _CONFIG_INT_MAX[k]):
             raise _fail(path, f"config.{k}: expected an integer in 0..{_CONFIG_INT_MAX[k]}, got {v!r:.40}")
         cfg[k] = v
+    # a file from before the field (version 1) was made with the seed's control points, the
+    # default then (the basic and thickness stages of a loaded speaker follow them)
+    cfg.setdefault("control_prior", "seed")
     try:
         config = LipConfig(**cfg)
         model = LipModel(config)

@@ -124,16 +124,15 @@ def upgrade(params: torch.Tensor) -> torch.Tensor:
     """
     if check_width(params) == N_PARAMS:
         return params
-    tau_t = legacy_extreme_t(params)  # differentiable: the samples t = τ·u follow the extreme point
-    tau = tau_t.detach()  # the knots: the curve itself does not depend on where they are inserted
+    tau = legacy_extreme_t(params)  # differentiable: the samples t = τ·u follow the extreme point
     t = torch.linspace(0, 1, 33, dtype=params.dtype, device=params.device)
     t = t.expand(*params.shape[:-1], 33)
     old = bspline.basis(t) @ _legacy_polygon(params)  # (..., 33, 2)
-    B = bspline.knot_basis(t, knots(tau))  # (..., 33, 9)
+    B = bspline.knot_basis(t, knots(tau))  # (..., 33, 9); in τ too (the refined curve does not move with τ, the samples do)
     rhs = old - B[..., -1:] * torch.tensor([1.0, 0.0], dtype=params.dtype, device=params.device)  # P_o = 0, P_b = (1, 0)
     A = B[..., 1:-1]
     inner = torch.linalg.solve(A.transpose(-1, -2) @ A, A.transpose(-1, -2) @ rhs)  # (..., 7, 2)
-    return torch.cat([inner.reshape(*params.shape[:-1], N_COORDS), tau_t.unsqueeze(-1)], -1)
+    return torch.cat([inner.reshape(*params.shape[:-1], N_COORDS), tau.unsqueeze(-1)], -1)
 
 
 def control_polygon(params: torch.Tensor) -> torch.Tensor:
@@ -147,9 +146,9 @@ def control_polygon(params: torch.Tensor) -> torch.Tensor:
 def basis(params: torch.Tensor, t: torch.Tensor, derivative: int = 0) -> torch.Tensor:
     """Basis functions of the curves at t.  params: (..., 15); t: (..., M) → (..., M, 9).
 
-    Differentiable in t (and so in τ through samples t = τ·u); the knots are taken as constants
-    (τ is fixed per section, never fitted)."""
-    return bspline.knot_basis(t, knots(upgrade(params)[..., TAU].detach()), derivative=derivative)
+    Differentiable in t and in τ (the knots; the fit holds τ fixed per section, but a model's
+    ``params`` carry τ, so its gradient is the whole one)."""
+    return bspline.knot_basis(t, knots(upgrade(params)[..., TAU]), derivative=derivative)
 
 
 def extreme_t(params: torch.Tensor) -> torch.Tensor:

@@ -67,7 +67,7 @@ class LipConfig:
     # default control points: "seed" (upper_params / lower_params, drawn after MRI profiles) or
     # "learned" (per section, the mean of liptorch/data/lip_prior_v2.npz: curves fitted to the
     # true ICT lips, inside included; upper_params / lower_params are then unused)
-    control_prior: str = "seed"
+    control_prior: str = "learned"
 
     def __post_init__(self):
         """Every field checked (one-line ``ConfigError``); numbers and tuples normalised."""

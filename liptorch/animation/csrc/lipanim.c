@@ -655,7 +655,9 @@ static void frame(const Rig *g, const Layout *L, Work *w, double *verts, uint8_t
             int n = side ? L->nl : L->nu;
             const uint8_t *mem = side ? g->grp_lower : g->grp_upper;
             for (int i = 0; i < n; i++) {
-                double t = q[2 * st[i]], zz = q[2 * st[i] + 1] - az - slope * (t - ax);
+                /* the corners on the chord at exactly 0 (as the reference: a 1-ulp residue at
+                 * corner b would flag boxes that only share a corner) */
+                double t = q[2 * st[i]], zz = st[i] == cb ? 0.0 : q[2 * st[i] + 1] - az - slope * (t - ax);
                 for (int k = 0; k < G; k++) {
                     if (!mem[i * G + k]) continue;
                     double (*lo)[2] = side ? llo : ulo, (*hi)[2] = side ? lhi : uhi;
