@@ -277,9 +277,10 @@ class LipAnimator(nn.Module):
     def penetration(self, verts: torch.Tensor) -> torch.Tensor:
         """verts: (B, V, 3) lips → (B,) mm ≥ 0, liptorch's own penetration measure: how far a lip
         margin lies inside the other lip's margin line at the same θ (each lip's margins in
-        section order, linear between them: :meth:`_margin_overlaps`).  The other measure, the slice overlap (the upper lip's lowest
-        point below the lower lip's highest in a vertical slice up to 1 mm wide, vertices and
-        points along the mesh edges, :func:`.separation.slice_overlap`), is 0 after
+        section order, linear between them: :meth:`_margin_overlaps`).  The other measure, the
+        slice overlap (the upper lip's lowest point below the lower lip's highest in a vertical
+        slice up to 1 mm wide, vertices and points along the mesh edges,
+        :func:`.separation.slice_overlap`), is 0 after
         :func:`.separation.separate` by construction (proved in its docstring;
         ``tests/test_animate.py`` checks it, and the surface overlap along the triangles, with
         independent oracles), so it is not measured again per frame."""
