@@ -81,7 +81,8 @@ from .framesfile import FramesFile
 from .renderer import RenderPart
 from .seams import (
     _arc, _loops, _project_arc, _wind, boundary_edges, contour_point_edges, cylindrical_uv,
-    densify_paths, lip_region_triangles, split_along_contour, zipper,
+    densify_paths, edge_slide_bounds, lip_region_triangles, slide_monotone, split_along_contour,
+    zipper,
 )
 
 log = logging.getLogger(__name__)
@@ -147,6 +148,10 @@ class CompositionTopology:
     #: the seam strip joins the face's chain to the lips' second samples and belongs to the lips
     #: part, replacing their first row (the contour cut of untextured lips)
     lip_rim: bool = False
+    #: the contour cut: per outer path, (chain (N,), edges (N − 2, 2), lo, hi (N − 2,)): its
+    #: points' edges and how far each may slide along it (:func:`~liptorch.media.seams.slide_monotone`,
+    #: applied per frame so that θ never runs back)
+    slide: dict | None = None
 
     @property
     def n_combined(self) -> int:
@@ -201,9 +206,11 @@ def compose_topology(ff: FramesFile, frame: int = 0) -> CompositionTopology:
             faces, mean, [raw["outer_upper"], raw["outer_lower"]], on_edge)
         in_region = np.concatenate([in_face[~replaced], in_face[parent]])
         paths = raw
+        slide = _slide_data(raw, on_edge)
     else:
         paths = densify_paths(faces, ff.face_region, face, raw)
         cut, replaced, in_region = faces, np.zeros(len(faces), dtype=bool), None
+        slide = None
 
     lip_tri = lip_region_triangles(cut, ff.face_region, paths, nf, in_region)
     outer_v = np.zeros(nf, dtype=bool)
@@ -268,7 +275,27 @@ def compose_topology(ff: FramesFile, frame: int = 0) -> CompositionTopology:
                                skin_faces=skin, seam=seam,
                                interior=interior, rim=rim, pouch=pouch, samples=m,
                                strips=(up, lo), lip_t0=t0, lip_t1=t1,
-                               cut="contour" if len(floating) else "triangles", lip_rim=lip_rim)
+                               cut="contour" if len(floating) else "triangles", lip_rim=lip_rim,
+                               slide=slide)
+
+
+def _slide_data(paths: dict, on_edge: dict) -> dict | None:
+    """Per outer path whose points between the corners all lie on edges: (chain, edges, lo, hi)
+    of :func:`~liptorch.media.seams.slide_monotone` (None when no path qualifies)."""
+    ids = np.asarray(sorted(on_edge), dtype=np.int64)
+    e = np.asarray([on_edge[i][:2] for i in ids.tolist()], dtype=np.int64).reshape(-1, 2)
+    w = np.asarray([on_edge[i][2] for i in ids.tolist()])
+    lo, hi = edge_slide_bounds(e, w)
+    row = {int(p): j for j, p in enumerate(ids.tolist())}
+    out = {}
+    for key in ("outer_upper", "outer_lower"):
+        chain = paths[key].astype(np.int64)
+        inner = chain[1:-1].tolist()
+        if not inner or not all(p in row for p in inner):
+            continue
+        j = np.asarray([row[p] for p in inner])
+        out[key] = (chain, e[j], lo[j], hi[j])
+    return out or None
 
 
 def _bridge(rim: np.ndarray, face: np.ndarray, lips: np.ndarray, t1: dict, nf: int,
@@ -445,6 +472,13 @@ class Composer:
         face = self._faces(k)
         lips = self.ff.lips[k]
         top = self.topology
+        if top.slide:
+            face = face.copy()
+            for key, (chain, edges, lo, hi) in top.slide.items():
+                left = slide_monotone(face, chain, edges, lo, hi, self.ff.axis)
+                if left > 0:
+                    log.debug("frame %d: %s runs back in theta by %.3g mm where its points "
+                              "cannot slide further", k, key, left)
         pieces = [face, lips]
         if top.pouch:
             ring = lips[np.concatenate([top.lip_t1["upper"], top.lip_t1["lower"]]) - top.n_face]

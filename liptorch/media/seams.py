@@ -16,7 +16,7 @@ from ..geometry.polyline import arc_length, project_on_polyline
 log = logging.getLogger(__name__)
 
 __all__ = ["densify_paths", "lip_region_triangles", "zipper", "boundary_edges", "cylindrical_uv",
-           "contour_point_edges", "split_along_contour"]
+           "contour_point_edges", "split_along_contour", "edge_slide_bounds", "slide_monotone"]
 
 
 # --------------------------------------------------------------------------------------------
@@ -374,3 +374,121 @@ def _fan(poly: list[int], verts: np.ndarray) -> list[tuple[int, int, int]]:
             best, best_i = min(areas), i
     r = poly[best_i:] + poly[:best_i]
     return [(r[0], r[j], r[j + 1]) for j in range(1, n - 1)]
+
+
+# --------------------------------------------------------------------------------------------
+# θ never runs back along the smooth contour, in every frame
+# --------------------------------------------------------------------------------------------
+
+#: the smallest step in r·θ (mm) that :func:`slide_monotone` leaves between consecutive chain
+#: points (well above float32 rounding of millimetre coordinates, 4e-6 mm at 50 mm)
+MIN_STEP_MM = 1e-4
+
+
+def _isotonic(y: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Weighted least-squares non-decreasing fit to ``y (N,)`` (pool adjacent violators)."""
+    vals: list[float] = []
+    wts: list[float] = []
+    cnt: list[int] = []
+    for yi, wi in zip(y.tolist(), w.tolist()):
+        vals.append(yi)
+        wts.append(wi)
+        cnt.append(1)
+        while len(vals) > 1 and vals[-2] >= vals[-1]:
+            wsum = wts[-2] + wts[-1]
+            v = (vals[-2] * wts[-2] + vals[-1] * wts[-1]) / wsum
+            c = cnt[-2] + cnt[-1]
+            del vals[-1], wts[-1], cnt[-1]
+            vals[-1], wts[-1], cnt[-1] = v, wsum, c
+    return np.repeat(np.asarray(vals), cnt)
+
+
+def edge_slide_bounds(edges: np.ndarray, w: np.ndarray, margin: float = 0.02) -> tuple[np.ndarray, np.ndarray]:
+    """How far each point on a mesh edge may slide along it: ``(lo (K,), hi (K,))`` in the edge's
+    fraction w (``edges (K, 2)``, ``w (K,)`` from ``edges[:, 0]``): ``margin`` from the edge's
+    ends and never past half-way to the next point on the same edge (so the points keep their
+    order along it and the triangles split along them stay valid)."""
+    w = np.asarray(w, dtype=np.float64)
+    lo = np.full(len(w), margin)
+    hi = np.full(len(w), 1.0 - margin)
+    key = np.sort(edges, 1)
+    flip = edges[:, 0] > edges[:, 1]
+    ws = np.where(flip, 1.0 - w, w)  # fraction from the smaller id
+    groups: dict[tuple[int, int], list[int]] = {}
+    for i, (a, b) in enumerate(key.tolist()):
+        groups.setdefault((a, b), []).append(i)
+    los, his = lo.copy(), hi.copy()
+    for ids in groups.values():
+        if len(ids) < 2:
+            continue
+        ids = sorted(ids, key=lambda i: ws[i])
+        for j in range(1, len(ids)):
+            mid = 0.5 * (ws[ids[j - 1]] + ws[ids[j]])
+            his[ids[j - 1]] = min(his[ids[j - 1]], mid)
+            los[ids[j]] = max(los[ids[j]], mid)
+    # back to the fraction from edges[:, 0]
+    lo = np.where(flip, 1.0 - his, los)
+    hi = np.where(flip, 1.0 - los, his)
+    return np.minimum(lo, w), np.maximum(hi, w)
+
+
+def slide_monotone(verts: np.ndarray, chain: np.ndarray, edges: np.ndarray, lo: np.ndarray,
+                   hi: np.ndarray, axis: np.ndarray, min_step_mm: float = MIN_STEP_MM) -> float:
+    """Make θ non-decreasing along ``chain`` in one frame, sliding its points along their edges.
+
+    verts: (V', 3) one frame's face vertices (float, modified in place); chain: (N,) ids, the
+    two ends (mouth corners, mesh vertices) fixed, the N − 2 others points on the edges
+    ``edges (N − 2, 2)`` of ``verts`` (each where the frame put it); lo, hi: (N − 2,) how far
+    each may slide (:func:`edge_slide_bounds`); axis: (3, 3) origin, direction, front.
+
+    θ is the angle about the axis (as in :func:`cylindrical_uv`).  When consecutive points run
+    back in θ (a posed face stretches the mesh under a contour that runs almost along the axis
+    at a mouth corner), the least-squares non-decreasing θ sequence with steps of at least
+    ``min_step_mm`` (of r·θ) is found (pool adjacent violators, the corners pinned), and each
+    point moves along its own edge to that θ (the exact crossing of the edge with the plane of
+    that θ), clamped to its bounds; a clamped point is pinned and the rest solved again.  A
+    point never leaves its edge, so the face's split triangles, the lips' rim strip and the
+    junction stay exact.  Returns the run-back left (mm of r·θ; 0 unless the bounds forbid it).
+    """
+    o, up, front = (np.asarray(axis[i], dtype=np.float64) for i in range(3))
+    side = np.cross(up, front)
+    a, b = verts[edges[:, 0]].astype(np.float64), verts[edges[:, 1]].astype(np.float64)
+
+    def plane(p):
+        d = p - o
+        return d @ side, d @ front
+
+    pc = verts[chain].astype(np.float64)
+    x, y = plane(pc)
+    th = np.arctan2(x, y)
+    r = float(np.sqrt(x * x + y * y).mean())
+    step = min_step_mm / r
+    ramp = step * np.arange(len(chain))
+    if (np.diff(th) >= 0).all():
+        return 0.0  # never runs back: untouched
+    ab = b - a
+    w = np.clip(((pc[1:-1] - a) * ab).sum(1) / np.maximum((ab * ab).sum(1), 1e-18), lo, hi)
+    xa, ya = plane(a)
+    xb, yb = plane(b)
+    wt = np.ones(len(chain))
+    wt[[0, -1]] = 1e12
+    for _ in range(8):
+        t = _isotonic(th - ramp, wt) + ramp
+        tt = t[1:-1]
+        c, s = np.cos(tt), np.sin(tt)
+        fa, fb = xa * c - ya * s, xb * c - yb * s
+        den = fa - fb
+        ok = np.abs(den) > 1e-12
+        w_new = np.where(ok, fa / np.where(ok, den, 1.0), w)
+        w_new = np.where(wt[1:-1] > 1.0, w, w_new)  # pinned points stay
+        clamped = (w_new < lo) | (w_new > hi)
+        w = np.clip(w_new, lo, hi)
+        p = a + w[:, None] * ab
+        xp, yp = plane(p)
+        th[1:-1] = np.arctan2(xp, yp)
+        if not clamped.any():
+            break
+        wt[1:-1][clamped] = 1e12
+    verts[chain[1:-1]] = p
+    q = np.arctan2(*plane(verts[chain].astype(np.float64))) * r
+    return float((np.maximum.accumulate(q) - q).max())

@@ -1,0 +1,127 @@
+"""The face/lip junction of the cut along the smooth contour (issue 12, item 4): the outer contour
+never runs back in θ in any frame (its points slide along their mesh edges), and the shading
+normals across the junction.
+
+The ICT frames are those of tests/test_compose.py (identity 3 of the fixture, a jawOpen ramp to
+0.5, under which the lower contour's points near the corners run back by 0.02 mm).
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from test_compose import build_ict_frames
+
+
+@pytest.fixture(scope="module")
+def ict():
+    return build_ict_frames()
+
+
+# ---- θ never runs back -----------------------------------------------------------------------
+
+AXIS = np.array([[0.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])  # origin, up, front: θ = atan2(x, z)
+
+
+def _chain_on_edges(xs, z=50.0):
+    """A chain corner, points, corner at x = ``xs`` (r = z = 50 mm, so r·θ ≈ x), each point the
+    middle of its own edge along x (±1 mm), one row of y each: verts, chain, edges, w."""
+    n = len(xs)
+    verts = [[-10.0, 0.0, z]]
+    edges = []
+    for i, x in enumerate(xs):
+        verts += [[x - 1.0, -i, z], [x + 1.0, -i, z]]
+        edges.append((len(verts) - 2, len(verts) - 1))
+    verts.append([10.0, -n, z])
+    start = len(verts)
+    verts += [[x, -i, z] for i, x in enumerate(xs)]  # the points themselves, ids start..
+    chain = np.r_[0, np.arange(start, start + n), start - 1]
+    return np.asarray(verts), chain, np.asarray(edges), np.full(n, 0.5)
+
+
+def _run_back(v, chain):
+    th = np.arctan2(v[chain, 0], v[chain, 2]) * 50.0
+    return float((np.maximum.accumulate(th) - th).max())
+
+
+def test_slide_monotone_pools_the_points_that_run_back():
+    from liptorch.media.seams import edge_slide_bounds, slide_monotone
+
+    xs = [-6.0, -3.0, 0.0, -0.05, 2.0, 5.0]  # the third and fourth points run back by 0.05 mm
+    v, chain, e, w = _chain_on_edges(xs)
+    lo, hi = edge_slide_bounds(e, w)
+    assert _run_back(v, chain) > 0.04
+    before = v.copy()
+    left = slide_monotone(v, chain, e, lo, hi, AXIS)
+    assert left == 0.0 and _run_back(v, chain) == 0.0
+    th = np.arctan2(v[chain, 0], v[chain, 2]) * 50.0
+    assert (np.diff(th) > 0).all()  # strictly: a step of at least MIN_STEP_MM
+    # the two meet half-way (least squares: both move 0.025 mm, by hand), the others stay
+    moved = np.linalg.norm(v - before, axis=1)
+    np.testing.assert_allclose(v[chain[3:5], 0], [-0.025, -0.025], atol=2e-4)
+    assert moved[chain[[0, 1, 2, 5, 6, 7]]].max() < 1e-9
+    # every point is still on its edge (y and z unchanged: the edges run along x)
+    np.testing.assert_array_equal(v[chain[1:-1], 1:], before[chain[1:-1], 1:])
+
+
+def test_slide_monotone_keeps_points_on_their_edges_and_reports_what_is_left():
+    from liptorch.media.seams import edge_slide_bounds, slide_monotone
+
+    # the points may not slide at all: nothing moves and the run-back is reported
+    v, chain, e, w = _chain_on_edges([-6.0, 0.0, -0.05, 5.0])
+    left = slide_monotone(v, chain, e, w.copy(), w.copy(), AXIS)
+    assert left == pytest.approx(0.05, abs=2e-3)
+    # a run-back of 1.5 mm on edges of ±1 mm (2 % kept from the ends: 0.96 mm of travel each
+    # way): the two meet at 0, by hand
+    v, chain, e, w = _chain_on_edges([-6.0, 0.75, -0.75, 5.0])
+    lo, hi = edge_slide_bounds(e, w)
+    assert slide_monotone(v, chain, e, lo, hi, AXIS) == 0.0
+    np.testing.assert_allclose(v[chain[2:4], 0], [0.0, 0.0], atol=2e-4)
+    # 2.5 mm: each stops at its bound (1.25 − 0.96 = 0.29, −0.29), pinned; 0.58 mm is left
+    # (r·θ with r the chain's mean radius, 50.4 mm: 0.585)
+    v, chain, e, w = _chain_on_edges([-6.0, 1.25, -1.25, 5.0])
+    lo, hi = edge_slide_bounds(e, w)
+    left = slide_monotone(v, chain, e, lo, hi, AXIS)
+    np.testing.assert_allclose(v[chain[2:4], 0], [0.29, -0.29], atol=1e-9)
+    assert left == pytest.approx(0.585, abs=1e-3)
+
+
+def test_edge_slide_bounds_keep_the_order_on_a_shared_edge():
+    from liptorch.media.seams import edge_slide_bounds
+
+    # three points on edge (3, 7) (two given from 7), one alone on (1, 2)
+    e = np.array([[3, 7], [7, 3], [3, 7], [1, 2]])
+    w = np.array([0.2, 0.3, 0.9, 0.5])  # fractions from 3: 0.2, 0.7, 0.9
+    lo, hi = edge_slide_bounds(e, w)
+    # from 3: [0.02, 0.45], [0.45, 0.8], [0.8, 0.98]; the second one in its own fraction from 7
+    np.testing.assert_allclose(lo, [0.02, 0.2, 0.8, 0.02])
+    np.testing.assert_allclose(hi, [0.45, 0.55, 0.98, 0.98])
+
+
+def test_outer_contour_never_runs_back_in_any_frame(ict):
+    from liptorch.media.compose import Composer
+    from liptorch.media.junction import junction_gap, theta_reversal
+
+    ff = ict["ff"]
+    comp = Composer(ff)
+    top = comp.topology
+    assert set(top.slide) == {"outer_upper", "outer_lower"}
+    rev = theta_reversal(comp)
+    assert all((r == 0).all() for r in rev.values()), rev
+    # probe: without the slide the jaw-open frames' lower contour runs back (0.02 mm measured)
+    plain = Composer(ff)
+    plain.topology.slide = None
+    assert theta_reversal(plain)["outer_lower"].max() > 0.01
+    # the points stay on their edges (the face's split triangles stay exact), moved a little,
+    # and the lips still meet the hole exactly
+    for k in range(ff.n_frames):
+        v = comp.combined_verts(k).astype(np.float64)
+        v0 = plain.combined_verts(k).astype(np.float64)
+        for chain, edges, lo, hi in top.slide.values():
+            p, a, b = v[chain[1:-1]], v[edges[:, 0]], v[edges[:, 1]]
+            ab = b - a
+            t = ((p - a) * ab).sum(1) / (ab * ab).sum(1)
+            assert np.linalg.norm(a + t[:, None] * ab - p, axis=1).max() < 1e-4
+            assert (t >= lo - 1e-4).all() and (t <= hi + 1e-4).all()
+        assert np.linalg.norm(v - v0, axis=1).max() < 0.05
+    assert (junction_gap(comp) == 0).all()
