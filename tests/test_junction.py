@@ -125,3 +125,66 @@ def test_outer_contour_never_runs_back_in_any_frame(ict):
             assert (t >= lo - 1e-4).all() and (t <= hi + 1e-4).all()
         assert np.linalg.norm(v - v0, axis=1).max() < 0.05
     assert (junction_gap(comp) == 0).all()
+
+
+# ---- the shading normals across the junction -----------------------------------------------
+
+def _hinge():
+    """Two triangles meeting along the edge (0,0,0)-(1,0,0), each its own part (the edge's two
+    vertices drawn in both, keys 0 and 1): A in the plane z = 0, its normal 2·area·n = (0, 0, 1);
+    B continuing beyond the edge, folded up by 45°: (1,0,0) × (0,−1,1) = (0, −1, −1) (wound
+    against A)."""
+    va = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    vb = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, -1.0, 1.0]])
+    f = np.array([[0, 1, 2]])
+    return va, f, vb, f.copy()
+
+
+def test_part_normals_share_one_area_weighted_normal_at_keyed_vertices():
+    from liptorch.media.lighting import part_normals, vertex_normals
+
+    va, fa, vb, fb = _hinge()
+    ka, kb = np.array([0, 1, -1]), np.array([0, 1, -1])
+    own_a, own_b = vertex_normals(va, fa), vertex_normals(vb, fb)
+    na, nb = part_normals([va, vb], [fa, fb], [ka, kb])
+    # by hand: B's (0, −1, −1) turned to A's side, (0, 1, 1), plus A's (0, 0, 1): (0, 1, 2)/√5
+    e = np.array([0.0, 1.0, 2.0]) / np.sqrt(5.0)
+    np.testing.assert_allclose(na[:2], [e, e], atol=1e-6)
+    np.testing.assert_allclose(nb[:2], [-e, -e], atol=1e-6)  # in B's own orientation
+    # the vertex without a key keeps its own part's normal, exactly
+    np.testing.assert_array_equal(na[2], own_a[2])
+    np.testing.assert_array_equal(nb[2], own_b[2])
+    # B wound the other way round: the same normal, now on A's side for both
+    na2, nb2 = part_normals([va, vb], [fa, fb[:, ::-1]], [ka, kb])
+    np.testing.assert_allclose(na2[:2], [e, e], atol=1e-6)
+    np.testing.assert_allclose(nb2[:2], [e, e], atol=1e-6)
+    # B not a source: its keyed vertices take A's normal (in B's orientation), A keeps its own
+    na3, nb3 = part_normals([va, vb], [fa, fb], [ka, kb], [True, False])
+    np.testing.assert_allclose(nb3[:2], [[0, 0, -1], [0, 0, -1]], atol=1e-6)
+    np.testing.assert_array_equal(na3, own_a)
+    # without keys, each part's own normals
+    n4 = part_normals([va, vb], [fa, fb], [None, None])
+    np.testing.assert_array_equal(n4[0], own_a)
+    np.testing.assert_array_equal(n4[1], own_b)
+
+
+def test_no_shading_step_across_the_junction_in_any_frame(ict):
+    """The lips' rim and the face's boundary are lit with one normal (the face's) in every
+    frame; the geometric crease (each part's own normals) is what the renderer's shared normals
+    blend over.  Probe: without the parts' shading keys the step is the crease (median 37° in
+    the middle of the fixture's mouth, measured)."""
+    import dataclasses
+
+    from liptorch.media.compose import Composer
+    from liptorch.media.junction import junction_crease, junction_normals
+
+    comp = Composer(ict["ff"])
+    step = junction_normals(comp)
+    assert step.shape[0] == ict["ff"].n_frames
+    assert step.max() < 0.1, step.max()  # float32 rounding only
+    crease = junction_crease(comp)
+    assert np.median(crease) > 5.0  # the lip model meets the face at an angle
+    plain = Composer(ict["ff"])
+    plain._parts = [dataclasses.replace(p, normal_keys=None) for p in plain._parts]
+    np.testing.assert_allclose(junction_normals(plain), crease, atol=1e-3)
+    assert np.median(junction_normals(plain)) > 5.0

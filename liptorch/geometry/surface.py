@@ -85,8 +85,10 @@ def uvs(verts: torch.Tensor, frame: CylinderFrame, texture: TextureMap, n_sample
     return torch.cat([vis, inside], 2).reshape(B, -1, 2)
 
 
-def vertex_normals(verts: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
-    """Area-weighted vertex normals.  verts: (B, V, 3), faces: (F, 3) → (B, V, 3) unit."""
+def vertex_normal_sums(verts: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
+    """Per vertex, the sum of its triangles' normals of length 2 × area (unnormalised area-
+    weighted normals, to be summed across meshes that share vertices).  verts: (B, V, 3),
+    faces: (F, 3) → (B, V, 3)."""
     idx = [faces[:, k].contiguous() for k in range(3)]  # contiguous indices: index_add is much faster
     v0, v1, v2 = (verts.index_select(1, i) for i in idx)
     a, b = v1 - v0, v2 - v0
@@ -98,5 +100,10 @@ def vertex_normals(verts: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
     n = verts.new_zeros(verts.shape[1], verts.shape[0], 3)
     for i in idx:
         n.index_add_(0, i, fn_t)
-    n = n.transpose(0, 1)  # (B, V, 3)
+    return n.transpose(0, 1)  # (B, V, 3)
+
+
+def vertex_normals(verts: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
+    """Area-weighted vertex normals.  verts: (B, V, 3), faces: (F, 3) → (B, V, 3) unit."""
+    n = vertex_normal_sums(verts, faces)
     return n / torch.sqrt((n * n).sum(-1, keepdim=True) + 1e-30)

@@ -397,6 +397,11 @@ class Composer:
             kw = dict(uvs=uv, texture=ff.texture, colors=np.clip(tex_base, 0, 1))
         else:
             kw = dict(colors=base)
+        # along a smooth contour the face's boundary points are drawn in the skin and in the lips
+        # (their rim strip): one shading normal each, the face's (no shading step at the seam)
+        chain = np.unique(np.concatenate([top.outer["outer_upper"], top.outer["outer_lower"]]))
+        if top.lip_rim:
+            kw["normal_keys"] = np.where(np.isin(ids, chain), ids, -1)
         specs.append(("skin", skin_faces, kw | {"ids": ids}))
 
         # lips (visible + inside), textured through lip_uv when there is a texture
@@ -415,8 +420,11 @@ class Composer:
             lcol[inside] = col.lips_inside
             kw = dict(colors=lcol)
         if rim_in_lips:
-            chain = np.unique(np.concatenate([top.outer["outer_upper"], top.outer["outer_lower"]]))
             lids = np.concatenate([chain, lids])
+            # the rim strip takes the face's normal at the boundary and blends from it to the
+            # lips' own at their second samples (the face's split triangles keep their shading)
+            kw["normal_keys"] = np.where(np.isin(lids, chain), lids, -1)
+            kw["normal_source"] = False
             first_row = ((lip_faces - nf) % top.samples == 0).any(axis=1)
             lip_faces = np.concatenate([lip_faces[~first_row], top.seam])
             kw["colors"] = np.concatenate(

@@ -10,13 +10,19 @@ contour chain when the rim strip belongs to the lips (the cut along the smooth c
 * :func:`junction_gap` — per frame, the largest distance between the two, both ways (every
   vertex of each against the other's edges: a symmetric Hausdorff distance at the vertices), mm.
   Where the seam strip is skin coloured (the old cut), it is the width of the pale rim.
-* :func:`junction_normals` — per frame, the angle between the face's and the lips' vertex normals
-  (area-weighted, as the renderer lights them: :func:`liptorch.media.lighting.vertex_normals`)
-  across the junction: at every vertex of the lips' rim, the lips part's normal against the
-  skin's normal interpolated at the nearest point of the hole boundary, degrees;
-  orientation-free (a double-sided part is lit from the viewer's side): min(angle, 180° − angle).
-  The criterion reported is the median and the 95th percentile over the junction, and the
-  largest, over the whole rim and over its middle (10 % of the width or more from a corner).
+* :func:`junction_normals` — per frame, the angle between the face's and the lips' shading
+  normals across the junction, the normals the renderer lights (:func:`shading_normals`: the
+  render parts' area-weighted vertex normals, where the face's boundary points and the lips'
+  rim share one normal when the parts say so, :func:`liptorch.media.lighting.part_normals`):
+  at every vertex of the lips' rim, the lips part's normal against the skin's normal
+  interpolated at the nearest point of the hole boundary, degrees; orientation-free (a
+  double-sided part is lit from the viewer's side): min(angle, 180° − angle).  The criterion
+  reported is the median and the 95th percentile over the junction, and the largest, over the
+  whole rim, over its middle (10 % of the width or more from a corner) and at the corners.
+* :func:`junction_crease` — the same angle with every part's own normals (its shading keys
+  ignored): the angle at which the lip surface meets the face (the geometry).  With shared
+  normals the renderer shows it as a bend spread over the triangles on both sides, not as a
+  step at the seam.
 * :func:`theta_reversal` — how far an outer contour runs back in θ (mm of r_ref·θ, 0 when θ
   never decreases along it), per frame.
 
@@ -28,9 +34,10 @@ import numpy as np
 import torch
 
 from ..geometry.polyline import project_on_polyline
-from .lighting import vertex_normals
+from .lighting import part_normals
 
-__all__ = ["junction_gap", "junction_normals", "theta_reversal", "rim_position", "junction_report"]
+__all__ = ["junction_gap", "junction_normals", "junction_crease", "shading_normals",
+           "theta_reversal", "rim_position", "junction_report"]
 
 
 def _chains(comp):
@@ -80,20 +87,32 @@ def junction_gap(comp, frames=None) -> np.ndarray:
     return np.asarray(out)
 
 
-def junction_normals(comp, frames=None) -> np.ndarray:
-    """``(T, K)`` degrees: per frame, at every vertex of the lips' outer rim, the angle between
-    the lips part's vertex normal and the skin's normal at the nearest point of the face's hole
-    boundary (interpolated along its edge; module docstring)."""
+def shading_normals(comp, k: int, shared: bool = True) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """The normals the renderer lights frame ``k`` with: per part name, (combined ids (V_i,),
+    unit normals (V_i, 3)) — :func:`liptorch.media.lighting.part_normals` of the composer's
+    render parts (their triangles and shading keys), as :class:`~liptorch.media.renderer.FaceRenderer`
+    computes them (before a double-sided part's flip towards the viewer).  ``shared=False``:
+    every part's own area-weighted normals (its shading keys ignored: the surfaces' geometry)."""
+    parts = comp.parts()
+    verts = comp.frame_verts(int(k))
+    normals = part_normals(verts, [np.asarray(p.faces) for p in parts],
+                           [p.normal_keys if shared else None for p in parts],
+                           [bool(p.normal_source) for p in parts])
+    return {p.name: (ids, n) for p, ids, n in zip(parts, comp.part_vertex_ids, normals)}
+
+
+def _angles(comp, frames, shared: bool) -> np.ndarray:
     frames = range(comp.ff.n_frames) if frames is None else frames
-    skin = comp.combined_faces(["skin"])
-    lips = comp.combined_faces(["lips"])
     hole, rim = _boundaries(comp)
     rv = np.unique(rim)
     out = []
     for k in frames:
+        sn = shading_normals(comp, int(k), shared)
         v = comp.combined_verts(int(k)).astype(np.float64)
-        n_skin = vertex_normals(v, skin)
-        n_lips = vertex_normals(v, lips)
+        n_skin = np.zeros((len(v), 3))
+        n_lips = np.zeros((len(v), 3))
+        n_skin[sn["skin"][0]] = sn["skin"][1]
+        n_lips[sn["lips"][0]] = sn["lips"][1]
         a, b = v[hole[:, 0]], v[hole[:, 1]]
         ab = b - a
         p = v[rv]
@@ -106,6 +125,21 @@ def junction_normals(comp, frames=None) -> np.ndarray:
         c = np.abs(np.clip((nf * n_lips[rv]).sum(1), -1, 1))
         out.append(np.degrees(np.arccos(c)))
     return np.asarray(out)
+
+
+def junction_normals(comp, frames=None) -> np.ndarray:
+    """``(T, K)`` degrees: per frame, at every vertex of the lips' outer rim, the angle between
+    the lips part's shading normal and the skin's at the nearest point of the face's hole
+    boundary (interpolated along its edge; module docstring): the shading step a viewer sees
+    at the junction."""
+    return _angles(comp, frames, True)
+
+
+def junction_crease(comp, frames=None) -> np.ndarray:
+    """``(T, K)`` degrees: as :func:`junction_normals`, but with every part's own area-weighted
+    normals (shading keys ignored): the angle at which the lip surface meets the face, the
+    geometry that shared shading normals render as a smooth bend instead of a step."""
+    return _angles(comp, frames, False)
 
 
 def theta_reversal(comp, frames=None) -> dict[str, np.ndarray]:
@@ -127,17 +161,18 @@ def theta_reversal(comp, frames=None) -> dict[str, np.ndarray]:
     return {k: np.asarray(x) for k, x in out.items()}
 
 
-def rim_position(comp) -> np.ndarray:
+def rim_position(comp, ids=None) -> np.ndarray:
     """``(K,)`` the normalised θ in [0, 1] (corner to corner, on the mean face) of the lips' rim
-    vertices, in the order of :func:`junction_normals`' columns."""
+    vertices, in the order of :func:`junction_normals`' columns (or of the combined ``ids``)."""
     ff = comp.ff
-    _, rim = _boundaries(comp)
-    rv = np.unique(rim)
+    if ids is None:
+        _, rim = _boundaries(comp)
+        ids = np.unique(rim)
     o, up, front = (np.asarray(ff.axis[i], dtype=np.float64) for i in range(3))
     side = np.cross(up, front)
     # face vertices from the mean face, lip vertices from the mean lips (combined ids)
     mean = np.concatenate([ff.face_mean.astype(np.float64), ff.lips.mean(0).astype(np.float64)])
-    d = mean[rv] - o
+    d = mean[ids] - o
     th = np.arctan2(d @ side, d @ front)
     ou = comp.topology.outer["outer_upper"]
     ends = mean[[ou[0], ou[-1]]] - o
@@ -154,6 +189,7 @@ def junction_report(comp, frames=None) -> dict:
     gap = junction_gap(comp, frames)
     ang = junction_normals(comp, frames)
     x = rim_position(comp)
+    crease = junction_crease(comp, frames)
     rev = theta_reversal(comp, frames)
 
     def summary(a):
@@ -162,5 +198,9 @@ def junction_report(comp, frames=None) -> dict:
 
     return {"frames": int(len(gap)),
             "gap_mm": {"max": float(gap.max()), "median": float(np.median(gap))},
-            "normal_deg": {"all": summary(ang), "middle": summary(ang[:, (x > 0.1) & (x < 0.9)])},
+            "normal_deg": {"all": summary(ang), "middle": summary(ang[:, (x > 0.1) & (x < 0.9)]),
+                           "corners": summary(ang[:, (x <= 0.1) | (x >= 0.9)])},
+            "crease_deg": {"all": summary(crease),
+                           "middle": summary(crease[:, (x > 0.1) & (x < 0.9)]),
+                           "corners": summary(crease[:, (x <= 0.1) | (x >= 0.9)])},
             "theta_reversal_mm": {k: float(v.max()) for k, v in rev.items()}}

@@ -7,9 +7,10 @@ import numpy as np
 import torch
 
 from ..errors import ConfigError
+from ..geometry.surface import vertex_normal_sums
 from ..geometry.surface import vertex_normals as surface_vertex_normals
 
-__all__ = ["shade", "vertex_normals"]
+__all__ = ["shade", "vertex_normals", "part_normals"]
 
 
 def _as_numpy(x: Any) -> np.ndarray:
@@ -52,18 +53,78 @@ def vertex_normals(verts: np.ndarray, faces: np.ndarray | torch.Tensor) -> np.nd
         return surface_vertex_normals(v[None], f)[0].numpy()
 
 
+def _faces_tensor(faces) -> torch.Tensor:
+    if isinstance(faces, torch.Tensor):
+        return faces
+    return torch.from_numpy(np.ascontiguousarray(faces, dtype=np.int64))
+
+
+def part_normals(verts: list, faces: list, keys: list, sources: list | None = None) -> list[np.ndarray]:
+    """The shading normals of several mesh parts drawn together: per part ``(V_i, 3) float32``
+    unit normals.
+
+    verts: per part ``(V_i, 3)`` vertices; faces: per part ``(F_i, 3)`` int triangles (numpy or
+    int64 tensors); keys: per part None or ``(V_i,) int64`` shading keys; sources: per part
+    whether its triangles make the shared normals (default: every part).  A vertex with key −1
+    (or of a part without keys) gets its own part's area-weighted normal
+    (:func:`vertex_normals`).  Vertices of any parts that carry the same key ≥ 0 are one point of
+    the surface drawn twice (the face's boundary and the lips' rim, which meet there): they get
+    ONE normal, area-weighted over their triangles in the source parts that hold the key (all
+    the parts holding it where none is a source), each part's sum turned to agree with the first
+    such part's (parts may be wound oppositely: a double-sided part is lit from the viewer's
+    side anyway), and handed to every part holding the key in its own orientation (its own sum's
+    side of the shared normal).  So the shading is continuous across a seam between two parts.
+    """
+    out = [vertex_normals(v, f) for v, f in zip(verts, faces)]
+    sources = [True] * len(verts) if sources is None else list(sources)
+    shared = [(i, np.flatnonzero(np.asarray(k) >= 0)) for i, k in enumerate(keys) if k is not None]
+    shared = [(i, j) for i, j in shared if len(j)]
+    if not shared:
+        return out
+    all_keys = np.concatenate([np.asarray(keys[i])[j] for i, j in shared])
+    uk, inv = np.unique(all_keys, return_inverse=True)
+    total = np.zeros((len(uk), 3))
+    fallback = np.zeros((len(uk), 3))
+    ref = np.zeros((len(uk), 3))
+    have = np.zeros(len(uk), dtype=bool)
+    sourced = np.zeros(len(uk), dtype=bool)
+    rows = []
+    start = 0
+    for i, j in shared:
+        slot = inv[start:start + len(j)]
+        start += len(j)
+        vt = torch.from_numpy(np.ascontiguousarray(verts[i], dtype=np.float32))
+        with torch.no_grad():
+            n = vertex_normal_sums(vt[None], _faces_tensor(faces[i]))[0].numpy()[j].astype(np.float64)
+        first = ~have[slot]  # the first part holding a key sets its orientation
+        ref[slot[first]] = n[first]
+        have[slot] = True
+        sg = np.where((n * ref[slot]).sum(1) < 0, -1.0, 1.0)
+        np.add.at(fallback, slot, n * sg[:, None])
+        if sources[i]:
+            np.add.at(total, slot, n * sg[:, None])
+            sourced[slot] = True
+        rows.append((i, j, slot, sg))
+    total[~sourced] = fallback[~sourced]
+    unit = total / np.sqrt((total * total).sum(-1, keepdims=True) + 1e-30)
+    for i, j, slot, sg in rows:
+        out[i][j] = (unit[slot] * sg[:, None]).astype(np.float32)
+    return out
+
+
 def shade(base: np.ndarray, v: np.ndarray, faces: torch.Tensor, eye: np.ndarray, light: np.ndarray, settings,
-          double_sided: bool) -> np.ndarray:
+          double_sided: bool, normals: np.ndarray | None = None) -> np.ndarray:
     """The CPU lighting of one part: (V, 3) float32 lit colour.
 
     base: (V, 3) float32 colours; v: (V, 3) float32 vertices (mm); faces: (F, 3) int64;
     eye: (3,) camera position; light: (3,) unit key-light direction; settings: the
     :class:`~liptorch.media.scene.RenderSettings` (key intensity, ambient, specular, shininess,
-    rim); double_sided: light back faces as front faces.  Lambert key + ambient, Blinn specular,
-    a rim term, on the normals of :func:`vertex_normals`.
+    rim); double_sided: light back faces as front faces; normals: (V, 3) unit shading normals
+    (default: :func:`vertex_normals` of the part; :func:`part_normals` for parts that share
+    them).  Lambert key + ambient, Blinn specular, a rim term.
     """
     s = settings
-    n = vertex_normals(v, faces)
+    n = vertex_normals(v, faces) if normals is None else np.array(normals, dtype=np.float32)
     view = eye[None, :] - v  # (V, 3) towards the camera
     view /= np.sqrt(np.einsum("ij,ij->i", view, view))[:, None]
     ndv = np.einsum("ij,ij->i", n, view)

@@ -33,7 +33,7 @@ import torch
 
 from ..errors import ConfigError, RenderError
 from .backend import _gl_errors, select_backend
-from .lighting import _as_numpy, _colors, shade
+from .lighting import _as_numpy, _colors, part_normals, shade
 from .scene import RenderSettings, _SKIN, camera_pose
 
 log = logging.getLogger(__name__)
@@ -54,6 +54,12 @@ class RenderPart:
     n_verts: number of vertices V; None = from per-vertex colours / uvs, else ``faces.max() + 1``.
     double_sided: draw back faces too (open surfaces seen from behind, e.g. the inside of the lips);
         their normals are flipped towards the viewer for lighting.
+    normal_keys: None or (V,) int shading keys: vertices of the renderer's parts with the same
+        key >= 0 (one point of the surface drawn in two parts, e.g. where the lips meet the
+        face) are lit with one normal, area-weighted over their triangles in all those parts
+        (:func:`liptorch.media.lighting.part_normals`); -1: the part's own normal.
+    normal_source: whether this part's triangles make the shared normals of its keys (False:
+        its keyed vertices take the normal the other parts give them).
     """
 
     faces: Any
@@ -63,6 +69,8 @@ class RenderPart:
     n_verts: int | None = None
     double_sided: bool = False
     name: str = "part"
+    normal_keys: Any = None
+    normal_source: bool = True
 
 
 @dataclass
@@ -73,6 +81,7 @@ class _PartState:
     faces_t: torch.Tensor      # (F, 3) int64, the faces as the vertex-normal routine takes them
     buf: np.ndarray            # (V, stride) float32 interleaved vertex data, as on the GPU
     color_col: int             # first column of color_0 in buf
+    keys: np.ndarray | None = None  # (V,) int64 shading keys (RenderPart.normal_keys)
     primitive: Any = None
     uploads: int = field(default=0)
 
@@ -236,9 +245,16 @@ class FaceRenderer:
             buf[:, 3:5] = uvs
         buf[:, cols:cols + 3] = base
         buf[:, cols + 3] = 1.0
+        keys = None
+        if part.normal_keys is not None:
+            keys = _as_numpy(part.normal_keys)
+            if keys.shape != (n,) or keys.dtype.kind not in "iu":
+                raise ConfigError(f"parts[{i}].normal_keys: expected a ({n},) integer array, got "
+                                  f"shape {keys.shape} dtype {keys.dtype}")
+            keys = keys.astype(np.int64)
         return _PartState(part=part, faces=faces, base=base,
                           faces_t=torch.from_numpy(np.ascontiguousarray(faces, dtype=np.int64)), buf=buf,
-                          color_col=cols)
+                          color_col=cols, keys=keys)
 
     def _make_primitive(self, st: _PartState):
         pr = self._pyrender
@@ -294,11 +310,12 @@ class FaceRenderer:
         self._framed = True
         log.debug("camera at %s looking at %s (radius %.1f mm)", pose[:3, 3], center, radius)
 
-    def _shade(self, st: _PartState, v: np.ndarray) -> np.ndarray:
+    def _shade(self, st: _PartState, v: np.ndarray, normals: np.ndarray | None = None) -> np.ndarray:
         """(V, 3) float32 lit colour of one part (written into the colour columns of st.buf)."""
         if self.settings.shading == "unlit":
             return st.base
-        return shade(st.base, v, st.faces_t, self._eye, self._light_world, self.settings, st.part.double_sided)
+        return shade(st.base, v, st.faces_t, self._eye, self._light_world, self.settings,
+                     st.part.double_sided, normals)
 
     # ---- per-frame ---------------------------------------------------------------------------
 
@@ -376,9 +393,14 @@ class FaceRenderer:
 
         try:
             self._renderer._platform.make_current()
-            for st, v in zip(self._states, verts):
+            normals = [None] * len(verts)
+            if self.settings.shading != "unlit" and any(st.keys is not None for st in self._states):
+                normals = part_normals(verts, [st.faces_t for st in self._states],
+                                       [st.keys for st in self._states],
+                                       [bool(st.part.normal_source) for st in self._states])
+            for st, v, n in zip(self._states, verts, normals):
                 st.buf[:, 0:3] = v
-                st.buf[:, st.color_col:st.color_col + 3] = self._shade(st, v)
+                st.buf[:, st.color_col:st.color_col + 3] = self._shade(st, v, n)
                 self._upload(st)
             result = self._renderer.render(self._scene, flags=self._pyrender.RenderFlags.FLAT)
             color = result[0]
