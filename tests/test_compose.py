@@ -384,10 +384,11 @@ def test_render_mouth_changes_and_no_gaps(gl, ict):
 GW, GH = 320, 240  # issue 12's 960x720 mouth framing, scaled down; the rim still shows
 
 
-def _mouth_frames(ff, shared_normals=True):
-    """The closed (0) and open (3) frames side by side at mouth framing, front camera;
-    ``shared_normals=False``: the parts' shading keys dropped (each part lit with its own
-    normals, the lips' rim too)."""
+def _mouth_frames(ff, shading="shared"):
+    """The closed (0) and open (3) frames side by side at mouth framing, front camera.
+    ``shading``: "shared" as composed; "no-keys": the lips' rim not given the face's normals
+    (the seam's shading keys dropped); "own": every part lit with its own triangles' normals
+    (the keys, the uncut normal triangles and the edge blends dropped)."""
     from liptorch.media.compose import Composer
     from liptorch.media.renderer import FaceRenderer, RenderSettings
 
@@ -396,8 +397,11 @@ def _mouth_frames(ff, shared_normals=True):
     s = RenderSettings(width=GW, height=GH, camera="front", target_center=center,
                        target_radius=radius)
     parts = comp.parts()
-    if not shared_normals:
+    if shading == "no-keys":
         parts = [dataclasses.replace(p, normal_keys=None) for p in parts]
+    elif shading == "own":
+        parts = [dataclasses.replace(p, normal_keys=None, normal_faces=None, normal_blend=None)
+                 for p in parts]
     with FaceRenderer(parts, s) as r:
         return np.concatenate([r.render(comp.frame_verts(k), frame=k) for k in (CLOSED, OPEN)], 1)
 
@@ -406,10 +410,11 @@ def test_golden_mouth_framing_smooth_border(gl, ict, ict_raw):
     """The fixture's ICT identity 3 composed with the smooth contour cut, closed and open, against
     tests/golden/compose_ict_mouth.png (the comparison of tests/test_render.py).  Probe: the same
     speaker with the old cut (edge-path contours, the face cut along whole triangles, the
-    skin-coloured seam) must fail it — measured: 20 956 of 153 600 pixels differ by more than 2
+    skin-coloured seam) must fail it — measured: 21 314 of 153 600 pixels differ by more than 2
     levels, up to 153, along the upper lip's stepped border and the corners' pale rim; and so
-    must the smooth cut lit without the shared normals at the seam (the lips' rim lit with its
-    own normals, the shading step): 1 342 pixels, up to 48 levels, all along the lips' border."""
+    must the smooth cut with the shading step at the seam: the lips' rim lit with its own
+    normals (1 238 pixels, up to 50 levels, all along the lips' border), and every part lit
+    with its own triangles' normals, the face's split triangles too (2 606, up to 51)."""
     from test_render import UPDATE, compare_golden, image_mismatch, load_golden
 
     img = _mouth_frames(ict["ff"])
@@ -418,5 +423,6 @@ def test_golden_mouth_framing_smooth_border(gl, ict, ict_raw):
         return
     old = _mouth_frames(ict_raw["ff"])
     assert image_mismatch(load_golden("compose_ict_mouth"), old) is not None
-    step = _mouth_frames(ict["ff"], shared_normals=False)
-    assert image_mismatch(load_golden("compose_ict_mouth"), step) is not None
+    for shading in ("no-keys", "own"):
+        step = _mouth_frames(ict["ff"], shading)
+        assert image_mismatch(load_golden("compose_ict_mouth"), step) is not None, shading

@@ -168,6 +168,35 @@ def test_part_normals_share_one_area_weighted_normal_at_keyed_vertices():
     np.testing.assert_array_equal(n4[1], own_b)
 
 
+def test_part_normals_blend_a_point_on_an_edge_from_its_ends():
+    from liptorch.media.lighting import part_normals, vertex_normals
+
+    # a tent: two triangles sharing the edge 0-1, their normals (0, −1, 1)/√2 and (0, 1, 1)/√2
+    # at vertices 2 and 3; vertex 4 (unused by any triangle) blended 1/4 of the way from 2 to 3
+    v = np.array([[0.0, 0, 1], [1.0, 0, 1], [0.0, -1, 0], [0.0, 1, 0], [0.0, -0.5, 0.25]])
+    f = np.array([[0, 2, 1], [0, 1, 3]])
+    own = vertex_normals(v, f)
+    np.testing.assert_allclose(own[2], [0, -1 / np.sqrt(2), 1 / np.sqrt(2)], atol=1e-6)
+    (n,) = part_normals([v], [f], [None], None, [(np.array([4]), np.array([2]), np.array([3]),
+                                                 np.array([0.25]))])
+    m = 0.75 * own[2] + 0.25 * own[3]
+    np.testing.assert_allclose(n[4], m / np.linalg.norm(m), atol=1e-6)
+    np.testing.assert_array_equal(n[:4], own[:4])  # the others as vertex_normals gives them
+
+
+def test_render_part_refuses_bad_normal_inputs():
+    from liptorch.errors import ConfigError
+    from liptorch.media.renderer import FaceRenderer, RenderPart
+
+    f = np.array([[0, 1, 2]])
+    for kw, word in ((dict(normal_keys=np.zeros(2, dtype=np.int64)), "normal_keys"),
+                     (dict(normal_faces=np.array([[0, 1, 5]])), "normal_faces"),
+                     (dict(normal_blend=np.array([[0.0, 1.0, 9.0, 0.5]])), "normal_blend"),
+                     (dict(normal_blend=np.array([[0.0, 1.0, 2.0, 1.5]])), "normal_blend")):
+        with pytest.raises(ConfigError, match=word):
+            FaceRenderer([RenderPart(faces=f, n_verts=3, **kw)])
+
+
 def test_no_shading_step_across_the_junction_in_any_frame(ict):
     """The lips' rim and the face's boundary are lit with one normal (the face's) in every
     frame; the geometric crease (each part's own normals) is what the renderer's shared normals
@@ -185,6 +214,7 @@ def test_no_shading_step_across_the_junction_in_any_frame(ict):
     crease = junction_crease(comp)
     assert np.median(crease) > 5.0  # the lip model meets the face at an angle
     plain = Composer(ict["ff"])
-    plain._parts = [dataclasses.replace(p, normal_keys=None) for p in plain._parts]
+    plain._parts = [dataclasses.replace(p, normal_keys=None, normal_faces=None, normal_blend=None)
+                    for p in plain._parts]
     np.testing.assert_allclose(junction_normals(plain), crease, atol=1e-3)
     assert np.median(junction_normals(plain)) > 5.0

@@ -26,6 +26,13 @@ Topology (computed once per :class:`Composer`, see :func:`compose_topology`):
   convex pieces, each fanned): the hole's boundary is then the smooth contour itself, every
   frame, since the points are fixed combinations of two face vertices.  The lip region flood
   fill runs on the split mesh.  Otherwise (edge paths) the cut is along whole triangles.
+* **θ never runs back.**  The smooth curve is monotone in θ on the model's neutral face, but a
+  posed face can make consecutive contour points run back where the curve runs almost along the
+  axis (the lower contour near the corners with the jaw wide open: up to 0.06 mm on ICT 4242).
+  Per frame, :meth:`Composer.combined_verts` slides such points along their own edges to the
+  least-squares non-decreasing θ (:func:`~liptorch.media.seams.slide_monotone`; untouched where
+  θ never decreases): they stay on their edges, so the split triangles and the junction stay
+  exact.
 * **Seam.**  Sample 0 (t = 0, the point P_o on the outer contour) of every lip section lies on
   the face's outer contour polyline (the lip model resamples exactly that polyline).  A zipper
   strip joins the face's contour loop and the lips' t = 0 loop (sections in the order of
@@ -56,7 +63,11 @@ Render parts (in draw order; see :meth:`Composer.parts`):
                 texture through cylindrical UVs (θ, z) of the mean face (module
                 :mod:`liptorch.media.framesfile` gives the mapping).
 ``lips``        the lip model; visible part (region 0) lip coloured or textured through the fixed
-                ``lip_uv``, the inside (region 1) darker and redder; double sided.
+                ``lip_uv``, the inside (region 1) darker and redder; double sided.  Along the
+                smooth contour it holds the rim strip too, whose vertices on the face's boundary
+                share the skin's shading normal there (``normal_keys``, the skin the only
+                source): one normal at the seam, no shading step; the strip blends from it to
+                the lips' own normals at their second samples.
 ``seam``        the zipper strip, skin coloured, double sided (not there when it is the lips'
                 rim, the cut along a smooth contour).
 ``mouth``       the mouth interior strip or pouch, dark, double sided.
@@ -152,6 +163,9 @@ class CompositionTopology:
     #: points' edges and how far each may slide along it (:func:`~liptorch.media.seams.slide_monotone`,
     #: applied per frame so that θ never runs back)
     slide: dict | None = None
+    #: the contour cut: (ids (Nc,), edges (Nc, 2), w (Nc,)) of the contour points, each on the
+    #: mean face's edge (a, b) at (1 − w)·a + w·b
+    contour_edges: tuple | None = None
 
     @property
     def n_combined(self) -> int:
@@ -207,10 +221,12 @@ def compose_topology(ff: FramesFile, frame: int = 0) -> CompositionTopology:
         in_region = np.concatenate([in_face[~replaced], in_face[parent]])
         paths = raw
         slide = _slide_data(raw, on_edge)
+        contour_edges = (floating.astype(np.int64), e.astype(np.int64), np.asarray(w, dtype=np.float64))
     else:
         paths = densify_paths(faces, ff.face_region, face, raw)
         cut, replaced, in_region = faces, np.zeros(len(faces), dtype=bool), None
         slide = None
+        contour_edges = None
 
     lip_tri = lip_region_triangles(cut, ff.face_region, paths, nf, in_region)
     outer_v = np.zeros(nf, dtype=bool)
@@ -276,7 +292,7 @@ def compose_topology(ff: FramesFile, frame: int = 0) -> CompositionTopology:
                                interior=interior, rim=rim, pouch=pouch, samples=m,
                                strips=(up, lo), lip_t0=t0, lip_t1=t1,
                                cut="contour" if len(floating) else "triangles", lip_rim=lip_rim,
-                               slide=slide)
+                               slide=slide, contour_edges=contour_edges)
 
 
 def _slide_data(paths: dict, on_edge: dict) -> dict | None:
@@ -380,27 +396,25 @@ class Composer:
                 if sel.any():
                     groups.append((name, skin_faces[sel]))
                     skin_faces = skin_faces[~sel]
-        mean = ff.face_mean.astype(np.float64)
         specs: list[tuple[str, np.ndarray, dict]] = []
 
         # skin
         ids = np.unique(skin_faces)
-        base = np.tile(np.asarray(col.skin, np.float32), (len(ids), 1))
-        if "mouth_socket" in masks:
-            base[masks["mouth_socket"][ids]] = col.mouth_socket
-        kw: dict = {}
-        if ff.has_texture:
-            uv = cylindrical_uv(mean[ids], ff.axis, ff.texture_theta_range, ff.texture_z_range)
-            tex_base = np.ones_like(base)
-            if "mouth_socket" in masks:
-                tex_base[masks["mouth_socket"][ids]] = np.asarray(col.mouth_socket) / max(col.skin)
-            kw = dict(uvs=uv, texture=ff.texture, colors=np.clip(tex_base, 0, 1))
-        else:
-            kw = dict(colors=base)
+        kw = self._skin_appearance(ids, masks)
         # along a smooth contour the face's boundary points are drawn in the skin and in the lips
         # (their rim strip): one shading normal each, the face's (no shading step at the seam)
         chain = np.unique(np.concatenate([top.outer["outer_upper"], top.outer["outer_lower"]]))
         if top.lip_rim:
+            normal_faces, extra = self._uncut_normal_faces(skin_faces, masks)
+            if len(extra):  # vertices of the uncut triangles that no drawn one uses
+                ids = np.union1d(ids, extra)
+                kw = self._skin_appearance(ids, masks)
+            remap = np.full(top.n_combined, -1, dtype=np.int64)
+            remap[ids] = np.arange(len(ids))
+            pid, pe, pw = top.contour_edges
+            kw["normal_faces"] = remap[normal_faces]
+            kw["normal_blend"] = np.stack([remap[pid], remap[pe[:, 0]], remap[pe[:, 1]], pw],
+                                          1).astype(np.float64)
             kw["normal_keys"] = np.where(np.isin(ids, chain), ids, -1)
         specs.append(("skin", skin_faces, kw | {"ids": ids}))
 
@@ -455,6 +469,40 @@ class Composer:
         self._parts = parts
         self.part_vertex_ids = part_ids
         self.part_names = [p.name for p in parts]
+
+    def _skin_appearance(self, ids: np.ndarray, masks: dict) -> dict:
+        """Colours (and UVs + texture) of the skin part's vertices ``ids`` (combined)."""
+        ff, col = self.ff, self.colors
+        base = np.tile(np.asarray(col.skin, np.float32), (len(ids), 1))
+        if "mouth_socket" in masks:
+            base[masks["mouth_socket"][ids]] = col.mouth_socket
+        if not ff.has_texture:
+            return dict(colors=base)
+        uv = cylindrical_uv(ff.face_mean.astype(np.float64)[ids], ff.axis, ff.texture_theta_range,
+                            ff.texture_z_range)
+        tex_base = np.ones_like(base)
+        if "mouth_socket" in masks:
+            tex_base[masks["mouth_socket"][ids]] = np.asarray(col.mouth_socket) / max(col.skin)
+        return dict(uvs=uv, texture=ff.texture, colors=np.clip(tex_base, 0, 1))
+
+    def _uncut_normal_faces(self, skin_faces: np.ndarray, masks: dict) -> tuple[np.ndarray, np.ndarray]:
+        """The triangles the skin's shading normals are made from along the smooth contour: the
+        face as it was before the cut (its whole triangles, not the split pieces), the cut-out
+        face-region triangles that touch an edge the contour crosses included, so that the
+        face is shaded around the contour as the uncut face would be; (triangles (G, 3)
+        combined ids, the vertices of theirs that no drawn skin triangle uses)."""
+        ff, top = self.ff, self.topology
+        orig = ff.face_faces.astype(np.int64)
+        a_reg, b_reg = ff.face_region
+        ends = np.unique(top.contour_edges[1])
+        in_face = ((orig >= a_reg) & (orig < b_reg)).all(1)
+        keep = ~top.removed | (top.removed & in_face & np.isin(orig, ends).any(1))
+        tris = orig[keep]
+        for name in ("teeth", "gums_tongue"):  # their own parts, as in _build_parts
+            if name in masks:
+                tris = tris[~masks[name][tris].all(1)]
+        extra = np.setdiff1d(np.unique(tris), np.unique(skin_faces))
+        return tris, extra
 
     def parts(self) -> list[RenderPart]:
         """The render parts (static topology and appearance), in draw order."""

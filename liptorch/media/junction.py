@@ -95,10 +95,20 @@ def shading_normals(comp, k: int, shared: bool = True) -> dict[str, tuple[np.nda
     every part's own area-weighted normals (its shading keys ignored: the surfaces' geometry)."""
     parts = comp.parts()
     verts = comp.frame_verts(int(k))
-    normals = part_normals(verts, [np.asarray(p.faces) for p in parts],
-                           [p.normal_keys if shared else None for p in parts],
-                           [bool(p.normal_source) for p in parts])
+    normals = part_normals(
+        verts, [np.asarray(p.faces if p.normal_faces is None or not shared else p.normal_faces)
+                for p in parts],
+        [p.normal_keys if shared else None for p in parts], [bool(p.normal_source) for p in parts],
+        [_blend(p) if shared else None for p in parts])
     return {p.name: (ids, n) for p, ids, n in zip(parts, comp.part_vertex_ids, normals)}
+
+
+def _blend(part):
+    if part.normal_blend is None:
+        return None
+    bl = np.asarray(part.normal_blend)
+    idx = bl[:, :3].astype(np.int64)
+    return idx[:, 0], idx[:, 1], idx[:, 2], bl[:, 3].astype(np.float64)
 
 
 def _angles(comp, frames, shared: bool) -> np.ndarray:

@@ -59,26 +59,53 @@ def _faces_tensor(faces) -> torch.Tensor:
     return torch.from_numpy(np.ascontiguousarray(faces, dtype=np.int64))
 
 
-def part_normals(verts: list, faces: list, keys: list, sources: list | None = None) -> list[np.ndarray]:
+def part_normals(verts: list, faces: list, keys: list, sources: list | None = None,
+                 blends: list | None = None) -> list[np.ndarray]:
     """The shading normals of several mesh parts drawn together: per part ``(V_i, 3) float32``
     unit normals.
 
-    verts: per part ``(V_i, 3)`` vertices; faces: per part ``(F_i, 3)`` int triangles (numpy or
-    int64 tensors); keys: per part None or ``(V_i,) int64`` shading keys; sources: per part
-    whether its triangles make the shared normals (default: every part).  A vertex with key −1
-    (or of a part without keys) gets its own part's area-weighted normal
-    (:func:`vertex_normals`).  Vertices of any parts that carry the same key ≥ 0 are one point of
-    the surface drawn twice (the face's boundary and the lips' rim, which meet there): they get
-    ONE normal, area-weighted over their triangles in the source parts that hold the key (all
-    the parts holding it where none is a source), each part's sum turned to agree with the first
-    such part's (parts may be wound oppositely: a double-sided part is lit from the viewer's
-    side anyway), and handed to every part holding the key in its own orientation (its own sum's
-    side of the shared normal).  So the shading is continuous across a seam between two parts.
+    verts: per part ``(V_i, 3)`` vertices; faces: per part ``(F_i, 3)`` int triangles the
+    normals are made from (numpy or int64 tensors); keys: per part None or ``(V_i,) int64``
+    shading keys; sources: per part whether its normals make the shared normals (default:
+    every part); blends: per part None or ``(rows, a, b, w)`` (int (K,), int (K,), int (K,),
+    float (K,)): vertex ``rows[k]`` takes the normal interpolated along the segment between the
+    part's vertices ``a[k]`` and ``b[k]``, normalise((1 − w)·n_a + w·n_b) (a point on a mesh edge
+    shaded as the edge is: Gouraud's normal there).
+
+    Every vertex gets its own part's area-weighted normal (:func:`vertex_normals`; a part with
+    neither keys nor blends gets exactly that), then the blends.  Vertices of any parts that
+    carry the same key ≥ 0 are one point of the surface drawn twice (the face's boundary and the
+    lips' rim, which meet there): they get ONE normal, the sum of the source parts' normals there
+    (area-weighted sums; a blended vertex counts with its unit normal), or of all the parts
+    holding the key where none is a source, each turned to agree with the first such part's
+    (parts may be wound oppositely: a double-sided part is lit from the viewer's side anyway),
+    and handed to every part holding the key in its own orientation.  So the shading is
+    continuous across a seam between two parts.
     """
-    out = [vertex_normals(v, f) for v, f in zip(verts, faces)]
     sources = [True] * len(verts) if sources is None else list(sources)
+    blends = [None] * len(verts) if blends is None else list(blends)
     shared = [(i, np.flatnonzero(np.asarray(k) >= 0)) for i, k in enumerate(keys) if k is not None]
     shared = [(i, j) for i, j in shared if len(j)]
+    keyed = {i for i, _ in shared}
+    out, part_sums = [], {}
+    for i, (v, f) in enumerate(zip(verts, faces)):
+        if i not in keyed and blends[i] is None:
+            out.append(vertex_normals(v, f))
+            continue
+        vt = torch.from_numpy(np.ascontiguousarray(v, dtype=np.float32))
+        with torch.no_grad():
+            n = vertex_normal_sums(vt[None], _faces_tensor(f))[0]
+            # exactly what vertex_normals gives (the same operations) for the other vertices
+            unit = (n / torch.sqrt((n * n).sum(-1, keepdim=True) + 1e-30)).numpy()
+        n = n.numpy().astype(np.float64)
+        if blends[i] is not None:
+            rows, a, b, w = blends[i]
+            m = unit[a].astype(np.float64) * (1.0 - w)[:, None] + unit[b].astype(np.float64) * w[:, None]
+            m /= np.sqrt((m * m).sum(-1, keepdims=True) + 1e-30)
+            unit[rows] = m
+            n[rows] = m
+        out.append(unit)
+        part_sums[i] = n
     if not shared:
         return out
     all_keys = np.concatenate([np.asarray(keys[i])[j] for i, j in shared])
@@ -88,14 +115,12 @@ def part_normals(verts: list, faces: list, keys: list, sources: list | None = No
     ref = np.zeros((len(uk), 3))
     have = np.zeros(len(uk), dtype=bool)
     sourced = np.zeros(len(uk), dtype=bool)
-    rows = []
+    rows_ = []
     start = 0
     for i, j in shared:
         slot = inv[start:start + len(j)]
         start += len(j)
-        vt = torch.from_numpy(np.ascontiguousarray(verts[i], dtype=np.float32))
-        with torch.no_grad():
-            n = vertex_normal_sums(vt[None], _faces_tensor(faces[i]))[0].numpy()[j].astype(np.float64)
+        n = part_sums[i][j]
         first = ~have[slot]  # the first part holding a key sets its orientation
         ref[slot[first]] = n[first]
         have[slot] = True
@@ -104,10 +129,10 @@ def part_normals(verts: list, faces: list, keys: list, sources: list | None = No
         if sources[i]:
             np.add.at(total, slot, n * sg[:, None])
             sourced[slot] = True
-        rows.append((i, j, slot, sg))
+        rows_.append((i, j, slot, sg))
     total[~sourced] = fallback[~sourced]
     unit = total / np.sqrt((total * total).sum(-1, keepdims=True) + 1e-30)
-    for i, j, slot, sg in rows:
+    for i, j, slot, sg in rows_:
         out[i][j] = (unit[slot] * sg[:, None]).astype(np.float32)
     return out
 

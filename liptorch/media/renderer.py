@@ -60,6 +60,11 @@ class RenderPart:
         (:func:`liptorch.media.lighting.part_normals`); -1: the part's own normal.
     normal_source: whether this part's triangles make the shared normals of its keys (False:
         its keyed vertices take the normal the other parts give them).
+    normal_faces: None or (G, 3) int triangles the part's normals are made from instead of
+        ``faces`` (e.g. the uncut mesh around a cut: may use vertices no drawn triangle uses).
+    normal_blend: None or (K, 4) float rows (i, a, b, w): vertex i is shaded with the normal
+        interpolated between the part's vertices a and b, normalise((1 − w)·n_a + w·n_b) (a
+        point on a mesh edge, shaded as the edge).
     """
 
     faces: Any
@@ -71,6 +76,8 @@ class RenderPart:
     name: str = "part"
     normal_keys: Any = None
     normal_source: bool = True
+    normal_faces: Any = None
+    normal_blend: Any = None
 
 
 @dataclass
@@ -82,6 +89,8 @@ class _PartState:
     buf: np.ndarray            # (V, stride) float32 interleaved vertex data, as on the GPU
     color_col: int             # first column of color_0 in buf
     keys: np.ndarray | None = None  # (V,) int64 shading keys (RenderPart.normal_keys)
+    normal_faces_t: torch.Tensor | None = None  # (G, 3) int64, RenderPart.normal_faces
+    blend: tuple | None = None  # (rows, a, b, w) of RenderPart.normal_blend
     primitive: Any = None
     uploads: int = field(default=0)
 
@@ -252,9 +261,33 @@ class FaceRenderer:
                 raise ConfigError(f"parts[{i}].normal_keys: expected a ({n},) integer array, got "
                                   f"shape {keys.shape} dtype {keys.dtype}")
             keys = keys.astype(np.int64)
+        nft = None
+        if part.normal_faces is not None:
+            nf = _as_numpy(part.normal_faces)
+            if (nf.ndim != 2 or nf.shape[1] != 3 or nf.shape[0] == 0 or nf.dtype.kind not in "iu"
+                    or nf.min() < 0 or nf.max() >= n):
+                raise ConfigError(f"parts[{i}].normal_faces: expected a non-empty (G, 3) integer "
+                                  f"array of indices in 0..{n - 1}, got shape {nf.shape} dtype "
+                                  f"{nf.dtype}")
+            nft = torch.from_numpy(np.ascontiguousarray(nf, dtype=np.int64))
+        blend = None
+        if part.normal_blend is not None:
+            bl = _as_numpy(part.normal_blend)
+            if bl.ndim != 2 or bl.shape[1] != 4 or bl.dtype.kind != "f":
+                raise ConfigError(f"parts[{i}].normal_blend: expected a (K, 4) float array of "
+                                  f"rows (i, a, b, w), got shape {bl.shape} dtype {bl.dtype}")
+            idx = bl[:, :3].astype(np.int64)
+            w = bl[:, 3].astype(np.float64)
+            if (len(bl) and (idx.min() < 0 or idx.max() >= n or not np.array_equal(idx, bl[:, :3])
+                             or w.min() < 0 or w.max() > 1)):
+                raise ConfigError(f"parts[{i}].normal_blend: expected vertex indices in "
+                                  f"0..{n - 1} and w in [0, 1], got indices "
+                                  f"{bl[:, :3].min():g}..{bl[:, :3].max():g}, w "
+                                  f"{w.min():g}..{w.max():g}")
+            blend = (idx[:, 0], idx[:, 1], idx[:, 2], w)
         return _PartState(part=part, faces=faces, base=base,
                           faces_t=torch.from_numpy(np.ascontiguousarray(faces, dtype=np.int64)), buf=buf,
-                          color_col=cols, keys=keys)
+                          color_col=cols, keys=keys, normal_faces_t=nft, blend=blend)
 
     def _make_primitive(self, st: _PartState):
         pr = self._pyrender
@@ -394,10 +427,15 @@ class FaceRenderer:
         try:
             self._renderer._platform.make_current()
             normals = [None] * len(verts)
-            if self.settings.shading != "unlit" and any(st.keys is not None for st in self._states):
-                normals = part_normals(verts, [st.faces_t for st in self._states],
-                                       [st.keys for st in self._states],
-                                       [bool(st.part.normal_source) for st in self._states])
+            if self.settings.shading != "unlit" and any(
+                    st.keys is not None or st.normal_faces_t is not None or st.blend is not None
+                    for st in self._states):
+                normals = part_normals(
+                    verts, [st.faces_t if st.normal_faces_t is None else st.normal_faces_t
+                            for st in self._states],
+                    [st.keys for st in self._states],
+                    [bool(st.part.normal_source) for st in self._states],
+                    [st.blend for st in self._states])
             for st, v, n in zip(self._states, verts, normals):
                 st.buf[:, 0:3] = v
                 st.buf[:, st.color_col:st.color_col + 3] = self._shade(st, v, n)
