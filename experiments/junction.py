@@ -6,8 +6,10 @@ along whole triangles, ``ict``/``postures --raw-contours``; ``smooth``: the defa
 route through the CLI into ``DIR/<seed>_<variant>/``: ``ict``, ``scan --noise-mm 0.1``, ``fit``,
 ``postures --count N``, ``motion --components 12``, ``animate --arkit CAPTURE --arkit-neutral
 first``; then over every frame of ``frames.npz`` the measures of
-:mod:`liptorch.media.junction` (gap between the lips' outer rim and the face's hole, normal
-angle across it, how far the outer contour runs back in θ), the time ``ict_postures`` takes
+:mod:`liptorch.media.junction` (gap between the lips' outer rim and the face's hole, the
+shading step across it — the angle between the normals the renderer lights on either side —
+and the crease, the same angle with every part's own normals, each in the middle and at the
+corners; how far the outer contour runs back in θ), the time ``ict_postures`` takes
 for the N postures with and without the contour points (their one-off computation apart), and
 a figure ``DIR/junction_<seed>.png`` (raw above smooth, frames 0 and 150 at mouth framing).
 
