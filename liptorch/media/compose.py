@@ -61,7 +61,11 @@ Render parts (in draw order; see :meth:`Composer.parts`):
 ``skin``        the face minus the lips: ICT ``face``, ``head_neck`` and the unnamed eye sockets in
                 skin colour, the ``mouth_socket`` darker; with a texture (synthetic speakers) the
                 texture through cylindrical UVs (θ, z) of the mean face (module
-                :mod:`liptorch.media.framesfile` gives the mapping).
+                :mod:`liptorch.media.framesfile` gives the mapping).  Along the smooth contour
+                it is shaded as the uncut face: its normals come from the face's whole
+                triangles (``normal_faces``: the cut-out ones that touch a crossed edge too)
+                and each contour point takes the normal interpolated along its edge
+                (``normal_blend``, at its place on the mean face).
 ``lips``        the lip model; visible part (region 0) lip coloured or textured through the fixed
                 ``lip_uv``, the inside (region 1) darker and redder; double sided.  Along the
                 smooth contour it holds the rim strip too, whose vertices on the face's boundary
@@ -435,8 +439,8 @@ class Composer:
             kw = dict(colors=lcol)
         if rim_in_lips:
             lids = np.concatenate([chain, lids])
-            # the rim strip takes the face's normal at the boundary and blends from it to the
-            # lips' own at their second samples (the face's split triangles keep their shading)
+            # the rim strip takes the face's normal at the boundary (the uncut face's, see the
+            # skin) and blends from it to the lips' own at their second samples
             kw["normal_keys"] = np.where(np.isin(lids, chain), lids, -1)
             kw["normal_source"] = False
             first_row = ((lip_faces - nf) % top.samples == 0).any(axis=1)

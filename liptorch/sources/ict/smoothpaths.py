@@ -11,6 +11,10 @@ vertex (it moves at most 2 % of an edge along it).  The smooth contour of any po
 (any identity, any expression) is then the same fixed sparse combination of its vertices: a
 blendshape face moves its mesh as material, so a curve drawn on the mesh stays a curve on it, and
 the contour points are computed for every frame for free, exactly where the face's own edges are.
+The curve's θ never decreases on the neutral face; a posed face can make consecutive points run
+back a little where the curve runs almost along the axis (the lower contour near the corners,
+jaw wide open), which the composition mends per frame by sliding them along their edges
+(:func:`liptorch.media.seams.slide_monotone`).
 
 The points are appended after the model's vertices as extra vertices (ids ``V .. V + Nc − 1``)
 of the faces that :func:`liptorch.motion.postures.ict_postures` and
