@@ -26,6 +26,13 @@ Topology (computed once per :class:`Composer`, see :func:`compose_topology`):
   convex pieces, each fanned): the hole's boundary is then the smooth contour itself, every
   frame, since the points are fixed combinations of two face vertices.  The lip region flood
   fill runs on the split mesh.  Otherwise (edge paths) the cut is along whole triangles.
+* **θ never runs back.**  The smooth curve is monotone in θ on the model's neutral face, but a
+  posed face can make consecutive contour points run back where the curve runs almost along the
+  axis (the lower contour near the corners with the jaw wide open: up to 0.06 mm on ICT 4242).
+  Per frame, :meth:`Composer.combined_verts` slides such points along their own edges to the
+  least-squares non-decreasing θ (:func:`~liptorch.media.seams.slide_monotone`; untouched where
+  θ never decreases): they stay on their edges, so the split triangles and the junction stay
+  exact.
 * **Seam.**  Sample 0 (t = 0, the point P_o on the outer contour) of every lip section lies on
   the face's outer contour polyline (the lip model resamples exactly that polyline).  A zipper
   strip joins the face's contour loop and the lips' t = 0 loop (sections in the order of
@@ -54,9 +61,17 @@ Render parts (in draw order; see :meth:`Composer.parts`):
 ``skin``        the face minus the lips: ICT ``face``, ``head_neck`` and the unnamed eye sockets in
                 skin colour, the ``mouth_socket`` darker; with a texture (synthetic speakers) the
                 texture through cylindrical UVs (θ, z) of the mean face (module
-                :mod:`liptorch.media.framesfile` gives the mapping).
+                :mod:`liptorch.media.framesfile` gives the mapping).  Along the smooth contour
+                it is shaded as the uncut face: its normals come from the face's whole
+                triangles (``normal_faces``: the cut-out ones that touch a crossed edge too)
+                and each contour point takes the normal interpolated along its edge
+                (``normal_blend``, at its place on the mean face).
 ``lips``        the lip model; visible part (region 0) lip coloured or textured through the fixed
-                ``lip_uv``, the inside (region 1) darker and redder; double sided.
+                ``lip_uv``, the inside (region 1) darker and redder; double sided.  Along the
+                smooth contour it holds the rim strip too, whose vertices on the face's boundary
+                share the skin's shading normal there (``normal_keys``, the skin the only
+                source): one normal at the seam, no shading step; the strip blends from it to
+                the lips' own normals at their second samples.
 ``seam``        the zipper strip, skin coloured, double sided (not there when it is the lips'
                 rim, the cut along a smooth contour).
 ``mouth``       the mouth interior strip or pouch, dark, double sided.
@@ -81,7 +96,8 @@ from .framesfile import FramesFile
 from .renderer import RenderPart
 from .seams import (
     _arc, _loops, _project_arc, _wind, boundary_edges, contour_point_edges, cylindrical_uv,
-    densify_paths, lip_region_triangles, split_along_contour, zipper,
+    densify_paths, edge_slide_bounds, lip_region_triangles, slide_monotone, split_along_contour,
+    zipper,
 )
 
 log = logging.getLogger(__name__)
@@ -147,6 +163,13 @@ class CompositionTopology:
     #: the seam strip joins the face's chain to the lips' second samples and belongs to the lips
     #: part, replacing their first row (the contour cut of untextured lips)
     lip_rim: bool = False
+    #: the contour cut: per outer path, (chain (N,), edges (N − 2, 2), lo, hi (N − 2,)): its
+    #: points' edges and how far each may slide along it (:func:`~liptorch.media.seams.slide_monotone`,
+    #: applied per frame so that θ never runs back)
+    slide: dict | None = None
+    #: the contour cut: (ids (Nc,), edges (Nc, 2), w (Nc,)) of the contour points, each on the
+    #: mean face's edge (a, b) at (1 − w)·a + w·b
+    contour_edges: tuple | None = None
 
     @property
     def n_combined(self) -> int:
@@ -201,9 +224,13 @@ def compose_topology(ff: FramesFile, frame: int = 0) -> CompositionTopology:
             faces, mean, [raw["outer_upper"], raw["outer_lower"]], on_edge)
         in_region = np.concatenate([in_face[~replaced], in_face[parent]])
         paths = raw
+        slide = _slide_data(raw, on_edge)
+        contour_edges = (floating.astype(np.int64), e.astype(np.int64), np.asarray(w, dtype=np.float64))
     else:
         paths = densify_paths(faces, ff.face_region, face, raw)
         cut, replaced, in_region = faces, np.zeros(len(faces), dtype=bool), None
+        slide = None
+        contour_edges = None
 
     lip_tri = lip_region_triangles(cut, ff.face_region, paths, nf, in_region)
     outer_v = np.zeros(nf, dtype=bool)
@@ -268,7 +295,27 @@ def compose_topology(ff: FramesFile, frame: int = 0) -> CompositionTopology:
                                skin_faces=skin, seam=seam,
                                interior=interior, rim=rim, pouch=pouch, samples=m,
                                strips=(up, lo), lip_t0=t0, lip_t1=t1,
-                               cut="contour" if len(floating) else "triangles", lip_rim=lip_rim)
+                               cut="contour" if len(floating) else "triangles", lip_rim=lip_rim,
+                               slide=slide, contour_edges=contour_edges)
+
+
+def _slide_data(paths: dict, on_edge: dict) -> dict | None:
+    """Per outer path whose points between the corners all lie on edges: (chain, edges, lo, hi)
+    of :func:`~liptorch.media.seams.slide_monotone` (None when no path qualifies)."""
+    ids = np.asarray(sorted(on_edge), dtype=np.int64)
+    e = np.asarray([on_edge[i][:2] for i in ids.tolist()], dtype=np.int64).reshape(-1, 2)
+    w = np.asarray([on_edge[i][2] for i in ids.tolist()])
+    lo, hi = edge_slide_bounds(e, w)
+    row = {int(p): j for j, p in enumerate(ids.tolist())}
+    out = {}
+    for key in ("outer_upper", "outer_lower"):
+        chain = paths[key].astype(np.int64)
+        inner = chain[1:-1].tolist()
+        if not inner or not all(p in row for p in inner):
+            continue
+        j = np.asarray([row[p] for p in inner])
+        out[key] = (chain, e[j], lo[j], hi[j])
+    return out or None
 
 
 def _bridge(rim: np.ndarray, face: np.ndarray, lips: np.ndarray, t1: dict, nf: int,
@@ -353,23 +400,26 @@ class Composer:
                 if sel.any():
                     groups.append((name, skin_faces[sel]))
                     skin_faces = skin_faces[~sel]
-        mean = ff.face_mean.astype(np.float64)
         specs: list[tuple[str, np.ndarray, dict]] = []
 
         # skin
         ids = np.unique(skin_faces)
-        base = np.tile(np.asarray(col.skin, np.float32), (len(ids), 1))
-        if "mouth_socket" in masks:
-            base[masks["mouth_socket"][ids]] = col.mouth_socket
-        kw: dict = {}
-        if ff.has_texture:
-            uv = cylindrical_uv(mean[ids], ff.axis, ff.texture_theta_range, ff.texture_z_range)
-            tex_base = np.ones_like(base)
-            if "mouth_socket" in masks:
-                tex_base[masks["mouth_socket"][ids]] = np.asarray(col.mouth_socket) / max(col.skin)
-            kw = dict(uvs=uv, texture=ff.texture, colors=np.clip(tex_base, 0, 1))
-        else:
-            kw = dict(colors=base)
+        kw = self._skin_appearance(ids, masks)
+        # along a smooth contour the face's boundary points are drawn in the skin and in the lips
+        # (their rim strip): one shading normal each, the face's (no shading step at the seam)
+        chain = np.unique(np.concatenate([top.outer["outer_upper"], top.outer["outer_lower"]]))
+        if top.lip_rim:
+            normal_faces, extra = self._uncut_normal_faces(skin_faces, masks)
+            if len(extra):  # vertices of the uncut triangles that no drawn one uses
+                ids = np.union1d(ids, extra)
+                kw = self._skin_appearance(ids, masks)
+            remap = np.full(top.n_combined, -1, dtype=np.int64)
+            remap[ids] = np.arange(len(ids))
+            pid, pe, pw = top.contour_edges
+            kw["normal_faces"] = remap[normal_faces]
+            kw["normal_blend"] = np.stack([remap[pid], remap[pe[:, 0]], remap[pe[:, 1]], pw],
+                                          1).astype(np.float64)
+            kw["normal_keys"] = np.where(np.isin(ids, chain), ids, -1)
         specs.append(("skin", skin_faces, kw | {"ids": ids}))
 
         # lips (visible + inside), textured through lip_uv when there is a texture
@@ -388,8 +438,11 @@ class Composer:
             lcol[inside] = col.lips_inside
             kw = dict(colors=lcol)
         if rim_in_lips:
-            chain = np.unique(np.concatenate([top.outer["outer_upper"], top.outer["outer_lower"]]))
             lids = np.concatenate([chain, lids])
+            # the rim strip takes the face's normal at the boundary (the uncut face's, see the
+            # skin) and blends from it to the lips' own at their second samples
+            kw["normal_keys"] = np.where(np.isin(lids, chain), lids, -1)
+            kw["normal_source"] = False
             first_row = ((lip_faces - nf) % top.samples == 0).any(axis=1)
             lip_faces = np.concatenate([lip_faces[~first_row], top.seam])
             kw["colors"] = np.concatenate(
@@ -421,6 +474,40 @@ class Composer:
         self.part_vertex_ids = part_ids
         self.part_names = [p.name for p in parts]
 
+    def _skin_appearance(self, ids: np.ndarray, masks: dict) -> dict:
+        """Colours (and UVs + texture) of the skin part's vertices ``ids`` (combined)."""
+        ff, col = self.ff, self.colors
+        base = np.tile(np.asarray(col.skin, np.float32), (len(ids), 1))
+        if "mouth_socket" in masks:
+            base[masks["mouth_socket"][ids]] = col.mouth_socket
+        if not ff.has_texture:
+            return dict(colors=base)
+        uv = cylindrical_uv(ff.face_mean.astype(np.float64)[ids], ff.axis, ff.texture_theta_range,
+                            ff.texture_z_range)
+        tex_base = np.ones_like(base)
+        if "mouth_socket" in masks:
+            tex_base[masks["mouth_socket"][ids]] = np.asarray(col.mouth_socket) / max(col.skin)
+        return dict(uvs=uv, texture=ff.texture, colors=np.clip(tex_base, 0, 1))
+
+    def _uncut_normal_faces(self, skin_faces: np.ndarray, masks: dict) -> tuple[np.ndarray, np.ndarray]:
+        """The triangles the skin's shading normals are made from along the smooth contour: the
+        face as it was before the cut (its whole triangles, not the split pieces), the cut-out
+        face-region triangles that touch an edge the contour crosses included, so that the
+        face is shaded around the contour as the uncut face would be; (triangles (G, 3)
+        combined ids, the vertices of theirs that no drawn skin triangle uses)."""
+        ff, top = self.ff, self.topology
+        orig = ff.face_faces.astype(np.int64)
+        a_reg, b_reg = ff.face_region
+        ends = np.unique(top.contour_edges[1])
+        in_face = ((orig >= a_reg) & (orig < b_reg)).all(1)
+        keep = ~top.removed | (top.removed & in_face & np.isin(orig, ends).any(1))
+        tris = orig[keep]
+        for name in ("teeth", "gums_tongue"):  # their own parts, as in _build_parts
+            if name in masks:
+                tris = tris[~masks[name][tris].all(1)]
+        extra = np.setdiff1d(np.unique(tris), np.unique(skin_faces))
+        return tris, extra
+
     def parts(self) -> list[RenderPart]:
         """The render parts (static topology and appearance), in draw order."""
         return list(self._parts)
@@ -445,6 +532,13 @@ class Composer:
         face = self._faces(k)
         lips = self.ff.lips[k]
         top = self.topology
+        if top.slide:
+            face = face.copy()
+            for key, (chain, edges, lo, hi) in top.slide.items():
+                left = slide_monotone(face, chain, edges, lo, hi, self.ff.axis)
+                if left > 0:
+                    log.debug("frame %d: %s runs back in theta by %.3g mm where its points "
+                              "cannot slide further", k, key, left)
         pieces = [face, lips]
         if top.pouch:
             ring = lips[np.concatenate([top.lip_t1["upper"], top.lip_t1["lower"]]) - top.n_face]
