@@ -70,7 +70,7 @@ def _res(report: dict) -> tuple[float, float]:
 OLD = dict(jacobian="autograd", targets=TargetSettings(method="per-section"))  # the path before issue 12 item 5
 
 
-#: settings every timed fit shares (``--learned``: the learned prior)
+#: settings every timed fit shares (``--seed-prior``: the seed's profile and the fixed prior)
 BASE: dict = {}
 
 
@@ -205,14 +205,15 @@ def main(argv=None) -> int:
                          "(the README's liptorch scan route)")
     ap.add_argument("--no-nelder-mead", action="store_true", help="skip the Nelder–Mead comparison (~20 s a face)")
     ap.add_argument("--verbose", "-v", action="store_true", help="print every whole-fit repeat")
-    ap.add_argument("--learned", action="store_true",
-                    help="the learned lip prior: LipConfig(control_prior='learned'), FitSettings(prior='learned')")
+    ap.add_argument("--seed-prior", action="store_true",
+                    help="the seed's profile: LipConfig(control_prior='seed'), FitSettings(prior='fixed') (default: "
+                         "the learned lip prior, the library's defaults)")
     args = ap.parse_args(argv)
     warnings.filterwarnings("ignore", category=RuntimeWarning)
     t_start = time.perf_counter()
-    config = LipConfig(control_prior="learned") if args.learned else LipConfig()
+    config = LipConfig(control_prior="seed") if args.seed_prior else LipConfig()
     BASE.clear()
-    BASE.update({"prior": "learned"} if args.learned else {})
+    BASE.update({"prior": "fixed"} if args.seed_prior else {})
     nm = not args.no_nelder_mead
     print(f"bench_fit: {args.faces} ICT ({args.expressions} expressions, {args.scan} scans) + {args.synthetic} "
           f"synthetic faces, "
