@@ -227,6 +227,23 @@ def test_defaults_valid_and_stable(cls):
     assert a == b
 
 
+def test_own_control_points_need_the_seed_prior():
+    """Own upper/lower params are refused with the learned prior (it would ignore them without a
+    word), taken with control_prior='seed'."""
+    own = (-0.2, 0.4, 0.1, 1.3, 0.8, 0.8)
+    with pytest.raises(ConfigError, match=r"^upper_params: expected the seed's values with control_prior='learned'"):
+        LipConfig(upper_params=own)
+    c = LipConfig(upper_params=own, control_prior="seed")
+    assert c.upper_params == own
+    c.lower_params = own  # a seed-prior config takes them after construction too
+    assert c.lower_params == own
+    with pytest.raises(ConfigError, match=r"^lower_params: expected the seed's values"):
+        LipConfig(lower_params=own)
+    with pytest.raises(ConfigError, match="upper_params"):
+        c.control_prior = "learned"  # checked on a copy: c keeps "seed"
+    assert c.control_prior == "seed"
+
+
 def test_values_normalised():
     """numpy scalars and lists (as read back from files) become Python numbers and tuples, so a
     settings object read from a file compares and hashes like one built in code."""

@@ -107,6 +107,12 @@ class LipConfig:
                  and len(v) == curves.N_PARAMS else curves.LEGACY_N_PARAMS)
             setattr(self, name, check_floats(name, v, n, -5.0, 5.0))
         self.control_prior = check_choice("control_prior", self.control_prior, CONTROL_PRIORS)
+        if self.control_prior == "learned":  # own control points would be ignored without a word
+            for name, default in (("upper_params", curves.DEFAULT_UPPER), ("lower_params", curves.DEFAULT_LOWER)):
+                if getattr(self, name) != tuple(float(x) for x in default):
+                    raise ConfigError(f"{name}: expected the seed's values with control_prior='learned' (the "
+                                      f"learned means replace them; control_prior='seed' uses your own), got "
+                                      f"{getattr(self, name)}")
         object.__setattr__(self, "_checked", True)
 
     def __setattr__(self, name: str, value) -> None:
