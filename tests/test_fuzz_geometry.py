@@ -11,7 +11,6 @@ import io
 import json
 import math
 import os
-import pickle
 import signal
 import struct
 import subprocess

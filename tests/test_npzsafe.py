@@ -1,7 +1,6 @@
 """The safe npz loader: malformed archives are one-line errors naming the file, never pickles,
 and sizes are checked from the headers before anything is inflated."""
 import io
-import struct
 import zipfile
 
 import numpy as np

@@ -121,7 +121,6 @@ def test_continuum_da_ba_closes_on_the_partners_bilabial(rig):
 def test_continuum_time_base(rig):
     """B is put on A's time phone by phone (/d/'s start onto /b/'s, /d/'s end onto /b/'s),
     or linearly when the non-silence phone counts differ."""
-    from liptorch.media.utterance import SpeakSettings
     from liptorch.speech.continuum import blend_tracks
     from liptorch.speech.track import utterance_tracks
     from liptorch.speech.transcripts import read_transcript

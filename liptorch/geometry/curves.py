@@ -128,7 +128,8 @@ def upgrade(params: torch.Tensor) -> torch.Tensor:
     t = torch.linspace(0, 1, 33, dtype=params.dtype, device=params.device)
     t = t.expand(*params.shape[:-1], 33)
     old = bspline.basis(t) @ _legacy_polygon(params)  # (..., 33, 2)
-    B = bspline.knot_basis(t, knots(tau))  # (..., 33, 9); in τ too (the refined curve does not move with τ, the samples do)
+    # (..., 33, 9), differentiable in τ too (the refined curve does not move with τ; the samples do)
+    B = bspline.knot_basis(t, knots(tau))
     rhs = old - B[..., -1:] * torch.tensor([1.0, 0.0], dtype=params.dtype, device=params.device)  # P_o = 0, P_b = (1, 0)
     A = B[..., 1:-1]
     inner = torch.linalg.solve(A.transpose(-1, -2) @ A, A.transpose(-1, -2) @ rhs)  # (..., 7, 2)

@@ -31,9 +31,7 @@ Shapes: T frames, K junction points.  All take a :class:`~liptorch.media.compose
 from __future__ import annotations
 
 import numpy as np
-import torch
 
-from ..geometry.polyline import project_on_polyline
 from .lighting import part_normals
 
 __all__ = ["junction_gap", "junction_normals", "junction_crease", "shading_normals",
