@@ -78,6 +78,29 @@ def ict_cli_speaker(d: Path, visemes: bool = False) -> Path:
     return d
 
 
+#: the columns of a ``liptorch stimuli`` manifest
+MANIFEST_HEADER = ("name", "frames", "speaker", "motion", "coeffs", "audio", "condition", "camera")
+
+
+def write_manifest(path, rows, header=MANIFEST_HEADER) -> Path:
+    """A stimuli manifest CSV at ``path``: the header, then the rows."""
+    import csv
+
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(header)
+        w.writerows(rows)
+    return Path(path)
+
+
+def read_index(out) -> dict:
+    """``index.csv`` of a stimuli output folder, its rows by name."""
+    import csv
+
+    with open(Path(out) / "index.csv", newline="") as f:
+        return {r["name"]: r for r in csv.DictReader(f)}
+
+
 def rewrite_npz(src, dst, **changes):
     """Copy an .npz with ``changes``: None deletes a key, a callable maps the old array, anything
     else replaces it.  For the file-validation tests."""

@@ -5,7 +5,6 @@ except under ``CI=true`` where they fail.
 """
 from __future__ import annotations
 
-import csv
 import dataclasses
 import hashlib
 from fractions import Fraction
@@ -17,6 +16,8 @@ from liptorch.cli import main
 from liptorch.errors import RenderError
 
 from test_compose import JAW, OPEN, build_ict_frames
+
+from conftest import read_index, write_manifest
 
 FPS = 25
 N = len(JAW)
@@ -178,18 +179,7 @@ BAD = {"noaudio": "audio: expected an existing file, got 'missing.wav'",
 
 
 def _manifest(folder, rows=ROWS, name="manifest.csv"):
-    path = folder / name
-    with open(path, "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["name", "frames", "speaker", "motion", "coeffs", "audio", "condition",
-                    "camera"])
-        w.writerows(rows)
-    return path
-
-
-def _index(out):
-    with open(out / "index.csv", newline="") as f:
-        return {r["name"]: r for r in csv.DictReader(f)}
+    return write_manifest(folder / name, rows)
 
 
 def test_stimuli_manifest_bad_rows_fail_alone_and_rerun_skips(data, tmp_path, capsys):
@@ -211,7 +201,7 @@ def test_stimuli_manifest_bad_rows_fail_alone_and_rerun_skips(data, tmp_path, ca
         assert len(hits) == 1 and msg in hits[0], (name, lines)
     err = cap.err.splitlines()
     assert len(err) == 1 and err[0].startswith("error: ") and "3 of 9 rows failed" in err[0]
-    idx = _index(out)
+    idx = read_index(out)
     assert list(idx) == [r[0] for r in ROWS]
     assert list(next(iter(idx.values()))) == ["name", "file", "condition", "duration_s",
                                               "frames", "fps", "audio_offset_ms", "sha256",
@@ -262,7 +252,7 @@ def test_stimuli_manifest_bad_rows_fail_alone_and_rerun_skips(data, tmp_path, ca
     printed = capsys.readouterr().out
     assert "made av.mp4" in printed and "made lead40.mp4" in printed
     assert printed.count("skipped ") == len(GOOD) - 2
-    idx = _index(out)
+    idx = read_index(out)
     assert list(idx) == GOOD and all(r["status"] == "ok" for r in idx.values())
     assert idx["av"]["sha256"] == _sha(out / "av.mp4")
 
@@ -288,14 +278,14 @@ def test_stopped_run_resumes(data, tmp_path, monkeypatch):
     monkeypatch.setattr(stimulus, "render_video", stop_on_third)
     with pytest.raises(KeyboardInterrupt):
         stimulus.make_stimuli(manifest, out, settings)
-    idx = _index(out)
+    idx = read_index(out)
     assert list(idx) == ["r0", "r1"] and all(r["status"] == "ok" for r in idx.values())
     assert not (out / "r2.mp4").exists()
     _no_temp_files(out)
     monkeypatch.setattr(stimulus, "render_video", real)
     res = stimulus.make_stimuli(manifest, out, settings)
     assert res.skipped == ["r0", "r1"] and res.made == ["r2"] and not res.failed
-    assert list(_index(out)) == ["r0", "r1", "r2"]
+    assert list(read_index(out)) == ["r0", "r1", "r2"]
 
 
 @pytest.mark.parametrize("where", ["after the rename", "inside the index write"])
@@ -330,7 +320,7 @@ def test_interrupt_between_stimulus_and_index(data, tmp_path, monkeypatch, where
     with pytest.raises(KeyboardInterrupt):
         stimulus.make_stimuli(manifest, out, settings)
     kept = ["r0"] if where == "after the rename" else ["r0", "r1"]  # r1 finished: it stays
-    idx = _index(out)
+    idx = read_index(out)
     assert list(idx) == kept and all(idx[n]["sha256"] == _sha(out / f"{n}.mp4") for n in kept)
     assert sorted(p.name for p in out.glob("*.mp4")) == [f"{n}.mp4" for n in kept]
     _no_temp_files(out)

@@ -10,7 +10,6 @@ frame count, fps, size, audio timing and decoded pixels, not by hash.
 """
 from __future__ import annotations
 
-import csv
 import dataclasses
 import hashlib
 import logging
@@ -27,6 +26,8 @@ import pytest
 
 from liptorch.cli import main
 
+from conftest import read_index, write_manifest
+
 ray = pytest.importorskip("ray")
 
 pytestmark = pytest.mark.xdist_group("ray")  # one Ray runtime per test run (make test: loadgroup)
@@ -36,7 +37,6 @@ RATE = 16000
 LONG = 240  # frames of the row a test kills: long enough to be mid-row when the kill lands
 HUGE = 1200  # frames of the row a test cancels: it cannot finish while the driver cancels
 SIZE = ("--size", "64x48")
-HEADER = ["name", "frames", "speaker", "motion", "coeffs", "audio", "condition", "camera"]
 
 
 @pytest.fixture(scope="module")
@@ -81,19 +81,6 @@ def data(tmp_path_factory, gl):
     return d
 
 
-def _manifest(path, rows):
-    with open(path, "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(HEADER)
-        w.writerows(rows)
-    return path
-
-
-def _index(out):
-    with open(out / "index.csv", newline="") as f:
-        return {r["name"]: r for r in csv.DictReader(f)}
-
-
 def _sha(path):
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
@@ -114,7 +101,7 @@ def _onset_s(path, thresh=0.1):
 
 def _consistent(out):
     """index.csv lists exactly the videos in the folder, each with its sha256; no temporaries."""
-    idx = _index(out)
+    idx = read_index(out)
     ok = sorted(n for n, r in idx.items() if r["status"] == "ok")
     assert sorted(p.stem for p in out.glob("*.mp4")) == ok
     assert all(idx[n]["sha256"] == _sha(out / f"{n}.mp4") for n in ok)
@@ -175,7 +162,7 @@ def test_ray_equals_serial_and_resumes_across_engines(data, scratch, tmp_path, c
 
     from liptorch.media.video import probe
 
-    manifest = _manifest(data / "manifest.csv", ROWS)
+    manifest = write_manifest(data / "manifest.csv", ROWS)
     out_s, out_r = tmp_path / "serial", tmp_path / "ray"
     assert main(["stimuli", str(manifest), "-o", str(out_s), *SIZE]) == 2
     capsys.readouterr()
@@ -226,7 +213,7 @@ def test_worker_reads_no_driver_path(data, tmp_path):
     copy.mkdir()
     for f in ("speaker.pt", "motion.npz", "coeffs.npz", "a.wav"):
         shutil.copy(data / f, copy / f)
-    manifest = _manifest(copy / "m.csv", [ROWS[5]])  # fly: speaker + motion + coeffs + audio
+    manifest = write_manifest(copy / "m.csv", [ROWS[5]])  # fly: speaker + motion + coeffs + audio
     run = _Run(manifest, tmp_path / "out", StimuliSettings(video=VideoSettings(width=64,
                                                                                height=48)))
     spec, files = ray_engine.task_spec(run.prepare(run.rows[0]), run.s)
@@ -245,7 +232,7 @@ def test_killed_worker_is_retried(data, scratch, tmp_path):
     from liptorch.media.ray_engine import RaySettings
     from liptorch.media.stimuli import StimuliSettings, VideoSettings, make_stimuli
 
-    manifest = _manifest(tmp_path / "m.csv", [
+    manifest = write_manifest(tmp_path / "m.csv", [
         ("long", str(data / "long.npz"), "", "", "", "", "video-only", "profile"),
         ("av", str(data / "frames.npz"), "", "", "", str(data / "a.wav"), "av", "")])
     killer = _Killer(scratch, "long")
@@ -264,7 +251,7 @@ def test_killed_worker_is_retried(data, scratch, tmp_path):
 
 
 def test_retries_exhausted_fail_the_row_alone(data, scratch, tmp_path, capsys):
-    manifest = _manifest(tmp_path / "m.csv", [
+    manifest = write_manifest(tmp_path / "m.csv", [
         ("long", str(data / "long.npz"), "", "", "", "", "video-only", "profile"),
         ("av", str(data / "frames.npz"), "", "", "", str(data / "a.wav"), "av", "")])
     out = tmp_path / "out"
@@ -300,7 +287,7 @@ def test_interrupt_cancels_and_keeps_the_index_consistent(data, scratch, tmp_pat
     rows = [("short", str(data / "frames.npz"), "", "", "", "", "video-only", "profile"),
             ("huge", str(data / "huge.npz"), "", "", "", "", "video-only", "profile"),
             ("long", str(data / "long.npz"), "", "", "", "", "video-only", "profile")]
-    manifest = _manifest(tmp_path / "m.csv", rows)  # short and huge run, long waits
+    manifest = write_manifest(tmp_path / "m.csv", rows)  # short and huge run, long waits
     out = tmp_path / "out"
     settings = stimuli.StimuliSettings(video=stimuli.VideoSettings(width=64, height=48))
     real_index = stimuli._write_index
@@ -338,7 +325,7 @@ def test_interrupt_cancels_and_keeps_the_index_consistent(data, scratch, tmp_pat
         ray.get(cancelled[0], timeout=30)
     idx = _consistent(out)  # the row whose index write was cut is finished: it is listed
     assert [n for n, r in idx.items() if r["status"] == "ok"] == ["short"], idx
-    _manifest(manifest, [rows[0], rows[2]])
+    write_manifest(manifest, [rows[0], rows[2]])
     res = stimuli.make_stimuli(manifest, out, settings, engine="ray")
     assert res.skipped == ["short"] and res.made == ["long"] and not res.failed
     # the killed worker's folder went with the next task on the node.  (Why killed: a cancel
@@ -364,7 +351,7 @@ def test_egl_device_for_cuda():
 
 def test_without_ray_and_bad_options(tmp_path, monkeypatch, capsys):
     (tmp_path / "f.npz").write_bytes(b"x")
-    manifest = _manifest(tmp_path / "m.csv", [("a", "f.npz", "", "", "", "", "video-only", "")])
+    manifest = write_manifest(tmp_path / "m.csv", [("a", "f.npz", "", "", "", "", "video-only", "")])
     cases = [
         (["--engine", "ray", "--ray-address", "nohost"],
          "error: --ray-address: expected HOST:PORT of a Ray head (or auto, or ray://HOST:PORT), "

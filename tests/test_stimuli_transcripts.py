@@ -24,6 +24,8 @@ from liptorch.cli import main
 from test_animate_cli import _gap_mid
 from test_compose import build_ict_frames
 
+from conftest import read_index, write_manifest
+
 SPEECH = Path(__file__).parent / "data" / "speech"
 RATE = 16000
 FPS = 20   # the manifest test's speech rate: few frames to render
@@ -156,16 +158,7 @@ def test_continuum_time_base(rig):
 # ---- manifests -------------------------------------------------------------------------------
 
 def _write_manifest(path, rows, header=HEADER):
-    with open(path, "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(header)
-        w.writerows(rows)
-    return path
-
-
-def _index(out):
-    with open(out / "index.csv", newline="") as f:
-        return {r["name"]: r for r in csv.DictReader(f)}
+    return write_manifest(path, rows, header)
 
 
 def _onset_s(path, thresh=0.1):
@@ -248,7 +241,7 @@ def test_mcgurk_and_continuum_manifest(files, gl, tmp_path, capsys, monkeypatch)
     assert main(argv) == 2
     cap = capsys.readouterr()
     assert "7 of 12 rows failed" in cap.err and cap.err.count("\n") == 1
-    idx = _index(out)
+    idx = read_index(out)
     for name, (line, col, what) in bad.items():
         err = idx[name]["error"]
         assert idx[name]["status"] == "error" and not (out / f"{name}.mp4").exists()
