@@ -45,7 +45,7 @@ test-latest:
 	echo "torch==$(TORCH_LOCAL)" > $(LATEST)/torch-constraint.txt
 	$(LATEST)/bin/python -m pip install --quiet --upgrade pip
 	$(LATEST)/bin/python -m pip install --quiet --upgrade --upgrade-strategy eager \
-	    -c $(LATEST)/torch-constraint.txt $(PIP_ARGS) -e ".[test,ray]"
+	    -c $(LATEST)/torch-constraint.txt $(PIP_ARGS) -e ".[test,ray,docs]"
 	$(LATEST)/bin/python .ci/lockcheck.py --diff requirements.lock
 	$(LATEST)/bin/lint-imports
 	$(LATEST)/bin/python -m pytest -q -n 2 --dist loadgroup tests
@@ -57,7 +57,7 @@ LOCK_ARGS ?= --upgrade
 lock:
 	test -x .venv-tools/bin/uv || ($(PYTHON) -m venv .venv-tools && .venv-tools/bin/python -m pip install --quiet uv)
 	echo "torch==$(TORCH_LOCAL)" > .venv-tools/torch-constraint.txt
-	.venv-tools/bin/uv pip compile pyproject.toml --extra test --extra ray --generate-hashes \
+	.venv-tools/bin/uv pip compile pyproject.toml --extra test --extra ray --extra docs --generate-hashes \
 	    --python-version 3.11 --annotation-style line \
 	    $(FIND_LINKS) -c .venv-tools/torch-constraint.txt $(LOCK_ARGS) -o requirements.lock
 	@echo "requirements.lock regenerated; run make install && make test, then commit it"
