@@ -69,7 +69,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from liptorch.io.outputs import atomic_path  # noqa: E402
-from liptorch.media.framesfile import load_frames  # noqa: E402
+from liptorch.speaking.framesfile import load_frames  # noqa: E402
 from liptorch.speech import read_transcript, visemes  # noqa: E402
 from liptorch.speech.measure import (  # noqa: E402
     ArticulationCriteria, aperture_mm, evaluate_articulation, lip_metrics, middle_gap_mm,

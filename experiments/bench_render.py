@@ -26,8 +26,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from liptorch.media.renderer import FaceRenderer, RenderPart, RenderSettings, select_backend  # noqa: E402
-from liptorch.media.video import VideoWriter  # noqa: E402
+from liptorch.render.renderer import FaceRenderer, RenderPart, RenderSettings, select_backend  # noqa: E402
+from liptorch.video.writer import VideoWriter  # noqa: E402
 
 DATA = ROOT / ".." / "shared" / "data" / "ict" / "ict_face_dev.npz"
 SKIN = (0.85, 0.65, 0.55)

@@ -55,8 +55,8 @@ def build_inputs(d: Path, frames: int) -> None:
     from liptorch.fitting.speaker import Speaker
     from liptorch.geometry.contours import contours_from_dict
     from liptorch.geometry.model import LipConfig, default_params
-    from liptorch.media.framesfile import build_frames, save_frames
-    from liptorch.media.testsignal import synthetic_audio
+    from liptorch.speaking.framesfile import build_frames, save_frames
+    from liptorch.video.testsignal import synthetic_audio
     from liptorch.motion.arkit import arkit_to_coeffs
     from liptorch.motion.pca import fit_motion
     from liptorch.motion.postures import ict_postures

@@ -2,7 +2,7 @@
 
 For an ICT identity (default 3): the face's virtual scan, the speaker fitted to it, a
 K-component motion PCA of N random postures (``liptorch.motion.postures.ict_postures``), then
-``liptorch.media.utterance.speak_continuum`` of ``tests/data/speech/ba.TextGrid`` (token A)
+``liptorch.speaking.utterance.speak_continuum`` of ``tests/data/speech/ba.TextGrid`` (token A)
 with ``da.TextGrid`` (B) at w = 0, 0.25, 0.5, 0.75, 1 (60 fps).  Printed per step: the lip gap at
 /b/'s middle frame (``liptorch.speech.measure.surface_gap_mm``: the upper lip's lowest minus
 the lower lip's highest visible vertex over the middle third of the mouth, mm; ≤ 0 sealed), the
@@ -63,7 +63,7 @@ def rig(npz: Path, seed: int, postures: int, components: int):
 
 def main() -> None:
     from liptorch.animation.animator import LipAnimator
-    from liptorch.media.utterance import SpeakSettings, speak, speak_continuum
+    from liptorch.speaking.utterance import SpeakSettings, speak, speak_continuum
     from liptorch.speech.measure import surface_gap_mm
     from liptorch.speech.transcripts import read_transcript
 

@@ -15,7 +15,7 @@ left, 10 deg above), framed on the outer lip contour, so the inside of the mouth
 * fig7.png  + thickness correction (planes turned to the inner contour, seed 2.2);
 * fig8.png  + speaker adaptation (liptorch.fitting.fit.fit_speaker on the virtual scan, seed 3).
 
-Figures 6-8 are composed with liptorch.media.compose.Composer exactly as the stimulus renderer does
+Figures 6-8 are composed with liptorch.render.compose.Composer exactly as the stimulus renderer does
 (lip region cut out of the face, the lip model stitched in at the outer contour).
 """
 from __future__ import annotations
@@ -30,10 +30,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from liptorch.media.compose import Colors, Composer  # noqa: E402
+from liptorch.render.compose import Colors, Composer  # noqa: E402
 from liptorch.io.outputs import atomic_path  # noqa: E402
-from liptorch.media.framesfile import FramesFile, validate_frames  # noqa: E402
-from liptorch.media.renderer import FaceRenderer, RenderPart, RenderSettings, select_backend  # noqa: E402
+from liptorch.speaking.framesfile import FramesFile, validate_frames  # noqa: E402
+from liptorch.render.renderer import FaceRenderer, RenderPart, RenderSettings, select_backend  # noqa: E402
 
 DATA = (ROOT / ".." / "shared" / "data" / "ict" / "ict_face_dev.npz").resolve()
 IDENTITY, EXPRESSIONS = 3, {"jawOpen": 0.3}

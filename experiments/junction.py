@@ -6,7 +6,7 @@ along whole triangles, ``ict``/``postures --raw-contours``; ``smooth``: the defa
 route through the CLI into ``DIR/<seed>_<variant>/``: ``ict``, ``scan --noise-mm 0.1``, ``fit``,
 ``postures --count N``, ``motion --components 12``, ``animate --arkit CAPTURE --arkit-neutral
 first``; then over every frame of ``frames.npz`` the measures of
-:mod:`liptorch.media.junction` (gap between the lips' outer rim and the face's hole, the
+:mod:`liptorch.render.junction` (gap between the lips' outer rim and the face's hole, the
 shading step across it — the angle between the normals the renderer lights on either side —
 and the crease, the same angle with every part's own normals, each in the middle and at the
 corners; how far the outer contour runs back in θ), the time ``ict_postures`` takes
@@ -76,9 +76,9 @@ def figure(dirs: dict, out: Path, frames=(0, 150)) -> None:
     import numpy as np
     from PIL import Image
 
-    from liptorch.media.compose import Composer
-    from liptorch.media.framesfile import load_frames
-    from liptorch.media.renderer import FaceRenderer, RenderSettings
+    from liptorch.render.compose import Composer
+    from liptorch.speaking.framesfile import load_frames
+    from liptorch.render.renderer import FaceRenderer, RenderSettings
 
     rows = []
     for variant in ("raw", "smooth"):
@@ -93,9 +93,9 @@ def figure(dirs: dict, out: Path, frames=(0, 150)) -> None:
 
 
 def main() -> None:
-    from liptorch.media.compose import Composer
-    from liptorch.media.framesfile import load_frames
-    from liptorch.media.junction import junction_report
+    from liptorch.render.compose import Composer
+    from liptorch.speaking.framesfile import load_frames
+    from liptorch.render.junction import junction_report
 
     ap = argparse.ArgumentParser()
     ap.add_argument("dir", type=Path)

@@ -4,12 +4,12 @@
 2. its lip model is fitted to the scan (speaker adaptation) → ``speaker.pt``, ``fit.png``,
    ``lips.ply`` (the adapted lips, with their labels);
 3. a motion PCA of the synthetic speaker's postures → ``motion.npz``;
-4. :func:`liptorch.media.utterance.speak` on a transcript: the shipped
+4. :func:`liptorch.speaking.utterance.speak` on a transcript: the shipped
    ``liptorch/data/demo.TextGrid`` (:data:`DEMO_TEXTGRID`, "Pop may move five wooden boats", an
    MFA-style ARPAbet words + phones TextGrid) or ``textgrid``: viseme targets of the synthetic
    speaker, coarticulation, every /p b m/ sealed → ``frames.npz``, ``speak.json``;
 5. its sound: ``audio`` (a recording of it), else the synthesised voice of the transcript
-   (:func:`liptorch.media.voice.synthesize_voice`, every phone sounding inside its interval)
+   (:func:`liptorch.speech.voice.synthesize_voice`, every phone sounding inside its interval)
    → ``audio.wav``;
 6. the videos with that sound (front → the requested output, profile beside it) and a contact
    sheet of mouth close-ups at the lip-visible phones.
@@ -81,7 +81,7 @@ class DemoSettings:
     sheet_tile: tuple[int, int] = (320, 240)
 
     def __post_init__(self):
-        from .media.video import parse_fps
+        from .io.rates import parse_fps
 
         if not isinstance(self.output, (str, os.PathLike)):
             raise ConfigError(f"output: expected a video path, got {type(self.output).__name__}")
@@ -136,10 +136,10 @@ def run_demo(s: DemoSettings) -> Iterator[str]:
     from .geometry.model import LipConfig, lip_mesh_arrays
     from .io.meshes import write_lip_mesh
     from .io.outputs import write_text_atomic
-    from .media.framesfile import save_frames
-    from .media.testsignal import write_wav
-    from .media.utterance import SpeakSettings, speak
-    from .media.voice import VoiceSettings, synthesize_voice
+    from .speaking.framesfile import save_frames
+    from .io.wav import write_wav
+    from .speaking.utterance import SpeakSettings, speak
+    from .speech.voice import VoiceSettings, synthesize_voice
     from .motion.pca import fit_motion, save_motion
     from .sources.synth import SpeakerParams, make_speaker, synth_postures, write_speaker
     from .speech.transcripts import read_transcript
@@ -244,7 +244,7 @@ def contact_sheet(ff, path: Path, picks, columns: int = 4, tile: tuple[int, int]
     from PIL import Image, ImageDraw
 
     from .io.outputs import atomic_path
-    from .media.framesfile import subset_frames
+    from .speaking.framesfile import subset_frames
     from .media.stimulus import VideoSettings, render_video
 
     if not picks:

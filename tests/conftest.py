@@ -149,7 +149,7 @@ def contours_doc():
 def gl():
     """The offscreen OpenGL backend; skipped where there is none, but a failure under CI=true."""
     from liptorch.errors import RenderError
-    from liptorch.media.renderer import select_backend
+    from liptorch.render.renderer import select_backend
 
     try:
         return select_backend()

@@ -8,7 +8,7 @@ import torch
 
 from liptorch.cli import main
 from liptorch.motion.sequences import ARKIT_NAMES
-from liptorch.media.framesfile import load_frames
+from liptorch.speaking.framesfile import load_frames
 
 from conftest import ict_cli_speaker
 
@@ -197,7 +197,7 @@ def test_speak_api_batch_equals_one_by_one(files):
     from pathlib import Path
 
     from liptorch.fitting.speaker import load_speaker
-    from liptorch.media.utterance import SpeakSettings, speak
+    from liptorch.speaking.utterance import SpeakSettings, speak
     from liptorch.motion.pca import load_motion
     from liptorch.speech.transcripts import read_transcript
 
@@ -231,7 +231,7 @@ def test_speak_closures_ramp_in_and_out(files):
     from pathlib import Path
 
     from liptorch.fitting.speaker import load_speaker
-    from liptorch.media.utterance import SpeakSettings, ramp_strength, speak
+    from liptorch.speaking.utterance import SpeakSettings, ramp_strength, speak
     from liptorch.motion.pca import load_motion
     from liptorch.speech.transcripts import read_transcript
 
@@ -268,7 +268,7 @@ def test_speak_sealed_surfaces_do_not_cross(files, monkeypatch):
 
     from liptorch.animation.animator import LipAnimator
     from liptorch.fitting.speaker import load_speaker
-    from liptorch.media.utterance import SpeakSettings, speak
+    from liptorch.speaking.utterance import SpeakSettings, speak
     from liptorch.motion.pca import load_motion
     from liptorch.speech.measure import overlap_binned_mm, overlap_interpolated_mm
     from liptorch.speech.transcripts import read_transcript

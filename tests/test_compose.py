@@ -1,4 +1,4 @@
-"""liptorch.media.framesfile + liptorch.media.compose: the frames file, the stitched face + lips mesh, and
+"""liptorch.speaking.framesfile + liptorch.render.compose: the frames file, the stitched face + lips mesh, and
 rendering it (mouth changes, no gaps, no empty frames).
 
 The frames file is built from an ICT speaker: a motion model fitted to ICT postures, the
@@ -31,7 +31,7 @@ def build_ict_frames(jaw=JAW, fps=25, identity=3, postures=30, components=8, smo
 
     from liptorch.geometry.contours import contours_from_dict
     from liptorch.motion.arkit import arkit_to_coeffs
-    from liptorch.media.framesfile import build_frames
+    from liptorch.speaking.framesfile import build_frames
     from liptorch.sources.ict import ICTModel, ict_contours
     from liptorch.geometry.model import LipConfig, default_params
     from liptorch.motion.pca import fit_motion
@@ -66,7 +66,7 @@ def ict_raw():
 def _textured_face_only(ff):
     """The face region alone (no mouth socket, teeth ...), no region names, with a texture:
     the layout of a synthetic speaker (the mouth gets the pouch)."""
-    from liptorch.media.framesfile import validate_frames
+    from liptorch.speaking.framesfile import validate_frames
 
     a, b = ff.face_region
     keep = ((ff.face_faces >= a) & (ff.face_faces < b)).all(1)
@@ -90,7 +90,7 @@ def _textured_face_only(ff):
 # ---- frames file -----------------------------------------------------------------------------
 
 def test_frames_file_roundtrip(tmp_path, ict):
-    from liptorch.media.framesfile import FRAMES_FORMAT, load_frames, save_frames
+    from liptorch.speaking.framesfile import FRAMES_FORMAT, load_frames, save_frames
 
     ff = ict["ff"]
     assert ff.lips.shape == (len(JAW), 992, 3) and ff.lips.dtype == np.float32
@@ -117,7 +117,7 @@ def test_frames_file_roundtrip(tmp_path, ict):
     ref = ict["motion"].faces_from_coeffs(ict["coeffs"][OPEN:OPEN + 1])[0].numpy()
     np.testing.assert_allclose(face, ref, atol=1e-3)
     # a subset: the chosen frames in order, re-timed as consecutive frames
-    from liptorch.media.framesfile import subset_frames
+    from liptorch.speaking.framesfile import subset_frames
 
     sub = subset_frames(ff, [OPEN, 0, OPEN])
     np.testing.assert_array_equal(sub.lips, ff.lips[[OPEN, 0, OPEN]])
@@ -133,7 +133,7 @@ def test_frames_file_roundtrip(tmp_path, ict):
 
 
 def test_frames_file_validation_errors(tmp_path, ict):
-    from liptorch.media.framesfile import load_frames, save_frames
+    from liptorch.speaking.framesfile import load_frames, save_frames
 
     good = save_frames(ict["ff"], tmp_path / "good.npz")
     lips = np.load(good)["lips"]
@@ -176,8 +176,8 @@ def _edge_set(edges):
 
 @pytest.mark.parametrize("which", ["ict", "ict_raw"])
 def test_stitched_mesh_has_no_gap(which, request):
-    from liptorch.media.compose import Composer, boundary_edges
-    from liptorch.media.junction import junction_gap
+    from liptorch.render.compose import Composer, boundary_edges
+    from liptorch.render.junction import junction_gap
 
     ff = request.getfixturevalue(which)["ff"]
     smooth = which == "ict"
@@ -243,7 +243,7 @@ def test_stitched_mesh_has_no_gap(which, request):
 
 
 def test_pouch_and_texture_without_regions(ict):
-    from liptorch.media.compose import Composer, boundary_edges, cylindrical_uv
+    from liptorch.render.compose import Composer, boundary_edges, cylindrical_uv
 
     ff = _textured_face_only(ict["ff"])
     comp = Composer(ff)
@@ -269,7 +269,7 @@ def test_pouch_and_texture_without_regions(ict):
 
 
 def test_sparse_paths_are_joined_along_edges_and_bad_ones_reported(ict_raw):
-    from liptorch.media.compose import Composer, boundary_edges
+    from liptorch.render.compose import Composer, boundary_edges
 
     ff = ict_raw["ff"]
     full = Composer(ff).topology
@@ -302,12 +302,12 @@ def test_synthetic_speaker_with_texture(gl):
     import torch
     from scipy.ndimage import binary_fill_holes
 
-    from liptorch.media.compose import Composer, boundary_edges
+    from liptorch.render.compose import Composer, boundary_edges
     from liptorch.geometry.contours import contours_from_dict
-    from liptorch.media.framesfile import build_frames
+    from liptorch.speaking.framesfile import build_frames
     from liptorch.geometry.model import LipConfig, default_params
     from liptorch.motion.pca import fit_motion
-    from liptorch.media.renderer import FaceRenderer, RenderSettings
+    from liptorch.render.renderer import FaceRenderer, RenderSettings
     from liptorch.fitting.speaker import Speaker
     from liptorch.sources.synth import SpeakerParams, make_speaker, synth_postures
 
@@ -339,8 +339,8 @@ def test_synthetic_speaker_with_texture(gl):
 def test_render_mouth_changes_and_no_gaps(gl, ict):
     from scipy.ndimage import binary_fill_holes
 
-    from liptorch.media.compose import Composer
-    from liptorch.media.renderer import FaceRenderer, RenderSettings
+    from liptorch.render.compose import Composer
+    from liptorch.render.renderer import FaceRenderer, RenderSettings
 
     ff = ict["ff"]
     comp = Composer(ff)
@@ -389,8 +389,8 @@ def _mouth_frames(ff, shading="shared"):
     ``shading``: "shared" as composed; "no-keys": the lips' rim not given the face's normals
     (the seam's shading keys dropped); "own": every part lit with its own triangles' normals
     (the keys, the uncut normal triangles and the edge blends dropped)."""
-    from liptorch.media.compose import Composer
-    from liptorch.media.renderer import FaceRenderer, RenderSettings
+    from liptorch.render.compose import Composer
+    from liptorch.render.renderer import FaceRenderer, RenderSettings
 
     comp = Composer(ff)
     center, radius = comp.framing("mouth")

@@ -1,5 +1,5 @@
 """liptorch.geometry.contour_smoothing, liptorch.sources.ict.smoothpaths and the face cut along the
-smooth contour (liptorch.media.seams.split_along_contour): issue 12, item 4."""
+smooth contour (liptorch.render.seams.split_along_contour): issue 12, item 4."""
 from __future__ import annotations
 
 import numpy as np
@@ -144,7 +144,7 @@ def test_contour_points_lie_on_edges_and_follow_the_smooth_curve(model):
 
 
 def test_split_along_contour_is_watertight_and_conserves_area(model):
-    from liptorch.media.seams import boundary_edges, split_along_contour
+    from liptorch.render.seams import boundary_edges, split_along_contour
     from liptorch.sources.ict.lippaths import region_faces
     from liptorch.sources.ict.smoothpaths import contour_points
 

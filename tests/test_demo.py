@@ -62,7 +62,7 @@ def _decode(path):
         v, a = c.streams.video[0], c.streams.audio[0]
         codecs = (v.codec_context.name, a.codec_context.name)
         frames = [f.to_ndarray(format="rgb24") for f in c.decode(video=0)]
-    from liptorch.media.video import read_audio
+    from liptorch.video.audio import read_audio
 
     samples, rate, start = read_audio(path)
     return codecs, frames, samples.mean(axis=1), rate, start
@@ -232,7 +232,7 @@ def test_demo_contact_sheet_and_files(demo):
 
 @pytest.fixture(scope="module")
 def voice():
-    from liptorch.media.voice import VoiceSettings, synthesize_voice
+    from liptorch.speech.voice import VoiceSettings, synthesize_voice
     from liptorch.speech.transcripts import read_transcript
 
     tr = read_transcript(demo_textgrid())
@@ -240,7 +240,7 @@ def voice():
 
 
 def test_voice_is_deterministic(voice):
-    from liptorch.media.voice import VoiceSettings, synthesize_voice
+    from liptorch.speech.voice import VoiceSettings, synthesize_voice
 
     x, rate, tr = voice
     assert x.dtype == np.float32 and x.shape == (round(tr.xmax * rate),)
@@ -302,7 +302,7 @@ VOWELS_OF = {"mfa_ipa_short.TextGrid": {"ʌ", "ɚ", "ʉː"}, "hello.pho": {"@", 
 def test_voice_of_other_phone_sets(name):
     """MFA's IPA and SAMPA (.pho) transcripts are voiced too: they last their xmax, their vowels
     are loud and their leading silence silent."""
-    from liptorch.media.voice import synthesize_voice
+    from liptorch.speech.voice import synthesize_voice
     from liptorch.speech.transcripts import read_transcript
 
     tr = read_transcript(SPEECH / name)
@@ -319,7 +319,7 @@ def test_voice_of_other_phone_sets(name):
 
 def test_voice_refuses_what_it_cannot_voice(tmp_path):
     from liptorch.errors import LiptorchError
-    from liptorch.media.voice import synthesize_voice
+    from liptorch.speech.voice import synthesize_voice
     from liptorch.speech.transcripts import Phone, Transcript
 
     bad = Transcript((Phone("B", 0.0, 0.1, 3), Phone("XQ1", 0.1, 0.3, 4)), 0.0, 0.3, "x.TextGrid")
@@ -338,7 +338,8 @@ def test_voice_refuses_what_it_cannot_voice(tmp_path):
 def test_demo_speaks_another_textgrid_with_its_recording(tmp_path):
     """``textgrid`` + ``audio``: that transcript is spoken and the recording is used as it is
     (no audio.wav is synthesised); the report names both."""
-    from liptorch.media.testsignal import synthetic_audio, write_wav
+    from liptorch.io.wav import write_wav
+    from liptorch.video.testsignal import synthetic_audio
 
     wav = write_wav(tmp_path / "rec.wav", synthetic_audio([(0.3, 0.4)], 2.3), 16000)
     out = tmp_path / "o" / "demo.mp4"
@@ -386,7 +387,7 @@ def test_write_wav_round_trip_and_refusals(tmp_path, voice):
     import soundfile
 
     from liptorch.errors import ConfigError
-    from liptorch.media.testsignal import write_wav
+    from liptorch.io.wav import write_wav
 
     x, rate, _ = voice
     path = write_wav(tmp_path / "v.wav", x, rate)

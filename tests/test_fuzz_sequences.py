@@ -44,14 +44,14 @@ def rig(tmp_path_factory):
 
     from liptorch.geometry.contours import contours_from_dict
     from liptorch.motion.arkit import arkit_to_coeffs
-    from liptorch.media.framesfile import build_frames, save_frames
+    from liptorch.speaking.framesfile import build_frames, save_frames
     from liptorch.sources.ict import ICTModel, ict_contours
     from liptorch.geometry.model import LipConfig, default_params
     from liptorch.motion.pca import fit_motion, save_motion
     from liptorch.io.postureset import save_postures
     from liptorch.motion.postures import ict_postures
     from liptorch.fitting.speaker import Speaker, save_speaker
-    from liptorch.media.testsignal import synthetic_audio
+    from liptorch.video.testsignal import synthetic_audio
 
     d = tmp_path_factory.mktemp("fuzz")
     model = ICTModel.from_npz(require_ict())
@@ -451,9 +451,9 @@ def test_render_refuses_bad_arguments(rig, out, capsys, tmp_path):
 def test_render_2997_fps_is_ntsc(rig, tmp_path, capsys, gl):
     from fractions import Fraction
 
-    from liptorch.media.video import probe
+    from liptorch.video.probe import probe
 
-    from liptorch.media.backend import backend_info
+    from liptorch.render.backend import backend_info
 
     o = tmp_path / "x.mp4"
     assert main(["render", str(rig["dir"] / "frames.npz"), "--fps", "29.97", "-o", str(o),

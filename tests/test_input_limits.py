@@ -57,7 +57,7 @@ def test_component_rms_limit(rig, tmp_path, rms, ok):  # noqa: F811
 
 @pytest.mark.parametrize("scale, ok", [(0.99, True), (1.01, False)])
 def test_frames_coordinate_limit(rig, scale, ok):  # noqa: F811
-    from liptorch.media.framesfile import MAX_COORD_MM, load_frames, validate_frames
+    from liptorch.speaking.framesfile import MAX_COORD_MM, load_frames, validate_frames
 
     ff = load_frames(rig["dir"] / "frames.npz")
     lips = ff.lips.copy()
@@ -71,7 +71,7 @@ def test_frames_coordinate_limit(rig, scale, ok):  # noqa: F811
 
 @pytest.mark.parametrize("rate, ok", [(3999, False), (4000, True)])
 def test_audio_rate_limit(tmp_path, rate, ok):
-    from liptorch.media.video import _load_audio
+    from liptorch.video.audio import load_audio
 
     n = 400
     path = tmp_path / "a.wav"
@@ -79,11 +79,11 @@ def test_audio_rate_limit(tmp_path, rate, ok):
     body = b"fmt " + struct.pack("<I", 16) + fmt + b"data" + struct.pack("<I", 2 * n) + b"\0" * (2 * n)
     path.write_bytes(b"RIFF" + struct.pack("<I", 4 + len(body)) + b"WAVE" + body)
     if ok:
-        data, got = _load_audio(str(path))
+        data, got = load_audio(str(path))
         assert got == rate and data.shape == (n, 1)
     else:
         with pytest.raises(ConfigError, match="4000 to 384000 Hz, got 3999"):
-            _load_audio(str(path))
+            load_audio(str(path))
 
 
 def test_posture_count_limit():

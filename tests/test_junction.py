@@ -45,7 +45,7 @@ def _run_back(v, chain):
 
 
 def test_slide_monotone_pools_the_points_that_run_back():
-    from liptorch.media.seams import edge_slide_bounds, slide_monotone
+    from liptorch.render.seams import edge_slide_bounds, slide_monotone
 
     xs = [-6.0, -3.0, 0.0, -0.05, 2.0, 5.0]  # the third and fourth points run back by 0.05 mm
     v, chain, e, w = _chain_on_edges(xs)
@@ -65,7 +65,7 @@ def test_slide_monotone_pools_the_points_that_run_back():
 
 
 def test_slide_monotone_keeps_points_on_their_edges_and_reports_what_is_left():
-    from liptorch.media.seams import edge_slide_bounds, slide_monotone
+    from liptorch.render.seams import edge_slide_bounds, slide_monotone
 
     # the points may not slide at all: nothing moves and the run-back is reported
     v, chain, e, w = _chain_on_edges([-6.0, 0.0, -0.05, 5.0])
@@ -87,7 +87,7 @@ def test_slide_monotone_keeps_points_on_their_edges_and_reports_what_is_left():
 
 
 def test_edge_slide_bounds_keep_the_order_on_a_shared_edge():
-    from liptorch.media.seams import edge_slide_bounds
+    from liptorch.render.seams import edge_slide_bounds
 
     # three points on edge (3, 7) (two given from 7), one alone on (1, 2)
     e = np.array([[3, 7], [7, 3], [3, 7], [1, 2]])
@@ -99,8 +99,8 @@ def test_edge_slide_bounds_keep_the_order_on_a_shared_edge():
 
 
 def test_outer_contour_never_runs_back_in_any_frame(ict):
-    from liptorch.media.compose import Composer
-    from liptorch.media.junction import junction_gap, theta_reversal
+    from liptorch.render.compose import Composer
+    from liptorch.render.junction import junction_gap, theta_reversal
 
     ff = ict["ff"]
     comp = Composer(ff)
@@ -141,7 +141,7 @@ def _hinge():
 
 
 def test_part_normals_share_one_area_weighted_normal_at_keyed_vertices():
-    from liptorch.media.lighting import part_normals, vertex_normals
+    from liptorch.render.lighting import part_normals, vertex_normals
 
     va, fa, vb, fb = _hinge()
     ka, kb = np.array([0, 1, -1]), np.array([0, 1, -1])
@@ -169,7 +169,7 @@ def test_part_normals_share_one_area_weighted_normal_at_keyed_vertices():
 
 
 def test_part_normals_blend_a_point_on_an_edge_from_its_ends():
-    from liptorch.media.lighting import part_normals, vertex_normals
+    from liptorch.render.lighting import part_normals, vertex_normals
 
     # a tent: two triangles sharing the edge 0-1, their normals (0, −1, 1)/√2 and (0, 1, 1)/√2
     # at vertices 2 and 3; vertex 4 (unused by any triangle) blended 1/4 of the way from 2 to 3
@@ -186,7 +186,7 @@ def test_part_normals_blend_a_point_on_an_edge_from_its_ends():
 
 def test_render_part_refuses_bad_normal_inputs():
     from liptorch.errors import ConfigError
-    from liptorch.media.renderer import FaceRenderer, RenderPart
+    from liptorch.render.renderer import FaceRenderer, RenderPart
 
     f = np.array([[0, 1, 2]])
     for kw, word in ((dict(normal_keys=np.zeros(2, dtype=np.int64)), "normal_keys"),
@@ -204,8 +204,8 @@ def test_no_shading_step_across_the_junction_in_any_frame(ict):
     the middle of the fixture's mouth, measured)."""
     import dataclasses
 
-    from liptorch.media.compose import Composer
-    from liptorch.media.junction import junction_crease, junction_normals
+    from liptorch.render.compose import Composer
+    from liptorch.render.junction import junction_crease, junction_normals
 
     comp = Composer(ict["ff"])
     step = junction_normals(comp)

@@ -43,7 +43,7 @@ def rig(files):
 
 @pytest.fixture(scope="module")
 def spoken(rig):
-    from liptorch.media.utterance import SpeakSettings, speak
+    from liptorch.speaking.utterance import SpeakSettings, speak
 
     on = speak(rig["speaker"], rig["motion"], [rig["bob"]], SpeakSettings(fps=60))[0]
     off = speak(rig["speaker"], rig["motion"], [rig["bob"]],

@@ -1,4 +1,4 @@
-"""liptorch.media.renderer: golden images per camera, determinism, in-place vertex updates, errors.
+"""liptorch.render.renderer: golden images per camera, determinism, in-place vertex updates, errors.
 
 Golden images live in tests/golden/render_<camera>.png (160x120) and compose_mouth.png (200x150).  Regenerate them only with
 ``LIPTORCH_UPDATE_GOLDEN=1``; a missing golden file fails the test.  Without a working EGL/OSMesa
@@ -17,8 +17,8 @@ import numpy as np
 import pytest
 
 from liptorch.errors import ConfigError, RenderError
-from liptorch.media.lighting import vertex_normals
-from liptorch.media.renderer import FaceRenderer, RenderPart, RenderSettings, select_backend
+from liptorch.render.lighting import vertex_normals
+from liptorch.render.renderer import FaceRenderer, RenderPart, RenderSettings, select_backend
 
 GOLDEN = Path(__file__).resolve().parent / "golden"
 ROOT = Path(__file__).resolve().parents[1]
@@ -182,7 +182,7 @@ def synth_frames():
     import torch
 
     from liptorch.geometry.contours import contours_from_dict
-    from liptorch.media.framesfile import build_frames
+    from liptorch.speaking.framesfile import build_frames
     from liptorch.geometry.model import LipConfig, default_params
     from liptorch.motion.pca import fit_motion
     from liptorch.fitting.speaker import Speaker
@@ -215,7 +215,7 @@ def test_golden_composed_mouth(gl, synth_frames, tmp_path):
 
     from PIL import Image
 
-    from liptorch.media.compose import Colors, Composer
+    from liptorch.render.compose import Colors, Composer
     from liptorch.media.stimuli import VideoSettings, render_video
 
     render_video(synth_frames, None, VideoSettings(width=CW, height=CH, framing="mouth", png_dir=tmp_path / "png"))
@@ -466,8 +466,8 @@ def test_backend_already_imported_with_other_platform():
         import json
         import OpenGL, OpenGL.GL  # picks PYOPENGL_PLATFORM=glx
         from liptorch.errors import RenderError
-        from liptorch.media.backend import backend_info
-        from liptorch.media.renderer import select_backend
+        from liptorch.render.backend import backend_info
+        from liptorch.render.renderer import select_backend
         try:
             select_backend("egl")
             print("OK", json.dumps(backend_info().as_dict()))
@@ -488,7 +488,7 @@ def test_backend_already_imported_with_other_platform():
 
 
 def test_backend_reports_renderer(gl):
-    from liptorch.media.backend import backend_info
+    from liptorch.render.backend import backend_info
 
     info = backend_info()
     assert info.backend == gl and info.renderer and info.version[0].isdigit()
@@ -502,7 +502,7 @@ def test_backend_missing_gives_install_hint():
         import sys
         sys.modules["OpenGL"] = None  # as if PyOpenGL / the GL libraries were absent
         from liptorch.errors import RenderError
-        from liptorch.media.renderer import select_backend
+        from liptorch.render.renderer import select_backend
         try:
             select_backend()
         except RenderError as e:
@@ -524,7 +524,7 @@ def test_backend_fallback_failures_each_give_their_reason(tmp_path):
         "import os\nraise ImportError('simulated: no ' + os.environ['PYOPENGL_PLATFORM'])\n")
     res = _run_py("""
         from liptorch.errors import RenderError
-        from liptorch.media.renderer import select_backend
+        from liptorch.render.renderer import select_backend
         try:
             select_backend()
         except RenderError as e:
@@ -539,7 +539,8 @@ def test_backend_fallback_failures_each_give_their_reason(tmp_path):
 
 
 def test_render_to_video(gl, tmp_path):
-    from liptorch.media.video import VideoWriter, probe
+    from liptorch.video.probe import probe
+    from liptorch.video.writer import VideoWriter
 
     parts, verts = make_scene()
     with FaceRenderer(parts, settings("three-quarter")) as r, \

@@ -8,15 +8,15 @@ from fractions import Fraction
 import numpy as np
 import pytest
 
-from liptorch.media.compose import Colors
+from liptorch.render.compose import Colors
 from liptorch.demo import DemoSettings
 from liptorch.errors import ConfigError
 from liptorch.fitting.fit import FitSettings
 from liptorch.geometry.model import LipConfig
-from liptorch.media.renderer import RenderSettings
+from liptorch.render.renderer import RenderSettings
 from liptorch.sources.scanner import ScanSettings
 from liptorch.media.stimuli import StimuliSettings, VideoSettings
-from liptorch.media.voice import VoiceSettings
+from liptorch.speech.voice import VoiceSettings
 from liptorch.sources.synth import Articulation, SpeakerParams
 from liptorch.fitting.targets import TargetSettings
 
@@ -121,7 +121,7 @@ BAD = [
     (RenderSettings, "rim", True, "expected a finite number in [0, 4], got True"),
     (RenderSettings, "shading", "flat", "expected one of ('smooth', 'unlit')"),
     (RenderSettings, "antialias", 1, "expected True or False, got 1"),
-    # VideoSettings (fps: parsed by liptorch.media.video.parse_fps, tested with it), StimuliSettings
+    # VideoSettings (fps: parsed by liptorch.io.rates.parse_fps, tested with it), StimuliSettings
     (VideoSettings, "width", 1, "expected an integer in 2..8192, got 1"),
     (VideoSettings, "height", 480.0, "expected an integer in 2..8192"),
     (VideoSettings, "camera", "top", "expected one of ('front', 'three-quarter', 'profile')"),
@@ -148,7 +148,7 @@ BAD = [
     (DemoSettings, "tier", "", "expected None or a tier name, got ''"),
     (DemoSettings, "audio", "no/such.wav", "expected an existing sound file, got 'no/such.wav'"),
     (DemoSettings, "audio", __file__, "expected a readable sound file, got"),  # a file, but not a sound file
-    (DemoSettings, "fps", 0, "expected"),  # the message is liptorch.media.video.parse_fps's
+    (DemoSettings, "fps", 0, "expected"),  # the message is liptorch.io.rates.parse_fps's
     (DemoSettings, "fps", "fast", "expected"),
     (DemoSettings, "postures", 2, "expected an integer in [3, 5000], got 2"),
     (DemoSettings, "postures", 10**7, "expected an integer in [3, 5000]"),
@@ -197,7 +197,7 @@ BAD = [
 
 CLASSES = (LipConfig, FitSettings, TargetSettings, ScanSettings, RenderSettings, VideoSettings, StimuliSettings,
            DemoSettings, VoiceSettings, SpeakerParams, Articulation, Colors)
-NOT_HERE = {(VideoSettings, "fps")}  # parsed by liptorch.media.video.parse_fps (tests/test_video.py)
+NOT_HERE = {(VideoSettings, "fps")}  # parsed by liptorch.io.rates.parse_fps (tests/test_video.py)
 
 
 @pytest.mark.parametrize("cls, name, value, expect", BAD,

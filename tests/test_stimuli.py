@@ -29,10 +29,10 @@ def data(tmp_path_factory, gl):
     """frames.npz, speaker.pt, motion.npz, coeffs.npz and two WAVs in one folder."""
     import soundfile
 
-    from liptorch.media.framesfile import save_frames
+    from liptorch.speaking.framesfile import save_frames
     from liptorch.motion.pca import save_motion
     from liptorch.fitting.speaker import save_speaker
-    from liptorch.media.testsignal import synthetic_audio
+    from liptorch.video.testsignal import synthetic_audio
 
     d = tmp_path_factory.mktemp("stim")
     ict = build_ict_frames()
@@ -64,7 +64,7 @@ def _decode_frames(path):
 
 
 def _onset_s(path, thresh=0.1):
-    from liptorch.media.video import read_audio
+    from liptorch.video.audio import read_audio
 
     samples, rate, start = read_audio(path)
     hit = np.flatnonzero(np.abs(samples).max(axis=1) > thresh)
@@ -74,7 +74,7 @@ def _onset_s(path, thresh=0.1):
 # ---- liptorch render -------------------------------------------------------------------------
 
 def test_cli_render_audio_offset_and_pngs(data, tmp_path, capsys):
-    from liptorch.media.video import probe
+    from liptorch.video.probe import probe
 
     out = tmp_path / "out.mp4"
     pngs = tmp_path / "pngs"
@@ -102,7 +102,7 @@ def test_cli_render_audio_offset_and_pngs(data, tmp_path, capsys):
 
 
 def test_cli_render_mov_resampled_and_negative_offset(data, tmp_path):
-    from liptorch.media.video import probe
+    from liptorch.video.probe import probe
 
     out = tmp_path / "out.mov"
     rc = main(["render", str(data["dir"] / "frames.npz"), "-o", str(out), "--audio",
@@ -185,8 +185,8 @@ def _manifest(folder, rows=ROWS, name="manifest.csv"):
 def test_stimuli_manifest_bad_rows_fail_alone_and_rerun_skips(data, tmp_path, capsys):
     import socket
 
-    from liptorch.media.backend import backend_info
-    from liptorch.media.video import probe
+    from liptorch.render.backend import backend_info
+    from liptorch.video.probe import probe
 
     d = data["dir"]
     (d / "junk.npz").write_bytes(b"junk")

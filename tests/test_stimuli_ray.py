@@ -56,8 +56,8 @@ def data(tmp_path_factory, gl):
     import soundfile
 
     from liptorch.fitting.speaker import save_speaker
-    from liptorch.media.framesfile import save_frames
-    from liptorch.media.testsignal import synthetic_audio
+    from liptorch.speaking.framesfile import save_frames
+    from liptorch.video.testsignal import synthetic_audio
     from liptorch.motion.pca import save_motion
     from test_compose import build_ict_frames
 
@@ -93,7 +93,7 @@ def _frames(path):
 
 
 def _onset_s(path, thresh=0.1):
-    from liptorch.media.video import read_audio
+    from liptorch.video.audio import read_audio
 
     samples, rate, start = read_audio(path)
     return start + np.flatnonzero(np.abs(samples).max(axis=1) > thresh)[0] / rate
@@ -160,7 +160,7 @@ GOOD = ["av", "lead40", "silent", "still", "mcgurk", "fly"]
 def test_ray_equals_serial_and_resumes_across_engines(data, scratch, tmp_path, capsys):
     import socket
 
-    from liptorch.media.video import probe
+    from liptorch.video.probe import probe
 
     manifest = write_manifest(data / "manifest.csv", ROWS)
     out_s, out_r = tmp_path / "serial", tmp_path / "ray"

@@ -48,7 +48,7 @@ def files(tmp_path_factory, rig):
     import soundfile
 
     from liptorch.fitting.speaker import save_speaker
-    from liptorch.media.testsignal import synthetic_audio
+    from liptorch.video.testsignal import synthetic_audio
     from liptorch.motion.pca import save_motion
 
     d = tmp_path_factory.mktemp("stim_tg")
@@ -72,7 +72,7 @@ def test_continuum_ba_da_opens_monotonically(rig):
     """/ba/ → /da/ in 5 steps: the aperture at /b/'s middle (measured on the lips alone) goes
     from sealed to the /da/ opening, rising at every step; w = 0 is exactly `speak` of /ba/;
     every step lasts /ba/; nothing penetrates."""
-    from liptorch.media.utterance import SpeakSettings, speak, speak_continuum
+    from liptorch.speaking.utterance import SpeakSettings, speak, speak_continuum
     from liptorch.speech.transcripts import read_transcript
 
     ba, da = (read_transcript(SPEECH / f"{n}.TextGrid") for n in ("ba", "da"))
@@ -103,7 +103,7 @@ def test_continuum_ba_da_opens_monotonically(rig):
 def test_continuum_da_ba_closes_on_the_partners_bilabial(rig):
     """/da/ → /ba/ (A has no bilabial, B has): B's /b/ request lands on A's /d/ (warped), with
     strength w, so the lips there close step by step and are sealed at w = 1."""
-    from liptorch.media.utterance import SpeakSettings, speak_continuum
+    from liptorch.speaking.utterance import SpeakSettings, speak_continuum
     from liptorch.speech.transcripts import read_transcript
 
     ba, da = (read_transcript(SPEECH / f"{n}.TextGrid") for n in ("ba", "da"))
@@ -162,7 +162,7 @@ def _write_manifest(path, rows, header=HEADER):
 
 
 def _onset_s(path, thresh=0.1):
-    from liptorch.media.video import read_audio
+    from liptorch.video.audio import read_audio
 
     samples, rate, start = read_audio(path)
     return start + np.flatnonzero(np.abs(samples).max(axis=1) > thresh)[0] / rate
@@ -188,9 +188,9 @@ def test_mcgurk_and_continuum_manifest(files, gl, tmp_path, capsys, monkeypatch)
     that fail alone with one line naming the row, the column and the value.  /ba/'s TextGrid
     is read and animated once for all its rows; a re-run skips everything, and a changed
     TextGrid re-makes exactly the rows that use it."""
-    import liptorch.media.utterance as utterance
+    import liptorch.speaking.utterance as utterance
     import liptorch.speech.transcripts as transcripts
-    from liptorch.media.video import probe
+    from liptorch.video.probe import probe
 
     d = files
     bad_tg = d / "unclosed.TextGrid"
@@ -373,7 +373,7 @@ def test_speak_settings_are_in_the_inputs_checksum(files, tmp_path, monkeypatch)
 
     import liptorch.media.stimuli as stimuli
     from liptorch.media.stimulus import VideoResult
-    from liptorch.media.utterance import SpeakSettings
+    from liptorch.speaking.utterance import SpeakSettings
 
     given = []
 

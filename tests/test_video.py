@@ -1,4 +1,4 @@
-"""liptorch.media.video: frame timing, audio sync (AAC priming, offsets), MOV/PCM, atomic output."""
+"""liptorch.video.writer: frame timing, audio sync (AAC priming, offsets), MOV/PCM, atomic output."""
 from __future__ import annotations
 
 from fractions import Fraction
@@ -9,8 +9,12 @@ import pytest
 import soundfile
 
 from liptorch.errors import ConfigError, RenderError
-from liptorch.media.video import VideoWriter, parse_fps, probe, read_audio, write_png_sequence
-from liptorch.media.testsignal import synthetic_audio
+from liptorch.io.rates import parse_fps
+from liptorch.video.audio import read_audio
+from liptorch.video.png import write_png_sequence
+from liptorch.video.probe import probe
+from liptorch.video.writer import VideoWriter
+from liptorch.video.testsignal import synthetic_audio
 
 W, H = 64, 48
 
@@ -257,7 +261,7 @@ def test_failed_constructor_cleans_up(tmp_path, caplog):
     cases = [dict(path=tmp_path / "afile" / "v.mp4"), dict(path=tmp_path / "v.mp4", audio=str(bad_wav)),
              dict(path=tmp_path / "v.mp4", audio_offset_ms=float("nan")),
              dict(path=tmp_path / "v.mp4", fps="1e-9")]
-    with caplog.at_level(logging.WARNING, logger="liptorch.media.video"):
+    with caplog.at_level(logging.WARNING, logger="liptorch.video.writer"):
         for kw in cases:
             path = kw.pop("path")
             with pytest.raises(LiptorchError):

@@ -36,7 +36,7 @@ def run(a) -> None:
     from ..io.outputs import check_output_file, output_group, write_text_atomic
     from ..motion.arkit import arkit_sequence
     from ..motion.sequences import check_coeffs, load_coeffs
-    from ..media.framesfile import pack_frames, save_frames
+    from ..speaking.framesfile import pack_frames, save_frames
     from ..motion.pca import load_motion
     from ..io.rates import MAX_FRAMES, parse_fps
     from ..fitting.speaker import load_speaker

@@ -49,11 +49,11 @@ def add_parser(sub) -> None:
 
 def run(a) -> None:
     from ..errors import ConfigError
-    from ..media.backend import backend_info
-    from ..media.framesfile import load_frames
+    from ..render.backend import backend_info
+    from ..speaking.framesfile import load_frames
     from ..io.outputs import check_output_dir, check_output_file, write_text_atomic
     from ..io.rates import parse_fps
-    from ..media.video import MAX_AUDIO_OFFSET_MS
+    from ..video.audio import MAX_AUDIO_OFFSET_MS
     from ..media.stimulus import VideoSettings, output_frame_map, render_video
 
     if a.output is None and a.png_dir is None:

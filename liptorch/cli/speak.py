@@ -43,8 +43,8 @@ def run(a) -> None:
     from ..errors import ConfigError
     from ..fitting.speaker import load_speaker
     from ..io.outputs import check_output_file, output_group, write_text_atomic
-    from ..media.framesfile import save_frames
-    from ..media.utterance import SpeakSettings, speak
+    from ..speaking.framesfile import save_frames
+    from ..speaking.utterance import SpeakSettings, speak
     from ..motion.pca import load_motion
     from ..speech.transcripts import read_transcript
 

@@ -61,7 +61,7 @@ def run(a) -> None:
     from ..io.rates import parse_fps
     from ..errors import ConfigError, LiptorchError
     from ..media.stimuli import StimuliSettings, VideoSettings, make_stimuli, read_manifest
-    from ..media.utterance import SpeakSettings
+    from ..speaking.utterance import SpeakSettings
     from ._common import check_seed
 
     check_output_dir(a.output, arg="-o/--output")

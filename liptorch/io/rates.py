@@ -1,7 +1,7 @@
 """Frame rates and sequence limits: the one fps parser of liptorch (inputs and media alike).
 
 :func:`parse_fps` is used for every rate liptorch reads or is given (``--fps``, ``--arkit-fps``,
-a coefficient file's ``fps``, a frames file's ``fps``, :class:`~liptorch.media.video.VideoWriter`):
+a coefficient file's ``fps``, a frames file's ``fps``, :class:`~liptorch.video.writer.VideoWriter`):
 
 * accepted: an int, a float, a :class:`~fractions.Fraction`, a numpy scalar, an integer pair
   ``[numerator, denominator]`` (npz files) or a string ``"30"``, ``"29.97"``, ``"30000/1001"``;

@@ -1,1 +1,2 @@
-"""Media: the frames file, face/lip composition, rendering, video writing and stimuli."""
+"""Stimulus sets (being moved to ``liptorch.stimuli``): the manifest, the serial and Ray engines
+and :func:`~liptorch.media.stimulus.render_video` (frames file -> video)."""

@@ -220,7 +220,7 @@ def _worker_renderer(gpu: bool) -> str:
     of its CUDA device.  Returns ``GL_RENDERER``."""
     global _worker_gl
     if _worker_gl is None:
-        from .backend import backend_info, select_backend
+        from ..render.backend import backend_info, select_backend
 
         if gpu and backend_info() is None and "EGL_DEVICE_ID" not in os.environ:
             index = egl_device_for_cuda(0, _egl_cuda_ordinals())

@@ -3,14 +3,14 @@
 
 Timing
 ------
-Video frame ``j`` is shown at ``j / fps`` s (:mod:`liptorch.media.video`).  With the file's own rate
+Video frame ``j`` is shown at ``j / fps`` s (:mod:`liptorch.video.writer`).  With the file's own rate
 (``VideoSettings.fps`` None) video frame ``j`` is animation frame ``j``.  With another rate the
 animation is **resampled by nearest time**: video frame ``j`` (at ``t_j = j / fps`` after the
 first frame) shows the animation frame ``k`` whose ``time[k] − time[0]`` is nearest to ``t_j``
 (the earlier one on a tie), for ``j = 0 .. round(T · fps / fps_file) − 1`` (the same duration;
 frames are repeated or dropped, never interpolated, so every shown mouth is a real model
 frame).  The audio's sample 0 plays at ``audio_offset_ms`` after video frame 0 (positive: the
-audio lags), exactly as :class:`liptorch.media.video.VideoWriter` lays it out.
+audio lags), exactly as :class:`liptorch.video.writer.VideoWriter` lays it out.
 
 Manifest (``liptorch stimuli manifest.csv -o DIR``)
 ---------------------------------------------------
@@ -27,14 +27,14 @@ video.  Paths are relative to the manifest's folder.
 * ``name``: the output is ``DIR/<name>.mp4``; letters, digits, ``._-`` only, unique.
 * the **visual track**, exactly one of three ways:
 
-  - ``frames``: a ``liptorch-frames/1`` file (:mod:`liptorch.media.framesfile`);
+  - ``frames``: a ``liptorch-frames/1`` file (:mod:`liptorch.speaking.framesfile`);
   - ``speaker`` (a speaker ``.pt``) + ``motion`` (a ``liptorch-motion/1`` ``.npz``) + ``coeffs``
     (a coefficient ``.npz``/``.csv``, :func:`liptorch.motion.sequences.load_coeffs`): the lips
     are animated on the fly with :class:`liptorch.animation.animator.LipAnimator` (with the
     texture the speaker file carries, if any);
   - ``speaker`` + ``motion`` + ``transcript`` (a Praat ``.TextGrid`` or an MBROLA ``.pho``):
     the lips are spoken from the transcript as ``liptorch speak`` does
-    (:func:`liptorch.media.utterance.speak`, with :attr:`StimuliSettings.speak`: 60 fps,
+    (:func:`liptorch.speaking.utterance.speak`, with :attr:`StimuliSettings.speak`: 60 fps,
     bilabials and long silences sealed), lasting the transcript's ``xmax``.  ``tier`` picks the
     TextGrid's tier (empty: ``phones``/``phone``/``segments``, else the only interval tier).
 
@@ -43,7 +43,7 @@ video.  Paths are relative to the manifest's folder.
   (token A) and B blended as (1 − w)·A + w·B on A's time (B aligned phone by phone when both
   have as many non-silence phones, else linearly in time) with every closure's strength
   following w (A's bilabials sealed at w = 0, fading to B's own aperture at w = 1):
-  :func:`liptorch.media.utterance.speak_continuum`, :mod:`liptorch.speech.continuum`.  The
+  :func:`liptorch.speaking.utterance.speak_continuum`, :mod:`liptorch.speech.continuum`.  The
   video lasts A, whose WAV the row's ``audio`` (or ``dub:``) gives.  ``tier`` applies to both.
 * ``audio``: a WAV file (any rate, mono or stereo).  Required unless ``condition`` is
   ``video-only`` or ``dub:...``; when given it must exist.
@@ -102,7 +102,7 @@ from typing import Any, Callable, Sequence
 from ..errors import ConfigError, LiptorchError
 from ..io.outputs import write_text_atomic, check_output_dir, check_output_file
 from ..io.text import read_text
-from .framesfile import FramesFile, build_frames, load_frames
+from ..speaking.framesfile import FramesFile, build_frames, load_frames
 from .stimulus import CAMERAS, VideoSettings, output_frame_map, render_video
 
 log = logging.getLogger(__name__)
@@ -182,14 +182,14 @@ class StimuliSettings:
     """Settings of a manifest run: ``video`` is the template :class:`VideoSettings` of every
     row (its camera is the default for rows with an empty camera; audio, offset, png_dir and
     static_frame are set per row); ``speak`` the
-    :class:`~liptorch.media.utterance.SpeakSettings` of transcript rows (frame rate, rest,
+    :class:`~liptorch.speaking.utterance.SpeakSettings` of transcript rows (frame rate, rest,
     viseme table, the synthetic speaker's seed)."""
 
     video: VideoSettings = field(default_factory=VideoSettings)
     speak: Any = None
 
     def __post_init__(self) -> None:
-        from .utterance import SpeakSettings
+        from ..speaking.utterance import SpeakSettings
 
         if not isinstance(self.video, VideoSettings):
             raise ConfigError(f"video: expected a VideoSettings, got {type(self.video).__name__}")
@@ -440,7 +440,7 @@ def _plan(row: ManifestRow, base: Path, default_camera: Any) -> _Plan:
 
 def _speak_text(speak) -> str:
     """The speak settings as text for the inputs checksum: every field of the
-    :class:`~liptorch.media.utterance.SpeakSettings` (a field added later counts too), a viseme
+    :class:`~liptorch.speaking.utterance.SpeakSettings` (a field added later counts too), a viseme
     table file by its bytes."""
     import json
 
@@ -538,7 +538,7 @@ class _RowCache:
         if key in self._frames:
             log.info("%s: the animation made for an earlier row", plan.transcript)
             return self._frames[key]
-        from . import utterance
+        from ..speaking import utterance
 
         a = self.transcript("transcript", plan.transcript, plan.tier)
         animator = self._animator(plan, speaker, motion)
@@ -596,7 +596,7 @@ def _render_row(plan: _Plan, cache: _RowCache, video: VideoSettings, target: Pat
 
 def _gl_renderer() -> str:
     """``GL_RENDERER`` of this process's OpenGL context ('' before one was made)."""
-    from .backend import backend_info
+    from ..render.backend import backend_info
 
     info = backend_info()
     return "" if info is None else info.renderer

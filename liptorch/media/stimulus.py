@@ -15,7 +15,7 @@ import numpy as np
 from ..errors import ConfigError, RenderError
 from ..io.outputs import TMP_PREFIX, check_output_dir, check_output_file, signals_deferred, sweep_stale
 from ..io.rates import MAX_FRAMES
-from .framesfile import FramesFile, load_frames
+from ..speaking.framesfile import FramesFile, load_frames
 
 log = logging.getLogger(__name__)
 
@@ -37,7 +37,7 @@ class VideoSettings:
     """How :func:`render_video` renders and encodes one video.
 
     width, height: pixels (even, for H.264).  camera: ``front`` / ``three-quarter`` /
-    ``profile`` (or anything :class:`liptorch.media.renderer.RenderSettings` accepts).  framing:
+    ``profile`` (or anything :class:`liptorch.render.renderer.RenderSettings` accepts).  framing:
     ``"face"`` (the whole scanned face) or ``"mouth"`` (a close-up), from the mean face so the
     view never moves.  fps: output rate (None = the file's; another rate resamples by nearest
     time, see the module docstring).  audio: a WAV path or ``(samples, rate)``; None = no audio
@@ -45,7 +45,7 @@ class VideoSettings:
     png_dir: also write every frame as ``png_dir/frame_000000.png`` ... (replacing an older
     sequence there once the render succeeded).  static_frame: show this animation frame in every
     video frame (the audio-only condition), None = animate.  antialias, crf, preset: see
-    :class:`~liptorch.media.renderer.RenderSettings` and :class:`~liptorch.media.video.VideoWriter`.
+    :class:`~liptorch.render.renderer.RenderSettings` and :class:`~liptorch.video.writer.VideoWriter`.
     """
 
     width: int = 640
@@ -67,8 +67,8 @@ class VideoSettings:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not 2 <= v <= 8192:
                 raise ConfigError(f"{name}: expected an integer in 2..8192, got {v!r}")
-        from .scene import MAX_PIXELS
-        from .renderer import RenderSettings
+        from ..render.scene import MAX_PIXELS
+        from ..render.renderer import RenderSettings
         from ..settings import check_bool, check_choice, check_float, check_int
 
         if self.width * self.height > MAX_PIXELS:
@@ -95,7 +95,7 @@ class VideoSettings:
             raise ConfigError(f"static_frame: expected None or a frame index >= 0, "
                               f"got {self.static_frame!r}")
         if self.fps is not None:
-            from .video import parse_fps
+            from ..io.rates import parse_fps
 
             self.fps = parse_fps(self.fps)
 
@@ -170,7 +170,7 @@ def render_video(frames_file: FramesFile | str | os.PathLike, out_path: str | os
                  progress: Callable[[int], None] | None = None) -> VideoResult:
     """Render a frames file to ``out_path`` (``.mp4`` H.264 + AAC, or ``.mov`` H.264 + PCM).
 
-    ``frames_file``: a :class:`~liptorch.media.framesfile.FramesFile` or its path.  ``out_path`` may be
+    ``frames_file``: a :class:`~liptorch.speaking.framesfile.FramesFile` or its path.  ``out_path`` may be
     None when ``settings.png_dir`` is set (PNGs only).  ``progress(n)`` is called after every
     ``n`` frames.  A :class:`RenderError` (naming the frame) stops the video: nothing appears at
     ``out_path`` (atomic output) and a PNG sequence is not touched either.
@@ -178,9 +178,9 @@ def render_video(frames_file: FramesFile | str | os.PathLike, out_path: str | os
     import shutil
     import tempfile
 
-    from .compose import Composer
-    from .renderer import FaceRenderer, RenderSettings
-    from .video import VideoWriter
+    from ..render.compose import Composer
+    from ..render.renderer import FaceRenderer, RenderSettings
+    from ..video.writer import VideoWriter
 
     s = settings if settings is not None else VideoSettings()
     if not isinstance(s, VideoSettings):

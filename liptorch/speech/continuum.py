@@ -19,7 +19,7 @@ token A's frame grid, so it lasts A (whose audio goes with it):
    request frames warped onto A's grid: the A frames between the warped times of its first and
    last frame, else the one nearest their middle) strength w, and a frame's strength is the sum,
    ``σ = (1 − w)·a + w·b ∈ [0, 1]`` (a, b: the frame is requested in A, in B).  The animation
-   (:func:`liptorch.media.utterance.speak_continuum`) makes the lips of every frame with σ > 0
+   (:func:`liptorch.speaking.utterance.speak_continuum`) makes the lips of every frame with σ > 0
    twice, sealed (S) and unsealed (U: contact correction only), and shows
    ``σ · S + (1 − σ) · U``: fully sealed where both tokens close (σ = 1, e.g. /b/→/m/, or a
    silence both have), as in ``speak`` at w = 0 and w = 1, and a partial closure in between.

@@ -14,12 +14,12 @@ the contour points are computed for every frame for free, exactly where the face
 The curve's θ never decreases on the neutral face; a posed face can make consecutive points run
 back a little where the curve runs almost along the axis (the lower contour near the corners,
 jaw wide open), which the composition mends per frame by sliding them along their edges
-(:func:`liptorch.media.seams.slide_monotone`).
+(:func:`liptorch.render.seams.slide_monotone`).
 
 The points are appended after the model's vertices as extra vertices (ids ``V .. V + Nc − 1``)
 of the faces that :func:`liptorch.motion.postures.ict_postures` and
 :func:`liptorch.sources.ict.faces.ict_contours` produce, and the contour paths index them; no
-triangle uses them.  The composition (:mod:`liptorch.media.compose`) finds each one's edge again
+triangle uses them.  The composition (:mod:`liptorch.render.compose`) finds each one's edge again
 and splits the face triangles the contour crosses, so that the face's hole boundary IS the smooth
 contour, the lips' outer contour.  The inner contours stay the edge paths (they follow the lip
 margin smoothly on the ICT mesh and are never cut).

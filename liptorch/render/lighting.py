@@ -143,7 +143,7 @@ def shade(base: np.ndarray, v: np.ndarray, faces: torch.Tensor, eye: np.ndarray,
 
     base: (V, 3) float32 colours; v: (V, 3) float32 vertices (mm); faces: (F, 3) int64;
     eye: (3,) camera position; light: (3,) unit key-light direction; settings: the
-    :class:`~liptorch.media.scene.RenderSettings` (key intensity, ambient, specular, shininess,
+    :class:`~liptorch.render.scene.RenderSettings` (key intensity, ambient, specular, shininess,
     rim); double_sided: light back faces as front faces; normals: (V, 3) unit shading normals
     (default: :func:`vertex_normals` of the part; :func:`part_normals` for parts that share
     them).  Lambert key + ambient, Blinn specular, a rim term.

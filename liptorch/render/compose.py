@@ -1,5 +1,5 @@
 """Face + lips per frame: the motion model's face with its own lips cut out and the lip model
-stitched in (seed Figures 6-8), as render parts for :class:`liptorch.media.renderer.FaceRenderer`.
+stitched in (seed Figures 6-8), as render parts for :class:`liptorch.render.renderer.FaceRenderer`.
 
 Shapes: T frames, V lip vertices, M samples per lip section, S sections, Vf face vertices,
 Ff face triangles.
@@ -20,8 +20,8 @@ Topology (computed once per :class:`Composer`, see :func:`compose_topology`):
 * **Cut along a smooth contour.**  When the outer paths run through vertices that no face
   triangle uses (the smooth contour points of :mod:`liptorch.sources.ict.smoothpaths`: points on
   face edges, appended after the model's vertices), each is matched to the face edge it lies on
-  (:func:`~liptorch.media.seams.contour_point_edges`, on the mean face) and the face triangles
-  the contour crosses are split along it (:func:`~liptorch.media.seams.split_along_contour`: each
+  (:func:`~liptorch.render.seams.contour_point_edges`, on the mean face) and the face triangles
+  the contour crosses are split along it (:func:`~liptorch.render.seams.split_along_contour`: each
   crossed triangle's polygon, with the points on its edges, cut by the contour's chords into
   convex pieces, each fanned): the hole's boundary is then the smooth contour itself, every
   frame, since the points are fixed combinations of two face vertices.  The lip region flood
@@ -30,7 +30,7 @@ Topology (computed once per :class:`Composer`, see :func:`compose_topology`):
   posed face can make consecutive contour points run back where the curve runs almost along the
   axis (the lower contour near the corners with the jaw wide open: up to 0.06 mm on ICT 4242).
   Per frame, :meth:`Composer.combined_verts` slides such points along their own edges to the
-  least-squares non-decreasing θ (:func:`~liptorch.media.seams.slide_monotone`; untouched where
+  least-squares non-decreasing θ (:func:`~liptorch.render.seams.slide_monotone`; untouched where
   θ never decreases): they stay on their edges, so the split triangles and the junction stay
   exact.
 * **Seam.**  Sample 0 (t = 0, the point P_o on the outer contour) of every lip section lies on
@@ -61,7 +61,7 @@ Render parts (in draw order; see :meth:`Composer.parts`):
 ``skin``        the face minus the lips: ICT ``face``, ``head_neck`` and the unnamed eye sockets in
                 skin colour, the ``mouth_socket`` darker; with a texture (synthetic speakers) the
                 texture through cylindrical UVs (θ, z) of the mean face (module
-                :mod:`liptorch.media.framesfile` gives the mapping).  Along the smooth contour
+                :mod:`liptorch.speaking.framesfile` gives the mapping).  Along the smooth contour
                 it is shaded as the uncut face: its normals come from the face's whole
                 triangles (``normal_faces``: the cut-out ones that touch a crossed edge too)
                 and each contour point takes the normal interpolated along its edge
@@ -92,7 +92,7 @@ import numpy as np
 
 from ..errors import ConfigError, FrameInputError
 from ..geometry.sections import SectionLayout
-from .framesfile import FramesFile
+from ..speaking.framesfile import FramesFile
 from .renderer import RenderPart
 from .seams import (
     _arc, _loops, _project_arc, _wind, boundary_edges, contour_point_edges, cylindrical_uv,
@@ -164,7 +164,7 @@ class CompositionTopology:
     #: part, replacing their first row (the contour cut of untextured lips)
     lip_rim: bool = False
     #: the contour cut: per outer path, (chain (N,), edges (N − 2, 2), lo, hi (N − 2,)): its
-    #: points' edges and how far each may slide along it (:func:`~liptorch.media.seams.slide_monotone`,
+    #: points' edges and how far each may slide along it (:func:`~liptorch.render.seams.slide_monotone`,
     #: applied per frame so that θ never runs back)
     slide: dict | None = None
     #: the contour cut: (ids (Nc,), edges (Nc, 2), w (Nc,)) of the contour points, each on the
@@ -301,7 +301,7 @@ def compose_topology(ff: FramesFile, frame: int = 0) -> CompositionTopology:
 
 def _slide_data(paths: dict, on_edge: dict) -> dict | None:
     """Per outer path whose points between the corners all lie on edges: (chain, edges, lo, hi)
-    of :func:`~liptorch.media.seams.slide_monotone` (None when no path qualifies)."""
+    of :func:`~liptorch.render.seams.slide_monotone` (None when no path qualifies)."""
     ids = np.asarray(sorted(on_edge), dtype=np.int64)
     e = np.asarray([on_edge[i][:2] for i in ids.tolist()], dtype=np.int64).reshape(-1, 2)
     w = np.asarray([on_edge[i][2] for i in ids.tolist()])
@@ -554,7 +554,7 @@ class Composer:
     # ---- framing -------------------------------------------------------------------------------
 
     def framing(self, kind: str = "face") -> tuple[tuple[float, float, float], float]:
-        """``(target_center, target_radius)`` mm for :class:`liptorch.media.renderer.RenderSettings`,
+        """``(target_center, target_radius)`` mm for :class:`liptorch.render.renderer.RenderSettings`,
         from the mean face (so the view never moves): ``"face"`` 0.85 × the bounding sphere of
         the scanned face region (about the face, forehead to chin), ``"mouth"`` a close-up:
         centred on the outer lip contour's vertices, radius 0.9 × the corner-to-corner width."""

@@ -2,9 +2,9 @@
 
 Design, in short:
 
-* **Backend** — :func:`~liptorch.media.backend.select_backend` picks the OpenGL platform (``egl`` or
+* **Backend** — :func:`~liptorch.render.backend.select_backend` picks the OpenGL platform (``egl`` or
   ``osmesa``) by making a context and reading ``GL_RENDERER`` back (see
-  :mod:`liptorch.media.backend`); pyrender is imported lazily, after it.
+  :mod:`liptorch.render.backend`); pyrender is imported lazily, after it.
 * **One renderer, one scene per video** — :class:`FaceRenderer` builds one
   ``pyrender.OffscreenRenderer``, one ``Scene`` with one ``Mesh`` (one primitive per
   :class:`RenderPart`, so the draw order is the list order and deterministic) and one camera.
@@ -57,7 +57,7 @@ class RenderPart:
     normal_keys: None or (V,) int shading keys: vertices of the renderer's parts with the same
         key >= 0 (one point of the surface drawn in two parts, e.g. where the lips meet the
         face) are lit with one normal, area-weighted over their triangles in all those parts
-        (:func:`liptorch.media.lighting.part_normals`); -1: the part's own normal.
+        (:func:`liptorch.render.lighting.part_normals`); -1: the part's own normal.
     normal_source: whether this part's triangles make the shared normals of its keys (False:
         its keyed vertices take the normal the other parts give them).
     normal_faces: None or (G, 3) int triangles the part's normals are made from instead of

@@ -204,8 +204,8 @@ def select_backend(name: str | None = None) -> str:
         info = _init_here(chosen)
     except _gl_errors() as exc:
         failures.append((chosen, f"{type(exc).__name__}: {' '.join(str(exc).split())}"))
-        extra = (" (OpenGL was imported before liptorch.media.renderer could select a backend; call "
-                 "liptorch.media.renderer.select_backend() first or set PYOPENGL_PLATFORM)"
+        extra = (" (OpenGL was imported before liptorch.render.renderer could select a backend; call "
+                 "liptorch.render.renderer.select_backend() first or set PYOPENGL_PLATFORM)"
                  if _gl_loaded() and not explicit else "")
         raise _fail(failures, extra) from None
     _info = info

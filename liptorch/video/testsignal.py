@@ -1,33 +1,14 @@
-"""Test and demo signals: synthetic audio with bursts at given times, and the WAV writer."""
+"""Test signals: synthetic audio with bursts at given times (checking audio/video sync).
+The WAV writer is :func:`liptorch.io.wav.write_wav`."""
 from __future__ import annotations
 
-import os
-from pathlib import Path
 from typing import Sequence
 
 import numpy as np
 
 from ..errors import ConfigError
 
-__all__ = ["synthetic_audio", "write_wav"]
-
-
-def write_wav(path: str | os.PathLike, samples, rate: int) -> Path:
-    """Write ``samples`` (N,) or (N, C) float in [-1, 1] as a 16-bit PCM WAV at ``rate`` Hz,
-    atomically (a temporary name, renamed when complete); returns the path."""
-    import soundfile
-
-    from ..io.outputs import atomic_path
-
-    if not (isinstance(rate, (int, np.integer)) and not isinstance(rate, bool) and 0 < rate <= 384000):
-        raise ConfigError(f"rate: expected a positive integer of at most 384000 Hz, got {rate!r}")
-    x = np.asarray(samples)
-    if x.dtype.kind != "f" or x.ndim not in (1, 2) or len(x) == 0 or not np.isfinite(x).all():
-        raise ConfigError(f"samples: expected finite float samples (N,) or (N, C), got "
-                          f"{x.dtype} {x.shape}")
-    with atomic_path(path) as tmp:
-        soundfile.write(str(tmp), np.clip(x, -1.0, 1.0), int(rate), subtype="PCM_16", format="WAV")
-    return Path(path)
+__all__ = ["synthetic_audio"]
 
 
 # --------------------------------------------------------------------------------------------

@@ -47,7 +47,7 @@ Texture mapping (``texture`` present): ``u = (θ − lo)/(hi − lo)``, ``v = (z
 (OBJ convention: v up, image row 0 is the top), with ``θ = atan2(p·side, p·front)`` about the
 axis, ``side = direction × front``, ``p`` relative to the axis origin, and ``z = p·direction``.
 
-Faces are never stored per frame: :class:`liptorch.media.compose.Composer` rebuilds them from
+Faces are never stored per frame: :class:`liptorch.render.compose.Composer` rebuilds them from
 ``coeffs`` on the fly (``T × Vf × 3`` floats would be 257 kB per frame for ICT; ``coeffs`` are a
 few dozen bytes).  ``np.load`` cannot memory-map arrays inside an npz, so :func:`load_frames`
 reads every array fully (the lips are ``12·V`` bytes per frame: 12 kB for the default 992-vertex
@@ -363,7 +363,7 @@ def pack_frames(speaker, motion, lips, coeffs, fps, time=None, corrected=None,
     adapted lips, the texture ranges, the ``axis`` = its scanner frame, the one its texture was
     taken in); ``motion``: :class:`liptorch.motion.pca.MotionModel` (the face of every frame);
     ``lips: (T, V, 3)`` mm and ``coeffs: (T, P)`` (numpy or torch); ``fps`` as for
-    :func:`liptorch.media.video.parse_fps`; ``time: (T,)`` s (default ``k / fps``); ``corrected:
+    :func:`liptorch.io.rates.parse_fps`; ``time: (T,)`` s (default ``k / fps``); ``corrected:
     (T,)`` bool (default all False); ``texture``: ``(H, W, 3) uint8`` or None for
     ``speaker.texture`` (which may be None: no texture).
     """

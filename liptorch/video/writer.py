@@ -1,4 +1,5 @@
-"""Stimulus video files: H.264 MP4 (AAC audio) or MOV (PCM audio), PNG sequences, probing.
+"""Stimulus video files: H.264 MP4 (AAC audio) or MOV (PCM audio).  Audio loading is in
+:mod:`.audio`, PNG sequences in :mod:`.png`, reading a file back in :mod:`.probe`.
 
 Timing rules (what the tests prove with :func:`probe` and by decoding):
 
@@ -34,105 +35,18 @@ import os
 from contextlib import ExitStack
 from fractions import Fraction
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any
 
 import numpy as np
 
 from ..errors import ConfigError, RenderError
 from ..io.outputs import atomic_path
 from ..io.rates import parse_fps
+from .audio import AAC_FRAME_SAMPLES, AAC_RATES, MAX_AUDIO_OFFSET_MS, load_audio, resample_audio
 
 log = logging.getLogger(__name__)
 
-__all__ = ["VideoWriter", "probe", "read_audio", "write_png_sequence", "AAC_PRIMING_SAMPLES"]
-
-
-#: Priming (encoder delay) samples of FFmpeg's AAC encoder (and of most AAC-LC encoders).
-AAC_PRIMING_SAMPLES = 1024
-
-
-_PRIMING = {"aac": AAC_PRIMING_SAMPLES}
-
-
-_AAC_RATES = (96000, 88200, 64000, 48000, 44100, 32000, 24000, 22050, 16000, 12000, 11025, 8000)
-
-
-_CHUNK = 1024  # audio samples per encoded frame (the AAC frame size)
-
-
-#: Sample rates accepted from a sound file or a (samples, rate) pair.
-AUDIO_RATES_HZ = (4000, 384000)
-
-
-#: Longest audio offset accepted (either sign), ms: one hour.
-MAX_AUDIO_OFFSET_MS = 3_600_000.0
-
-
-def _check_rate(rate: Any, what: str) -> int:
-    lo, hi = AUDIO_RATES_HZ
-    if isinstance(rate, bool) or not isinstance(rate, (int, np.integer)) or not lo <= rate <= hi:
-        raise ConfigError(f"audio: expected a sample rate of {lo} to {hi} Hz, got {rate!r} "
-                          f"({what})")
-    return int(rate)
-
-
-def _load_audio(audio: Any, max_seconds: float | None = None) -> tuple[np.ndarray, int]:
-    """(N, C) float32 samples in [-1, 1] and the rate, from a WAV path or (samples, rate).
-
-    With ``max_seconds`` only that much of a sound file is read (the rest would be trimmed)."""
-    if isinstance(audio, (str, os.PathLike)):
-        import soundfile
-
-        path = Path(audio)
-        if not path.is_file():
-            raise ConfigError(f"audio: expected an existing sound file, got {str(path)!r}")
-        try:
-            info = soundfile.info(str(path))
-            rate = _check_rate(info.samplerate, str(path))
-            if info.channels not in (1, 2):
-                raise ConfigError(f"audio: expected a mono or stereo sound file, got "
-                                  f"{info.channels} channels ({str(path)!r})")
-            frames = -1
-            if max_seconds is not None:
-                frames = max(1, min(int(math.ceil(max_seconds * rate)) + 1, max(info.frames, 1)))
-            data, rate2 = soundfile.read(str(path), frames=frames, dtype="float32",
-                                         always_2d=True)
-        except (RuntimeError, ValueError, TypeError, OSError, EOFError,
-                soundfile.LibsndfileError) as exc:
-            raise ConfigError(f"audio: could not read {str(path)!r}: "
-                              f"{' '.join(str(exc).split())[:200]}") from None
-        rate = _check_rate(rate2, str(path))
-    elif isinstance(audio, tuple) and len(audio) == 2:
-        data, rate = audio
-        data = np.asarray(data)
-        if data.dtype.kind not in "f":
-            raise ConfigError(f"audio: expected float samples in [-1, 1], got dtype {data.dtype}")
-        data = data.astype(np.float32)
-        if data.ndim == 1:
-            data = data[:, None]
-        rate = _check_rate(rate, "samples")
-        if max_seconds is not None:
-            data = data[:max(1, int(math.ceil(max_seconds * rate)) + 1)]
-    else:
-        raise ConfigError(f"audio: expected a WAV path or a (samples, rate) tuple, got "
-                          f"{type(audio).__name__}")
-    if data.ndim != 2 or data.shape[1] not in (1, 2):
-        raise ConfigError(f"audio: expected mono or stereo samples (N,) or (N, 1|2), got shape "
-                          f"{data.shape}")
-    if data.shape[0] == 0:
-        raise ConfigError("audio: expected at least one sample, got an empty signal")
-    if not np.all(np.isfinite(data)):
-        raise ConfigError("audio: expected finite samples, got NaN/inf")
-    return np.ascontiguousarray(data), int(rate)
-
-
-def _resample(data: np.ndarray, rate: int, new_rate: int) -> np.ndarray:
-    """Zero-phase polyphase resampling (no time shift: sample 0 stays at t = 0)."""
-    from scipy.signal import resample_poly
-
-    g = math.gcd(rate, new_rate)
-    out = resample_poly(data, new_rate // g, rate // g, axis=0)
-    return np.ascontiguousarray(out.astype(np.float32))
+__all__ = ["VideoWriter"]
 
 
 class VideoWriter:
@@ -142,7 +56,7 @@ class VideoWriter:
     w.write(img)``
 
     path: ``.mp4`` or ``.mov``.
-    fps: see :func:`parse_fps`.
+    fps: see :func:`liptorch.io.rates.parse_fps`.
     audio: a sound file path (read with soundfile, mono/stereo, any rate) or ``(samples, rate)``
         with samples (N,) or (N, C) float in [-1, 1]; None = no audio.
     audio_offset_ms: when the audio's first sample plays, relative to frame 0 (see module doc).
@@ -233,12 +147,12 @@ class VideoWriter:
         need = None
         if self._duration_s is not None:  # audio past the video's end is trimmed: not read
             need = self._duration_s - min(self.audio_offset_ms, 0.0) / 1000.0 + 0.1
-        data, rate = _load_audio(audio, need)
+        data, rate = load_audio(audio, need)
         codec = "aac" if self._container_format == "mp4" else "pcm_s16le"
-        if codec == "aac" and rate not in _AAC_RATES:
+        if codec == "aac" and rate not in AAC_RATES:
             new_rate = 48000
             log.info("audio: resampling %d Hz to %d Hz for AAC", rate, new_rate)
-            data, rate = _resample(data, rate, new_rate), new_rate
+            data, rate = resample_audio(data, rate, new_rate), new_rate
         offset = round(self.audio_offset_ms * rate / 1000.0)  # in samples
         if offset < 0:
             if -offset >= data.shape[0]:
@@ -276,11 +190,11 @@ class VideoWriter:
             self._audio_pending = np.concatenate([self._audio_pending, piece])
             self._audio_cursor = upto
         pending = self._audio_pending
-        n_full = pending.shape[0] // _CHUNK * _CHUNK
+        n_full = pending.shape[0] // AAC_FRAME_SAMPLES * AAC_FRAME_SAMPLES
         n_send = pending.shape[0] if final else n_full
         first = self._audio_cursor - pending.shape[0]  # index of pending[0] on the track
-        for i in range(0, n_send, _CHUNK):
-            self._mux_audio_chunk(pending[i:min(i + _CHUNK, n_send)], self._audio_start + first + i)
+        for i in range(0, n_send, AAC_FRAME_SAMPLES):
+            self._mux_audio_chunk(pending[i:min(i + AAC_FRAME_SAMPLES, n_send)], self._audio_start + first + i)
         self._audio_pending = pending[n_send:]
 
     def _mux_audio_chunk(self, chunk: np.ndarray, pts: int) -> None:
@@ -439,138 +353,3 @@ class VideoWriter:
             log.warning("VideoWriter for %s was not closed; discarding it", self.path)
             self.abort()
 
-
-# --------------------------------------------------------------------------------------------
-# PNG sequences
-# --------------------------------------------------------------------------------------------
-
-def write_png_sequence(frames: Iterable[Any], out_dir: str | os.PathLike, *,
-                       overwrite: bool = False) -> list[Path]:
-    """Write frames as ``out_dir/frame_000000.png``, ``frame_000001.png``, ... each atomically.
-
-    frames: iterable of (H, W, 3) uint8 RGB images.  With ``overwrite=False`` an out_dir that
-    already holds ``frame_*.png`` files is an error; with ``overwrite=True`` old frames beyond the
-    new sequence's length are removed after the new ones are written (no stale tail frames).
-    Returns the written paths.
-    """
-    from PIL import Image
-
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    existing = sorted(out.glob("frame_*.png"))
-    if existing and not overwrite:
-        raise ConfigError(f"out_dir: expected no frame_*.png files in {str(out)!r} (or "
-                          f"overwrite=True), found {len(existing)}")
-    written: list[Path] = []
-    for k, frame in enumerate(frames):
-        img = np.asarray(frame)
-        if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
-            raise ConfigError(f"frames[{k}]: expected an (H, W, 3) uint8 RGB image, got shape "
-                              f"{img.shape} dtype {img.dtype}")
-        target = out / f"frame_{k:06d}.png"
-        with atomic_path(target) as tmp:
-            Image.fromarray(img).save(tmp, format="PNG")
-        written.append(target)
-    keep = set(written)
-    for old in existing:
-        if old not in keep:
-            old.unlink()
-    return written
-
-
-# --------------------------------------------------------------------------------------------
-# Reading back
-# --------------------------------------------------------------------------------------------
-
-def probe(path: str | os.PathLike) -> dict:
-    """Timing facts of a video file, read from the container (no guessing from the file name).
-
-    Returns a dict with: ``frames`` (int, video packets), ``fps`` (Fraction), ``duration_s``
-    (video stream duration), ``first_frame_s`` (presentation time of frame 0), ``width``,
-    ``height``, ``video_codec``, ``has_audio``, and when there is audio ``audio_codec``,
-    ``audio_rate``, ``audio_channels``, ``audio_priming_samples`` and ``audio_start_s``: the
-    presentation time of the first *real* audio sample = first packet pts (after the demuxer
-    applied the edit list) + the codec's priming samples (1024 for AAC, 0 for PCM).
-    """
-    import av
-
-    p = Path(path)
-    if not p.is_file():
-        raise ConfigError(f"path: expected an existing video file, got {str(p)!r}")
-    info: dict[str, Any] = {"path": str(p)}
-    try:
-        with av.open(str(p)) as c:
-            if not c.streams.video:
-                raise RenderError(f"path: {str(p)!r} has no video stream")
-            vs = c.streams.video[0]
-            info.update(width=vs.codec_context.width, height=vs.codec_context.height,
-                        video_codec=vs.codec_context.name,
-                        fps=Fraction(vs.average_rate) if vs.average_rate else
-                        Fraction(vs.guessed_rate))
-            first_pts = None
-            n = 0
-            for pkt in c.demux(vs):
-                if pkt.size == 0:
-                    continue
-                n += 1
-                if pkt.pts is not None and (first_pts is None or pkt.pts < first_pts):
-                    first_pts = pkt.pts
-            info["frames"] = n
-            tb = vs.time_base
-            info["first_frame_s"] = float(first_pts * tb) if first_pts is not None else None
-            info["duration_s"] = (float(vs.duration * tb) if vs.duration
-                                  else float(n / info["fps"]))
-        with av.open(str(p)) as c:
-            info["has_audio"] = bool(c.streams.audio)
-            if c.streams.audio:
-                a = c.streams.audio[0]
-                name = a.codec_context.name
-                priming = _PRIMING.get(name, 0)
-                info.update(audio_codec=name, audio_rate=a.codec_context.sample_rate,
-                            audio_channels=a.codec_context.channels,
-                            audio_priming_samples=priming)
-                first = None
-                for pkt in c.demux(a):
-                    if pkt.size and pkt.pts is not None:
-                        first = pkt.pts
-                        break
-                info["audio_start_s"] = (None if first is None else
-                                         float(first * a.time_base) + priming / info["audio_rate"])
-                info["audio_duration_s"] = float(a.duration * a.time_base) if a.duration else None
-    except av.error.FFmpegError as exc:
-        raise RenderError(f"path: could not read {str(p)!r}: {exc}") from exc
-    return info
-
-
-def read_audio(path: str | os.PathLike) -> tuple[np.ndarray, int, float]:
-    """Decode the first audio stream: ((N, C) float32 samples, rate, time of samples[0] in s).
-
-    The decoder applies the container's edit list / skip-samples, so ``start + i / rate`` is when
-    sample i is presented (priming output included when the track starts late).
-    """
-    import av
-
-    p = Path(path)
-    try:
-        with av.open(str(p)) as c:
-            if not c.streams.audio:
-                raise RenderError(f"path: {str(p)!r} has no audio stream")
-            a = c.streams.audio[0]
-            chunks, start = [], None
-            for frame in c.decode(a):
-                if start is None:
-                    start = float(frame.pts * frame.time_base)
-                arr = frame.to_ndarray()
-                if frame.format.is_planar:
-                    arr = arr.T
-                else:
-                    arr = arr.reshape(-1, len(frame.layout.channels))
-                if arr.dtype.kind in "iu":
-                    arr = arr.astype(np.float32) / float(np.iinfo(arr.dtype).max)
-                chunks.append(arr.astype(np.float32))
-            rate = a.codec_context.sample_rate
-    except av.error.FFmpegError as exc:
-        raise RenderError(f"path: could not decode audio of {str(p)!r}: {exc}") from exc
-    if not chunks:
-        raise RenderError(f"path: {str(p)!r} has an empty audio stream")
-    return np.concatenate(chunks), rate, float(start)

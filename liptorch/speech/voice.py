@@ -21,7 +21,7 @@ with goodwill; what it gets right is *timing*: every phone sounds inside its own
 * **Stops**: a closure that is silent, except the first 12 ms of a voiced stop's (a short voice
   bar: voicing dies out as the closed mouth fills), then a burst of the place's noise in the
   stop's last 10 ms, so the sound is released where the transcript ends the stop (which is
-  where :func:`liptorch.media.utterance.speak` unseals the lips).  Affricates close for 45 % of
+  where :func:`liptorch.speaking.utterance.speak` unseals the lips).  Affricates close for 45 % of
   the phone and release into /ʃ/ noise.  Nasals and liquids are voiced murmurs, flaps a dip of
   the voicing, the glottal stop and silence are silent.
 * Amplitudes change with 8 ms raised-cosine ramps centred on the phone boundaries; the output is
@@ -190,7 +190,7 @@ CLASS_SOUNDS = {"bilabial": "b", "labiodental": "f", "rounded": "uw", "open": "a
 def phone_sound(label: str, phoneset: str, cls: str) -> tuple[Sound | None, int | None]:
     """``(sound, stress)`` of one phone: its :class:`Sound` (None for silence) and its ARPAbet
     stress digit (None without one); ``cls`` is its viseme class (used when no table has it)."""
-    from ..speech.phonesets import SILENCE, normalise_ipa, strip_stress
+    from .phonesets import SILENCE, normalise_ipa, strip_stress
 
     if cls == SILENCE:
         return None, None
@@ -260,8 +260,8 @@ def synthesize_voice(transcript, settings: VoiceSettings | None = None) -> np.nd
     """The voice of ``transcript`` (a :class:`~liptorch.speech.transcripts.Transcript`):
     (N,) float32 samples in [-peak, peak], N = round(xmax · rate).  Deterministic (same
     transcript and settings, same samples).  See the module docstring."""
-    from ..speech.phonesets import detect_phoneset, visemes
-    from ..speech.transcripts import Transcript
+    from .phonesets import detect_phoneset, visemes
+    from .transcripts import Transcript
 
     s = VoiceSettings() if settings is None else settings
     if not isinstance(s, VoiceSettings):

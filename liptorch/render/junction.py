@@ -13,7 +13,7 @@ contour chain when the rim strip belongs to the lips (the cut along the smooth c
 * :func:`junction_normals` — per frame, the angle between the face's and the lips' shading
   normals across the junction, the normals the renderer lights (:func:`shading_normals`: the
   render parts' area-weighted vertex normals, where the face's boundary points and the lips'
-  rim share one normal when the parts say so, :func:`liptorch.media.lighting.part_normals`):
+  rim share one normal when the parts say so, :func:`liptorch.render.lighting.part_normals`):
   at every vertex of the lips' rim, the lips part's normal against the skin's normal
   interpolated at the nearest point of the hole boundary, degrees; orientation-free (a
   double-sided part is lit from the viewer's side): min(angle, 180° − angle).  The criterion
@@ -26,7 +26,7 @@ contour chain when the rim strip belongs to the lips (the cut along the smooth c
 * :func:`theta_reversal` — how far an outer contour runs back in θ (mm of r_ref·θ, 0 when θ
   never decreases along it), per frame.
 
-Shapes: T frames, K junction points.  All take a :class:`~liptorch.media.compose.Composer`.
+Shapes: T frames, K junction points.  All take a :class:`~liptorch.render.compose.Composer`.
 """
 from __future__ import annotations
 
@@ -87,8 +87,8 @@ def junction_gap(comp, frames=None) -> np.ndarray:
 
 def shading_normals(comp, k: int, shared: bool = True) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """The normals the renderer lights frame ``k`` with: per part name, (combined ids (V_i,),
-    unit normals (V_i, 3)) — :func:`liptorch.media.lighting.part_normals` of the composer's
-    render parts (their triangles and shading keys), as :class:`~liptorch.media.renderer.FaceRenderer`
+    unit normals (V_i, 3)) — :func:`liptorch.render.lighting.part_normals` of the composer's
+    render parts (their triangles and shading keys), as :class:`~liptorch.render.renderer.FaceRenderer`
     computes them (before a double-sided part's flip towards the viewer).  ``shared=False``:
     every part's own area-weighted normals (its shading keys ignored: the surfaces' geometry)."""
     parts = comp.parts()
