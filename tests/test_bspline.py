@@ -63,7 +63,7 @@ def test_solve_middle_height_hits_target():
     params[2, 4] = 0.6
     out = curves.legacy_solve_middle_height(params, 1.0)
     t = curves.legacy_extreme_t(out)
-    b = (bspline.basis(t) * curves._legacy_polygon(out)[..., 1]).sum(-1)
+    b = (bspline.basis(t) * curves.atr_control_polygon(out)[..., 1]).sum(-1)
     torch.testing.assert_close(b, torch.ones(3, dtype=torch.float64), atol=1e-9, rtol=0)
 
 
@@ -105,7 +105,7 @@ def test_extreme_t_is_the_highest_point():
     base = torch.tensor([curves.DEFAULT_UPPER, curves.DEFAULT_LOWER] * 8, dtype=torch.float64)
     params = base + 0.1 * torch.randn(base.shape, generator=g, dtype=torch.float64)
     t_star = curves.legacy_extreme_t(params).numpy()
-    ctrl = curves._legacy_polygon(params).numpy()
+    ctrl = curves.atr_control_polygon(params).numpy()
     dense = np.linspace(0, 1, 2001)
     for c, ts in zip(ctrl, t_star):
         b = BSpline(np.array(bspline.KNOTS), c[:, 1], 3)

@@ -176,7 +176,8 @@ def _edge_set(edges):
 
 @pytest.mark.parametrize("which", ["ict", "ict_raw"])
 def test_stitched_mesh_has_no_gap(which, request):
-    from liptorch.render.compose import Composer, boundary_edges
+    from liptorch.render.compose import Composer
+    from liptorch.render.seams import boundary_edges
     from liptorch.render.junction import junction_gap
 
     ff = request.getfixturevalue(which)["ff"]
@@ -243,7 +244,8 @@ def test_stitched_mesh_has_no_gap(which, request):
 
 
 def test_pouch_and_texture_without_regions(ict):
-    from liptorch.render.compose import Composer, boundary_edges, cylindrical_uv
+    from liptorch.render.compose import Composer
+    from liptorch.render.seams import boundary_edges, cylindrical_uv
 
     ff = _textured_face_only(ict["ff"])
     comp = Composer(ff)
@@ -269,7 +271,8 @@ def test_pouch_and_texture_without_regions(ict):
 
 
 def test_sparse_paths_are_joined_along_edges_and_bad_ones_reported(ict_raw):
-    from liptorch.render.compose import Composer, boundary_edges
+    from liptorch.render.compose import Composer
+    from liptorch.render.seams import boundary_edges
 
     ff = ict_raw["ff"]
     full = Composer(ff).topology
@@ -302,7 +305,8 @@ def test_synthetic_speaker_with_texture(gl):
     import torch
     from scipy.ndimage import binary_fill_holes
 
-    from liptorch.render.compose import Composer, boundary_edges
+    from liptorch.render.compose import Composer
+    from liptorch.render.seams import boundary_edges
     from liptorch.geometry.contours import contours_from_dict
     from liptorch.speaking.framesfile import build_frames
     from liptorch.geometry.model import LipConfig, default_params

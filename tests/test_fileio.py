@@ -173,7 +173,7 @@ def test_an_output_group_writes_all_files_or_none(tmp_path):
 
 def test_a_name_at_the_length_limit_is_written(tmp_path):
     # no room for np.savez's ".npz" beside it: looking for that file must not fail
-    target = tmp_path / ("x" * (fileio._name_max(tmp_path) - 4) + ".ply")
+    target = tmp_path / ("x" * (fileio.name_max(tmp_path) - 4) + ".ply")
     with atomic_path(target) as tmp:
         tmp.write_bytes(b"ok")
     assert target.read_bytes() == b"ok" and _listing(tmp_path) == [target.name]

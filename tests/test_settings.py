@@ -167,7 +167,7 @@ BAD = [
     (VoiceSettings, "peak", 0.0, "expected a finite number in (0, 1]"),
     (VoiceSettings, "peak", 1.5, "expected a finite number in (0, 1]"),
     (VoiceSettings, "seed", -1, "expected an integer in [0, "),
-    # SpeakerParams (ranges in liptorch.sources.synth._RANGES), Articulation
+    # SpeakerParams (ranges in liptorch.sources.synth.params.PARAM_RANGES), Articulation
     (SpeakerParams, "seed", -1, "expected an integer >= 0, got -1"),
     (SpeakerParams, "seed", True, "expected an integer >= 0, got True"),
     (SpeakerParams, "mouth_width_mm", 5.0, "expected a number in [20, 90], got 5.0"),

@@ -7,7 +7,8 @@ import math
 from ..errors import ConfigError
 
 
-def _vec3(text: str) -> tuple[float, float, float]:
+def parse_vec3(text: str) -> tuple[float, float, float]:
+    """argparse type: ``X,Y,Z`` -> three floats."""
     try:
         vals = tuple(float(v) for v in text.split(","))
     except ValueError:
@@ -17,7 +18,8 @@ def _vec3(text: str) -> tuple[float, float, float]:
     return vals
 
 
-def _expr(text: str) -> tuple[str, float]:
+def parse_expr(text: str) -> tuple[str, float]:
+    """argparse type: ``NAME=WEIGHT`` (or ``NAME``, weight 1) -> (name, weight)."""
     name, sep, val = text.partition("=")
     try:
         return name, float(val) if sep else 1.0
@@ -58,7 +60,8 @@ MAX_POSTURES = 500
 MAX_NOISE_MM = 10.0
 
 
-def _summary(mesh, path) -> None:
+def print_mesh_summary(mesh, path) -> None:
+    """The one line a command prints after writing a lip mesh: vertices, triangles, extent."""
     v = mesh.verts.detach()
     ext = v[mesh.region == 0]
     print(f"wrote {path}: {v.shape[-2]} vertices, {len(mesh.faces)} triangles, "

@@ -11,7 +11,7 @@ def add_parser(sub) -> None:
 
 
 def run(a) -> None:
-    from ._common import _summary
+    from ._common import print_mesh_summary
     from ..io.outputs import check_output_file
     from ..io.meshes import LIP_MESH_SUFFIXES, write_lip_mesh
     from ..fitting.speaker import load_speaker
@@ -21,4 +21,4 @@ def run(a) -> None:
     speaker = load_speaker(a.speaker)  # NaN params or contours, a zero axis: refused here
     mesh = speaker.model()(speaker.contours, a.stage)
     write_lip_mesh(out, lip_mesh_arrays(mesh))  # a non-finite mesh is refused, nothing written
-    _summary(mesh, out)
+    print_mesh_summary(mesh, out)

@@ -4,7 +4,7 @@ from __future__ import annotations
 import math
 
 from ..errors import ConfigError
-from ._common import check_seed, _expr, EXPR_RANGE
+from ._common import check_seed, parse_expr, EXPR_RANGE
 
 
 def add_parser(sub) -> None:
@@ -12,7 +12,7 @@ def add_parser(sub) -> None:
     s.add_argument("--npz", help="packed ict_face_dev.npz")
     s.add_argument("--facekit", help="ICT-FaceKit checkout (FaceXModel/*.obj)")
     s.add_argument("--seed", type=int, default=None, help="identity seed (0 or none: the neutral identity)")
-    s.add_argument("--expr", type=_expr, nargs="*", metavar="NAME=W",
+    s.add_argument("--expr", type=parse_expr, nargs="*", metavar="NAME=W",
                    help="expression weights in [0, 1] (ARKit blendshapes), e.g. jawOpen=0.3")
     s.add_argument("--pack", metavar="NPZ",
                    help="also write the loaded model as a packed npz (load it later with --npz)")

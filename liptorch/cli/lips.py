@@ -1,7 +1,7 @@
 """``liptorch lips``: the lip mesh of a contour file."""
 from __future__ import annotations
 
-from ._common import check_number, _summary
+from ._common import check_number, print_mesh_summary
 
 
 def add_parser(sub) -> None:
@@ -26,4 +26,4 @@ def run(a) -> None:
     model = LipModel(LipConfig(depth_mm=a.depth_mm, allow_any_depth=a.allow_any_depth))
     mesh = model(contours, a.stage)
     write_lip_mesh(out, lip_mesh_arrays(mesh))
-    _summary(mesh, out)
+    print_mesh_summary(mesh, out)

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import time
 
-from ._common import check_number, check_seed, check_vec3, _vec3, MAX_NOISE_MM
+from ._common import check_number, check_seed, check_vec3, parse_vec3, MAX_NOISE_MM
 
 
 def add_parser(sub) -> None:
@@ -11,9 +11,9 @@ def add_parser(sub) -> None:
     s.add_argument("mesh")
     s.add_argument("-o", "--output", required=True,
                    help="scan.ply / .obj / .stl (triangulated) or scan.npz (range image)")
-    s.add_argument("--axis-origin", type=_vec3, default=(0.0, 0.0, 0.0), metavar="X,Y,Z")
-    s.add_argument("--axis-direction", type=_vec3, default=(0.0, 1.0, 0.0), metavar="X,Y,Z")
-    s.add_argument("--front", type=_vec3, default=(0.0, 0.0, 1.0), metavar="X,Y,Z",
+    s.add_argument("--axis-origin", type=parse_vec3, default=(0.0, 0.0, 0.0), metavar="X,Y,Z")
+    s.add_argument("--axis-direction", type=parse_vec3, default=(0.0, 1.0, 0.0), metavar="X,Y,Z")
+    s.add_argument("--front", type=parse_vec3, default=(0.0, 0.0, 1.0), metavar="X,Y,Z",
                    help="direction from the axis toward the face")
     s.add_argument("--dtheta-deg", type=float, default=0.7)
     s.add_argument("--dz-mm", type=float, default=0.6)

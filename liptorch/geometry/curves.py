@@ -71,8 +71,9 @@ def knots(tau: torch.Tensor) -> torch.Tensor:
     return torch.stack([z, z, z, z, kappa, tau, tau, tau, eta, o, o, o, o], -1)
 
 
-def _legacy_polygon(params: torch.Tensor) -> torch.Tensor:
-    """(..., 6) → (..., 5, 2): the seed's control points."""
+def atr_control_polygon(params: torch.Tensor) -> torch.Tensor:
+    """(..., 6) → (..., 5, 2): the ATR method's control polygon (the six parameters as the three
+    middle points between the fixed end points (0, 0) and (1, 0))."""
     z = torch.zeros_like(params[..., :1])
     o = torch.ones_like(params[..., :1])
     return torch.cat([z, z, params, o, z], -1).reshape(*params.shape[:-1], 5, 2)
@@ -83,7 +84,7 @@ def legacy_extreme_t(params: torch.Tensor, grid: int = 33, newton: int = 4) -> t
 
     A grid search picks the basin; Newton steps on b'(t) = 0 refine it (differentiable), from the
     height's monomial coefficients on each span."""
-    b_ctrl = _legacy_polygon(params)[..., 1]  # (..., 5)
+    b_ctrl = atr_control_polygon(params)[..., 1]  # (..., 5)
     tg, basis_grid = bspline.grid_basis(grid, params.dtype, params.device)
     with torch.no_grad():
         bg = basis_grid @ b_ctrl.unsqueeze(-1)  # (..., grid, 1)
@@ -107,7 +108,7 @@ def legacy_solve_middle_height(params: torch.Tensor, target: float | torch.Tenso
     convex and increasing in b2 (a max of affine functions): Newton with slope N_2(t*)."""
     for _ in range(iters):
         t = legacy_extreme_t(params)
-        bmax = (bspline.basis(t) * _legacy_polygon(params)[..., 1]).sum(-1)
+        bmax = (bspline.basis(t) * atr_control_polygon(params)[..., 1]).sum(-1)
         slope = bspline.basis(t)[..., 2].clamp_min(0.05)
         b2 = params[..., 3] - (bmax - target) / slope
         params = torch.cat([params[..., :3], b2.unsqueeze(-1), params[..., 4:]], -1)
@@ -127,7 +128,7 @@ def upgrade(params: torch.Tensor) -> torch.Tensor:
     tau = legacy_extreme_t(params)  # differentiable: the samples t = τ·u follow the extreme point
     t = torch.linspace(0, 1, 33, dtype=params.dtype, device=params.device)
     t = t.expand(*params.shape[:-1], 33)
-    old = bspline.basis(t) @ _legacy_polygon(params)  # (..., 33, 2)
+    old = bspline.basis(t) @ atr_control_polygon(params)  # (..., 33, 2)
     # (..., 33, 9), differentiable in τ too (the refined curve does not move with τ; the samples do)
     B = bspline.knot_basis(t, knots(tau))
     rhs = old - B[..., -1:] * torch.tensor([1.0, 0.0], dtype=params.dtype, device=params.device)  # P_o = 0, P_b = (1, 0)

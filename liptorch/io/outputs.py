@@ -74,7 +74,8 @@ def _reason(exc: OSError) -> str:
     return exc.strerror or type(exc).__name__
 
 
-def _name_max(folder: Path) -> int:
+def name_max(folder: Path) -> int:
+    """The longest file name (bytes) the file system of ``folder`` takes (255 when it does not say)."""
     try:
         return os.pathconf(folder, "PC_NAME_MAX")
     except (OSError, ValueError):
@@ -116,7 +117,7 @@ def _probe_writable(folder: Path, path: Path, arg: str) -> None:
 
 
 def _check_names(path: Path, arg: str) -> None:
-    limit = _name_max(_nearest_dir(path))
+    limit = name_max(_nearest_dir(path))
     for part in path.parts:
         if len(os.fsencode(part)) > limit:
             raise OutputPathError(f"{arg}: expected file and folder names of at most {limit} bytes, "

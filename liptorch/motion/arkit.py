@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import logging
 import os
+import re
 from fractions import Fraction
 from pathlib import Path
 from typing import Sequence
@@ -12,8 +13,8 @@ import torch
 
 from ..errors import FrameInputError
 from .sequences import (
-    ARKIT_EXTRA_COLUMNS, ARKIT_NAMES, ARKIT_TOL, FrameSequence, _TIMECODE, _TIMECODE_RATES,
-    _check_finite, _check_time, _numbers, _parse_fps, _read_csv,
+    ARKIT_EXTRA_COLUMNS, ARKIT_NAMES, ARKIT_TOL, FrameSequence, check_finite_values,
+    check_time_increases, csv_numbers, parse_sequence_fps, read_csv_rows,
 )
 
 log = logging.getLogger(__name__)
@@ -27,6 +28,11 @@ __all__ = ["load_arkit_csv", "arkit_ict_names", "arkit_to_ict", "arkit_to_coeffs
 #: the lips are at rest, open or shut as the speaker's rest posture has them).
 SEAL_RATIO = 0.9
 SEAL_MIN_JAW = 0.03
+
+#: Frame rates a Live Link timecode (HH:MM:SS:FF.sub) may count frames at.
+_TIMECODE_RATES = (24, 25, 30, 48, 50, 60, 100, 120)
+
+_TIMECODE = re.compile(r"^(\d{1,2}):(\d{2}):(\d{2})[:;](\d{1,3})(\.\d+)?$")
 
 
 # --------------------------------------------------------------------------------------------
@@ -46,7 +52,7 @@ def load_arkit_csv(path: str | os.PathLike, fps=60
     source = f"ARKit file {path}"
     if not path.is_file():
         raise FrameInputError(f"{source}: not found")
-    header, rows, lines = _read_csv(path, source)
+    header, rows, lines = read_csv_rows(path, source)
     if not header or header[0] != "Timecode":
         raise FrameInputError(f"{source}: first column must be Timecode, got "
                               f"{header[0] if header else None!r}")
@@ -63,8 +69,8 @@ def load_arkit_csv(path: str | os.PathLike, fps=60
         raise FrameInputError(f"{source}: expected at least 1 frame, got an empty sequence")
     names = [c for c in header if c in known]
     cols = [header.index(n) for n in names]
-    weights = _numbers(source, rows, lines, cols, header)
-    _check_finite(source, weights, names, first_line=lines[0])
+    weights = csv_numbers(source, rows, lines, cols, header)
+    check_finite_values(source, weights, names, first_line=lines[0])
     bad = ~((weights >= -ARKIT_TOL) & (weights <= 1.0 + ARKIT_TOL))
     if bad.any():
         i, j = (int(x) for x in np.argwhere(bad)[0])
@@ -98,7 +104,7 @@ def load_arkit_csv(path: str | os.PathLike, fps=60
                                   f"to {top} exceed {_TIMECODE_RATES[-1]} fps")
         rate = Fraction(rates[0])
     else:
-        rate = _parse_fps(fps, "fps")
+        rate = parse_sequence_fps(fps, "fps")
     nominal = max(1, round(float(rate)))
     if ffs.max() >= nominal:
         i = int(np.argmax(ffs >= nominal))
@@ -111,7 +117,7 @@ def load_arkit_csv(path: str | os.PathLike, fps=60
     if back.any():
         frames[1:] += np.cumsum(back) * day
     time = frames * (rate.denominator / rate.numerator)
-    _check_time(source, time, first_line=lines[0])
+    check_time_increases(source, time, first_line=lines[0])
     log.info("read %s: %d frames of %d blendshapes, timecode at %s fps, %.2f s", path, len(rows),
              len(names), rate, float(time[-1]))
     return weights.astype(np.float32), names, rate, time

@@ -53,7 +53,11 @@ from ..io.rates import MAX_FPS, MAX_FRAMES, MIN_FPS, parse_fps
 
 log = logging.getLogger(__name__)
 
-__all__ = ["ARKIT_NAMES", "ARKIT_EXTRA_COLUMNS", "STANDARD_FPS", "FrameSequence", "fps_from_rate", "check_coeffs", "check_time_fps", "load_coeffs"]
+__all__ = ["ARKIT_NAMES", "ARKIT_EXTRA_COLUMNS", "STANDARD_FPS", "FrameSequence", "fps_from_rate",
+           "check_coeffs", "check_time_fps", "load_coeffs",
+           # the CSV reading both sequence readers share (this module's, motion.arkit's)
+           "check_finite_values", "check_time_increases", "csv_numbers", "parse_sequence_fps",
+           "read_csv_rows"]
 
 
 #: The 52 ARKit blendshapes in Live Link Face's CSV order.
@@ -89,12 +93,6 @@ STANDARD_FPS: tuple[Fraction, ...] = (
 _SNAP_REL = 5e-4                  # 30 and 30000/1001 are 1e-3 apart
 
 
-_TIMECODE_RATES = (24, 25, 30, 48, 50, 60, 100, 120)
-
-
-_TIMECODE = re.compile(r"^(\d{1,2}):(\d{2}):(\d{2})[:;](\d{1,3})(\.\d+)?$")
-
-
 _COEFF_COL = re.compile(r"^c(\d+)$")
 
 
@@ -112,9 +110,9 @@ def fps_from_rate(rate: float) -> Fraction:
     return Fraction(round(rate * 1000), 1000)
 
 
-def _parse_fps(value, source: str) -> Fraction:
+def parse_sequence_fps(value, source: str) -> Fraction:
     """fps from a number, a ``"num/den"`` string, a Fraction or an integer pair
-    (:func:`liptorch.io.rates.parse_fps`)."""
+    (:func:`liptorch.io.rates.parse_fps`); a bad value is a FrameInputError naming ``source``."""
     name = "fps" if source == "fps" else f"{source}: fps"
     return parse_fps(value, name, FrameInputError)
 
@@ -232,8 +230,9 @@ class FrameSequence:
             yield start, torch.from_numpy(self.coeffs[start:start + int(size)])
 
 
-def _check_finite(source: str, values: np.ndarray, columns: Sequence[str], first_line=None):
-    """values: (T, C); raises naming the first non-finite frame and column."""
+def check_finite_values(source: str, values: np.ndarray, columns: Sequence[str], first_line=None):
+    """values: (T, C); raises a FrameInputError naming the first non-finite frame and column
+    (``first_line``: the file line of frame 0, for the message)."""
     bad = ~np.isfinite(values)
     if bad.any():
         i, j = (int(x) for x in np.argwhere(bad)[0])
@@ -242,7 +241,8 @@ def _check_finite(source: str, values: np.ndarray, columns: Sequence[str], first
                               f"got {values[i, j]}")
 
 
-def _check_time(source: str, time: np.ndarray, first_line=None) -> None:
+def check_time_increases(source: str, time: np.ndarray, first_line=None) -> None:
+    """time: (T,) s; raises naming the first frame whose time does not exceed the one before."""
     steps = np.diff(time)
     if steps.size and not np.all(steps > 0):
         i = int(np.argmax(~(steps > 0))) + 1
@@ -257,8 +257,9 @@ def _check_count(source: str, got: int, expected: int) -> None:
                               f"model's components), got {got}")
 
 
-def _read_csv(path: Path, source: str) -> tuple[list[str], list[list[str]], list[int]]:
-    """Header and data rows (blank lines skipped) with their 1-based line numbers."""
+def read_csv_rows(path: Path, source: str) -> tuple[list[str], list[list[str]], list[int]]:
+    """A sequence CSV's header and data rows (blank lines skipped) with their 1-based line numbers;
+    size-capped, at most MAX_FRAMES rows, unique columns, every row as wide as the header."""
     from ..io.text import read_text
 
     text = read_text(path, source)
@@ -292,7 +293,7 @@ def _read_csv(path: Path, source: str) -> tuple[list[str], list[list[str]], list
     return header, rows, lines
 
 
-def _numbers(source: str, rows: list[list[str]], lines: list[int], cols: list[int],
+def csv_numbers(source: str, rows: list[list[str]], lines: list[int], cols: list[int],
              header: list[str], dtype=np.float64) -> np.ndarray:
     """The ``cols`` of ``rows`` as a (T, len(cols)) array; a bad cell is a FrameInputError."""
     try:
@@ -309,7 +310,7 @@ def _numbers(source: str, rows: list[list[str]], lines: list[int], cols: list[in
 
 
 def _load_coeffs_csv(path: Path, n_components: int, source: str):
-    header, rows, lines = _read_csv(path, source)
+    header, rows, lines = read_csv_rows(path, source)
     coeff_cols = {int(m.group(1)): j for j, c in enumerate(header) if (m := _COEFF_COL.match(c))}
     unknown = [c for c in header if c != "time" and not _COEFF_COL.match(c)]
     if unknown:
@@ -325,10 +326,10 @@ def _load_coeffs_csv(path: Path, n_components: int, source: str):
         raise FrameInputError(f"{source}: expected at least 1 frame, got an empty sequence")
     names = ["time"] + [f"c{i}" for i in range(n_components)]
     cols = [header.index("time")] + [coeff_cols[i] for i in range(n_components)]
-    values = _numbers(source, rows, lines, cols, header)
-    _check_finite(source, values, names, first_line=lines[0])
+    values = csv_numbers(source, rows, lines, cols, header)
+    check_finite_values(source, values, names, first_line=lines[0])
     time = values[:, 0].copy()
-    _check_time(source, time, first_line=lines[0])
+    check_time_increases(source, time, first_line=lines[0])
     return values[:, 1:], None, time
 
 
@@ -357,15 +358,15 @@ def _load_coeffs_npz(path: Path, n_components: int, source: str):
     _check_count(source, coeffs.shape[1], n_components)
     if coeffs.shape[0] == 0:
         raise FrameInputError(f"{source}: expected at least 1 frame, got an empty sequence")
-    _check_finite(source, coeffs.astype(np.float64), [f"c{i}" for i in range(n_components)])
+    check_finite_values(source, coeffs.astype(np.float64), [f"c{i}" for i in range(n_components)])
     if time is not None:
         if time.shape != (coeffs.shape[0],) or not (np.issubdtype(time.dtype, np.floating)
                                                     or np.issubdtype(time.dtype, np.integer)):
             raise FrameInputError(f"{source}: time must be {coeffs.shape[0]} numbers (one per "
                                   f"frame), got shape {time.shape} dtype {time.dtype}")
         time = time.astype(np.float64)
-        _check_finite(source, time[:, None], ["time"])
-        _check_time(source, time)
+        check_finite_values(source, time[:, None], ["time"])
+        check_time_increases(source, time)
     return coeffs, fps, time
 
 
@@ -392,9 +393,9 @@ def load_coeffs(path: str | os.PathLike, n_components: int, fps=None) -> FrameSe
     else:
         raise FrameInputError(f"{source}: expected a .npz or .csv file, got suffix {path.suffix!r}")
     if fps is not None:
-        rate = _parse_fps(fps, "fps")
+        rate = parse_sequence_fps(fps, "fps")
     elif file_fps is not None:
-        rate = _parse_fps(file_fps, source)
+        rate = parse_sequence_fps(file_fps, source)
     elif suffix == ".csv":
         rate = _fps_from_times(time, source)
     else:

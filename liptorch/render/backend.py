@@ -30,7 +30,7 @@ from ..errors import ConfigError, RenderError
 
 log = logging.getLogger(__name__)
 
-__all__ = ["BACKENDS", "BackendInfo", "backend_info", "current_backend", "select_backend"]
+__all__ = ["BACKENDS", "BackendInfo", "backend_info", "current_backend", "gl_errors", "select_backend"]
 
 BACKENDS = ("egl", "osmesa")
 _INSTALL_HINT = {
@@ -85,7 +85,7 @@ def _gl_loaded() -> bool:
     return "OpenGL.platform" in sys.modules or "OpenGL.GL" in sys.modules
 
 
-def _gl_errors() -> tuple[type[BaseException], ...]:
+def gl_errors() -> tuple[type[BaseException], ...]:
     """Exception types that mean 'this OpenGL backend does not work here' (never a catch-all)."""
     errs: list[type[BaseException]] = [ImportError, OSError, RuntimeError, AssertionError,
                                        ValueError, AttributeError, TypeError, NameError,
@@ -202,7 +202,7 @@ def select_backend(name: str | None = None) -> str:
             raise _fail(failures)
     try:
         info = _init_here(chosen)
-    except _gl_errors() as exc:
+    except gl_errors() as exc:
         failures.append((chosen, f"{type(exc).__name__}: {' '.join(str(exc).split())}"))
         extra = (" (OpenGL was imported before liptorch.render.renderer could select a backend; call "
                  "liptorch.render.renderer.select_backend() first or set PYOPENGL_PLATFORM)"

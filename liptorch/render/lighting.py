@@ -1,43 +1,13 @@
 """The CPU lighting: vertex colours, per-frame vertex normals and the shading of a part (numpy)."""
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 import torch
 
-from ..errors import ConfigError
 from ..geometry.surface import vertex_normal_sums
 from ..geometry.surface import vertex_normals as surface_vertex_normals
 
 __all__ = ["shade", "vertex_normals", "part_normals"]
-
-
-def _as_numpy(x: Any) -> np.ndarray:
-    if isinstance(x, torch.Tensor):
-        x = x.detach().cpu().numpy()
-    return np.asarray(x)
-
-
-def _colors(name: str, colors: Any, n_verts: int) -> np.ndarray:
-    arr = np.asarray(colors)
-    if arr.dtype.kind in "iu":
-        if arr.size and (arr.min() < 0 or arr.max() > 255):
-            raise ConfigError(f"{name}: expected integer colours in 0..255, got values in "
-                              f"{arr.min()}..{arr.max()}")
-        arr = arr.astype(np.float32) / 255.0
-    elif arr.dtype.kind == "f":
-        if arr.size and not (np.all(np.isfinite(arr)) and arr.min() >= 0 and arr.max() <= 1):
-            raise ConfigError(f"{name}: expected float colours in [0, 1], got values in "
-                              f"{np.nanmin(arr)}..{np.nanmax(arr)}")
-        arr = arr.astype(np.float32)
-    else:
-        raise ConfigError(f"{name}: expected float or uint8 RGB colours, got dtype {arr.dtype}")
-    if arr.shape == (3,):
-        return np.tile(arr, (n_verts, 1))
-    if arr.shape != (n_verts, 3):
-        raise ConfigError(f"{name}: expected shape (3,) or ({n_verts}, 3), got {arr.shape}")
-    return np.ascontiguousarray(arr)
 
 
 def vertex_normals(verts: np.ndarray, faces: np.ndarray | torch.Tensor) -> np.ndarray:

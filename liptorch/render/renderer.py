@@ -32,13 +32,47 @@ import numpy as np
 import torch
 
 from ..errors import ConfigError, RenderError
-from .backend import _gl_errors, select_backend
-from .lighting import _as_numpy, _colors, part_normals, shade
-from .scene import RenderSettings, _SKIN, camera_pose
+from .backend import gl_errors, select_backend
+from .lighting import part_normals, shade
+from .scene import RenderSettings, camera_pose
 
 log = logging.getLogger(__name__)
 
 __all__ = ["FaceRenderer", "RenderPart"]
+
+
+#: Vertex colour of a part that gives none (and has no texture).
+_SKIN = (0.80, 0.55, 0.50)
+
+
+def _as_numpy(x: Any) -> np.ndarray:
+    """A tensor (detached, on the CPU) or array-like as a numpy array."""
+    if isinstance(x, torch.Tensor):
+        x = x.detach().cpu().numpy()
+    return np.asarray(x)
+
+
+def _colors(name: str, colors: Any, n_verts: int) -> np.ndarray:
+    """(n_verts, 3) float32 colours in [0, 1] from one RGB or one per vertex, float or 0..255."""
+    arr = np.asarray(colors)
+    if arr.dtype.kind in "iu":
+        if arr.size and (arr.min() < 0 or arr.max() > 255):
+            raise ConfigError(f"{name}: expected integer colours in 0..255, got values in "
+                              f"{arr.min()}..{arr.max()}")
+        arr = arr.astype(np.float32) / 255.0
+    elif arr.dtype.kind == "f":
+        if arr.size and not (np.all(np.isfinite(arr)) and arr.min() >= 0 and arr.max() <= 1):
+            raise ConfigError(f"{name}: expected float colours in [0, 1], got values in "
+                              f"{np.nanmin(arr)}..{np.nanmax(arr)}")
+        arr = arr.astype(np.float32)
+    else:
+        raise ConfigError(f"{name}: expected float or uint8 RGB colours, got dtype {arr.dtype}")
+    if arr.shape == (3,):
+        return np.tile(arr, (n_verts, 1))
+    if arr.shape != (n_verts, 3):
+        raise ConfigError(f"{name}: expected shape (3,) or ({n_verts}, 3), got {arr.shape}")
+    return np.ascontiguousarray(arr)
+
 
 
 @dataclass
@@ -141,7 +175,7 @@ class FaceRenderer:
         self._light_world = np.zeros(3)
         try:
             self._renderer = pyrender.OffscreenRenderer(s.width, s.height)
-        except _gl_errors() as exc:
+        except gl_errors() as exc:
             raise RenderError(f"renderer: could not create a {s.width}x{s.height} offscreen "
                               f"{self.backend} context: {type(exc).__name__}: {exc}") from exc
         from OpenGL.error import Error as GLError

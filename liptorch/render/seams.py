@@ -15,8 +15,9 @@ from ..geometry.polyline import arc_length, project_on_polyline
 
 log = logging.getLogger(__name__)
 
-__all__ = ["densify_paths", "lip_region_triangles", "zipper", "boundary_edges", "cylindrical_uv",
-           "contour_point_edges", "split_along_contour", "edge_slide_bounds", "slide_monotone"]
+__all__ = ["arc_fraction", "boundary_edges", "contour_point_edges", "cylindrical_uv", "densify_paths",
+           "edge_loops", "edge_slide_bounds", "lip_region_triangles", "project_arc_fraction",
+           "slide_monotone", "split_along_contour", "wind_against", "zipper"]
 
 
 # --------------------------------------------------------------------------------------------
@@ -149,13 +150,13 @@ def lip_region_triangles(faces: np.ndarray, face_region: tuple[int, int],
     return out
 
 
-def _arc(points: np.ndarray) -> np.ndarray:
+def arc_fraction(points: np.ndarray) -> np.ndarray:
     """(N, 3) polyline -> (N,) normalised arc length in [0, 1] (:func:`arc_length`)."""
     s = arc_length(torch.from_numpy(np.ascontiguousarray(points))).numpy()
     return s / max(float(s[-1]), 1e-12)
 
 
-def _project_arc(points: np.ndarray, poly: np.ndarray) -> np.ndarray:
+def project_arc_fraction(points: np.ndarray, poly: np.ndarray) -> np.ndarray:
     """Normalised arc-length position along ``poly (N, 3)`` of the closest point to each of
     ``points (K, 3)``; monotone-repaired (a running maximum) so the order follows the input."""
     p = torch.from_numpy(np.ascontiguousarray(poly))
@@ -187,7 +188,7 @@ def zipper(a_ids: np.ndarray, a_s: np.ndarray, b_ids: np.ndarray, b_s: np.ndarra
     return np.asarray(out, dtype=np.int64).reshape(-1, 3)
 
 
-def _wind(strip: np.ndarray, chain: np.ndarray, mesh: np.ndarray) -> np.ndarray:
+def wind_against(strip: np.ndarray, chain: np.ndarray, mesh: np.ndarray) -> np.ndarray:
     """``strip`` (from :func:`zipper` with ``chain`` as its first chain) wound so that it
     traverses the chain's edges opposite to ``mesh`` (a consistently oriented join)."""
     a, b = int(chain[0]), int(chain[1])
@@ -197,7 +198,7 @@ def _wind(strip: np.ndarray, chain: np.ndarray, mesh: np.ndarray) -> np.ndarray:
     return strip
 
 
-def _loops(edges: np.ndarray) -> list[np.ndarray]:
+def edge_loops(edges: np.ndarray) -> list[np.ndarray]:
     """Chain undirected edges ``(K, 2)`` into closed loops of vertex ids (degree-2 vertices
     only; anything else raises FrameInputError)."""
     nbrs: dict[int, list[int]] = {}

@@ -10,6 +10,8 @@ from .errors import TranscriptError
 
 log = logging.getLogger(__name__)
 
+__all__ = ["TextGridInterval", "TextGridTier", "parse_textgrid_structure"]
+
 
 # --------------------------------------------------------------------------- Praat tokenizer
 
@@ -178,7 +180,9 @@ class _Cursor:
 
 
 @dataclass
-class _Interval:
+class TextGridInterval:
+    """One interval of an interval tier as written: times (s), label, and its line in the file."""
+
     start: float
     end: float
     label: str
@@ -186,16 +190,22 @@ class _Interval:
 
 
 @dataclass
-class _Tier:
+class TextGridTier:
+    """One tier as written: class (``IntervalTier``/``TextTier``), name, extent (s), the line it
+    starts on, and its intervals (empty for a point tier)."""
+
     cls: str
     name: str
     xmin: float
     xmax: float
     line: int
-    intervals: list[_Interval]
+    intervals: list[TextGridInterval]
 
 
-def _parse_structure(text: str, name: str) -> tuple[float, float, list[_Tier]]:
+def parse_textgrid_structure(text: str, name: str) -> tuple[float, float, list[TextGridTier]]:
+    """A TextGrid's (xmin, xmax, tiers) from its text (long or short text format), without
+    checking what the tiers mean (a JSON or chronological file is refused); a malformed file is a
+    TranscriptError naming ``name`` and the line."""
     head = text.lstrip()[:200]
     if head.startswith("{"):
         raise TranscriptError(f"{name}: expected a Praat text TextGrid, found JSON; save it from "
@@ -218,7 +228,7 @@ def _parse_structure(text: str, name: str) -> tuple[float, float, list[_Tier]]:
         raise TranscriptError(f"{name}: line {xline}: expected the TextGrid's xmax > xmin = "
                               f"{xmin:g} s, found {xmax:g} s")
     exists = cur.flag("tiers? <exists>")
-    tiers: list[_Tier] = []
+    tiers: list[TextGridTier] = []
     if exists.value == "absent":
         return xmin, xmax, tiers
     if exists.value != "exists":
@@ -237,7 +247,7 @@ def _parse_structure(text: str, name: str) -> tuple[float, float, list[_Tier]]:
             raise TranscriptError(f"{name}: line {txline}: expected tier {tname.value!r}'s xmax > "
                                   f"xmin = {txmin:g} s, found {txmax:g} s")
         size, _ = cur.count(f"the number of entries of tier {tname.value!r}")
-        intervals: list[_Interval] = []
+        intervals: list[TextGridInterval] = []
         for k in range(size):
             where = f"{'interval' if cls.value == 'IntervalTier' else 'point'} {k + 1} of " \
                     f"{size} of tier {tname.value!r}"
@@ -248,11 +258,11 @@ def _parse_structure(text: str, name: str) -> tuple[float, float, list[_Tier]]:
                 if e < s:
                     raise TranscriptError(f"{name}: line {eline}: {where}: expected xmax ≥ xmin "
                                           f"= {s:g} s, found xmax = {e:g} s")
-                intervals.append(_Interval(s, e, str(label.value).strip(), sline))
+                intervals.append(TextGridInterval(s, e, str(label.value).strip(), sline))
             else:
                 cur.time(f"the time of {where}")
                 cur.string(f"the mark of {where}")
-        tiers.append(_Tier(cls.value, str(tname.value), txmin, txmax, cls.line, intervals))
+        tiers.append(TextGridTier(cls.value, str(tname.value), txmin, txmax, cls.line, intervals))
     if cur.i < len(cur.toks):
         extra = cur.toks[cur.i]
         log.warning("%s: line %d: ignoring what follows the %d tiers the file declares",

@@ -50,7 +50,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .errors import TranscriptError
-from .praat import _Interval, _Tier, _parse_structure
+from .praat import TextGridInterval, TextGridTier, parse_textgrid_structure
 
 log = logging.getLogger(__name__)
 
@@ -171,11 +171,11 @@ def _read_bytes(path: str | os.PathLike) -> bytes:
 
 # --------------------------------------------------------------------------- tier choice
 
-def _tier_list(tiers: list[_Tier]) -> str:
+def _tier_list(tiers: list[TextGridTier]) -> str:
     return ", ".join(f"{t.name!r} ({t.cls})" for t in tiers) or "none"
 
 
-def _choose_tier(tiers: list[_Tier], tier: str | None, name: str) -> _Tier:
+def _choose_tier(tiers: list[TextGridTier], tier: str | None, name: str) -> TextGridTier:
     intervals = [t for t in tiers if t.cls == "IntervalTier"]
     if tier is not None:
         found = [t for t in tiers if t.name == tier] or \
@@ -211,7 +211,7 @@ _RESAVE = ("expected a long or short text TextGrid laid out as Praat writes it (
            "from Praat)")
 
 
-def _praatio_tier(text: str, chosen: _Tier, index: int, name: str) -> list[tuple]:
+def _praatio_tier(text: str, chosen: TextGridTier, index: int, name: str) -> list[tuple]:
     try:
         from praatio.utilities import errors as praatio_errors
         from praatio.utilities import textgrid_io
@@ -248,7 +248,7 @@ def _praatio_tier(text: str, chosen: _Tier, index: int, name: str) -> list[tuple
 
 # --------------------------------------------------------------------------- coverage checks
 
-def _cover(intervals: list[_Interval], xmin: float, xmax: float, tier: _Tier,
+def _cover(intervals: list[TextGridInterval], xmin: float, xmax: float, tier: TextGridTier,
            name: str) -> list[Phone]:
     """Check order and range, fill gaps with silence; return phones covering [xmin, xmax]."""
     if not intervals:
@@ -296,7 +296,7 @@ def _cover(intervals: list[_Interval], xmin: float, xmax: float, tier: _Tier,
 
 def parse_textgrid(text: str, tier: str | None = None, name: str = "<textgrid>") -> Transcript:
     """A :class:`Transcript` from a TextGrid's text (see the module docstring for the rules)."""
-    xmin, xmax, tiers = _parse_structure(text, name)
+    xmin, xmax, tiers = parse_textgrid_structure(text, name)
     if not tiers:
         raise TranscriptError(f"{name}: expected at least one interval tier, found no tiers")
     chosen = _choose_tier(tiers, tier, name)

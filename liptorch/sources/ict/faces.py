@@ -14,7 +14,7 @@ from ...errors import ConfigError
 from ...io.outputs import atomic_path
 from .lippaths import lip_vertex_masks, region_faces
 from ...geometry.contour_smoothing import ContourSmoothing
-from .model import ICTModel
+from .model import ICTModel, check_verts, scanner_axis
 from .smoothpaths import contour_points
 from .obj import CONTOUR_FORMAT, CONTOUR_KEYS
 
@@ -26,26 +26,6 @@ __all__ = ["scanner_axis", "ict_contours", "face_mesh", "lip_region_mask", "lip_
 # --------------------------------------------------------------------------------------------
 # module functions
 # --------------------------------------------------------------------------------------------
-
-def _check_verts(model: ICTModel, verts_mm) -> np.ndarray:
-    v = np.asarray(verts_mm, dtype=np.float64)
-    if v.shape != (model.n_vertices, 3) or not np.all(np.isfinite(v)):
-        raise ConfigError(f"verts_mm: expected finite numbers of shape ({model.n_vertices}, 3), "
-                          f"got {v.shape}")
-    return v
-
-
-def scanner_axis(model: ICTModel, verts_mm) -> dict:
-    """The scanner axis of an ICT face: ``{"origin": [0, y_mouth, 0], "direction": [0, 1, 0],
-    "front": [0, 0, 1]}`` in mm, ``y_mouth`` the mean y of the outer lip landmarks 48..59.
-
-    ``verts_mm: (V, 3) float`` a posed face in millimetres.
-    """
-    v = _check_verts(model, verts_mm)
-    y_mouth = float(v[model.landmarks68[48:60], 1].mean())
-    return {"origin": [0.0, y_mouth, 0.0], "direction": [0.0, 1.0, 0.0],
-            "front": [0.0, 0.0, 1.0]}
-
 
 def mouth_scan_settings(contours_doc: dict, noise_mm: float = 0.1, seed: int = 0):
     """Virtual-scan settings for the mouth of an ICT face: the contour file's scanner axis,
@@ -72,7 +52,7 @@ def ict_contours(model: ICTModel, verts_mm, smoothing: ContourSmoothing = Contou
     if smoothing.enabled and v.ndim == 2 and len(v) > model.n_vertices:
         if len(v) == model.n_vertices + contour_points(model, smoothing).n_points:
             v = v[:model.n_vertices]
-    v = _check_verts(model, v)
+    v = check_verts(model, v)
     out = {"format": CONTOUR_FORMAT, "units": "mm", "axis": scanner_axis(model, v)}
     if smoothing.enabled:
         cp = contour_points(model, smoothing)
@@ -95,7 +75,7 @@ def face_mesh(model: ICTModel, verts_mm, regions: Sequence[str] | str = ("face",
     mesh vertex i is model vertex i) and the triangles whose vertices all lie in them;
     ``mesh.metadata["ict_vertex_ids"]`` maps mesh vertices to model vertices.
     """
-    v = _check_verts(model, verts_mm)
+    v = check_verts(model, verts_mm)
     if isinstance(regions, str):
         if regions != "all":
             regions = (regions,)

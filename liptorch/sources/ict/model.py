@@ -19,7 +19,7 @@ from .obj import CM_TO_MM, ICT_EXPRESSION_NAMES, ICT_LIGHT_LANDMARKS68, ICT_LIGH
 
 log = logging.getLogger(__name__)
 
-__all__ = ["ICTModel"]
+__all__ = ["ICTModel", "check_verts", "scanner_axis"]
 
 
 # --------------------------------------------------------------------------------------------
@@ -106,6 +106,13 @@ class ICTModel:
         self.regions = regs
         self._name_index = {n: i for i, n in enumerate(names)}
         self._cache: dict = {}
+
+    def derived(self, key, compute):
+        """Data derived from this model (lip paths, masks, contour points, mode matrices): what
+        ``compute()`` returns the first time ``key`` is asked for, kept with the model after."""
+        if key not in self._cache:
+            self._cache[key] = compute()
+        return self._cache[key]
 
     # ---------------------------------------------------------------- loading
     @classmethod
@@ -405,3 +412,23 @@ class ICTModel:
         :func:`liptorch.sources.ict.lippaths.lip_paths`."""
         return lippaths.lip_paths(self)
 
+
+def check_verts(model: ICTModel, verts_mm) -> np.ndarray:
+    """``verts_mm`` as (V, 3) float64 when it is a finite face of ``model``, else a ConfigError."""
+    v = np.asarray(verts_mm, dtype=np.float64)
+    if v.shape != (model.n_vertices, 3) or not np.all(np.isfinite(v)):
+        raise ConfigError(f"verts_mm: expected finite numbers of shape ({model.n_vertices}, 3), "
+                          f"got {v.shape}")
+    return v
+
+
+def scanner_axis(model: ICTModel, verts_mm) -> dict:
+    """The scanner axis of an ICT face: ``{"origin": [0, y_mouth, 0], "direction": [0, 1, 0],
+    "front": [0, 0, 1]}`` in mm, ``y_mouth`` the mean y of the outer lip landmarks 48..59.
+
+    ``verts_mm: (V, 3) float`` a posed face in millimetres.
+    """
+    v = check_verts(model, verts_mm)
+    y_mouth = float(v[model.landmarks68[48:60], 1].mean())
+    return {"origin": [0.0, y_mouth, 0.0], "direction": [0.0, 1.0, 0.0],
+            "front": [0.0, 0.0, 1.0]}

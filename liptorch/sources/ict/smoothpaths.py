@@ -3,7 +3,7 @@
 The ICT lip contours of :mod:`.lippaths` are shortest paths along mesh edges: a staircase.  Here
 each outer path (``outer_upper``, ``outer_lower``) is smoothed once, on the model's neutral face,
 into the curve it samples (:func:`liptorch.geometry.contour_smoothing.smooth_curve`, in the
-(r_ref·θ, z) plane of :func:`~liptorch.sources.ict.faces.scanner_axis`; the mouth corners,
+(r_ref·θ, z) plane of :func:`~liptorch.sources.ict.model.scanner_axis`; the mouth corners,
 landmarks 48 and 54, kept exactly), and the curve is cut with the edges of the face-region mesh
 in that plane.  Every crossing is a **contour point**: a point of an edge (a, b) at a fixed
 fraction w, ``p = (1 − w)·v_a + w·v_b``, w clamped to [0.02, 0.98] so that no point sits on a
@@ -89,14 +89,11 @@ def contour_points(model, settings: ContourSmoothing = ContourSmoothing()) -> Co
     """The smooth outer contour points of ``model`` (an :class:`~liptorch.sources.ict.ICTModel`),
     computed once per settings on its neutral face (cached).  ScanError when the curve leaves the
     face region's triangles or skips a triangle."""
-    key = ("contour_points", settings)
-    if key not in model._cache:
-        model._cache[key] = _compute(model, settings)
-    return model._cache[key]
+    return model.derived(("contour_points", settings), lambda: _compute(model, settings))
 
 
 def _compute(model, settings: ContourSmoothing) -> ContourPoints:
-    from .faces import scanner_axis
+    from .model import scanner_axis
     from .lippaths import lip_paths, lip_vertex_masks, region_faces
 
     v = model.face(None)  # (V, 3) mm

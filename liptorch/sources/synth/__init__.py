@@ -56,7 +56,7 @@ sampling) and :mod:`.syllables` (syllable timing).
 """
 from __future__ import annotations
 
-from .params import ARTICULATION_NAMES, Articulation, SpeakerParams, _RANGES
+from .params import ARTICULATION_NAMES, Articulation, SpeakerParams
 from .speaker import SynthSpeaker, default_scan_settings, make_speaker, write_speaker
 from .postures import articulation_faces, synth_face, synth_postures
 from .syllables import syllable_track

@@ -14,7 +14,8 @@ from .params import (
 
 
 # --------------------------------------------------------------------------- analytic model
-def _g(v, s):
+def gaussian(v, s):
+    """The unnormalised Gaussian exp(−½ (v / s)²), elementwise."""
     return np.exp(-0.5 * (v / s) ** 2)
 
 
@@ -22,14 +23,14 @@ def _face_base(theta, h, radius: float):
     """Bare face radius ρ (mm) at (θ rad, h mm), any broadcastable shapes."""
     r = radius * (1.0 - 0.12 * (1.0 - np.cos(theta)))
     r = r * np.sqrt(np.clip(1.0 - (h / (2.4 * radius)) ** 2, 0.2, None))
-    r = r + 5.0 * _g(theta, 0.32) * _g(h + 3.0, 20.0)  # muzzle
-    r = r + 17.0 * _g(theta, 0.10) * _g(h - 34.0, 8.0)  # nose
-    r = r + 7.0 * _g(theta, 0.085) * _g(h - 52.0, 10.0)  # nasal bridge
-    r = r + 6.0 * _g(theta, 0.28) * _g(h + 42.0, 10.0)  # chin
-    r = r - 2.5 * _g(theta, 0.35) * _g(h + 24.0, 5.0)  # mentolabial sulcus
-    r = r - 6.0 * _g(np.abs(theta) - 0.33, 0.12) * _g(h - 56.0, 6.0)  # eye sockets
-    r = r + 3.0 * _g(theta, 0.5) * _g(h - 68.0, 6.0)  # brow ridge
-    r = r + 3.0 * _g(np.abs(theta) - 0.6, 0.22) * _g(h - 22.0, 14.0)  # cheeks
+    r = r + 5.0 * gaussian(theta, 0.32) * gaussian(h + 3.0, 20.0)  # muzzle
+    r = r + 17.0 * gaussian(theta, 0.10) * gaussian(h - 34.0, 8.0)  # nose
+    r = r + 7.0 * gaussian(theta, 0.085) * gaussian(h - 52.0, 10.0)  # nasal bridge
+    r = r + 6.0 * gaussian(theta, 0.28) * gaussian(h + 42.0, 10.0)  # chin
+    r = r - 2.5 * gaussian(theta, 0.35) * gaussian(h + 24.0, 5.0)  # mentolabial sulcus
+    r = r - 6.0 * gaussian(np.abs(theta) - 0.33, 0.12) * gaussian(h - 56.0, 6.0)  # eye sockets
+    r = r + 3.0 * gaussian(theta, 0.5) * gaussian(h - 68.0, 6.0)  # brow ridge
+    r = r + 3.0 * gaussian(np.abs(theta) - 0.6, 0.22) * gaussian(h - 22.0, 14.0)  # cheeks
     return r
 
 
@@ -38,7 +39,7 @@ def _taper(x, e):
     return np.sin(np.pi * np.clip(x, 0.0, 1.0)) ** e
 
 
-class _Mouth:
+class MouthGeometry:
     """Closed-form mouth of one :class:`SpeakerParams` in one :class:`Articulation` (default: its
     own, :meth:`Articulation.from_params`); all functions vectorised over x or θ."""
 
@@ -63,7 +64,7 @@ class _Mouth:
         self.push_half = 0.5 * (float(mid["outer_upper"]) - float(mid["outer_lower"]))
         alpha = self.width / (2 * p.head_radius_mm)
         push_c = self.push * math.exp(-0.5 / PUCKER_WIDTH ** 2) * float(  # the corners' forward push
-            _g(max(abs(hc - self.push_centre) - self.push_half, 0.0), PUCKER_DECAY_MM))
+            gaussian(max(abs(hc - self.push_centre) - self.push_half, 0.0), PUCKER_DECAY_MM))
         for _ in range(30):
             ratio = self.width / (2 * (float(self.bare_r(alpha, hc)) + push_c))
             if ratio >= 1:
@@ -105,7 +106,7 @@ class _Mouth:
         """Bare face radius at (θ, h) with the chin moved by the jaw; shapes broadcast."""
         if self.jaw_delta == 0.0:
             return _face_base(theta, h, self.p.head_radius_mm)
-        u = (self.jaw_delta * _g(theta, JAW_THETA) * 0.25 * (1 - np.tanh((h - self.p.corner_lift_mm) / JAW_BAND_MM))
+        u = (self.jaw_delta * gaussian(theta, JAW_THETA) * 0.25 * (1 - np.tanh((h - self.p.corner_lift_mm) / JAW_BAND_MM))
              * (1 + np.tanh((h - NECK_MM) / NECK_BAND_MM)))
         return _face_base(theta, h + u, self.p.head_radius_mm)
 
@@ -136,7 +137,7 @@ class _Mouth:
         if not self.push:
             return np.zeros(np.broadcast_shapes(theta.shape, h.shape))
         lateral = np.exp(-0.5 * (theta / (PUCKER_WIDTH * self.alpha)) ** 2)
-        return self.push * lateral * _g(np.clip(np.abs(h - self.push_centre) - self.push_half, 0.0, None),
+        return self.push * lateral * gaussian(np.clip(np.abs(h - self.push_centre) - self.push_half, 0.0, None),
                                         PUCKER_DECAY_MM)
 
     # --- sections
@@ -215,6 +216,7 @@ class _Mouth:
                               f"for these lips), got {self.p.inner_depth_mm:g}")
 
 
-def _cyl_to_world(rho, theta, h) -> np.ndarray:
+def cyl_to_world(rho, theta, h) -> np.ndarray:
+    """(..., 3) points (x, y, z) from cylindrical (ρ, θ, h) about the y axis (θ = atan2(x, z))."""
     rho, theta, h = np.broadcast_arrays(rho, theta, h)
     return np.stack([rho * np.sin(theta), h, rho * np.cos(theta)], -1)

@@ -103,7 +103,8 @@ TEXTURE_SIZE = (900, 1440)  #: (H, W) pixels: 5 px/mm in z, 6 px/degree in θ
 
 
 # --------------------------------------------------------------------------- parameters
-_RANGES = {  # allowed (not sampled) ranges, for validation
+#: Allowed (not sampled) ranges of the :class:`SpeakerParams` fields, for validation.
+PARAM_RANGES = {
     "mouth_width_mm": (20.0, 90.0), "upper_lip_height_mm": (2.0, 20.0), "lower_lip_height_mm": (2.0, 20.0),
     "upper_lip_protrusion_mm": (0.5, 10.0), "lower_lip_protrusion_mm": (0.5, 10.0), "bow_depth_mm": (0.0, 5.0),
     "opening_mm": (0.0, 25.0), "head_radius_mm": (50.0, 150.0), "inner_depth_mm": (6.0, 30.0),
@@ -151,7 +152,7 @@ class SpeakerParams:
         if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
             raise ConfigError(f"seed: expected an integer >= 0, got {self.seed!r}")
         self.seed = int(self.seed)
-        for name, (lo, hi) in _RANGES.items():
+        for name, (lo, hi) in PARAM_RANGES.items():
             value = getattr(self, name)  # a number (not a bool, not a string)
             if isinstance(value, (bool, str, bytes)) or not isinstance(value, numbers.Real):
                 raise ConfigError(f"{name}: expected a number in [{lo:g}, {hi:g}], got {value!r}")
@@ -191,7 +192,8 @@ class SpeakerParams:
 ARTICULATION_NAMES = ("opening_mm", "spread", "protrusion_mm", "jaw_mm")
 
 
-_ART_RANGES = {"opening_mm": (-5.0, 25.0), "spread": (-0.3, 0.3), "protrusion_mm": (0.0, 6.0),
+#: Allowed ranges of the :class:`Articulation` fields.
+ARTICULATION_RANGES = {"opening_mm": (-5.0, 25.0), "spread": (-0.3, 0.3), "protrusion_mm": (0.0, 6.0),
                "jaw_mm": (0.0, 25.0)}
 
 
@@ -214,7 +216,7 @@ class Articulation:
     jaw_mm: float = 0.0
 
     def __post_init__(self):
-        for name, (lo, hi) in _ART_RANGES.items():
+        for name, (lo, hi) in ARTICULATION_RANGES.items():
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, numbers.Real):
                 raise ConfigError(f"{name}: expected a number in [{lo:g}, {hi:g}], got {value!r}")
@@ -248,18 +250,21 @@ class Articulation:
         return np.array([getattr(self, n) for n in ARTICULATION_NAMES], dtype=np.float64)
 
 
-def _check_params(params) -> SpeakerParams:
+def check_params(params) -> SpeakerParams:
+    """``params`` (None: the defaults) as a SpeakerParams, else a ConfigError naming it."""
     params = SpeakerParams() if params is None else params
     if not isinstance(params, SpeakerParams):
         raise ConfigError(f"params: expected a SpeakerParams, got {type(params).__name__}")
     return params
 
 
-def _check_articulation(art, name: str = "articulation") -> Articulation:
+def check_articulation(art, name: str = "articulation") -> Articulation:
+    """``art`` when it is an Articulation, else a ConfigError naming ``name``."""
     if not isinstance(art, Articulation):
         raise ConfigError(f"{name}: expected an Articulation, got {type(art).__name__}")
     return art
 
 
-def _axis_array() -> np.ndarray:
+def axis_array() -> np.ndarray:
+    """(3, 3) float64 rows: the scanner axis origin, its direction and the face's front."""
     return np.array([AXIS_ORIGIN, AXIS_DIRECTION, FRONT], dtype=np.float64)

@@ -9,9 +9,9 @@ from typing import Sequence
 import numpy as np
 
 from ...errors import ConfigError
-from .mouth import _Mouth
-from .params import Articulation, SpeakerParams, _axis_array, _check_articulation, _check_params
-from .topology import _grid_vertices, _paths, _topology
+from .mouth import MouthGeometry
+from .params import Articulation, SpeakerParams, axis_array, check_articulation, check_params
+from .topology import grid_vertices, contour_paths, grid_topology
 
 log = logging.getLogger(__name__)
 
@@ -33,26 +33,26 @@ def synth_face(params: SpeakerParams,
     ``faces`` and ``paths`` are the same for every articulation of a speaker (the same V, F and
     indices), and ``faces`` for every speaker; ``verts`` equals ``make_speaker(params, art).gt``'s.
     """
-    params = _check_params(params)
-    art = _check_articulation(art, "art")
-    topo = _topology()
-    m = _Mouth(params, art)
-    verts = _grid_vertices(m).reshape(-1, 3)[topo.used]
-    return verts, topo.faces.copy(), _paths(m.k_inset), _axis_array()
+    params = check_params(params)
+    art = check_articulation(art, "art")
+    topo = grid_topology()
+    m = MouthGeometry(params, art)
+    verts = grid_vertices(m).reshape(-1, 3)[topo.used]
+    return verts, topo.faces.copy(), contour_paths(m.k_inset), axis_array()
 
 
 def articulation_faces(params: SpeakerParams, articulations: Sequence[Articulation]) -> np.ndarray:
     """``(T, V, 3) float32`` mm: :func:`synth_face` vertices of each of the T articulations."""
-    params = _check_params(params)
+    params = check_params(params)
     arts = list(articulations) if not isinstance(articulations, Articulation) else None
     if arts is None:
         raise ConfigError("articulations: expected a sequence of Articulation, got a single Articulation")
     for i, a in enumerate(arts):
-        _check_articulation(a, f"articulations[{i}]")
-    topo = _topology()
+        check_articulation(a, f"articulations[{i}]")
+    topo = grid_topology()
     out = np.empty((len(arts), len(topo.used), 3), dtype=np.float32)
     for i, a in enumerate(arts):
-        out[i] = _grid_vertices(_Mouth(params, a)).reshape(-1, 3)[topo.used]
+        out[i] = grid_vertices(MouthGeometry(params, a)).reshape(-1, 3)[topo.used]
     return out
 
 

@@ -14,13 +14,13 @@ import trimesh
 from ...errors import ConfigError
 from ...io.outputs import atomic_path, write_text_atomic
 from ..scanner import ScanSettings, virtual_scan
-from .mouth import _Mouth, _cyl_to_world
+from .mouth import MouthGeometry, cyl_to_world
 from .params import (
-    AXIS_DIRECTION, AXIS_ORIGIN, Articulation, CONTOUR_FORMAT, FRONT, SpeakerParams, _check_articulation,
-    _check_params,
+    AXIS_DIRECTION, AXIS_ORIGIN, Articulation, CONTOUR_FORMAT, FRONT, SpeakerParams, check_articulation,
+    check_params,
 )
-from .texture import _texture
-from .topology import _contour_columns, _contour_rows, _grid_vertices, _topology
+from .texture import make_texture
+from .topology import contour_columns, contour_rows, grid_vertices, grid_topology
 
 log = logging.getLogger(__name__)
 
@@ -56,7 +56,7 @@ class SynthSpeaker:
     lip_mask: np.ndarray
     lip_inside_mask: np.ndarray
     cavity_mask: np.ndarray
-    _mouth: _Mouth = field(repr=False)
+    _mouth: MouthGeometry = field(repr=False)
 
     @property
     def corner_theta(self) -> tuple[float, float]:
@@ -122,7 +122,7 @@ class SynthSpeaker:
                               f"({-self._mouth.alpha:.4f}, {self._mouth.alpha:.4f}) rad, got {th:.4f}")
         fr = self._mouth.section_frame(np.array([x]))
         rho, h = self._mouth.lip_section(fr, lip, segments=(200, 400, 300, 300))
-        pts = _cyl_to_world(rho[0], th, h[0])
+        pts = cyl_to_world(rho[0], th, h[0])
         seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
         s = np.concatenate([[0.0], np.cumsum(seg)])
         q = np.linspace(0, s[-1], n)
@@ -136,18 +136,18 @@ def make_speaker(params: SpeakerParams | None = None, articulation: Articulation
     the whole speaker (mesh, contours, texture, truth); ``gt`` always has the vertices and
     triangles of :func:`synth_face` for the same speaker and articulation.
     """
-    params = _check_params(params)
-    art = Articulation.from_params(params) if articulation is None else _check_articulation(articulation)
+    params = check_params(params)
+    art = Articulation.from_params(params) if articulation is None else check_articulation(articulation)
     t0 = time.perf_counter()
-    m = _Mouth(params, art)
-    topo = _topology()
-    vgrid = _grid_vertices(m)
+    m = MouthGeometry(params, art)
+    topo = grid_topology()
+    vgrid = grid_vertices(m)
     gt = trimesh.Trimesh(vgrid.reshape(-1, 3)[topo.used], topo.faces.copy(), process=False)
     lip_mask, lip_inside, cavity = (topo.lip_mask.copy(), topo.lip_inside_mask.copy(), topo.cavity_mask.copy())
 
     # --- contours
-    cols_outer, cols_inner = _contour_columns(m.k_inset)
-    rows = _contour_rows(topo)
+    cols_outer, cols_inner = contour_columns(m.k_inset)
+    rows = contour_rows(topo)
     outer_upper = vgrid[cols_outer, rows["outer_upper"]]
     outer_lower = vgrid[cols_outer, rows["outer_lower"]]
     true_iu = vgrid[cols_inner, rows["inner_upper"]]
@@ -167,10 +167,10 @@ def make_speaker(params: SpeakerParams | None = None, articulation: Articulation
     cross = zu_n < zl_n
     mid = 0.5 * (zu_n + zl_n)
     zu_n, zl_n = np.where(cross, mid, zu_n), np.where(cross, mid, zl_n)
-    inner_upper = _cyl_to_world(ru_n, tu_n, zu_n)
-    inner_lower = _cyl_to_world(rl_n, tl_n, zl_n)
+    inner_upper = cyl_to_world(ru_n, tu_n, zu_n)
+    inner_lower = cyl_to_world(rl_n, tl_n, zl_n)
 
-    texture, texture_map = _texture(m, params)
+    texture, texture_map = make_texture(m, params)
     r6 = lambda a: np.round(np.asarray(a, dtype=np.float64), 6).tolist()  # noqa: E731
     contours = {
         "format": CONTOUR_FORMAT, "units": "mm",

@@ -8,7 +8,7 @@ from fractions import Fraction
 import numpy as np
 
 from ...errors import ConfigError
-from .params import ARTICULATION_NAMES, Articulation, SpeakerParams, _ART_RANGES, _check_params
+from .params import ARTICULATION_NAMES, Articulation, SpeakerParams, ARTICULATION_RANGES, check_params
 
 __all__ = ["syllable_track"]
 
@@ -81,7 +81,7 @@ def syllable_track(text: str = "ba ma pa", fps=Fraction(30), params: SpeakerPara
     fps = parse_fps(fps)
     if fps <= 0:
         raise ConfigError(f"fps: expected a positive rate, got {fps}")
-    params = _check_params(params)
+    params = check_params(params)
     gesture = CLOSE_S + max(h for _, h in CONSONANTS.values()) + RELEASE_S + VOWEL_S + OFFSET_S
     if isinstance(syllable_s, bool) or not isinstance(syllable_s, numbers.Real) or not (
             math.isfinite(syllable_s) and gesture <= syllable_s <= 5.0):
@@ -115,7 +115,7 @@ def syllable_track(text: str = "ba ma pa", fps=Fraction(30), params: SpeakerPara
     s = np.where(t1 > t0, (times - t0) / np.where(t1 > t0, t1 - t0, 1.0), 1.0)
     w = (0.5 * (1.0 - np.cos(np.pi * np.clip(s, 0.0, 1.0))))[:, None]
     vals = key_v[seg] * (1.0 - w) + key_v[seg + 1] * w
-    lo = np.array([_ART_RANGES[n][0] for n in ARTICULATION_NAMES])
-    hi = np.array([_ART_RANGES[n][1] for n in ARTICULATION_NAMES])
+    lo = np.array([ARTICULATION_RANGES[n][0] for n in ARTICULATION_NAMES])
+    hi = np.array([ARTICULATION_RANGES[n][1] for n in ARTICULATION_NAMES])
     arts = [Articulation.from_array(np.clip(v, lo, hi)) for v in vals]
     return arts, times, bursts

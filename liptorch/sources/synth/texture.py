@@ -3,11 +3,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from .mouth import _Mouth, _g
+from .mouth import MouthGeometry, gaussian
 from .params import H_RANGE_MM, MOUTH_STEPS, SpeakerParams, TEXTURE_SIZE, THETA_MAX_DEG
 
 
-def _mouth_columns() -> tuple[np.ndarray, np.ndarray]:
+def mouth_columns() -> tuple[np.ndarray, np.ndarray]:
     """Mouth column positions x (sorted, 0 and 1 included) and their step index k (−1 for refined)."""
     k = np.arange(MOUTH_STEPS + 1)
     extra = np.array([0.1, 0.25, 0.5]) / MOUTH_STEPS
@@ -17,7 +17,7 @@ def _mouth_columns() -> tuple[np.ndarray, np.ndarray]:
     return x[order], kk[order]
 
 
-def _texture(m: _Mouth, p: SpeakerParams) -> tuple[np.ndarray, dict]:
+def make_texture(m: MouthGeometry, p: SpeakerParams) -> tuple[np.ndarray, dict]:
     """(H, W, 3) uint8 cylindrical texture and its map; row 0 is the top (z_hi), column 0 θ_lo."""
     H, W = TEXTURE_SIZE
     lo, hi = -THETA_MAX_DEG, THETA_MAX_DEG
@@ -49,7 +49,7 @@ def _texture(m: _Mouth, p: SpeakerParams) -> tuple[np.ndarray, dict]:
 
     # eyebrows, eyes, nostrils
     sl, T, Z = window(-0.7, 0.7, 58, 76)
-    blend(sl, 0.55 * np.exp(-(((np.abs(T) - 0.30) / 0.14) ** 4)) * _g(Z - 67.0, 1.8), (95, 66, 50))
+    blend(sl, 0.55 * np.exp(-(((np.abs(T) - 0.30) / 0.14) ** 4)) * gaussian(Z - 67.0, 1.8), (95, 66, 50))
     reye = p.head_radius_mm * 0.9
     for sgn in (-1, 1):
         sl, T, Z = window(sgn * 0.33 - 0.15, sgn * 0.33 + 0.15, 50, 62)

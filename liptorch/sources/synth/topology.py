@@ -7,17 +7,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .mouth import _Mouth
+from .mouth import MouthGeometry
 from .params import (
     CAVITY_SEGMENTS, CONTOUR_STRIDE, H_RANGE_MM, LIP_SEGMENTS, MOUTH_STEPS, N_FACE_ABOVE, N_FACE_BELOW,
     N_SIDE, THETA_MAX_DEG,
 )
-from .texture import _mouth_columns
+from .texture import mouth_columns
 
 
 # --------------------------------------------------------------------------- the fixed mesh topology
 @dataclass(frozen=True, eq=False)
-class _Topology:
+class GridTopology:
     """The structured grid shared by every synthetic face (all speakers, all articulations).
 
     nt columns (N_SIDE face columns | the mouth columns x ∈ [0, 1] | N_SIDE face columns) × ns
@@ -53,8 +53,8 @@ def _readonly(*arrays):
 
 
 @functools.lru_cache(maxsize=1)
-def _topology() -> _Topology:
-    xm, km = _mouth_columns()
+def grid_topology() -> GridTopology:
+    xm, km = mouth_columns()
     x_all = np.concatenate([np.full(N_SIDE, -1.0), xm, np.full(N_SIDE, 2.0)])
     nt = len(x_all)
     interior = (x_all > 0) & (x_all < 1)
@@ -87,7 +87,7 @@ def _topology() -> _Topology:
     used, inverse = np.unique(tris, return_inverse=True)
     mesh_of_grid = np.full(nt * ns, -1, dtype=np.int64)
     mesh_of_grid[used] = np.arange(len(used))
-    topo = _Topology(x_all=x_all, km=km, interior=interior, mouth_cols=mouth_cols, nt=nt, ns=ns,
+    topo = GridTopology(x_all=x_all, km=km, interior=interior, mouth_cols=mouth_cols, nt=nt, ns=ns,
                      j_lip_l=j_lip_l, j_cav=j_cav, j_lip_u=j_lip_u, j_top=j_top, remap=remap, used=used,
                      mesh_of_grid=mesh_of_grid, faces=inverse.reshape(-1, 3).astype(np.int64),
                      lip_mask=lab_lip.ravel()[used], lip_inside_mask=lab_in.ravel()[used],
@@ -98,10 +98,10 @@ def _topology() -> _Topology:
 
 
 @functools.lru_cache(maxsize=64)
-def _contour_columns(k_inset: int) -> tuple[np.ndarray, np.ndarray]:
+def contour_columns(k_inset: int) -> tuple[np.ndarray, np.ndarray]:
     """Grid columns of the outer contour points (every CONTOUR_STRIDE-th mouth step, 0 … 180) and
     of the inner ones (k_inset … 180 − k_inset, symmetric about the middle step 90)."""
-    topo = _topology()
+    topo = grid_topology()
     col_of_k = {int(k): N_SIDE + i for i, k in enumerate(topo.km) if k >= 0}
     ks_outer = np.arange(0, MOUTH_STEPS + 1, CONTOUR_STRIDE)
     if ks_outer[-1] != MOUTH_STEPS:
@@ -115,22 +115,23 @@ def _contour_columns(k_inset: int) -> tuple[np.ndarray, np.ndarray]:
     return cols
 
 
-def _contour_rows(topo: _Topology) -> dict[str, int]:
+def contour_rows(topo: GridTopology) -> dict[str, int]:
+    """The grid row of each contour path (outer/inner, upper/lower) in ``topo``."""
     m_idx = LIP_SEGMENTS[0] + LIP_SEGMENTS[1]
     return {"outer_upper": topo.j_top - 1, "outer_lower": topo.j_lip_l,
             "inner_upper": topo.j_top - 1 - m_idx, "inner_lower": topo.j_lip_l + m_idx}
 
 
-def _paths(k_inset: int) -> dict[str, np.ndarray]:
+def contour_paths(k_inset: int) -> dict[str, np.ndarray]:
     """The four contour vertex paths ``{key: (n,) int64}`` (mesh indices) for this inner inset.
 
     Outer paths: the vermilion border vertices, right corner (−x) → left corner, the corner
     vertices shared.  Inner paths: the lip margin vertices between the inner corners; at the
     inner corners the margins coincide and both paths use the upper margin's vertex.
     """
-    topo = _topology()
-    cols_outer, cols_inner = _contour_columns(k_inset)
-    rows = _contour_rows(topo)
+    topo = grid_topology()
+    cols_outer, cols_inner = contour_columns(k_inset)
+    rows = contour_rows(topo)
     out = {}
     for key, row in rows.items():
         cols = cols_outer if key.startswith("outer") else cols_inner
@@ -141,9 +142,9 @@ def _paths(k_inset: int) -> dict[str, np.ndarray]:
     return out
 
 
-def _grid_vertices(m: _Mouth) -> np.ndarray:
+def grid_vertices(m: MouthGeometry) -> np.ndarray:
     """(nt, ns, 3) float64 grid points of the face of ``m`` (its speaker and articulation), mm."""
-    topo = _topology()
+    topo = grid_topology()
     hlo, hhi = H_RANGE_MM
     nt, ns = topo.nt, topo.ns
     j_lip_l, j_cav, j_lip_u, j_top = topo.j_lip_l, topo.j_cav, topo.j_lip_u, topo.j_top
