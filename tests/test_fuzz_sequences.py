@@ -451,7 +451,7 @@ def test_render_refuses_bad_arguments(rig, out, capsys, tmp_path):
 def test_render_2997_fps_is_ntsc(rig, tmp_path, capsys, gl):
     from fractions import Fraction
 
-    from liptorch.video.probe import probe
+    from liptorch.video.probing import probe
 
     from liptorch.render.backend import backend_info
 

@@ -539,7 +539,7 @@ def test_backend_fallback_failures_each_give_their_reason(tmp_path):
 
 
 def test_render_to_video(gl, tmp_path):
-    from liptorch.video.probe import probe
+    from liptorch.video.probing import probe
     from liptorch.video.writer import VideoWriter
 
     parts, verts = make_scene()

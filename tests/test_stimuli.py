@@ -74,7 +74,7 @@ def _onset_s(path, thresh=0.1):
 # ---- liptorch render -------------------------------------------------------------------------
 
 def test_cli_render_audio_offset_and_pngs(data, tmp_path, capsys):
-    from liptorch.video.probe import probe
+    from liptorch.video.probing import probe
 
     out = tmp_path / "out.mp4"
     pngs = tmp_path / "pngs"
@@ -102,7 +102,7 @@ def test_cli_render_audio_offset_and_pngs(data, tmp_path, capsys):
 
 
 def test_cli_render_mov_resampled_and_negative_offset(data, tmp_path):
-    from liptorch.video.probe import probe
+    from liptorch.video.probing import probe
 
     out = tmp_path / "out.mov"
     rc = main(["render", str(data["dir"] / "frames.npz"), "-o", str(out), "--audio",
@@ -186,7 +186,7 @@ def test_stimuli_manifest_bad_rows_fail_alone_and_rerun_skips(data, tmp_path, ca
     import socket
 
     from liptorch.render.backend import backend_info
-    from liptorch.video.probe import probe
+    from liptorch.video.probing import probe
 
     d = data["dir"]
     (d / "junk.npz").write_bytes(b"junk")

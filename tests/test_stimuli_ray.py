@@ -160,7 +160,7 @@ GOOD = ["av", "lead40", "silent", "still", "mcgurk", "fly"]
 def test_ray_equals_serial_and_resumes_across_engines(data, scratch, tmp_path, capsys):
     import socket
 
-    from liptorch.video.probe import probe
+    from liptorch.video.probing import probe
 
     manifest = write_manifest(data / "manifest.csv", ROWS)
     out_s, out_r = tmp_path / "serial", tmp_path / "ray"

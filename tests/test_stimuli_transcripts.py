@@ -190,7 +190,7 @@ def test_mcgurk_and_continuum_manifest(files, gl, tmp_path, capsys, monkeypatch)
     TextGrid re-makes exactly the rows that use it."""
     import liptorch.speaking.utterance as utterance
     import liptorch.speech.transcripts as transcripts
-    from liptorch.video.probe import probe
+    from liptorch.video.probing import probe
 
     d = files
     bad_tg = d / "unclosed.TextGrid"

@@ -12,7 +12,7 @@ from liptorch.errors import ConfigError, RenderError
 from liptorch.io.rates import parse_fps
 from liptorch.video.audio import read_audio
 from liptorch.video.png import write_png_sequence
-from liptorch.video.probe import probe
+from liptorch.video.probing import probe
 from liptorch.video.writer import VideoWriter
 from liptorch.video.testsignal import synthetic_audio
 

@@ -7,3 +7,14 @@ that no forward pays for a compiler run; ``LIPTORCH_NATIVE=0`` skips it.
 from . import native as _native
 
 _native.build_if_missing()
+
+from ..exports import lazy_exports  # noqa: E402
+
+_EXPORTS = {
+    "AnimationResult": ".animator", "LipAnimator": ".animator", "run_animation": ".animator",
+    "LabiodentalSettings": ".labiodental",
+}
+
+__all__ = sorted(_EXPORTS)
+
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

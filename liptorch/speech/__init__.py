@@ -2,7 +2,8 @@
 Cohen & Massaro coarticulation and per-frame lip-closure requests, on a frame grid.
 
 Modules: :mod:`.transcripts` (reading), :mod:`.phonesets` (phone → viseme class),
-:mod:`.coarticulation` (trajectories and closure requests), :mod:`.grid` (frame times).
+:mod:`.coarticulation` (trajectories and closure requests), :mod:`.grid` (frame times),
+:mod:`.voice` (a synthetic voice for a transcript).  Names load lazily.
 
 ::
 
@@ -13,14 +14,19 @@ Modules: :mod:`.transcripts` (reading), :mod:`.phonesets` (phone → viseme clas
     F = blend(centres, classes, targets, torch.from_numpy(grid.times()))  # (T, P)
     r = requests(t, 25, classes)                         # r.count closures, r.sealed (T,)
 """
-from .coarticulation import (ClosureRequests, CoarticulationSettings, Dominance, blend,
-                             dominance, requests, segments)
-from .errors import TranscriptError
-from .grid import FrameGrid, frame_count
-from .phonesets import CLASSES, SILENCE, VISEMES, detect_phoneset, visemes
-from .transcripts import Phone, Transcript, read_pho, read_textgrid, read_transcript
+from ..exports import lazy_exports
 
-__all__ = ["CLASSES", "ClosureRequests", "CoarticulationSettings", "Dominance", "FrameGrid",
-           "Phone", "SILENCE", "Transcript", "TranscriptError", "VISEMES", "blend",
-           "detect_phoneset", "dominance", "frame_count", "read_pho", "read_textgrid",
-           "read_transcript", "requests", "segments", "visemes"]
+_EXPORTS = {
+    **dict.fromkeys(["ClosureRequests", "CoarticulationSettings", "Dominance", "blend", "dominance",
+                     "requests", "segments"], ".coarticulation"),
+    "TranscriptError": ".errors",
+    "FrameGrid": ".grid", "frame_count": ".grid",
+    **dict.fromkeys(["CLASSES", "SILENCE", "VISEMES", "detect_phoneset", "visemes"], ".phonesets"),
+    **dict.fromkeys(["Phone", "Transcript", "read_pho", "read_textgrid", "read_transcript"],
+                    ".transcripts"),
+    "VoiceSettings": ".voice", "synthesize_voice": ".voice",
+}
+
+__all__ = sorted(_EXPORTS)
+
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

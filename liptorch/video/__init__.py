@@ -2,7 +2,7 @@
 audio offsets, PNG sequences, and reading a written file back.
 
 Modules: :mod:`.writer` (:class:`VideoWriter`), :mod:`.audio` (loading, resampling, decoding a
-file's audio), :mod:`.png` (PNG sequences), :mod:`.probe` (a file's timing facts),
+file's audio), :mod:`.png` (PNG sequences), :mod:`.probing` (a file's timing facts),
 :mod:`.testsignal` (synthetic bursts for checking audio/video sync).
 
 ::
@@ -16,25 +16,19 @@ Names load lazily (PyAV is imported by the writer, not by this package).
 """
 from __future__ import annotations
 
-import importlib
+from ..exports import lazy_exports
 
 _EXPORTS = {
-    "VideoWriter": "writer",
-    "load_audio": "audio", "read_audio": "audio", "AAC_PRIMING_SAMPLES": "audio",
-    "MAX_AUDIO_OFFSET_MS": "audio",
-    "write_png_sequence": "png",
-    "probe": "probe",
-    "synthetic_audio": "testsignal",
+    "VideoWriter": ".writer",
+    "AAC_PRIMING_SAMPLES": ".audio",
+    "MAX_AUDIO_OFFSET_MS": ".audio",
+    "load_audio": ".audio",
+    "read_audio": ".audio",
+    "write_png_sequence": ".png",
+    "probe": ".probing",
+    "synthetic_audio": ".testsignal",
 }
 
 __all__ = sorted(_EXPORTS)
 
-
-def __getattr__(name: str):
-    if name in _EXPORTS:
-        return getattr(importlib.import_module(f".{_EXPORTS[name]}", __name__), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-def __dir__():
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

@@ -1,5 +1,5 @@
 """Stimulus video files: H.264 MP4 (AAC audio) or MOV (PCM audio).  Audio loading is in
-:mod:`.audio`, PNG sequences in :mod:`.png`, reading a file back in :mod:`.probe`.
+:mod:`.audio`, PNG sequences in :mod:`.png`, reading a file back in :mod:`.probing`.
 
 Timing rules (what the tests prove with :func:`probe` and by decoding):
 
