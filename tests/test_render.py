@@ -424,6 +424,28 @@ def test_vertex_normals_area_weighted():
     np.testing.assert_allclose(n[0], np.array([0, 1, 1]) / np.sqrt(2), atol=1e-6)
 
 
+def test_normal_sums_equal_the_geometry_routine():
+    """The renderer's numpy normals (one sparse product) are the torch routine's, to float32
+    rounding: on a random closed-ish mesh, with unused trailing vertices (zero normals)."""
+    import torch
+
+    from liptorch.geometry.surface import vertex_normal_sums
+    from liptorch.render.lighting import NormalSums
+
+    rng = np.random.default_rng(3)
+    v = rng.normal(size=(300, 3)).astype(np.float32)
+    faces = rng.integers(0, 280, size=(900, 3))
+    want = vertex_normal_sums(torch.from_numpy(v)[None], torch.from_numpy(faces))[0].numpy()
+    got = NormalSums(faces)(v)
+    assert got.dtype == np.float32 and got.shape == (300, 3)
+    np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-5 * np.abs(want).max())
+    assert not got[280:].any()
+    unit = vertex_normals(v, NormalSums(faces, 300))
+    np.testing.assert_allclose(unit, vertex_normals(v, faces), atol=1e-7)
+    with pytest.raises(ConfigError, match="at least 300 vertices"):
+        NormalSums(faces, 300)(v[:200])
+
+
 def test_settings_validation():
     with pytest.raises(ConfigError, match="camera"):
         RenderSettings(camera="top")

@@ -4,29 +4,71 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from ..geometry.surface import vertex_normal_sums
-from ..geometry.surface import vertex_normals as surface_vertex_normals
+from ..errors import ConfigError
 
-__all__ = ["shade", "vertex_normals", "part_normals"]
+__all__ = ["NormalSums", "shade", "vertex_normals", "part_normals"]
 
 
-def vertex_normals(verts: np.ndarray, faces: np.ndarray | torch.Tensor) -> np.ndarray:
-    """Area-weighted unit vertex normals of a numpy mesh: verts (V, 3) float, faces (F, 3) int (or
-    an int64 tensor, kept by the renderer) → (V, 3) float32.
+class NormalSums:
+    """Per-vertex sums of a fixed triangle list's area-weighted normals, in numpy.
 
-    The numpy side of :func:`liptorch.geometry.surface.vertex_normals`, the one vertex-normal
-    routine.  Vertices used by no triangle (or only degenerate ones) get a zero normal.
+    faces: (F, 3) int triangles over ``n_verts`` vertices (numpy, or an int64 tensor).  Built
+    once per mesh part (the vertex → triangle incidence as a sparse (V, F) matrix); calling it
+    on (V, 3) vertices gives the (V, 3) float32 sums of the triangles' normals of length
+    2 × area, the same quantity as :func:`liptorch.geometry.surface.vertex_normal_sums` (summed in
+    another order: equal to float32 rounding).  The renderer's per-frame path: one sparse
+    product, no torch (whose intra-op threads spin against the GL rasteriser's and cost more
+    than the arithmetic here).
     """
-    v = torch.from_numpy(np.ascontiguousarray(verts, dtype=np.float32))
-    f = faces if isinstance(faces, torch.Tensor) else torch.from_numpy(np.ascontiguousarray(faces, dtype=np.int64))
-    with torch.no_grad():
-        return surface_vertex_normals(v[None], f)[0].numpy()
+
+    def __init__(self, faces: np.ndarray | torch.Tensor, n_verts: int | None = None):
+        if isinstance(faces, torch.Tensor):
+            faces = faces.detach().cpu().numpy()
+        f = np.ascontiguousarray(faces, dtype=np.int64)
+        if f.ndim != 2 or f.shape[1] != 3:
+            raise ConfigError(f"faces: expected an (F, 3) integer array, got shape {f.shape}")
+        n = int(f.max()) + 1 if n_verts is None else int(n_verts)
+        import scipy.sparse
+
+        self.n_verts = n
+        self._corners = [np.ascontiguousarray(f[:, k]) for k in range(3)]
+        cols = np.repeat(np.arange(len(f)), 3)
+        self._incidence = scipy.sparse.csr_matrix(
+            (np.ones(f.size, dtype=np.float32), (f.ravel(), cols)), shape=(n, len(f)))
+
+    def __call__(self, verts: np.ndarray) -> np.ndarray:
+        """verts (V, 3) float → (V, 3) float32 unnormalised area-weighted normals."""
+        v = np.asarray(verts, dtype=np.float32)
+        if v.shape[0] < self.n_verts:
+            raise ConfigError(f"verts: expected at least {self.n_verts} vertices, got {v.shape[0]}")
+        v0, v1, v2 = (np.take(v, i, axis=0) for i in self._corners)
+        a, b = v1 - v0, v2 - v0
+        fn = np.empty_like(a)
+        fn[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
+        fn[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
+        fn[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+        n = np.asarray(self._incidence @ fn, dtype=np.float32)
+        if len(n) < len(v):  # vertices past the triangles' largest index belong to none
+            n = np.concatenate([n, np.zeros((len(v) - len(n), 3), np.float32)])
+        return n
 
 
-def _faces_tensor(faces) -> torch.Tensor:
-    if isinstance(faces, torch.Tensor):
-        return faces
-    return torch.from_numpy(np.ascontiguousarray(faces, dtype=np.int64))
+def _unit(n: np.ndarray) -> np.ndarray:
+    return n / np.sqrt((n * n).sum(-1, keepdims=True) + np.float32(1e-30))
+
+
+def _normal_sums(faces) -> NormalSums:
+    return faces if isinstance(faces, NormalSums) else NormalSums(faces)
+
+
+def vertex_normals(verts: np.ndarray, faces: np.ndarray | torch.Tensor | NormalSums) -> np.ndarray:
+    """Area-weighted unit vertex normals of a numpy mesh: verts (V, 3) float, faces (F, 3) int
+    (or an int64 tensor, or a :class:`NormalSums` the renderer keeps per part) → (V, 3) float32.
+
+    The numpy side of :func:`liptorch.geometry.surface.vertex_normals` (equal to float32
+    rounding).  Vertices used by no triangle (or only degenerate ones) get a zero normal.
+    """
+    return _unit(_normal_sums(faces)(verts))
 
 
 def part_normals(verts: list, faces: list, keys: list, sources: list | None = None,
@@ -35,7 +77,7 @@ def part_normals(verts: list, faces: list, keys: list, sources: list | None = No
     unit normals.
 
     verts: per part ``(V_i, 3)`` vertices; faces: per part ``(F_i, 3)`` int triangles the
-    normals are made from (numpy or int64 tensors); keys: per part None or ``(V_i,) int64``
+    normals are made from (numpy or int64 tensors, or their :class:`NormalSums`); keys: per part None or ``(V_i,) int64``
     shading keys; sources: per part whether its normals make the shared normals (default:
     every part); blends: per part None or ``(rows, a, b, w)`` (int (K,), int (K,), int (K,),
     float (K,)): vertex ``rows[k]`` takes the normal interpolated along the segment between the
@@ -62,12 +104,9 @@ def part_normals(verts: list, faces: list, keys: list, sources: list | None = No
         if i not in keyed and blends[i] is None:
             out.append(vertex_normals(v, f))
             continue
-        vt = torch.from_numpy(np.ascontiguousarray(v, dtype=np.float32))
-        with torch.no_grad():
-            n = vertex_normal_sums(vt[None], _faces_tensor(f))[0]
-            # exactly what vertex_normals gives (the same operations) for the other vertices
-            unit = (n / torch.sqrt((n * n).sum(-1, keepdim=True) + 1e-30)).numpy()
-        n = n.numpy().astype(np.float64)
+        n = _normal_sums(f)(v)
+        unit = _unit(n)  # exactly what vertex_normals gives (the same operations) elsewhere
+        n = n.astype(np.float64)
         if blends[i] is not None:
             rows, a, b, w = blends[i]
             m = unit[a].astype(np.float64) * (1.0 - w)[:, None] + unit[b].astype(np.float64) * w[:, None]
@@ -107,11 +146,12 @@ def part_normals(verts: list, faces: list, keys: list, sources: list | None = No
     return out
 
 
-def shade(base: np.ndarray, v: np.ndarray, faces: torch.Tensor, eye: np.ndarray, light: np.ndarray, settings,
+def shade(base: np.ndarray, v: np.ndarray, faces: np.ndarray | NormalSums, eye: np.ndarray, light: np.ndarray, settings,
           double_sided: bool, normals: np.ndarray | None = None) -> np.ndarray:
     """The CPU lighting of one part: (V, 3) float32 lit colour.
 
-    base: (V, 3) float32 colours; v: (V, 3) float32 vertices (mm); faces: (F, 3) int64;
+    base: (V, 3) float32 colours; v: (V, 3) float32 vertices (mm); faces: (F, 3) int64 (or
+    their :class:`NormalSums`);
     eye: (3,) camera position; light: (3,) unit key-light direction; settings: the
     :class:`~liptorch.render.scene.RenderSettings` (key intensity, ambient, specular, shininess,
     rim); double_sided: light back faces as front faces; normals: (V, 3) unit shading normals

@@ -33,7 +33,7 @@ import torch
 
 from ..errors import ConfigError, RenderError
 from .backend import gl_errors, select_backend
-from .lighting import part_normals, shade
+from .lighting import NormalSums, part_normals, shade
 from .scene import RenderSettings, camera_pose
 
 log = logging.getLogger(__name__)
@@ -119,11 +119,11 @@ class _PartState:
     part: RenderPart
     faces: np.ndarray          # (F, 3) int64
     base: np.ndarray           # (V, 3) float32 base colour
-    faces_t: torch.Tensor      # (F, 3) int64, the faces as the vertex-normal routine takes them
+    normal_sums: NormalSums    # the vertex-normal sums of ``faces`` (built once)
     buf: np.ndarray            # (V, stride) float32 interleaved vertex data, as on the GPU
     color_col: int             # first column of color_0 in buf
     keys: np.ndarray | None = None  # (V,) int64 shading keys (RenderPart.normal_keys)
-    normal_faces_t: torch.Tensor | None = None  # (G, 3) int64, RenderPart.normal_faces
+    normal_faces_sums: NormalSums | None = None  # those of RenderPart.normal_faces
     blend: tuple | None = None  # (rows, a, b, w) of RenderPart.normal_blend
     primitive: Any = None
     uploads: int = field(default=0)
@@ -303,7 +303,7 @@ class FaceRenderer:
                 raise ConfigError(f"parts[{i}].normal_faces: expected a non-empty (G, 3) integer "
                                   f"array of indices in 0..{n - 1}, got shape {nf.shape} dtype "
                                   f"{nf.dtype}")
-            nft = torch.from_numpy(np.ascontiguousarray(nf, dtype=np.int64))
+            nft = NormalSums(nf, n)
         blend = None
         if part.normal_blend is not None:
             bl = _as_numpy(part.normal_blend)
@@ -320,8 +320,8 @@ class FaceRenderer:
                                   f"{w.min():g}..{w.max():g}")
             blend = (idx[:, 0], idx[:, 1], idx[:, 2], w)
         return _PartState(part=part, faces=faces, base=base,
-                          faces_t=torch.from_numpy(np.ascontiguousarray(faces, dtype=np.int64)), buf=buf,
-                          color_col=cols, keys=keys, normal_faces_t=nft, blend=blend)
+                          normal_sums=NormalSums(faces, n), buf=buf,
+                          color_col=cols, keys=keys, normal_faces_sums=nft, blend=blend)
 
     def _make_primitive(self, st: _PartState):
         pr = self._pyrender
@@ -381,7 +381,7 @@ class FaceRenderer:
         """(V, 3) float32 lit colour of one part (written into the colour columns of st.buf)."""
         if self.settings.shading == "unlit":
             return st.base
-        return shade(st.base, v, st.faces_t, self._eye, self._light_world, self.settings,
+        return shade(st.base, v, st.normal_sums, self._eye, self._light_world, self.settings,
                      st.part.double_sided, normals)
 
     # ---- per-frame ---------------------------------------------------------------------------
@@ -462,10 +462,10 @@ class FaceRenderer:
             self._renderer._platform.make_current()
             normals = [None] * len(verts)
             if self.settings.shading != "unlit" and any(
-                    st.keys is not None or st.normal_faces_t is not None or st.blend is not None
+                    st.keys is not None or st.normal_faces_sums is not None or st.blend is not None
                     for st in self._states):
                 normals = part_normals(
-                    verts, [st.faces_t if st.normal_faces_t is None else st.normal_faces_t
+                    verts, [st.normal_sums if st.normal_faces_sums is None else st.normal_faces_sums
                             for st in self._states],
                     [st.keys for st in self._states],
                     [bool(st.part.normal_source) for st in self._states],
