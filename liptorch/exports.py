@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import importlib
 import sys
-from typing import Callable, Mapping
+from collections.abc import Callable, Mapping
 
 __all__ = ["lazy_exports"]
 

@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import json
 
-from ..io.outputs import output_group, write_text_atomic
 
 
 def add_parser(sub) -> None:
@@ -31,6 +30,8 @@ PLOT_SUFFIXES = (".png", ".pdf", ".svg")
 
 
 def run(a) -> None:
+    from ..io.outputs import output_group, write_text_atomic
+
     import torch
 
     from ._common import check_number

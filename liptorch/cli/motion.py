@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import time
 
-from tqdm import tqdm
 
 
 def add_parser(sub) -> None:
@@ -15,6 +14,8 @@ def add_parser(sub) -> None:
 
 
 def run(a) -> None:
+    from tqdm import tqdm
+
     from ..motion.pca import fit_motion, save_motion
     from ..io.outputs import check_output_file
     from ..io.postureset import load_postures

@@ -12,7 +12,6 @@ import math
 import time
 from pathlib import Path
 
-from tqdm import tqdm
 
 #: default viseme posture weight, per random posture: W = 0.5 × count (100 for 200 postures)
 DEFAULT_VISEME_WEIGHT_SHARE = 0.5
@@ -40,6 +39,8 @@ def add_parser(sub) -> None:
 
 
 def run(a) -> None:
+    from tqdm import tqdm
+
     from ..errors import ConfigError
     from ..sources.ict import ICTModel
     from ..io.outputs import check_output_file

@@ -13,9 +13,8 @@ import math
 import re
 from pathlib import Path
 
-from tqdm import tqdm
 
-from ..media.stimulus import CAMERAS
+from ..render.cameras import CAMERAS
 
 
 def size(text: str) -> tuple[int, int]:
@@ -48,6 +47,8 @@ def add_parser(sub) -> None:
 
 
 def run(a) -> None:
+    from tqdm import tqdm
+
     from ..errors import ConfigError
     from ..render.backend import backend_info
     from ..speaking.framesfile import load_frames

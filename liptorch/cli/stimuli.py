@@ -18,7 +18,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from tqdm import tqdm
 
 from .render import size
 
@@ -57,6 +56,8 @@ def add_parser(sub) -> None:
 
 
 def run(a) -> None:
+    from tqdm import tqdm
+
     from ..io.outputs import check_output_dir
     from ..io.rates import parse_fps
     from ..errors import ConfigError, LiptorchError

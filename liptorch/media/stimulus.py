@@ -15,6 +15,7 @@ import numpy as np
 from ..errors import ConfigError, RenderError
 from ..io.outputs import TMP_PREFIX, check_output_dir, check_output_file, signals_deferred, sweep_stale
 from ..io.rates import MAX_FRAMES
+from ..render.cameras import CAMERAS
 from ..speaking.framesfile import FramesFile, load_frames
 
 log = logging.getLogger(__name__)
@@ -22,7 +23,6 @@ log = logging.getLogger(__name__)
 __all__ = ["CAMERAS", "VideoResult", "VideoSettings", "output_frame_map", "render_video"]
 
 
-CAMERAS = ("front", "three-quarter", "profile")
 
 
 # --------------------------------------------------------------------------------------------

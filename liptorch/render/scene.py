@@ -9,11 +9,9 @@ import numpy as np
 
 from ..errors import ConfigError
 from ..settings import check_float
+from .cameras import NAMED_CAMERAS
 
 __all__ = ["RenderSettings", "camera_pose"]
-
-
-_NAMED_CAMERAS = {"front": 0.0, "three-quarter": 45.0, "profile": 90.0}
 
 
 _SHADING_MODES = ("smooth", "unlit")
@@ -93,8 +91,8 @@ class RenderSettings:
                 or any(isinstance(v, bool) for v in np.ravel(np.asarray(self.background, dtype=object)))):
             raise ConfigError(f"background: expected 3 numbers in [0, 1], got {self.background!r}")
         if isinstance(self.camera, str):
-            if self.camera not in _NAMED_CAMERAS:
-                raise ConfigError(f"camera: expected one of {tuple(_NAMED_CAMERAS)}, a number "
+            if self.camera not in NAMED_CAMERAS:
+                raise ConfigError(f"camera: expected one of {tuple(NAMED_CAMERAS)}, a number "
                                   f"(azimuth deg) or a 4x4 pose, got {self.camera!r}")
         elif isinstance(self.camera, (int, float)) and not isinstance(self.camera, bool):
             if not math.isfinite(self.camera):
@@ -152,7 +150,7 @@ def camera_pose(settings: RenderSettings, center: np.ndarray, radius: float) -> 
     """(4, 4) camera-to-world pose for ``settings.camera`` looking at the framing target."""
     if not isinstance(settings.camera, (str, int, float)):
         return np.asarray(settings.camera, dtype=np.float64)
-    az = _NAMED_CAMERAS[settings.camera] if isinstance(settings.camera, str) else settings.camera
+    az = NAMED_CAMERAS[settings.camera] if isinstance(settings.camera, str) else settings.camera
     az, el = math.radians(float(az)), math.radians(float(settings.elevation_deg))
     dist = _camera_distance(settings, radius)
     direction = np.array([math.sin(az) * math.cos(el), math.sin(el), math.cos(az) * math.cos(el)])
