@@ -23,7 +23,7 @@ def test_accepted(value, want):
 
 
 def test_just_outside_the_ntsc_snap_is_kept():
-    # probe of NTSC_SNAP: 29.95 is 0.02 from 29.97003 and is taken as given
+    # probe of SNAP_REL: 29.95 is 0.07 % from 29.97003 (0.17 % from 30) and is taken as given
     assert parse_fps(29.95) == Fraction(2995, 100)
 
 
@@ -44,3 +44,18 @@ def test_refused_showing_the_actual_value(value, shown):
 def test_name_and_error_class():
     with pytest.raises(FrameInputError, match=r"^frames file x: fps: .*got 0\.001"):
         parse_fps(0.001, "frames file x: fps", FrameInputError)
+
+
+def test_one_snapping_rule_for_given_and_inferred_rates():
+    """parse_fps (a rate as given) and fps_from_rate (a rate inferred from time stamps) snap by
+    the same rule: within SNAP_REL of a standard rate, else to the millisecond."""
+    from liptorch.io.rates import SNAP_REL, STANDARD_FPS, snap_fps
+    from liptorch.motion.sequences import fps_from_rate
+
+    for x in np.arange(1.0, 130.0, 0.0007):
+        assert fps_from_rate(float(x)) == parse_fps(float(x)), x
+    for f in STANDARD_FPS:
+        for sign in (-1, 1):
+            inside, outside = float(f) * (1 + sign * 0.9 * SNAP_REL), float(f) * (1 + sign * 1.1 * SNAP_REL)
+            assert snap_fps(inside) == f and parse_fps(inside) == f
+            assert snap_fps(outside) != f and parse_fps(outside) != f  # (24 and 24000/1001 are 0.1 % apart)

@@ -1,4 +1,4 @@
-"""``liptorch fit``: adapt the lip model to a speaker's scan (seed section 3)."""
+"""``liptorch fit``: adapt the lip model to a speaker's scan (the ATR method, section 3)."""
 from __future__ import annotations
 
 import json
@@ -13,10 +13,11 @@ def add_parser(sub) -> None:
     p.add_argument("-o", "--output", required=True, help="speaker file (.pt)")
     p.add_argument("--optimizer", choices=("autograd", "nelder-mead"), default="autograd")
     p.add_argument("--depth-mm", type=float, default=12.0)
-    p.add_argument("--prior", choices=("learned", "seed"), default="learned",
+    p.add_argument("--prior", choices=("learned", "atr", "seed"), default="learned",
                    help="what the lips are where the scan cannot see: 'learned' (the default: the learned lip "
                         "prior's mean control points and its conditional pull on the inside of the mouth) or "
-                        "'seed' (the seed's fixed MRI-drawn profile and an isotropic pull toward it)")
+                        "'atr' (the ATR method's fixed MRI-drawn profile and an isotropic pull toward it; "
+                        "'seed' is the old spelling)")
     p.add_argument("--texture", help="the scan's cylindrical texture image (PNG), kept in the speaker file")
     p.add_argument("--report", help="write the fit report (JSON)")
     p.add_argument("--plot", help="write a figure of the fit (PNG)")
@@ -54,7 +55,8 @@ def run(a) -> None:
                 raise ConfigError(f"{arg}: expected a file other than the other outputs, got {path}")
             outs.add(p.resolve())
     check_number("--depth-mm", a.depth_mm, 0.0, 100.0, lo_open=True)
-    config = LipConfig(depth_mm=a.depth_mm, control_prior=a.prior)
+    # LipConfig (and the speaker file) keep the value 'seed' for the ATR method's profile
+    config = LipConfig(depth_mm=a.depth_mm, control_prior="learned" if a.prior == "learned" else "seed")
     settings = FitSettings(optimizer=a.optimizer, prior="learned" if a.prior == "learned" else "fixed")
     contours = load_contours(a.contours)
     scan = load_scan(a.scan, a.scan_units)

@@ -11,7 +11,9 @@ def add_parser(sub) -> None:
     s = sub.add_parser("ict", help="build an ICT Face Model face and its lip contours")
     s.add_argument("--npz", help="packed ict_face_dev.npz")
     s.add_argument("--facekit", help="ICT-FaceKit checkout (FaceXModel/*.obj)")
-    s.add_argument("--seed", type=int, default=None, help="identity seed (0 or none: the neutral identity)")
+    s.add_argument("--identity-seed", "--seed", dest="identity_seed", type=int, default=None,
+                   help="which ICT identity: a seed of the identity weights (0 or none: the neutral "
+                        "identity; --seed is the old spelling)")
     s.add_argument("--expr", type=parse_expr, nargs="*", metavar="NAME=W",
                    help="expression weights in [0, 1] (ARKit blendshapes), e.g. jawOpen=0.3")
     s.add_argument("--pack", metavar="NPZ",
@@ -34,7 +36,7 @@ def run(a) -> None:
     for name in ("face.ply", "gt.ply", "contours.json"):
         check_output_file(out / name, arg="-o")
     pack = check_output_file(a.pack, arg="--pack", suffixes=(".npz",)) if a.pack else None
-    check_seed("--seed", a.seed)
+    check_seed("--identity-seed", a.identity_seed)
     expressions = {}
     for name, w in a.expr or []:
         if not (math.isfinite(w) and EXPR_RANGE[0] <= w <= EXPR_RANGE[1]):
@@ -45,7 +47,7 @@ def run(a) -> None:
         expressions[name] = w
     model = ICTModel.from_npz(a.npz) if a.npz else ICTModel.from_facekit(a.facekit)
     with output_folder(out):  # all files or none
-        paths = write_ict(model, out, seed=a.seed, expressions=expressions,
+        paths = write_ict(model, out, seed=a.identity_seed, expressions=expressions,
                           smoothing=ContourSmoothing(enabled=not a.raw_contours))
     if pack is not None:
         paths["pack"] = model.save_npz(pack)

@@ -22,11 +22,12 @@ def add_parser(sub) -> None:
     src = s.add_mutually_exclusive_group(required=True)
     src.add_argument("--ict-npz", help="packed ICT Face Model npz (e.g. ict_face_dev.npz)")
     src.add_argument("--facekit", help="ICT-FaceKit checkout (FaceXModel/*.obj)")
-    s.add_argument("--seed", type=int, default=None,
-                   help="identity seed, as for `liptorch ict --seed` (0 or none: neutral identity)")
+    s.add_argument("--identity-seed", "--seed", dest="identity_seed", type=int, default=None,
+                   help="which ICT identity, as for `liptorch ict --identity-seed` (0 or none: the "
+                        "neutral identity; --seed is the old spelling)")
     s.add_argument("--count", type=int, default=200, help="number of postures (posture 0 is neutral)")
     s.add_argument("--rng-seed", type=int, default=None,
-                   help="seed of the expression mixes (default: from --seed)")
+                   help="seed of the random expression mixes (default: from --identity-seed)")
     s.add_argument("--visemes", nargs="?", const="", default=None, metavar="TABLE.json",
                    help="append a posture per viseme target (the default table, or TABLE.json)")
     s.add_argument("--viseme-weight", type=float, default=None, metavar="W",
@@ -76,7 +77,7 @@ def run(a) -> None:
                           f"limit of a posture set), got {a.count}")
     # progress bars only on a terminal (disable=None), so piped stderr keeps one-line errors
     with tqdm(total=a.count, unit="posture", desc="postures", leave=False, disable=None) as bar:
-        ps = ict_postures(model, a.seed, a.count, rng_seed=a.rng_seed, progress=bar.update,
+        ps = ict_postures(model, a.identity_seed, a.count, rng_seed=a.rng_seed, progress=bar.update,
                           smoothing=ContourSmoothing(enabled=not a.raw_contours))
     n_random = ps.n_postures
     if table is not None:
@@ -93,6 +94,6 @@ def run(a) -> None:
         visemes = (f" + {ps.n_postures - n_random} viseme postures of weight "
                    f"{float(ps.weights[-1]):g}")
     print(f"wrote {path}: {n_random} postures{visemes} of {ps.n_vertices} vertices "
-          f"(identity seed {a.seed}, {int(active[1:].min()) if n_random > 1 else 0}-"
+          f"(identity seed {a.identity_seed}, {int(active[1:].min()) if n_random > 1 else 0}-"
           f"{int(active.max())} expressions each), {size_mb:.1f} MB, "
           f"{time.perf_counter() - t0:.1f} s")

@@ -18,7 +18,8 @@ def add_parser(sub) -> None:
     s.add_argument("--dtheta-deg", type=float, default=0.7)
     s.add_argument("--dz-mm", type=float, default=0.6)
     s.add_argument("--noise-mm", type=float, default=0.1)
-    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--rng-seed", "--seed", dest="rng_seed", type=int, default=0,
+                   help="seed of the range noise (--seed is the old spelling)")
     s.set_defaults(func=run)
 
 
@@ -40,10 +41,10 @@ def run(a) -> None:
     check_number("--dtheta-deg", a.dtheta_deg, 0.0, 90.0, lo_open=True)
     check_number("--dz-mm", a.dz_mm, 0.0, 1000.0, lo_open=True)
     check_number("--noise-mm", a.noise_mm, 0.0, MAX_NOISE_MM)
-    check_seed("--seed", a.seed)
+    check_seed("--rng-seed", a.rng_seed)
     mesh = read_mesh(a.mesh, "mesh")
     settings = ScanSettings(axis_origin=a.axis_origin, axis_direction=a.axis_direction, front=a.front,
-                            dtheta_deg=a.dtheta_deg, dz_mm=a.dz_mm, noise_mm=a.noise_mm, seed=a.seed)
+                            dtheta_deg=a.dtheta_deg, dz_mm=a.dz_mm, noise_mm=a.noise_mm, seed=a.rng_seed)
     t0 = time.perf_counter()
     image = virtual_scan(mesh, settings)
     if out.suffix.lower() == ".npz":

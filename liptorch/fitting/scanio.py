@@ -28,6 +28,7 @@ import trimesh
 
 from ..geometry.contours import UNITS
 from ..errors import ScanError
+from ..io.text import read_bytes
 
 MESH_SUFFIXES = (".ply", ".obj", ".stl", ".off")
 #: Largest mesh file read (bytes).
@@ -79,18 +80,7 @@ def read_mesh(path: str | os.PathLike, what: str = "mesh", units: str = "mm") ->
     suffix = path.suffix.lower()
     if suffix not in MESH_SUFFIXES:
         raise ScanError(f"{label}: expected a mesh file ending in {' '.join(MESH_SUFFIXES)}, got {path.name!r}")
-    try:
-        size = path.stat().st_size
-        if path.is_dir():
-            raise ScanError(f"{label}: expected a mesh file, got a folder")
-        if size > MAX_FILE_BYTES:
-            raise ScanError(f"{label}: expected a mesh file of at most {MAX_FILE_BYTES >> 20} MiB, "
-                            f"got {size >> 20} MiB")
-        data = path.read_bytes()
-    except FileNotFoundError:
-        raise ScanError(f"{what}: file not found: {path}") from None
-    except OSError as exc:
-        raise ScanError(f"{label}: cannot be read ({exc.strerror or type(exc).__name__})") from None
+    data = read_bytes(path, label, ScanError, MAX_FILE_BYTES, kind="mesh file")
     if not data.strip():
         raise ScanError(f"{label}: expected a mesh, got an empty file")
     if suffix == ".ply":

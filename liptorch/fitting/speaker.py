@@ -33,6 +33,7 @@ from ..geometry import curves
 from ..geometry.contours import KEYS, Contours, TextureMap
 from ..errors import SpeakerFileError
 from ..io.outputs import atomic_path
+from ..io.text import check_size
 from ..geometry.model import LipConfig, LipModel
 
 FORMAT = "liptorch-speaker"
@@ -165,9 +166,7 @@ def load_speaker(path: str | os.PathLike) -> Speaker:
         raise SpeakerFileError(f"speaker: file not found: {path}")
     if not path.is_file():
         raise SpeakerFileError(f"speaker: expected a file, got {'a folder' if path.is_dir() else 'no regular file'} {path}")
-    size = path.stat().st_size
-    if size > MAX_FILE_BYTES:
-        raise _fail(path, f"expected a file of at most {MAX_FILE_BYTES >> 20} MiB, got {size >> 20} MiB")
+    check_size(path, f"speaker {path.name}", SpeakerFileError, MAX_FILE_BYTES)
     _check_zip(path)
     try:
         doc = torch.load(path, weights_only=True, map_location="cpu")

@@ -1,6 +1,6 @@
 """Clamped cubic B-splines with five control points, evaluated from a precomputed basis.
 
-The section curve of the seed (its Fig. 2b) is a clamped cubic B-spline from the outer contour
+The section curve of the ATR method (its Fig. 2b) is a clamped cubic B-spline from the outer contour
 point P_o to the mouth-interior point P_b with three interior control points.  Five control
 points and degree 3 give the knot vector ``(0, 0, 0, 0, 0.5, 1, 1, 1, 1)``: two polynomial spans.
 

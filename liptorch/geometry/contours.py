@@ -31,6 +31,7 @@ from .cylinder import CylinderFrame
 from .polyline import resample_polyline
 from ..errors import ContourError
 from ..io.outputs import write_text_atomic
+from ..io.text import read_text
 
 log = logging.getLogger(__name__)
 
@@ -230,22 +231,10 @@ def contours_from_dict(doc: dict, source: str = "contours") -> Contours:
 
 
 def load_contours(path: str | os.PathLike) -> Contours:
-    """Read and validate a ``liptorch-contours/1`` JSON file."""
+    """Read and validate a ``liptorch-contours/1`` JSON file (at most :data:`MAX_FILE_BYTES`, read
+    by :func:`liptorch.io.text.read_text`)."""
     path = Path(path)
-    try:
-        size = path.stat().st_size
-        if path.is_dir():
-            raise ContourError(f"contours: expected a JSON file, got a folder {path}")
-        if size > MAX_FILE_BYTES:
-            raise ContourError(f"contours: expected a JSON file of at most {MAX_FILE_BYTES >> 20} MiB, got "
-                               f"{size / (1 << 20):.1f} MiB in {path}")
-        text = path.read_bytes().decode("utf-8")
-    except FileNotFoundError:
-        raise ContourError(f"contours: file not found: {path}") from None
-    except UnicodeDecodeError as exc:
-        raise ContourError(f"contours: expected UTF-8 JSON in {path}, got other bytes (byte {exc.start})") from None
-    except OSError as exc:
-        raise ContourError(f"contours: cannot read {path} ({exc.strerror or type(exc).__name__})") from None
+    text = read_text(path, f"contours {path}", ContourError, MAX_FILE_BYTES)
     try:
         doc = json.loads(text)
     except json.JSONDecodeError as exc:

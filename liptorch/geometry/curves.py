@@ -18,7 +18,7 @@ alone (B-spline locality across the triple knot): the hidden half has control po
 (:func:`extreme_t`), the highest point of the curves the model makes, where the scanner's view
 ends and the inner contour lies; it is fixed per section when a curve is made (not fitted).
 
-**Version 1** (the seed's curve: five control points P_o, C1, C2, C3, P_b on the knots
+**Version 1** (the ATR method's curve: five control points P_o, C1, C2, C3, P_b on the knots
 ``(0, 0, 0, 0, 0.5, 1, 1, 1, 1)``, ``params`` (..., 6)) is read everywhere params are:
 :func:`upgrade` maps it to the very same curve by knot insertion (τ = its extreme point t*, where
 b′(t*) = 0, inserted three times), so old speaker files and settings keep their lips exactly.
@@ -42,13 +42,13 @@ VISIBLE = tuple(range(0, 8))
 HIDDEN = tuple(range(8, 14))
 MARGIN = 3  # M = C4 is free control point 3 (0-based), params 6 and 7
 
-# Default control points of the seed's five-point curve, (a, b) in units of (depth, lip height)
+# Default control points of the ATR method's five-point curve, (a, b) in units of (depth, lip height)
 # (version 1; :func:`upgrade` refines them).  Drawn after mid-sagittal MRI
-# lip profiles (the seed's Fig. 2; e.g. the profiles of Reveret & Benoit's ICP lip model): the
+# lip profiles (the ATR method's Fig. 2; e.g. the profiles of Reveret & Benoit's ICP lip model): the
 # vermilion bulges forward (a < 0) by about a quarter of the depth, the lip margin lies a fifth of
 # the depth behind the vermilion border, and the mucosa returns up along the teeth to the
 # vestibule.  C2 is set above the lip height (b > 1) because a B-spline stays below its control
-# polygon — the seed's "empirically higher" middle control point; with these numbers the curve's
+# polygon — the ATR method's "empirically higher" middle control point; with these numbers the curve's
 # extreme height is 1.00 h.  The lower lip is slightly fuller and more everted.
 DEFAULT_UPPER = (-0.25, 0.45, 0.12, 1.344, 0.80, 0.80)
 DEFAULT_LOWER = (-0.32, 0.50, 0.10, 1.339, 0.80, 0.78)
@@ -57,7 +57,7 @@ DEFAULT_LOWER = (-0.32, 0.50, 0.10, 1.339, 0.80, 0.78)
 def check_width(params: torch.Tensor, name: str = "params") -> int:
     w = params.shape[-1] if params.dim() else 0
     if w not in (N_PARAMS, LEGACY_N_PARAMS):
-        raise ConfigError(f"{name}: expected (..., {N_PARAMS}) control parameters (or the seed's (..., "
+        raise ConfigError(f"{name}: expected (..., {N_PARAMS}) control parameters (or the ATR method's (..., "
                           f"{LEGACY_N_PARAMS})), got shape {tuple(params.shape)}")
     return w
 
@@ -80,7 +80,7 @@ def atr_control_polygon(params: torch.Tensor) -> torch.Tensor:
 
 
 def legacy_extreme_t(params: torch.Tensor, grid: int = 33, newton: int = 4) -> torch.Tensor:
-    """t* of the seed's five-point curve's greatest height.  params: (..., 6) → (...,).
+    """t* of the ATR method's five-point curve's greatest height.  params: (..., 6) → (...,).
 
     A grid search picks the basin; Newton steps on b'(t) = 0 refine it (differentiable), from the
     height's monomial coefficients on each span."""
@@ -103,7 +103,7 @@ def legacy_extreme_t(params: torch.Tensor, grid: int = 33, newton: int = 4) -> t
 
 
 def legacy_solve_middle_height(params: torch.Tensor, target: float | torch.Tensor = 1.0, iters: int = 6) -> torch.Tensor:
-    """The seed's thickness solve: b2 (its middle control point's height) set so the five-point
+    """The ATR method's thickness solve: b2 (its middle control point's height) set so the five-point
     curve's extreme height equals target.  params: (..., 6) → (..., 6).  The extreme height is
     convex and increasing in b2 (a max of affine functions): Newton with slope N_2(t*)."""
     for _ in range(iters):
@@ -118,7 +118,7 @@ def legacy_solve_middle_height(params: torch.Tensor, target: float | torch.Tenso
 def upgrade(params: torch.Tensor) -> torch.Tensor:
     """Control parameters in the current representation (version 2).
 
-    params: (..., 15) (returned as is) or (..., 6), the seed's five-point curve → (..., 15), the
+    params: (..., 15) (returned as is) or (..., 6), the ATR method's five-point curve → (..., 15), the
     same curve: τ = its extreme point t*, the control points by knot insertion (the least-squares
     solve on 33 points of the curve, which the refined spline interpolates exactly).  Any other
     width is a one-line ``ConfigError``.
@@ -138,7 +138,7 @@ def upgrade(params: torch.Tensor) -> torch.Tensor:
 
 
 def control_polygon(params: torch.Tensor) -> torch.Tensor:
-    """params: (..., 15) (or the seed's (..., 6)) → (..., 9, 2) normalised control points (a, b)."""
+    """params: (..., 15) (or the ATR method's (..., 6)) → (..., 9, 2) normalised control points (a, b)."""
     p = upgrade(params)
     z = torch.zeros_like(p[..., :1])
     o = torch.ones_like(p[..., :1])
@@ -154,7 +154,7 @@ def basis(params: torch.Tensor, t: torch.Tensor, derivative: int = 0) -> torch.T
 
 
 def extreme_t(params: torch.Tensor) -> torch.Tensor:
-    """The lip margin's parameter.  params: (..., 15) → (...,): τ (for the seed's (..., 6) its
+    """The lip margin's parameter.  params: (..., 15) → (...,): τ (for the ATR method's (..., 6) its
     extreme point t*, which is the τ of its upgrade)."""
     if check_width(params) == LEGACY_N_PARAMS:
         return legacy_extreme_t(params)
@@ -170,9 +170,9 @@ def margin_point(params: torch.Tensor) -> torch.Tensor:
 def solve_middle_height(params: torch.Tensor, target: float | torch.Tensor = 1.0, iters: int = 6) -> torch.Tensor:
     """Raise the curve at its margin so the margin has height ``target`` (the thickness correction).
 
-    params: (..., 6) → the seed's solve (:func:`legacy_solve_middle_height`), upgraded; (..., 15)
+    params: (..., 6) → the ATR method's solve (:func:`legacy_solve_middle_height`), upgraded; (..., 15)
     → (..., 15): M and its two neighbours C3, C5 raised together by target − b_M (the margin
-    height b(τ) = b_M exactly; both tangents at the margin kept).  ``iters`` serves the seed's solve.
+    height b(τ) = b_M exactly; both tangents at the margin kept).  ``iters`` serves the ATR method's solve.
     """
     if check_width(params) == LEGACY_N_PARAMS:
         return upgrade(legacy_solve_middle_height(params, target, iters))

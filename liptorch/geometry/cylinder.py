@@ -8,7 +8,7 @@ from the axis toward the face, ``side = up × front``.  Then
 
 θ = 0 faces the scanner's front, so the mouth never straddles the ±π cut.  Distances "in the
 (θ, z) plane" use ``q = (r_ref · θ, z)`` in millimetres, where ``r_ref`` is the mean radius of the
-outer lip contour: this is the metric the seed's "nearest point in the (θ, z) plane" needs.
+outer lip contour: this is the metric the ATR method's "nearest point in the (θ, z) plane" needs.
 All functions broadcast over leading dims and are differentiable.
 """
 from __future__ import annotations

@@ -4,14 +4,14 @@
 parameters) as buffers and the speaker's fitted control parameters as an ``nn.Parameter``.
 :func:`generate` is the parameter-free functional form used for batched inference.
 
-Stages (the seed's Figures 6, 7, 8):
+Stages (the ATR method's Figures 6, 7, 8):
 
 * ``basic``: planes ⟂ the outer contour, lip height from the outer contours, default control
-  points (seed 2.1);
+  points (the ATR method, section 2.1);
 * ``thickness``: planes turned toward the inner contour, lip height from it, the margin raised
-  (the seed's curves: b2 solved; version 2: M, C3, C5 together, :func:`curves.solve_middle_height`) so every
-  curve reaches its P_i (seed 2.2 (1));
-* ``adapted``: the thickness planes with the speaker's fitted control points (seed 3).
+  (the ATR method's curves: b2 solved; version 2: M, C3, C5 together, :func:`curves.solve_middle_height`) so every
+  curve reaches its P_i (the ATR method, section 2.2 (1));
+* ``adapted``: the thickness planes with the speaker's fitted control points (the ATR method, section 3).
 """
 from __future__ import annotations
 
@@ -44,8 +44,8 @@ MAX_RESAMPLE = 4096
 class LipConfig:
     """Settings of the lip model (lengths in mm)."""
 
-    depth_mm: float = 12.0  # d_c of seed eq. (1)
-    allow_any_depth: bool = False  # the seed assumes 8 < d_c < 20
+    depth_mm: float = 12.0  # d_c of the ATR method's eq. (1)
+    allow_any_depth: bool = False  # the ATR method assumes 8 < d_c < 20
     n_upper: int = 40
     n_lower: int = 20
     upper_density: float = 0.5
@@ -61,10 +61,10 @@ class LipConfig:
     smooth_max_shift_mm: float = 0.15
     turn_iters: int = 2  # fixed-point iterations of the plane turn (θ error 5e-5 mm after 2)
     texture_fold: float = 0.5
-    # the seed's control points: 6 numbers (its five-point curve, curves.upgrade) or 15 (version 2)
+    # the ATR method's control points: 6 numbers (its five-point curve, curves.upgrade) or 15 (version 2)
     upper_params: tuple = curves.DEFAULT_UPPER
     lower_params: tuple = curves.DEFAULT_LOWER
-    # default control points: "seed" (upper_params / lower_params, drawn after MRI profiles) or
+    # default control points: "seed" (the ATR method's: upper_params / lower_params, drawn after MRI profiles) or
     # "learned" (per section, the mean of liptorch/data/lip_prior_v2.npz: curves fitted to the
     # true ICT lips, inside included; upper_params / lower_params are then unused)
     control_prior: str = "learned"
@@ -76,7 +76,7 @@ class LipConfig:
         # mouth" would reach the back of the head
         self.depth_mm = check_float("depth_mm", self.depth_mm, 5.0, 60.0, lo_open=True, unit="mm")
         if not self.allow_any_depth and not 8.0 < self.depth_mm < 20.0:
-            raise ConfigError(f"depth_mm: expected 8 < d_c < 20 mm (seed eq. 1; allow_any_depth=True to override), "
+            raise ConfigError(f"depth_mm: expected 8 < d_c < 20 mm (the ATR method's eq. 1; allow_any_depth=True to override), "
                               f"got {self.depth_mm}")
         self.n_upper = check_int("n_upper", self.n_upper, 2, MAX_SECTIONS_PER_LIP)
         self.n_lower = check_int("n_lower", self.n_lower, 2, MAX_SECTIONS_PER_LIP)
@@ -110,7 +110,7 @@ class LipConfig:
         if self.control_prior == "learned":  # own control points would be ignored without a word
             for name, default in (("upper_params", curves.DEFAULT_UPPER), ("lower_params", curves.DEFAULT_LOWER)):
                 if getattr(self, name) != tuple(float(x) for x in default):
-                    raise ConfigError(f"{name}: expected the seed's values with control_prior='learned' (the "
+                    raise ConfigError(f"{name}: expected the ATR method's values with control_prior='learned' (the "
                                       f"learned means replace them; control_prior='seed' uses your own), got "
                                       f"{getattr(self, name)}")
         object.__setattr__(self, "_checked", True)
@@ -151,8 +151,8 @@ class LipMesh:
 
 def default_params(config: LipConfig) -> torch.Tensor:
     """(S, 6) or (S, 15) float64 default control parameters: ``control_prior="seed"``: upper
-    values for the upper lip and corners, lower values for the lower lip (the seed's six
-    numbers: its thickness stage solves them as the seed did, :func:`curves.solve_middle_height`);
+    values for the upper lip and corners, lower values for the lower lip (the ATR method's six
+    numbers: its thickness stage solves them as the ATR method did, :func:`curves.solve_middle_height`);
     ``"learned"``: the learned per-section mean (S, 15) (:func:`liptorch.geometry.prior.prior_params`)."""
     if config.control_prior == "learned":
         from .prior import prior_params
@@ -202,7 +202,7 @@ def _flatten(contours: Contours) -> tuple[tuple, list[torch.Tensor], CylinderFra
 def section_planes(contours: Contours, config: LipConfig, params: torch.Tensor, stage: str):
     """Section geometry and control parameters of a stage.
 
-    params: (S, 15) or (B, S, 15) (the seed's (..., 6) are upgraded, :func:`curves.upgrade`) →
+    params: (S, 15) or (B, S, 15) (the ATR method's (..., 6) are upgraded, :func:`curves.upgrade`) →
     (lead dims, geometry, params (B, S, 15), q_inner (B, S, 2) or None).
     """
     if stage not in STAGES:
@@ -210,7 +210,7 @@ def section_planes(contours: Contours, config: LipConfig, params: torch.Tensor, 
     lead, (ou, ol, iu, il), frame = _flatten(contours)
     # The outer contours are resampled by arc length; the inner ones are searched as given: the
     # nearest point on a polyline does not depend on its density, and resampling a contour whose
-    # noise is mostly in r (seed 2.2 (1)) by 3-D arc length would move it in (θ, z).
+    # noise is mostly in r (the ATR method, section 2.2 (1)) by 3-D arc length would move it in (θ, z).
     ou, ol = (resample_polyline(p, config.resample) for p in (ou, ol))
     layout = config.layout
     geo = section_geometry(ou, ol, frame, layout, config.depth_mm, config.blend_x,
@@ -248,7 +248,7 @@ def generate(contours: Contours, params: torch.Tensor, config: LipConfig, stage:
     """Parameter-free lip model.
 
     contours: polylines (..., N, 3) mm; params: (S, 15) or (..., S, 15) normalised control
-    parameters, used by every stage (:func:`default_params` gives the seed's basic and thickness
+    parameters, used by every stage (:func:`default_params` gives the ATR method's basic and thickness
     models; for ``thickness`` the margin height is re-solved).  → :class:`LipMesh` with verts (..., V, 3), V = S·M.
     """
     lead, geo, p, q_i = section_planes(contours, config, params, stage)

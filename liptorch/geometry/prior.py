@@ -7,7 +7,7 @@ of the version-2 curves (:mod:`liptorch.geometry.curves`) fitted to the TRUE lip
 faces — visible side and hidden half alike (the ICT mouth socket is real geometry) — and the
 covariance of the fourteen control coordinates (τ, the margin knot, is fixed per section, not
 fitted).  The training faces and expression families are recorded in the file.  (Version 1,
-``lip_prior_v1.npz``, the six parameters of the seed's five-point curve, is replaced: a Gaussian
+``lip_prior_v1.npz``, the six parameters of the ATR method's five-point curve, is replaced: a Gaussian
 of six numbers says nothing about the new curve's hidden control points.)
 
 * :func:`prior_params` gives the mean as a model's default control points (``LipConfig``

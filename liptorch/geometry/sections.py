@@ -1,4 +1,4 @@
-"""Cross-sections of the lips: where they are, and their planes (seed 2.1 b–c).
+"""Cross-sections of the lips: where they are, and their planes (the ATR method, section 2.1 b–c).
 
 Layout (S = n_upper + n_lower + 2 sections, default 40 + 20 + 2 = 62)::
 

@@ -1,4 +1,4 @@
-"""Lip surface: sampled section curves → vertices, triangles, labels and UVs (seed 2.1 d).
+"""Lip surface: sampled section curves → vertices, triangles, labels and UVs (the ATR method, section 2.1 d).
 
 Vertex ``s·M + m`` is sample m of section s.  Samples 0 … n_visible−1 run from P_o (t = 0) to
 the extreme point (the last ``region`` 0 vertex: after thickness correction it is on P_i); the

@@ -1,4 +1,4 @@
-"""Section direction and thickness correction (seed 2.2 (1)).
+"""Section direction and thickness correction (the ATR method, section 2.2 (1)).
 
 For every outer division point P_o the corresponding point P_i is the nearest point of the inner
 contour in the (θ, z) plane (nearest point on the polyline, not just its vertices, so that a

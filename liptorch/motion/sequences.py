@@ -49,7 +49,7 @@ import numpy as np
 import torch
 
 from ..errors import ConfigError, FrameInputError
-from ..io.rates import MAX_FPS, MAX_FRAMES, MIN_FPS, parse_fps
+from ..io.rates import MAX_FPS, MAX_FRAMES, MIN_FPS, STANDARD_FPS, parse_fps, snap_fps
 
 log = logging.getLogger(__name__)
 
@@ -83,16 +83,6 @@ ARKIT_EXTRA_COLUMNS: tuple[str, ...] = (
 )
 
 
-#: Frame rates a coefficient file's rate snaps to.
-STANDARD_FPS: tuple[Fraction, ...] = (
-    Fraction(24), Fraction(25), Fraction(30), Fraction(30000, 1001), Fraction(50), Fraction(60),
-    Fraction(60000, 1001),
-)
-
-
-_SNAP_REL = 5e-4                  # 30 and 30000/1001 are 1e-3 apart
-
-
 _COEFF_COL = re.compile(r"^c(\d+)$")
 
 
@@ -101,13 +91,12 @@ _COEFF_COL = re.compile(r"^c(\d+)$")
 # --------------------------------------------------------------------------------------------
 
 def fps_from_rate(rate: float) -> Fraction:
-    """A frame rate in frames/s as a Fraction: the standard rate within 0.05 % if any
-    (:data:`STANDARD_FPS`), else ``Fraction(round(rate * 1000), 1000)``."""
+    """A frame rate in frames/s (e.g. inferred from time stamps) as a Fraction, by the one
+    snapping rule of :mod:`liptorch.io.rates`: the standard rate within 0.05 % if any
+    (:data:`~liptorch.io.rates.STANDARD_FPS`), else ``Fraction(round(rate * 1000), 1000)``."""
     rate = float(rate)
-    best = min(STANDARD_FPS, key=lambda f: abs(rate / float(f) - 1.0))
-    if abs(rate / float(best) - 1.0) < _SNAP_REL:
-        return best
-    return Fraction(round(rate * 1000), 1000)
+    snapped = snap_fps(rate)
+    return snapped if snapped is not None else Fraction(round(rate * 1000), 1000)
 
 
 def parse_sequence_fps(value, source: str) -> Fraction:

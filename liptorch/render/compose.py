@@ -1,5 +1,5 @@
 """Face + lips per frame: the motion model's face with its own lips cut out and the lip model
-stitched in (seed Figures 6-8), as render parts for :class:`liptorch.render.renderer.FaceRenderer`.
+stitched in (the ATR method's Figures 6-8), as render parts for :class:`liptorch.render.renderer.FaceRenderer`.
 
 Shapes: T frames, V lip vertices, M samples per lip section, S sections, Vf face vertices,
 Ff face triangles.

@@ -296,19 +296,10 @@ def _section(doc: Mapping, key: str, source: str) -> Mapping:
 
 def load_viseme_table(path: str | os.PathLike) -> VisemeTable:
     """Read a JSON viseme table (UTF-8, with or without a BOM; at most 1 MiB)."""
+    from ..io.text import read_text
+
     p = Path(path)
-    try:
-        size = p.stat().st_size
-        if size > MAX_TABLE_BYTES:
-            raise TranscriptError(f"viseme table {p}: expected at most {MAX_TABLE_BYTES} bytes, "
-                                  f"found {size}")
-        text = p.read_bytes().decode("utf-8-sig")
-    except OSError as exc:
-        raise TranscriptError(f"viseme table {p}: cannot be read ({exc.strerror or exc})") \
-            from None
-    except UnicodeDecodeError as exc:
-        raise TranscriptError(f"viseme table {p}: expected UTF-8 text, found an invalid byte at "
-                              f"offset {exc.start}") from None
+    text = read_text(p, f"viseme table {p}", TranscriptError, MAX_TABLE_BYTES)
     try:
         doc = json.loads(text)
     except json.JSONDecodeError as exc:
