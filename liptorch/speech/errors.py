@@ -11,4 +11,13 @@ class TranscriptError(LiptorchError, ValueError):
     """A transcript (TextGrid, .pho), its phones or a speech setting is malformed."""
 
 
-__all__ = ["LiptorchError", "TranscriptError"]
+class AudioError(LiptorchError, ValueError):
+    """A recording cannot be aligned: unreadable, too short, silent, clipped or not speech."""
+
+
+class AlignmentError(LiptorchError, ValueError):
+    """Words cannot be aligned with a recording: missing from the dictionary, or not what the
+    recording says (an implausible alignment)."""
+
+
+__all__ = ["AlignmentError", "AudioError", "LiptorchError", "TranscriptError"]
