@@ -15,7 +15,8 @@ PocketSphinx's US English acoustic model and CMU dictionary (shipped in its whee
    times wider;
 4. the alignment is judged (:mod:`liptorch.speech.align_checks`): implausible alignments are an
    :class:`~liptorch.speech.errors.AlignmentError` naming the stretch, or with
-   ``AlignSettings(force=True)`` are kept, with the problems logged and in the report;
+   ``AlignSettings(force=True)`` are kept, with the problems in :attr:`Alignment.problems`
+   and the report (and logged);
 5. an :class:`Alignment`: ``words`` and ``phones`` :class:`~.textgrid_writer.Interval` s
    (phones in ARPAbet with the stress digits of the extra dictionary's pronunciation where it
    gives them — the shipped dictionary has none), silences left as gaps, ``xmax`` the
@@ -243,7 +244,7 @@ def align(audio: Any, text: str, dictionary=None,
                              f"implausible: {problems[0].message}; check the words (--force "
                              f"writes it anyway)")
     for p in problems:
-        log.warning("implausible alignment kept (force): %s", p.message)
+        log.info("implausible alignment kept (force): %s", p.message)
     xmax = rec.duration_s
     wlabels = [s.label for s in wsegs]
     return Alignment(_intervals(wsegs, wlabels, xmax), _intervals(psegs, labels, xmax), xmax,

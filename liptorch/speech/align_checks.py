@@ -39,10 +39,10 @@ MIN_PHONE_FRAMES = 3
 class PlausibilitySettings:
     """Thresholds of :func:`assess` (see the module doc); scores in PocketSphinx units/frame."""
 
-    min_score_per_frame: float = -48.0
+    min_score_per_frame: float = -50.0
     min_word_score_per_frame: float = -90.0
     min_stretch_s: float = 0.4
-    max_minimum_share: float = 0.4
+    max_minimum_share: float = 0.3
     speech_db_below: float = 12.0
     max_unaligned_s: float = 0.3
 
@@ -152,14 +152,18 @@ def _unaligned(phones: list[Segment], levels: np.ndarray, floor_db: float,
 
 def assess(words: list[Segment], phones: list[Segment], levels: np.ndarray,
            settings: PlausibilitySettings | None = None) -> list[Problem]:
-    """The problems of an alignment (see the module doc), worst kinds first; [] if plausible.
+    """The problems of an alignment (see the module doc), the most telling first (speech with no
+    word, a bad stretch, the overall score, the minimum durations); [] if plausible.
 
     words, phones: in time order, silences labelled ""; levels: (F,) dBFS of each 10 ms frame."""
     s = PlausibilitySettings() if settings is None else settings
     m = measures(words, phones, levels)
-    out = []
+    out: list[Problem] = []
     spoken = [w for w in words if w.label]
     speech = [p for p in phones if p.label]
+    gap = _unaligned(phones, levels, m["speech_level_dbfs"] - s.speech_db_below, s)
+    if gap is not None:
+        out.append(gap)
     if spoken and m["score_per_frame"] < s.min_score_per_frame:
         a, b = _span(spoken)
         out.append(Problem("score", a, b, f"the words' phones score {m['score_per_frame']:.1f} "
@@ -180,9 +184,6 @@ def assess(words: list[Segment], phones: list[Segment], levels: np.ndarray,
         out.append(Problem("minimum", a, b, f"{100 * m['minimum_duration_share']:.0f} % of the "
                            f"phones are at the minimum duration (30 ms), more than "
                            f"{100 * s.max_minimum_share:.0f} %"))
-    gap = _unaligned(phones, levels, m["speech_level_dbfs"] - s.speech_db_below, s)
-    if gap is not None:
-        out.append(gap)
     return out
 
 
