@@ -214,6 +214,7 @@ def test_speak_audio_text_aligns_speaks_and_renders(tmp_path, capsys):
     from conftest import ict_cli_speaker
     from liptorch.media.framesfile import load_frames
     from liptorch.media.video import probe
+    from liptorch.speech.transcripts import read_textgrid
 
     d = ict_cli_speaker(tmp_path)
     out, tg, rep = tmp_path / "f.npz", tmp_path / "a.TextGrid", tmp_path / "s.json"
@@ -225,10 +226,12 @@ def test_speak_audio_text_aligns_speaks_and_renders(tmp_path, capsys):
     assert ff.n_frames == int(np.ceil(duration * 25 - 1e-9))
     doc = json.loads(rep.read_text())
     assert doc["audio"] == str(TOKEN) and doc["alignment"]["words"] == 14
-    assert doc["phoneset"] == "arpabet" and doc["phones"] == len(
-        __import__("liptorch.speech.transcripts", fromlist=["x"]).read_textgrid(tg).phones)
+    phones = read_textgrid(tg).phones
+    assert doc["phoneset"] == "arpabet" and doc["phones"] == len(phones)
     labials = [c for c in doc["closures"] if c["kind"] == "bilabial"]
-    assert len(labials) == 9  # B AA B, M AE P, F R AH M, B OW T, M EY, B AY: 9 of /p b m/
+    # bob, map, from, boat, may, buy: 8 of /p b m/, each sealed at its middle
+    assert len(labials) == sum(p.label in ("P", "B", "M") for p in phones) == 8
+    assert all(c["gap_mm"] <= 0.5 for c in labials)
     video = tmp_path / "v.mp4"
     assert main(["render", str(out), "--audio", str(TOKEN), "--size", "64x48", "--no-antialias",
                  "-o", str(video)]) == 0
