@@ -212,8 +212,8 @@ def test_speak_audio_text_aligns_speaks_and_renders(tmp_path, capsys):
     import json
 
     from conftest import ict_cli_speaker
-    from liptorch.media.framesfile import load_frames
-    from liptorch.media.video import probe
+    from liptorch.speaking.framesfile import load_frames
+    from liptorch.video.probing import probe
     from liptorch.speech.transcripts import read_textgrid
 
     d = ict_cli_speaker(tmp_path)

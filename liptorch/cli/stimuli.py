@@ -25,7 +25,7 @@ from .render import size
 def add_parser(sub) -> None:
     p = sub.add_parser("stimuli", help="make the stimulus videos of a manifest CSV")
     p.add_argument("manifest", help="CSV: name,frames,speaker,motion,coeffs,audio,condition,camera "
-                                    "[,transcript,tier,blend]")
+                                    "[,transcript,tier,blend,text,recording]")
     p.add_argument("-o", "--output", required=True, help="output folder (videos + index.csv)")
     p.add_argument("--size", type=size, default=(640, 480), metavar="WxH")
     p.add_argument("--camera", choices=("front", "three-quarter", "profile"), default="front",
@@ -41,6 +41,9 @@ def add_parser(sub) -> None:
     p.add_argument("--synth-seed", type=int, default=None,
                    help="the built-in synthetic speaker's seed, for transcript rows of a motion "
                         "model without ICT expression modes")
+    p.add_argument("--dictionary", metavar="EXTRA.dict", default=None,
+                   help="text rows: extra pronunciations (CMUdict lines, e.g. 'yknow Y AH N OW') "
+                        "for every row's alignment")
     p.add_argument("--engine", choices=("serial", "ray"), default="serial",
                    help="serial: one row after another here (default); ray: rows as Ray tasks "
                         "(pip install liptorch[ray])")
@@ -106,7 +109,8 @@ def run(a) -> None:
                        f"{entry.duration_s} s, {entry.condition}")
 
     try:
-        res = make_stimuli(a.manifest, a.output, StimuliSettings(video=video, speak=speak),
+        res = make_stimuli(a.manifest, a.output, StimuliSettings(video=video, speak=speak,
+                                                                  dictionary=a.dictionary),
                            on_row=on_row, progress_factory=bar.frames, engine=a.engine, ray=ray)
     finally:
         bar.close()

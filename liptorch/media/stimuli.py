@@ -45,6 +45,12 @@ video.  Paths are relative to the manifest's folder.
   following w (A's bilabials sealed at w = 0, fading to B's own aperture at w = 1):
   :func:`liptorch.speaking.utterance.speak_continuum`, :mod:`liptorch.speech.continuum`.  The
   video lasts A, whose WAV the row's ``audio`` (or ``dub:``) gives.  ``tier`` applies to both.
+* ``text`` + ``recording`` (instead of ``transcript``): the words and the WAV that says them
+  (empty ``recording``: the row's ``audio``; it may differ from ``audio``: a dub plays another
+  token over this token's lips), aligned once per distinct recording and words
+  (:mod:`liptorch.speech.align_rows`; ``StimuliSettings.dictionary`` / ``stimuli
+  --dictionary`` for words the CMU dictionary lacks) into ``DIR/alignments/*.TextGrid``, which
+  the row then speaks as its ``transcript`` (its bytes are in ``inputs_sha256``).
 * ``audio``: a WAV file (any rate, mono or stereo).  Required unless ``condition`` is
   ``video-only`` or ``dub:...``; when given it must exist.
 * ``condition``:
@@ -114,7 +120,7 @@ MANIFEST_COLUMNS = ("name", "frames", "speaker", "motion", "coeffs", "audio", "c
                     "camera")
 
 #: the optional columns after MANIFEST_COLUMNS (any of them, in any order)
-TRANSCRIPT_COLUMNS = ("transcript", "tier", "blend")
+TRANSCRIPT_COLUMNS = ("transcript", "tier", "blend", "text", "recording")
 
 
 INDEX_COLUMNS = ("name", "file", "condition", "duration_s", "frames", "fps", "audio_offset_ms",
@@ -147,12 +153,14 @@ class ManifestRow:
     transcript: str = ""
     tier: str = ""
     blend: str = ""
+    text: str = ""
+    recording: str = ""
     line: int = 0
     problem: str = ""
 
     @property
     def uses_transcript_columns(self) -> bool:
-        return bool(self.transcript or self.tier or self.blend)
+        return bool(self.transcript or self.tier or self.blend or self.text or self.recording)
 
 
 @dataclass
@@ -187,6 +195,7 @@ class StimuliSettings:
 
     video: VideoSettings = field(default_factory=VideoSettings)
     speak: Any = None
+    dictionary: str | os.PathLike | None = None  # text rows' extra pronunciations (align)
 
     def __post_init__(self) -> None:
         from ..speaking.utterance import SpeakSettings
@@ -464,6 +473,8 @@ def _inputs_hash(row: ManifestRow, plan: _Plan, video: VideoSettings, speak=None
     if row.uses_transcript_columns:  # rows of an eight-column manifest keep their old checksum
         fields_ += [row.transcript, row.tier, row.blend,
                     "" if speak is None else _speak_text(speak)]
+        if row.text or row.recording:  # the TextGrid (transcript) of their alignment: an input
+            fields_ += [row.text, row.recording]
     h.update("\x1f".join(fields_).encode())
     for p in plan.inputs:
         h.update(b"\x1e" + _sha256_file(p).encode())
@@ -636,6 +647,9 @@ class _Run:
         except OSError as exc:
             raise ConfigError(f"out_dir: cannot create {self.out} "
                               f"({exc.strerror or exc})") from None
+        from ..speech.align_rows import resolve_text_rows
+
+        self.rows = resolve_text_rows(self.rows, self.man.parent, self.out, self.s.dictionary)
         self.old = read_index(self.index_path)
         self.names = [r.name for r in self.rows]
         self.done: dict[str, IndexRow] = {}
