@@ -347,7 +347,8 @@ def test_manifest_header_errors(tmp_path):
         bad = _write_manifest(tmp_path / "bad.csv", [], header)
         with pytest.raises(ConfigError, match=r"expected the header name,frames,.*camera "
                                               r"\(optionally followed by any of transcript, "
-                                              r"tier, blend\), got " + ",".join(header)):
+                                              r"tier, blend, text, recording\), got "
+                                              + ",".join(header)):
             read_manifest(bad)
 
 
