@@ -12,7 +12,7 @@ phones every boundary (start and end) is compared, and the table gives the share
 and 50 ms and the median error (ms).
 
 ``--speed S``: also align a recording of at least S seconds made by concatenating the given
-recordings (each with its words, repeated until S seconds are reached, 0.3 s of silence
+recordings (each with its words, in turn until S seconds are reached, 0.3 s of silence
 between), timed three times (the median reported) with the machine's load average beside it.
 """
 from __future__ import annotations
@@ -88,6 +88,8 @@ def _long_recording(pairs, seconds):
             pieces += [rec.samples, gap]
             words.append(_reference(reference)[0])
             total += rec.duration_s + 0.3
+            if total >= seconds:
+                break
     x = np.concatenate(pieces)
     return Recording(x, len(x) / MODEL_RATE, MODEL_RATE, 1, "<concatenation>"), " ".join(words)
 
