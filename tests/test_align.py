@@ -91,6 +91,7 @@ def test_words_missing_from_the_dictionary_are_all_named(tmp_path, capsys):
 
 @pytest.mark.parametrize("text", ["Bob will fetch the map",            # the second half missing
                                   "the map from the boat and we may buy five fish",  # the first
+                                  "Bob fetch map the and may five",  # every other word
                                   "A large size in stockings is hard to sell."])     # another
 def test_words_not_said_are_refused_and_force_warns(tmp_path, capsys, text):
     out = tmp_path / "x.TextGrid"

@@ -13,6 +13,8 @@ stretches that make it implausible:
   :attr:`~PlausibilitySettings.min_word_score_per_frame` lasting at least
   :attr:`~PlausibilitySettings.min_stretch_s`, or a run of phones squeezed to the model's minimum
   of three frames over as long (words forced through speech that says something else);
+* **long**: a consonant lasting more than :attr:`~PlausibilitySettings.max_consonant_s` (a
+  consonant stretched over speech that is not it; vowels are not judged, a token may hold one);
 * **minimum**: more than :attr:`~PlausibilitySettings.max_minimum_share` of the phones at the
   minimum duration;
 * **unaligned**: a stretch the alignment calls silence that is as loud as the speech (within
@@ -33,6 +35,8 @@ from .align_audio import FRAME_S
 
 #: PocketSphinx's shortest phone (frames): three HMM states, no skips
 MIN_PHONE_FRAMES = 3
+#: the ARPAbet vowels (bare), which the consonant-length check leaves alone
+VOWELS = frozenset("AA AE AH AO AW AY EH ER EY IH IY OW OY UH UW".split())
 
 
 @dataclass(frozen=True)
@@ -43,6 +47,7 @@ class PlausibilitySettings:
     min_word_score_per_frame: float = -90.0
     min_stretch_s: float = 0.4
     max_minimum_share: float = 0.3
+    max_consonant_s: float = 0.5
     speech_db_below: float = 12.0
     max_unaligned_s: float = 0.3
 
@@ -53,6 +58,7 @@ class PlausibilitySettings:
         check_float("min_word_score_per_frame", self.min_word_score_per_frame, -1e6, 0.0)
         check_float("min_stretch_s", self.min_stretch_s, 0.0, 1e6)
         check_float("max_minimum_share", self.max_minimum_share, 0.0, 1.0)
+        check_float("max_consonant_s", self.max_consonant_s, 0.0, 1e6)
         check_float("speech_db_below", self.speech_db_below, 0.0, 200.0)
         check_float("max_unaligned_s", self.max_unaligned_s, 0.0, 1e6)
 
@@ -179,6 +185,13 @@ def assess(words: list[Segment], phones: list[Segment], levels: np.ndarray,
     if squeezed is not None:
         out.append(Problem("stretch", *squeezed, f"the phones at {squeezed[0]:.2f}-"
                            f"{squeezed[1]:.2f} s are all squeezed to the minimum duration"))
+    long = [p for p in speech if p.label not in VOWELS and p.frames * FRAME_S > s.max_consonant_s]
+    if long:
+        p = max(long, key=lambda q: q.frames)
+        a, b = _span([p])
+        out.append(Problem("long", a, b, f"the consonant {p.label} at {a:.2f}-{b:.2f} s lasts "
+                           f"{b - a:.2f} s, longer than {s.max_consonant_s:g} s: stretched over "
+                           f"speech that is not it"))
     if speech and m["minimum_duration_share"] > s.max_minimum_share:
         a, b = _span(speech)
         out.append(Problem("minimum", a, b, f"{100 * m['minimum_duration_share']:.0f} % of the "
