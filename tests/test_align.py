@@ -238,3 +238,21 @@ def test_speak_audio_text_aligns_speaks_and_renders(tmp_path, capsys):
                  "-o", str(video)]) == 0
     info = probe(video)
     assert info["has_audio"] and abs(info["duration_s"] - duration) <= 1 / 25 + 1e-6
+
+
+def test_text_file_and_its_errors(tmp_path, capsys):
+    """--text-file reads UTF-8 (a BOM, CRLF line ends, curly apostrophes); a missing file and
+    bytes that are not UTF-8 are one line each."""
+    words = tmp_path / "words.txt"
+    words.write_bytes("\ufeffBob will fetch the map\r\nfrom the boat, and we may buy five fish.\r\n"
+                      .encode("utf-8"))
+    out = tmp_path / "w.TextGrid"
+    assert main(["align", str(TOKEN), "--text-file", str(words), "-o", str(out)]) == 0
+    from liptorch.speech.transcripts import read_textgrid
+
+    assert len([p for p in read_textgrid(out, "words").phones if p.label]) == 14
+    _one_line_error(capsys, ["align", str(TOKEN), "--text-file", str(tmp_path / "no.txt"), "-o",
+                             str(out)], "--text-file", "no.txt")
+    words.write_bytes(b"Bob \xff will")
+    _one_line_error(capsys, ["align", str(TOKEN), "--text-file", str(words), "-o", str(out)],
+                    "--text-file", "UTF-8")

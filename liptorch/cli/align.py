@@ -55,9 +55,12 @@ def align_to_file(audio: str, text: str, dictionary: str | None, output, force: 
     prints one warning line per problem (stderr)."""
     import sys
 
-    from ..speech.align import AlignSettings, align
+    from tqdm import tqdm
 
-    result = align(audio, text, dictionary, AlignSettings(force=force))
+    from ..speech.align import ALIGN_STEPS, AlignSettings, align
+
+    with tqdm(total=ALIGN_STEPS, unit="step", desc="align", disable=None) as bar:
+        result = align(audio, text, dictionary, AlignSettings(force=force), progress=bar.update)
     result.write(output)
     for problem in result.problems:
         print(f"warning: implausible alignment written anyway (--force): {problem.message}",

@@ -131,10 +131,14 @@ def _check_alignment_arguments(a, aligning: bool, out) -> None:
 
 def _alignment(a):
     """--audio aligned with --text/--text-file (:func:`liptorch.speech.align.align`)."""
-    from ..speech.align import align
+    from tqdm import tqdm
+
+    from ..speech.align import ALIGN_STEPS, align
     from .align import read_text_argument
 
-    return align(a.audio, read_text_argument(a.text, a.text_file), a.dictionary)
+    text = read_text_argument(a.text, a.text_file)
+    with tqdm(total=ALIGN_STEPS, unit="step", desc="align", disable=None) as bar:
+        return align(a.audio, text, a.dictionary, progress=bar.update)
 
 
 def _fps(text: str):

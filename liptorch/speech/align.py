@@ -29,7 +29,7 @@ import logging
 import os
 import time
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Callable
 
 from .align_audio import FRAME_S, Recording, read_recording
 from .align_checks import PlausibilitySettings, Problem, Segment, assess, measures
@@ -206,8 +206,12 @@ def load_extra(dictionary) -> list[Entry]:
     return entries
 
 
-def align(audio: Any, text: str, dictionary=None,
-          settings: AlignSettings | None = None) -> Alignment:
+#: the steps :func:`align` reports to ``progress``: recording read, words aligned, judged
+ALIGN_STEPS = 3
+
+
+def align(audio: Any, text: str, dictionary=None, settings: AlignSettings | None = None,
+          progress: Callable[[int], None] | None = None) -> Alignment:
     """Align ``text`` (the words a recording says) with ``audio`` (a sound file path or a
     :class:`~liptorch.speech.align_audio.Recording`) → an :class:`Alignment`.
 
@@ -215,34 +219,37 @@ def align(audio: Any, text: str, dictionary=None,
     :class:`~liptorch.speech.align_text.Entry` s), looked up before the shipped dictionary.
     Raises :class:`~liptorch.speech.errors.AlignmentError` for words without a pronunciation
     and for an implausible alignment (unless ``settings.force``), and
-    :class:`~liptorch.speech.errors.AudioError` for a recording that cannot be aligned."""
+    :class:`~liptorch.speech.errors.AudioError` for a recording that cannot be aligned.
+    ``progress(1)`` is called after each of the :data:`ALIGN_STEPS` steps."""
     settings = AlignSettings() if settings is None else settings
     if not isinstance(settings, AlignSettings):
         raise AlignmentError(f"settings: expected AlignSettings, got {type(settings).__name__}")
     t0 = time.perf_counter()
     words = normalise_words(text)
     extra = load_extra(dictionary)
+    step = progress if progress is not None else (lambda n: None)
+    prons = Lexicon(_lookup(), extra).check(words)
     rec = audio if isinstance(audio, Recording) else read_recording(audio)
-    lookup = _lookup()
-    prons = Lexicon(lookup, extra).check(words)
     pcm = rec.pcm16()
+    step(1)
     beam, raw = BEAM, _decode(pcm, words, prons, BEAM)
     if raw is None:
         beam, raw = WIDE_BEAM, _decode(pcm, words, prons, WIDE_BEAM)
     if raw is None:
         raise AlignmentError(f"text: the {len(words)} words do not fit {rec.path or 'the recording'}"
                              f" (no alignment of them all was found): are they what it says?")
+    step(1)
     wsegs, psegs, labels = _segments(raw, words, prons)
     levels = rec.frame_db()
     problems = assess(wsegs, psegs, levels, settings.checks)
     report = {"words": len(words), "phones": sum(1 for lab in labels if lab),
               "duration_s": rec.duration_s, "beam": beam, **measures(wsegs, psegs, levels),
-              "problems": [p.message for p in problems], "forced": bool(problems),
-              "seconds": time.perf_counter() - t0}
+              "problems": [p.message for p in problems], "seconds": time.perf_counter() - t0}
+    step(1)
     if problems and not settings.force:
         raise AlignmentError(f"text: the alignment with {rec.path or 'the recording'} is "
-                             f"implausible: {problems[0].message}; check the words (--force "
-                             f"writes it anyway)")
+                             f"implausible: {problems[0].message}; check the words (--force, "
+                             f"force=True, writes it anyway)")
     for p in problems:
         log.info("implausible alignment kept (force): %s", p.message)
     xmax = rec.duration_s
@@ -257,4 +264,5 @@ def _lookup():
     return _decoder(BEAM).lookup_word
 
 
-__all__ = ["AlignSettings", "Alignment", "BEAM", "WIDE_BEAM", "align", "load_extra"]
+__all__ = ["ALIGN_STEPS", "AlignSettings", "Alignment", "BEAM", "WIDE_BEAM", "align",
+           "load_extra"]
