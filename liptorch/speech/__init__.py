@@ -3,7 +3,8 @@ Cohen & Massaro coarticulation and per-frame lip-closure requests, on a frame gr
 
 Modules: :mod:`.transcripts` (reading), :mod:`.phonesets` (phone → viseme class),
 :mod:`.coarticulation` (trajectories and closure requests), :mod:`.grid` (frame times),
-:mod:`.voice` (a synthetic voice for a transcript).  Names load lazily.
+:mod:`.voice` (a synthetic voice for a transcript), :mod:`.align` (a recording and its words
+aligned: a words and a phones tier).  Names load lazily.
 
 ::
 
@@ -19,7 +20,9 @@ from ..exports import lazy_exports
 _EXPORTS = {
     **dict.fromkeys(["ClosureRequests", "CoarticulationSettings", "Dominance", "blend", "dominance",
                      "requests", "segments"], ".coarticulation"),
-    "TranscriptError": ".errors",
+    "TranscriptError": ".errors", "AlignmentError": ".errors", "AudioError": ".errors",
+    **dict.fromkeys(["AlignSettings", "Alignment", "align"], ".align"),
+    "read_recording": ".align_audio",
     "FrameGrid": ".grid", "frame_count": ".grid",
     **dict.fromkeys(["CLASSES", "SILENCE", "VISEMES", "detect_phoneset", "visemes"], ".phonesets"),
     **dict.fromkeys(["Phone", "Transcript", "read_pho", "read_textgrid", "read_transcript"],
