@@ -231,8 +231,11 @@ def test_speak_audio_text_aligns_speaks_and_renders(tmp_path, capsys):
     assert doc["phoneset"] == "arpabet" and doc["phones"] == len(phones)
     labials = [c for c in doc["closures"] if c["kind"] == "bilabial"]
     # bob, map, from, boat, may, buy: 8 of /p b m/, each sealed at its middle
-    assert len(labials) == sum(p.label in ("P", "B", "M") for p in phones) == 8
-    assert all(c["gap_mm"] <= 0.5 for c in labials)
+    bilabial = [p for p in phones if p.label in ("P", "B", "M")]
+    assert len(labials) == len(bilabial) == 8
+    for c, p in zip(labials, bilabial):  # spoken from exactly the alignment --textgrid-out holds
+        assert (c["start_s"], c["end_s"]) == pytest.approx((p.start_s, p.end_s), abs=1e-6)
+        assert c["gap_mm"] <= 0.5
     video = tmp_path / "v.mp4"
     assert main(["render", str(out), "--audio", str(TOKEN), "--size", "64x48", "--no-antialias",
                  "-o", str(video)]) == 0
