@@ -7,7 +7,7 @@ model's 16 kHz with :func:`scipy.signal.resample_poly`), and refuses with a one-
 recording shorter than 0.2 s, silence (the loudest 10 ms below −60 dBFS), clipping (more than
 0.1 % of the samples in runs of three or more at the recording's peak, when the peak is at full
 scale) and a steady sound (tone, hum or noise: the 10 ms frame levels of the recording span less
-than 10 dB between their 10th and 95th percentiles, where speech spans 25–50 dB).
+than 10 dB between their 10th and 95th percentiles, where the speech tried spans 23–38 dB).
 
 Shapes: M samples, F 10 ms frames.
 """
@@ -155,7 +155,7 @@ def _check_level(mono: np.ndarray, name: str) -> None:
     span = float(np.percentile(db, 95) - np.percentile(db, 10))
     if span < STEADY_SPAN_DB:
         raise AudioError(f"audio: expected speech, got a steady sound in {name} (its 10 ms levels "
-                         f"span {span:.1f} dB, speech spans 25 dB or more): a tone, hum or noise?")
+                         f"span {span:.1f} dB, speech spans 20 dB or more): a tone, hum or noise?")
 
 
 __all__ = ["CLIPPED_SHARE", "FRAME_S", "MIN_DURATION_S", "MODEL_RATE", "Recording",
