@@ -276,7 +276,20 @@ def synthesize_voice(transcript, settings: VoiceSettings | None = None) -> np.nd
     classes = visemes(transcript, phoneset)  # an unknown phone: one line naming it
     phones = [(p, *phone_sound(p.label, phoneset, c)) for p, c in zip(transcript.phones, classes)]
     n = max(int(round(transcript.xmax * rate)), 1)
+    tracks = _source_tracks(phones, rate, n)
+    spoken = [p for p, sound, _ in phones if sound is not None]
+    f0 = _pitch(spoken, tracks["accents"], s, rate, n)
+    formants = _formant_tracks(tracks["anchors"], rate, n)
+    out = _mix(tracks, f0, formants, s, rate, n)
+    log.info("voice: %d phones (%s), %.2f s at %d Hz", len(spoken), phoneset, n / rate, rate)
+    return out.astype(np.float32)
 
+
+def _source_tracks(phones: list, rate: int, n: int) -> dict:
+    """Per-sample source amplitudes of ``phones`` ((phone, sound, stress) triples): ``av``
+    (voicing), ``breath`` (/h/ and aspiration), ``fric`` and ``bursts`` per place (N,), the
+    formant ``anchors`` (t, F1, F2, F3, B1, B2, B3) and the ``accents`` (start_s, end_s) of
+    primary-stressed vowels."""
     def idx(t: float) -> int:
         return min(max(int(round(t * rate)), 0), n)
 
@@ -337,8 +350,12 @@ def synthesize_voice(transcript, settings: VoiceSettings | None = None) -> np.nd
             if m == "affricate":
                 fric["postalveolar"][r:b] = FRICATION["postalveolar"] * (0.5 if sound.voiced else 1.0)
         # glottal stop: silent
-    # pitch: declining over the speech, a rise over each primary-stressed vowel
-    spoken = [p for p, sound, _ in phones if sound is not None]
+    return {"av": av, "breath": breath, "fric": fric, "bursts": bursts, "anchors": anchors,
+            "accents": accents}
+
+
+def _pitch(spoken: list, accents: list, s: VoiceSettings, rate: int, n: int) -> np.ndarray:
+    """(N,) f0 in Hz: declining over the speech, a rise over each primary-stressed vowel."""
     t = np.arange(n) / rate
     if spoken:
         t0, t1 = spoken[0].start_s, spoken[-1].end_s
@@ -348,7 +365,11 @@ def synthesize_voice(transcript, settings: VoiceSettings | None = None) -> np.nd
     for a_s, b_s in accents:
         inside = (t >= a_s) & (t < b_s)
         f0[inside] += s.accent_hz * np.sin(np.pi * (t[inside] - a_s) / (b_s - a_s))
-    # formant tracks, one row per block
+    return f0
+
+
+def _formant_tracks(anchors: list, rate: int, n: int) -> np.ndarray:
+    """(blocks, 3, 2) formant frequencies and bandwidths, one row per BLOCK_S block."""
     step = max(int(round(BLOCK_S * rate)), 1)
     centres = (np.arange(0, max(n, 1), step) + 0.5 * step) / rate
     if anchors:
@@ -356,8 +377,14 @@ def synthesize_voice(transcript, settings: VoiceSettings | None = None) -> np.nd
         cols = [np.interp(centres, an[:, 0], an[:, k]) for k in range(1, 7)]
     else:
         cols = [np.full(len(centres), v) for v in (500.0, 1500.0, 2500.0, 80.0, 100.0, 150.0)]
-    formants = np.stack([np.stack(cols[:3], -1), np.stack(cols[3:], -1)], -1)  # (blocks, 3, 2)
+    return np.stack([np.stack(cols[:3], -1), np.stack(cols[3:], -1)], -1)  # (blocks, 3, 2)
 
+
+
+def _mix(tracks: dict, f0: np.ndarray, formants: np.ndarray, s: VoiceSettings, rate: int,
+         n: int) -> np.ndarray:
+    """The voiced cascade plus frication, bursts and breath noise, scaled to ``s.peak``."""
+    av, breath, fric, bursts = tracks["av"], tracks["breath"], tracks["fric"], tracks["bursts"]
     voiced = _cascade(_smooth(av, rate) * _glottal(f0, rate), formants, rate)
     ref = np.abs(voiced[av > 0.9])
     scale = float(np.percentile(ref, 99)) if ref.size else float(np.abs(voiced).max(initial=0.0))
@@ -373,8 +400,7 @@ def synthesize_voice(transcript, settings: VoiceSettings | None = None) -> np.nd
     top = float(np.abs(out).max(initial=0.0))
     if top > 0:
         out = out * (s.peak / top)
-    log.info("voice: %d phones (%s), %.2f s at %d Hz", len(spoken), phoneset, n / rate, rate)
-    return out.astype(np.float32)
+    return out
 
 
 __all__ = ["ARPABET_SOUNDS", "IPA_TO_ARPABET", "MAX_SECONDS", "SAMPA_TO_ARPABET", "Sound",
