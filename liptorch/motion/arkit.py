@@ -39,6 +39,23 @@ _TIMECODE = re.compile(r"^(\d{1,2}):(\d{2}):(\d{2})[:;](\d{1,3})(\.\d+)?$")
 # ARKit / Live Link Face
 # --------------------------------------------------------------------------------------------
 
+def _timecodes(source: str, rows: list[list[str]], lines: list[int]) -> list[tuple]:
+    """Each row's Timecode as (whole seconds of the day, frame field, sub-frame, file line)."""
+    stamps = []
+    for row, line in zip(rows, lines):
+        m = _TIMECODE.match(row[0].strip())
+        if not m:
+            raise FrameInputError(f"{source}: line {line} Timecode must be HH:MM:SS:FF or "
+                                  f"HH:MM:SS:FF.fff, got {row[0]!r}")
+        h, mi, s, ff = (int(m.group(i)) for i in range(1, 5))
+        sub = float(m.group(5)) if m.group(5) else 0.0
+        if mi > 59 or s > 59 or h > 23:
+            raise FrameInputError(f"{source}: line {line} Timecode must have HH < 24, MM and "
+                                  f"SS < 60, got {row[0]!r}")
+        stamps.append((h * 3600 + mi * 60 + s, ff, sub, line))
+    return stamps
+
+
 def load_arkit_csv(path: str | os.PathLike, fps=60
                    ) -> tuple[np.ndarray, list[str], Fraction, np.ndarray]:
     """Read a Live Link Face CSV capture.
@@ -78,18 +95,7 @@ def load_arkit_csv(path: str | os.PathLike, fps=60
                               f"{weights[i, j]:.6g}, expected an ARKit weight in [0, 1] "
                               f"(± {ARKIT_TOL:g})")
 
-    stamps = []
-    for row, line in zip(rows, lines):
-        m = _TIMECODE.match(row[0].strip())
-        if not m:
-            raise FrameInputError(f"{source}: line {line} Timecode must be HH:MM:SS:FF or "
-                                  f"HH:MM:SS:FF.fff, got {row[0]!r}")
-        h, mi, s, ff = (int(m.group(i)) for i in range(1, 5))
-        sub = float(m.group(5)) if m.group(5) else 0.0
-        if mi > 59 or s > 59 or h > 23:
-            raise FrameInputError(f"{source}: line {line} Timecode must have HH < 24, MM and "
-                                  f"SS < 60, got {row[0]!r}")
-        stamps.append((h * 3600 + mi * 60 + s, ff, sub, line))
+    stamps = _timecodes(source, rows, lines)
     secs = np.array([st[0] for st in stamps], dtype=np.int64)
     ffs = np.array([st[1] for st in stamps], dtype=np.int64)
     subs = np.array([st[2] for st in stamps], dtype=np.float64)

@@ -158,7 +158,38 @@ class Composer:
             kw["normal_keys"] = np.where(np.isin(ids, chain), ids, -1)
         specs.append(("skin", skin_faces, kw | {"ids": ids}))
 
-        # lips (visible + inside), textured through lip_uv when there is a texture
+        specs.append(self._lips_spec(chain))
+
+        if not top.lip_rim:
+            specs.append(("seam", top.seam, {"colors": col.skin, "double_sided": True}))
+        specs.append(("mouth", top.interior, {"colors": col.mouth, "double_sided": True}))
+        for name, f in groups:
+            specs.append((name, f, {"colors": getattr(col, name)}))
+
+        parts, part_ids = [], []
+        for name, faces, kw in specs:
+            ids = kw.pop("ids", None)
+            if ids is None:
+                ids = np.unique(faces)
+            remap = np.full(top.n_combined, -1, dtype=np.int64)
+            remap[ids] = np.arange(len(ids))
+            local = remap[faces]
+            if (local < 0).any():
+                raise FrameInputError(f"{ff.source}: part {name} uses vertices outside its set "
+                                      f"(internal error in the composition)")
+            colors = kw.pop("colors")
+            parts.append(RenderPart(faces=local.astype(np.int64), colors=colors,
+                                    n_verts=len(ids), name=name, **kw))
+            part_ids.append(np.ascontiguousarray(ids, dtype=np.intp))
+        self._parts = parts
+        self.part_vertex_ids = part_ids
+        self.part_names = [p.name for p in parts]
+
+    def _lips_spec(self, chain: np.ndarray) -> tuple[str, np.ndarray, dict]:
+        """The lips part (visible + inside), textured through lip_uv when there is a texture;
+        ``chain``: the face's contour vertices (the lips' rim along a smooth contour)."""
+        ff, top, col = self.ff, self.topology, self.colors
+        nf = top.n_face
         lip_faces = ff.lip_faces.astype(np.int64) + nf
         lids = np.arange(nf, nf + top.n_lips)
         inside = ff.region == 1
@@ -183,32 +214,7 @@ class Composer:
             lip_faces = np.concatenate([lip_faces[~first_row], top.seam])
             kw["colors"] = np.concatenate(
                 [np.tile(np.asarray(col.lips, np.float32), (len(chain), 1)), lcol])
-        specs.append(("lips", lip_faces, kw | {"ids": lids, "double_sided": True}))
-
-        if not rim_in_lips:
-            specs.append(("seam", top.seam, {"colors": col.skin, "double_sided": True}))
-        specs.append(("mouth", top.interior, {"colors": col.mouth, "double_sided": True}))
-        for name, f in groups:
-            specs.append((name, f, {"colors": getattr(col, name)}))
-
-        parts, part_ids = [], []
-        for name, faces, kw in specs:
-            ids = kw.pop("ids", None)
-            if ids is None:
-                ids = np.unique(faces)
-            remap = np.full(top.n_combined, -1, dtype=np.int64)
-            remap[ids] = np.arange(len(ids))
-            local = remap[faces]
-            if (local < 0).any():
-                raise FrameInputError(f"{ff.source}: part {name} uses vertices outside its set "
-                                      f"(internal error in the composition)")
-            colors = kw.pop("colors")
-            parts.append(RenderPart(faces=local.astype(np.int64), colors=colors,
-                                    n_verts=len(ids), name=name, **kw))
-            part_ids.append(np.ascontiguousarray(ids, dtype=np.intp))
-        self._parts = parts
-        self.part_vertex_ids = part_ids
-        self.part_names = [p.name for p in parts]
+        return ("lips", lip_faces, kw | {"ids": lids, "double_sided": True})
 
     def _skin_appearance(self, ids: np.ndarray, masks: dict) -> dict:
         """Colours (and UVs + texture) of the skin part's vertices ``ids`` (combined)."""

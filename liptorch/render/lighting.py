@@ -1,12 +1,45 @@
 """The CPU lighting: vertex colours, per-frame vertex normals and the shading of a part (numpy)."""
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import torch
 
 from ..errors import ConfigError
 
-__all__ = ["NormalSums", "shade", "vertex_normals", "part_normals"]
+__all__ = ["NormalSums", "as_numpy", "part_normals", "shade", "vertex_colors", "vertex_normals"]
+
+
+def as_numpy(x: Any) -> np.ndarray:
+    """A tensor (detached, on the CPU) or array-like as a numpy array."""
+    if isinstance(x, torch.Tensor):
+        x = x.detach().cpu().numpy()
+    return np.asarray(x)
+
+
+def vertex_colors(name: str, colors: Any, n_verts: int) -> np.ndarray:
+    """(n_verts, 3) float32 colours in [0, 1] from one RGB or one per vertex, float or 0..255;
+    a ConfigError naming ``name`` otherwise."""
+    arr = np.asarray(colors)
+    if arr.dtype.kind in "iu":
+        if arr.size and (arr.min() < 0 or arr.max() > 255):
+            raise ConfigError(f"{name}: expected integer colours in 0..255, got values in "
+                              f"{arr.min()}..{arr.max()}")
+        arr = arr.astype(np.float32) / 255.0
+    elif arr.dtype.kind == "f":
+        if arr.size and not (np.all(np.isfinite(arr)) and arr.min() >= 0 and arr.max() <= 1):
+            raise ConfigError(f"{name}: expected float colours in [0, 1], got values in "
+                              f"{np.nanmin(arr)}..{np.nanmax(arr)}")
+        arr = arr.astype(np.float32)
+    else:
+        raise ConfigError(f"{name}: expected float or uint8 RGB colours, got dtype {arr.dtype}")
+    if arr.shape == (3,):
+        return np.tile(arr, (n_verts, 1))
+    if arr.shape != (n_verts, 3):
+        raise ConfigError(f"{name}: expected shape (3,) or ({n_verts}, 3), got {arr.shape}")
+    return np.ascontiguousarray(arr)
+
 
 
 class NormalSums:

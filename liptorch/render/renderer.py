@@ -29,11 +29,10 @@ from dataclasses import dataclass, field
 from typing import Any, Sequence
 
 import numpy as np
-import torch
 
 from ..errors import ConfigError, RenderError
 from .backend import gl_errors, select_backend
-from .lighting import NormalSums, part_normals, shade
+from .lighting import NormalSums, as_numpy, part_normals, shade, vertex_colors
 from .scene import RenderSettings, camera_pose
 
 log = logging.getLogger(__name__)
@@ -43,36 +42,6 @@ __all__ = ["FaceRenderer", "RenderPart"]
 
 #: Vertex colour of a part that gives none (and has no texture).
 _SKIN = (0.80, 0.55, 0.50)
-
-
-def _as_numpy(x: Any) -> np.ndarray:
-    """A tensor (detached, on the CPU) or array-like as a numpy array."""
-    if isinstance(x, torch.Tensor):
-        x = x.detach().cpu().numpy()
-    return np.asarray(x)
-
-
-def _colors(name: str, colors: Any, n_verts: int) -> np.ndarray:
-    """(n_verts, 3) float32 colours in [0, 1] from one RGB or one per vertex, float or 0..255."""
-    arr = np.asarray(colors)
-    if arr.dtype.kind in "iu":
-        if arr.size and (arr.min() < 0 or arr.max() > 255):
-            raise ConfigError(f"{name}: expected integer colours in 0..255, got values in "
-                              f"{arr.min()}..{arr.max()}")
-        arr = arr.astype(np.float32) / 255.0
-    elif arr.dtype.kind == "f":
-        if arr.size and not (np.all(np.isfinite(arr)) and arr.min() >= 0 and arr.max() <= 1):
-            raise ConfigError(f"{name}: expected float colours in [0, 1], got values in "
-                              f"{np.nanmin(arr)}..{np.nanmax(arr)}")
-        arr = arr.astype(np.float32)
-    else:
-        raise ConfigError(f"{name}: expected float or uint8 RGB colours, got dtype {arr.dtype}")
-    if arr.shape == (3,):
-        return np.tile(arr, (n_verts, 1))
-    if arr.shape != (n_verts, 3):
-        raise ConfigError(f"{name}: expected shape (3,) or ({n_verts}, 3), got {arr.shape}")
-    return np.ascontiguousarray(arr)
-
 
 
 @dataclass
@@ -240,7 +209,7 @@ class FaceRenderer:
     def _prepare_part(i: int, part: RenderPart) -> _PartState:
         if not isinstance(part, RenderPart):
             raise ConfigError(f"parts[{i}]: expected a RenderPart, got {type(part).__name__}")
-        faces = _as_numpy(part.faces)
+        faces = as_numpy(part.faces)
         if (faces.ndim != 2 or faces.shape[1] != 3 or faces.shape[0] == 0
                 or faces.dtype.kind not in "iu"):
             raise ConfigError(f"parts[{i}].faces: expected a non-empty (F, 3) integer array, got "
@@ -251,7 +220,7 @@ class FaceRenderer:
         else:
             part_colors = part.colors
         colors = np.asarray(part_colors)
-        uvs = None if part.uvs is None else _as_numpy(part.uvs)
+        uvs = None if part.uvs is None else as_numpy(part.uvs)
         n = part.n_verts
         if n is not None and (isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1):
             raise ConfigError(f"parts[{i}].n_verts: expected a positive integer or None, got {n!r}")
@@ -265,7 +234,7 @@ class FaceRenderer:
         if faces.min() < 0 or faces.max() >= n:
             raise ConfigError(f"parts[{i}].faces: expected indices in 0..{n - 1}, got "
                               f"{faces.min()}..{faces.max()}")
-        base = _colors(f"parts[{i}].colors", part_colors, n)
+        base = vertex_colors(f"parts[{i}].colors", part_colors, n)
         cols = 3
         if (part.texture is None) != (uvs is None):
             raise ConfigError(f"parts[{i}]: expected uvs and texture together, got "
@@ -288,37 +257,7 @@ class FaceRenderer:
             buf[:, 3:5] = uvs
         buf[:, cols:cols + 3] = base
         buf[:, cols + 3] = 1.0
-        keys = None
-        if part.normal_keys is not None:
-            keys = _as_numpy(part.normal_keys)
-            if keys.shape != (n,) or keys.dtype.kind not in "iu":
-                raise ConfigError(f"parts[{i}].normal_keys: expected a ({n},) integer array, got "
-                                  f"shape {keys.shape} dtype {keys.dtype}")
-            keys = keys.astype(np.int64)
-        nft = None
-        if part.normal_faces is not None:
-            nf = _as_numpy(part.normal_faces)
-            if (nf.ndim != 2 or nf.shape[1] != 3 or nf.shape[0] == 0 or nf.dtype.kind not in "iu"
-                    or nf.min() < 0 or nf.max() >= n):
-                raise ConfigError(f"parts[{i}].normal_faces: expected a non-empty (G, 3) integer "
-                                  f"array of indices in 0..{n - 1}, got shape {nf.shape} dtype "
-                                  f"{nf.dtype}")
-            nft = NormalSums(nf, n)
-        blend = None
-        if part.normal_blend is not None:
-            bl = _as_numpy(part.normal_blend)
-            if bl.ndim != 2 or bl.shape[1] != 4 or bl.dtype.kind != "f":
-                raise ConfigError(f"parts[{i}].normal_blend: expected a (K, 4) float array of "
-                                  f"rows (i, a, b, w), got shape {bl.shape} dtype {bl.dtype}")
-            idx = bl[:, :3].astype(np.int64)
-            w = bl[:, 3].astype(np.float64)
-            if (len(bl) and (idx.min() < 0 or idx.max() >= n or not np.array_equal(idx, bl[:, :3])
-                             or w.min() < 0 or w.max() > 1)):
-                raise ConfigError(f"parts[{i}].normal_blend: expected vertex indices in "
-                                  f"0..{n - 1} and w in [0, 1], got indices "
-                                  f"{bl[:, :3].min():g}..{bl[:, :3].max():g}, w "
-                                  f"{w.min():g}..{w.max():g}")
-            blend = (idx[:, 0], idx[:, 1], idx[:, 2], w)
+        keys, nft, blend = _normal_options(i, part, n)
         return _PartState(part=part, faces=faces, base=base,
                           normal_sums=NormalSums(faces, n), buf=buf,
                           color_col=cols, keys=keys, normal_faces_sums=nft, blend=blend)
@@ -395,7 +334,7 @@ class FaceRenderer:
                               f"(V_i, 3) arrays, got {len(part_verts)} items")
         out = []
         for i, (raw, st) in enumerate(zip(part_verts, self._states)):
-            v = _as_numpy(raw)
+            v = as_numpy(raw)
             n = st.buf.shape[0]
             if v.shape != (n, 3):
                 raise RenderError(f"part_verts[{i}]{where}: expected shape ({n}, 3), got {v.shape}")
@@ -514,3 +453,40 @@ class FaceRenderer:
     def __del__(self) -> None:
         if getattr(self, "_renderer", None) is not None:
             log.warning("FaceRenderer was not closed; use it as a context manager")
+
+
+def _normal_options(i: int, part: RenderPart, n: int) -> tuple:
+    """``part``'s shading-normal options, checked for its ``n`` vertices: (normal_keys (n,) or
+    None, NormalSums of normal_faces or None, normal_blend as (i, a, b, w) arrays or None)."""
+    keys = None
+    if part.normal_keys is not None:
+        keys = as_numpy(part.normal_keys)
+        if keys.shape != (n,) or keys.dtype.kind not in "iu":
+            raise ConfigError(f"parts[{i}].normal_keys: expected a ({n},) integer array, got "
+                              f"shape {keys.shape} dtype {keys.dtype}")
+        keys = keys.astype(np.int64)
+    nft = None
+    if part.normal_faces is not None:
+        nf = as_numpy(part.normal_faces)
+        if (nf.ndim != 2 or nf.shape[1] != 3 or nf.shape[0] == 0 or nf.dtype.kind not in "iu"
+                or nf.min() < 0 or nf.max() >= n):
+            raise ConfigError(f"parts[{i}].normal_faces: expected a non-empty (G, 3) integer "
+                              f"array of indices in 0..{n - 1}, got shape {nf.shape} dtype "
+                              f"{nf.dtype}")
+        nft = NormalSums(nf, n)
+    blend = None
+    if part.normal_blend is not None:
+        bl = as_numpy(part.normal_blend)
+        if bl.ndim != 2 or bl.shape[1] != 4 or bl.dtype.kind != "f":
+            raise ConfigError(f"parts[{i}].normal_blend: expected a (K, 4) float array of "
+                              f"rows (i, a, b, w), got shape {bl.shape} dtype {bl.dtype}")
+        idx = bl[:, :3].astype(np.int64)
+        w = bl[:, 3].astype(np.float64)
+        if (len(bl) and (idx.min() < 0 or idx.max() >= n or not np.array_equal(idx, bl[:, :3])
+                         or w.min() < 0 or w.max() > 1)):
+            raise ConfigError(f"parts[{i}].normal_blend: expected vertex indices in "
+                              f"0..{n - 1} and w in [0, 1], got indices "
+                              f"{bl[:, :3].min():g}..{bl[:, :3].max():g}, w "
+                              f"{w.min():g}..{w.max():g}")
+        blend = (idx[:, 0], idx[:, 1], idx[:, 2], w)
+    return keys, nft, blend

@@ -1,6 +1,5 @@
 """Mesh helpers of the composition: edges and boundaries, densified lip paths, zipper strips,
-boundary loops and cylindrical texture coordinates.
-"""
+boundary loops, the cut along a smooth contour, points sliding on their edges, cylindrical UVs."""
 from __future__ import annotations
 
 import logging
@@ -337,26 +336,32 @@ def split_along_contour(faces: np.ndarray, verts: np.ndarray, loops: list[np.nda
             poly.append(u)
             pts = [pid for _, pid in by_edge.get((min(u, v), max(u, v)), [])]
             poly.extend(pts if u < v else pts[::-1])
-        polys = [poly]
-        for x, y in chords.get(f, []):
-            found = False
-            for i, pg in enumerate(polys):
-                if x in pg and y in pg:
-                    found = True
-                    ix, iy = sorted((pg.index(x), pg.index(y)))
-                    if iy - ix in (1, len(pg) - 1):
-                        continue  # already an edge of this piece
-                    polys[i:i + 1] = [pg[ix:iy + 1], pg[iy:] + pg[:ix + 1]]
-                    break
-            if not found:
-                raise FrameInputError(f"contour: chord {x}-{y} does not split triangle {f}")
         replaced[f] = True
-        for pg in polys:
+        for pg in _cut_polygon(poly, chords.get(f, []), f):
             tri = _fan(pg, verts)
             pieces.extend(tri)
             parent.extend([f] * len(tri))
     new = np.concatenate([faces[~replaced], np.asarray(pieces, dtype=np.int64).reshape(-1, 3)])
     return new, replaced, np.asarray(parent, dtype=np.int64)
+
+
+def _cut_polygon(poly: list[int], chords: list[tuple[int, int]], f: int) -> list[list[int]]:
+    """Triangle ``f``'s polygon (its corners and the contour points on its edges) cut by each
+    chord (x, y) in turn into convex pieces."""
+    polys = [poly]
+    for x, y in chords:
+        found = False
+        for i, pg in enumerate(polys):
+            if x in pg and y in pg:
+                found = True
+                ix, iy = sorted((pg.index(x), pg.index(y)))
+                if iy - ix in (1, len(pg) - 1):
+                    continue  # already an edge of this piece
+                polys[i:i + 1] = [pg[ix:iy + 1], pg[iy:] + pg[:ix + 1]]
+                break
+        if not found:
+            raise FrameInputError(f"contour: chord {x}-{y} does not split triangle {f}")
+    return polys
 
 
 def _fan(poly: list[int], verts: np.ndarray) -> list[tuple[int, int, int]]:

@@ -188,6 +188,43 @@ def validate_frames(ff: FramesFile, source: str | None = None) -> FramesFile:
     and what was found (format, shapes, index ranges, NaN / inf, increasing time).
     """
     src = source or ff.source
+    lips, lip_faces, labels, lip_uv = _check_lips(src, ff)
+    t = lips.shape[0]
+    fps = _fps_pair(src, ff.fps)
+    time = check_array(src, "time", ff.time, (t,))
+    if t > 1 and not np.all(np.diff(time) > 0):
+        i = int(np.flatnonzero(~(np.diff(time) > 0))[0])
+        raise FrameInputError(f"{src}: time must be strictly increasing, got {time[i]!r} then "
+                              f"{time[i + 1]!r} at frame {i + 1}")
+    check_time_fps(src, time, fps)
+    coeffs = check_array(src, "coeffs", ff.coeffs, (t, None))
+    p = coeffs.shape[1]
+    if p < 1:
+        raise FrameInputError(f"{src}: coeffs must have at least 1 column, got shape "
+                              f"{coeffs.shape}")
+    mean, comps, face_faces, paths, regions, axis = _check_face(src, ff, lips, coeffs)
+    corrected = np.asarray(ff.corrected)
+    if corrected.shape != (t,) or corrected.dtype != np.bool_:
+        raise FrameInputError(f"{src}: corrected must be a ({t},) bool array, got shape "
+                              f"{corrected.shape} dtype {corrected.dtype}")
+    texture, trange, zrange = _check_texture(src, ff)
+    return FramesFile(
+        lips=np.ascontiguousarray(lips, dtype=np.float32),
+        lip_faces=lip_faces.astype(np.int32), region=labels["region"].astype(np.int32),
+        lip=labels["lip"].astype(np.int32), section=labels["section"].astype(np.int32),
+        lip_uv=lip_uv.astype(np.float32), fps=fps, time=time.astype(np.float64),
+        coeffs=np.ascontiguousarray(coeffs, dtype=np.float32),
+        face_mean=mean.astype(np.float32), face_components=comps.astype(np.float32),
+        face_faces=face_faces.astype(np.int32),
+        paths={k: paths[k].astype(np.int32) for k in PATH_KEYS},
+        face_region=(int(ff.face_region[0]), int(ff.face_region[1])), regions=regions,
+        axis=axis.astype(np.float64), corrected=corrected.copy(), texture=texture,
+        texture_theta_range=trange, texture_z_range=zrange, source=src)
+
+
+def _check_lips(src: str, ff: FramesFile) -> tuple:
+    """The lip arrays of ``ff``, checked: (lips (T, V, 3), lip_faces, labels {region, lip,
+    section}, lip_uv (V, 2))."""
     lips = check_array(src, "lips", ff.lips, (None, None, 3))
     t, v = lips.shape[:2]
     if t < 1 or v < 3:
@@ -209,18 +246,13 @@ def validate_frames(ff: FramesFile, source: str | None = None) -> FramesFile:
     if labels["section"].min() < 0:
         raise FrameInputError(f"{src}: section must be >= 0, got {int(labels['section'].min())}")
     lip_uv = check_array(src, "lip_uv", ff.lip_uv, (v, 2))
-    fps = _fps_pair(src, ff.fps)
-    time = check_array(src, "time", ff.time, (t,))
-    if t > 1 and not np.all(np.diff(time) > 0):
-        i = int(np.flatnonzero(~(np.diff(time) > 0))[0])
-        raise FrameInputError(f"{src}: time must be strictly increasing, got {time[i]!r} then "
-                              f"{time[i + 1]!r} at frame {i + 1}")
-    check_time_fps(src, time, fps)
-    coeffs = check_array(src, "coeffs", ff.coeffs, (t, None))
+    return lips, lip_faces, labels, lip_uv
+
+
+def _check_face(src: str, ff: FramesFile, lips: np.ndarray, coeffs: np.ndarray) -> tuple:
+    """The face arrays of ``ff``, checked against the (T, P) ``coeffs``: (face_mean, components,
+    face_faces, paths, regions, axis)."""
     p = coeffs.shape[1]
-    if p < 1:
-        raise FrameInputError(f"{src}: coeffs must have at least 1 column, got shape "
-                              f"{coeffs.shape}")
     mean = check_array(src, "face_mean", ff.face_mean, (None, 3))
     nv = mean.shape[0]
     comps = check_array(src, "face_components", ff.face_components, (p, nv, 3))
@@ -253,10 +285,11 @@ def validate_frames(ff: FramesFile, source: str | None = None) -> FramesFile:
                               f"got |direction| {np.linalg.norm(up):.4g}, |front| "
                               f"{np.linalg.norm(front):.4g}, direction·front "
                               f"{float(up @ front):.3g}")
-    corrected = np.asarray(ff.corrected)
-    if corrected.shape != (t,) or corrected.dtype != np.bool_:
-        raise FrameInputError(f"{src}: corrected must be a ({t},) bool array, got shape "
-                              f"{corrected.shape} dtype {corrected.dtype}")
+    return mean, comps, face_faces, paths, regions, axis
+
+
+def _check_texture(src: str, ff: FramesFile) -> tuple:
+    """The optional texture of ``ff``, checked: (image or None, θ range, z range)."""
     texture, trange, zrange = ff.texture, ff.texture_theta_range, ff.texture_z_range
     given = [k for k, x in zip(TEXTURE_KEYS, (texture, trange, zrange)) if x is not None]
     if given and len(given) != 3:
@@ -269,18 +302,7 @@ def validate_frames(ff: FramesFile, source: str | None = None) -> FramesFile:
         texture = tex
         trange = _range_pair(src, "texture_theta_range", trange)
         zrange = _range_pair(src, "texture_z_range", zrange)
-    return FramesFile(
-        lips=np.ascontiguousarray(lips, dtype=np.float32),
-        lip_faces=lip_faces.astype(np.int32), region=labels["region"].astype(np.int32),
-        lip=labels["lip"].astype(np.int32), section=labels["section"].astype(np.int32),
-        lip_uv=lip_uv.astype(np.float32), fps=fps, time=time.astype(np.float64),
-        coeffs=np.ascontiguousarray(coeffs, dtype=np.float32),
-        face_mean=mean.astype(np.float32), face_components=comps.astype(np.float32),
-        face_faces=face_faces.astype(np.int32),
-        paths={k: paths[k].astype(np.int32) for k in PATH_KEYS},
-        face_region=(int(ff.face_region[0]), int(ff.face_region[1])), regions=regions,
-        axis=axis.astype(np.float64), corrected=corrected.copy(), texture=texture,
-        texture_theta_range=trange, texture_z_range=zrange, source=src)
+    return texture, trange, zrange
 
 
 # --------------------------------------------------------------------------------------------

@@ -282,6 +282,23 @@ def speak_files(speaker, motion, paths: Sequence[str | os.PathLike], tier: str |
     return speak(speaker, motion, [read_transcript(p, tier) for p in paths], settings, progress)
 
 
+def _check_steps(steps: Sequence[tuple]) -> list[tuple]:
+    """``steps`` of :func:`speak_continuum` as (A, B, w) with w checked; one line naming a bad one."""
+    from ..speech.continuum import check_weight
+    from ..speech.transcripts import Transcript
+
+    items = []
+    for i, step in enumerate(steps):
+        if not (isinstance(step, tuple) and len(step) == 3 and isinstance(step[0], Transcript)
+                and isinstance(step[1], Transcript)):
+            raise ConfigError(f"steps[{i}]: expected a tuple (Transcript, Transcript, weight), "
+                              f"got {type(step).__name__}")
+        items.append((step[0], step[1], check_weight(step[2], f"steps[{i}] weight")))
+    if not items:
+        raise ConfigError("steps: expected at least one (A, B, weight), got none")
+    return items
+
+
 def speak_continuum(speaker, motion, steps: Sequence[tuple], settings: SpeakSettings | None = None,
                     progress: Callable[[int], None] | None = None,
                     animator=None) -> list[Utterance]:
@@ -304,22 +321,13 @@ def speak_continuum(speaker, motion, steps: Sequence[tuple], settings: SpeakSett
     1 − w (B's are not yet).
     """
     from ..animation.animator import LipAnimator
-    from ..speech.continuum import blend_tracks, check_weight
+    from ..speech.continuum import blend_tracks
     from ..speech.track import Track, utterance_tracks
-    from ..speech.transcripts import Transcript
 
     settings = SpeakSettings() if settings is None else settings
     if not isinstance(settings, SpeakSettings):
         raise ConfigError(f"settings: expected SpeakSettings, got {type(settings).__name__}")
-    items = []
-    for i, step in enumerate(steps):
-        if not (isinstance(step, tuple) and len(step) == 3 and isinstance(step[0], Transcript)
-                and isinstance(step[1], Transcript)):
-            raise ConfigError(f"steps[{i}]: expected a tuple (Transcript, Transcript, weight), "
-                              f"got {type(step).__name__}")
-        items.append((step[0], step[1], check_weight(step[2], f"steps[{i}] weight")))
-    if not items:
-        raise ConfigError("steps: expected at least one (A, B, weight), got none")
+    items = _check_steps(steps)
     t0 = time.perf_counter()
     if animator is None:
         animator = LipAnimator.from_speaker(speaker, motion)

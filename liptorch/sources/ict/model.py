@@ -184,16 +184,7 @@ class ICTModel:
                             f"FaceXModel/generic_neutral_mesh.obj, not found")
         if template is not None and not isinstance(template, ICTModel):
             template = cls.from_npz(template)
-        config: dict = {}
-        config_path = folder / "vertex_indices.json"
-        if config_path.is_file():
-            try:
-                config = json.loads(config_path.read_text())
-            except (OSError, ValueError) as exc:
-                raise ScanError(f"ICT-FaceKit file {config_path}: not readable JSON ({exc})") from exc
-            if not isinstance(config, dict):
-                raise ScanError(f"ICT-FaceKit file {config_path}: expected a JSON object, "
-                                f"got {type(config).__name__}")
+        config = _facekit_config(folder)
 
         neutral, faces = read_obj(neutral_path)
         n_v = len(neutral)
@@ -223,30 +214,7 @@ class ICTModel:
                 raise ScanError(f"ICT-FaceKit directory {folder}: expression file {p.name} "
                                 f"not found")
 
-        if template is not None:
-            if len(template.neutral) != n_v:
-                raise ScanError(f"template {template.source}: expected {n_v} vertices like "
-                                f"{neutral_path}, got {len(template.neutral)}")
-            landmarks = template.landmarks68
-            regions = dict(template.regions)
-        else:
-            if "idx_to_landmark_verts" in config:
-                landmarks = np.asarray(config["idx_to_landmark_verts"], dtype=np.int64)
-            elif n_v >= ICT_LIGHT_REGIONS["teeth"][1]:
-                landmarks = np.asarray(ICT_LIGHT_LANDMARKS68, dtype=np.int64)
-            else:
-                raise ScanError(f"ICT-FaceKit directory {folder}: no landmarks (no template, no "
-                                f"vertex_indices.json) and {n_v} vertices is too few for the "
-                                f"ICT Light conventions ({ICT_LIGHT_REGIONS['teeth'][1]})")
-            if n_v < ICT_LIGHT_REGIONS["teeth"][1]:
-                raise ScanError(f"ICT-FaceKit directory {folder}: no template given and {n_v} "
-                                f"vertices is too few for the ICT Light region ranges "
-                                f"({ICT_LIGHT_REGIONS['teeth'][1]}); pass template=")
-            regions = dict(ICT_LIGHT_REGIONS)
-            log.warning("ICT-FaceKit %s: landmarks from %s, regions from the packed-npz "
-                        "conventions; pass template= to be sure they fit this topology", folder,
-                        "vertex_indices.json" if "idx_to_landmark_verts" in config
-                        else "the packed-npz conventions")
+        landmarks, regions = _facekit_landmarks(template, config, folder, neutral_path, n_v)
         model = cls(faces=faces, neutral=neutral, identity_modes=deltas(id_paths),
                     expression_modes=deltas(ex_paths), expression_names=ex_names,
                     landmarks68=landmarks, regions=regions,
@@ -411,6 +379,52 @@ class ICTModel:
         """Lip contour vertex index paths ``{key: (n,) int64}`` (cached): the graph search of
         :func:`liptorch.sources.ict.lippaths.lip_paths`."""
         return lippaths.lip_paths(self)
+
+
+def _facekit_config(folder: Path) -> dict:
+    """A FaceKit checkout's ``vertex_indices.json`` (empty when there is none)."""
+    config: dict = {}
+    config_path = folder / "vertex_indices.json"
+    if config_path.is_file():
+        try:
+            config = json.loads(config_path.read_text())
+        except (OSError, ValueError) as exc:
+            raise ScanError(f"ICT-FaceKit file {config_path}: not readable JSON ({exc})") from exc
+        if not isinstance(config, dict):
+            raise ScanError(f"ICT-FaceKit file {config_path}: expected a JSON object, "
+                            f"got {type(config).__name__}")
+    return config
+
+
+def _facekit_landmarks(template, config: dict, folder: Path, neutral_path: Path,
+                       n_v: int) -> tuple[np.ndarray, dict]:
+    """Landmarks (68,) and regions of a FaceKit checkout of ``n_v`` vertices: the template's, else
+    ``vertex_indices.json``'s landmarks, else the packed-npz conventions (module docstring)."""
+    if template is not None:
+        if len(template.neutral) != n_v:
+            raise ScanError(f"template {template.source}: expected {n_v} vertices like "
+                            f"{neutral_path}, got {len(template.neutral)}")
+        landmarks = template.landmarks68
+        regions = dict(template.regions)
+    else:
+        if "idx_to_landmark_verts" in config:
+            landmarks = np.asarray(config["idx_to_landmark_verts"], dtype=np.int64)
+        elif n_v >= ICT_LIGHT_REGIONS["teeth"][1]:
+            landmarks = np.asarray(ICT_LIGHT_LANDMARKS68, dtype=np.int64)
+        else:
+            raise ScanError(f"ICT-FaceKit directory {folder}: no landmarks (no template, no "
+                            f"vertex_indices.json) and {n_v} vertices is too few for the "
+                            f"ICT Light conventions ({ICT_LIGHT_REGIONS['teeth'][1]})")
+        if n_v < ICT_LIGHT_REGIONS["teeth"][1]:
+            raise ScanError(f"ICT-FaceKit directory {folder}: no template given and {n_v} "
+                            f"vertices is too few for the ICT Light region ranges "
+                            f"({ICT_LIGHT_REGIONS['teeth'][1]}); pass template=")
+        regions = dict(ICT_LIGHT_REGIONS)
+        log.warning("ICT-FaceKit %s: landmarks from %s, regions from the packed-npz "
+                    "conventions; pass template= to be sure they fit this topology", folder,
+                    "vertex_indices.json" if "idx_to_landmark_verts" in config
+                    else "the packed-npz conventions")
+    return landmarks, regions
 
 
 def check_verts(model: ICTModel, verts_mm) -> np.ndarray:
