@@ -69,6 +69,7 @@ import numpy as np
 import torch
 
 from .errors import TranscriptError
+from .gestures import ClosureKinematics
 from .grid import FrameGrid
 from .phonesets import CLASSES, SILENCE, class_indices, visemes
 from .transcripts import Transcript
@@ -112,10 +113,12 @@ DEFAULT_DOMINANCE: dict[str, Dominance] = {
 @dataclass(frozen=True)
 class CoarticulationSettings:
     """``dominance`` overrides :data:`DEFAULT_DOMINANCE` per class (others keep the default);
-    ``chunk_frames`` bounds the memory of :func:`blend`."""
+    ``chunk_frames`` bounds the memory of :func:`blend`; ``closure``: the closure gestures
+    laid over the blend by :func:`~.track.utterance_tracks` (:mod:`.gestures`)."""
 
     dominance: Mapping[str, Dominance] = field(default_factory=dict)
     chunk_frames: int = 4096
+    closure: ClosureKinematics = field(default_factory=ClosureKinematics)
 
     def __post_init__(self):
         for k, v in self.dominance.items():
@@ -129,6 +132,9 @@ class CoarticulationSettings:
                 or self.chunk_frames < 1:
             raise TranscriptError(f"CoarticulationSettings.chunk_frames: expected an int ≥ 1, "
                                   f"found {self.chunk_frames!r}")
+        if not isinstance(self.closure, ClosureKinematics):
+            raise TranscriptError(f"CoarticulationSettings.closure: expected ClosureKinematics, "
+                                  f"found {type(self.closure).__name__}")
 
     def table(self) -> list[Dominance]:
         """The dominance of every class, in :data:`~.phonesets.CLASSES` order."""
@@ -178,7 +184,7 @@ def _class_tensor(classes, shape: tuple[int, int], device) -> torch.Tensor:
     return idx
 
 
-def _prepare(centres, classes, times, targets, settings, mask):
+def _prepare(centres, classes, times, targets, settings, mask, strength=None):
     settings = settings or CoarticulationSettings()
     if targets is not None:
         tg = targets if isinstance(targets, torch.Tensor) else torch.as_tensor(
@@ -227,6 +233,14 @@ def _prepare(centres, classes, times, targets, settings, mask):
     table = settings.table()
     params = torch.tensor([[math.log(d.alpha), d.theta_anticipatory, d.theta_carryover, d.c]
                            for d in table], dtype=dtype, device=device)[idx]  # (B, N, 4)
+    if strength is not None:
+        st = _as_float(strength, "strength", dtype, device)
+        st = st[None].expand(B, -1) if st.dim() == 1 else st
+        if tuple(st.shape) != (B, N) or not bool((st > 0).all()):
+            raise TranscriptError(f"strength: expected ({N},) or ({B}, {N}) numbers > 0 like "
+                                  f"centres, found {tuple(st.shape)}")
+        params = params.clone()
+        params[..., 0] = params[..., 0] + st.log()
     return settings, batched, c, tm, tg, m, params
 
 
@@ -252,15 +266,16 @@ def dominance(centres, classes, times, settings: CoarticulationSettings | None =
 
 
 def blend(centres, classes, targets, times, settings: CoarticulationSettings | None = None,
-          mask=None) -> torch.Tensor:
+          mask=None, strength=None) -> torch.Tensor:
     """F(t) = Σ D_i(t) T_i / Σ D_i(t).
 
     centres (N,) or (B, N) seconds; classes N class names (or B lists of N, or an int tensor
     of indices into :data:`~.phonesets.CLASSES`); targets (N, P) or (B, N, P); times (T,) or
-    (B, T) seconds; mask (B, N) bool, True for real segments.  Returns (T, P) or (B, T, P).
+    (B, T) seconds; mask (B, N) bool, True for real segments; strength (N,) or (B, N) > 0
+    multiplies each segment's α (e.g. :func:`stress_strength`).  Returns (T, P) or (B, T, P).
     """
     settings, batched, c, tm, tg, m, params = _prepare(centres, classes, times, targets,
-                                                       settings, mask)
+                                                       settings, mask, strength)
     chunks = []
     for k in range(0, tm.shape[1], settings.chunk_frames):
         w = torch.softmax(_log_dominance(c, tm[:, k:k + settings.chunk_frames], m, params),
@@ -268,6 +283,21 @@ def blend(centres, classes, targets, times, settings: CoarticulationSettings | N
         chunks.append(w @ tg)
     out = torch.cat(chunks, dim=1) if chunks else tg.new_zeros(tg.shape[0], 0, tg.shape[-1])
     return out if batched else out[0]
+
+
+#: α multiplier of a vowel by its ARPAbet stress digit (1 primary, 2 secondary, 0 unstressed)
+STRESS_STRENGTH = {"1": 1.0, "2": 0.7, "0": 0.4}
+VOWEL_CLASSES = ("open", "mid", "spread", "rounded")
+
+
+def stress_strength(labels: Sequence[str], classes: Sequence[str]) -> list[float]:
+    """Per phone, the α multiplier of its stress: a vowel whose label ends in an ARPAbet stress
+    digit (as MFA's English ARPAbet models write them) gets :data:`STRESS_STRENGTH` of it, so an
+    unstressed vowel yields more to its neighbours and undershoots its target (vowel
+    undershoot, Lindblom 1963, "Spectrographic study of vowel reduction", JASA 35: reduced
+    vowels fall short of their targets; the multipliers are chosen here); every other phone 1."""
+    return [STRESS_STRENGTH.get(lab.strip()[-1:], 1.0) if c in VOWEL_CLASSES else 1.0
+            for lab, c in zip(labels, classes)]
 
 
 def segments(transcript: Transcript, classes: Sequence[str] | None = None, **visemes_kw):

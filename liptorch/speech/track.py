@@ -32,8 +32,10 @@ from typing import Sequence
 import numpy as np
 import torch
 
-from .coarticulation import ClosureRequests, CoarticulationSettings, blend, requests
+from .coarticulation import (ClosureRequests, CoarticulationSettings, blend, requests,
+                             stress_strength)
 from .errors import TranscriptError
+from .gestures import apply as apply_gestures, bridges, closures
 from .grid import FrameGrid
 from .phonesets import PHONESETS, SILENCE, detect_phoneset, visemes
 from .transcripts import Transcript
@@ -125,21 +127,16 @@ def utterance_tracks(transcripts: Sequence[Transcript], motion, fps, table=None,
     dtype, device = motion.mean.dtype, motion.mean.device
     centres = torch.zeros(B, N, dtype=torch.float64)
     mask = torch.zeros(B, N, dtype=torch.bool)
-    cls_rows = []
-    rows = torch.zeros(B, N, dtype=torch.long)
-    for b, t in enumerate(items):
-        n = len(t.phones)
-        centres[b, :n] = torch.tensor([p.centre_s for p in t.phones], dtype=torch.float64)
-        centres[b, n:] = t.phones[-1].centre_s
-        mask[b, :n] = True
-        cls_rows.append(classes[b] + [SILENCE] * (N - n))
-        rows[b, :n] = torch.tensor([targets.row(k) for k in keys[b]])
+    cls_rows, rows, strength = _segment_rows(items, sets, classes, keys, targets, centres, mask)
     tg = targets.coeffs.to(device="cpu", dtype=torch.float64)[rows]       # (B, N, P)
     # every row samples the same times k / fps (a shorter utterance's extra frames are replaced)
     times = torch.from_numpy(max(grids, key=lambda g: g.count).times())
-    out = blend(centres, cls_rows, tg, times, coarticulation, mask)      # (B, T, P) float64
+    out = blend(centres, cls_rows, tg, times, coarticulation, mask, strength)  # (B, T, P) f64
     lengths = np.array([g.count for g in grids], dtype=np.int64)
+    kin = (coarticulation or CoarticulationSettings()).closure
     for b, n in enumerate(lengths):
+        out[b, :n] = _gestured(items[b], classes[b], keys[b], out[b, :n], times[:n], targets,
+                               kin)
         out[b, n:] = out[b, n - 1]
     out = out.to(device=device, dtype=dtype)
     report_targets = targets.report()
@@ -168,6 +165,38 @@ def utterance_track(transcript: Transcript, motion, fps, table=None, params=None
     """The :class:`Track` of one utterance (:func:`utterance_tracks` of one)."""
     return utterance_tracks([transcript], motion, fps, table, params, coarticulation,
                             phoneset).tracks[0]
+
+
+def _segment_rows(items, sets, classes, keys, targets, centres, mask):
+    """Fill ``centres``, ``mask`` (B, N) in place; return the padded class rows, the target
+    rows (B, N) and the stress strengths (B, N) of the blend."""
+    B, N = centres.shape
+    cls_rows = []
+    rows = torch.zeros(B, N, dtype=torch.long)
+    strength = torch.ones(B, N, dtype=torch.float64)
+    for b, t in enumerate(items):
+        n = len(t.phones)
+        centres[b, :n] = torch.tensor([p.centre_s for p in t.phones], dtype=torch.float64)
+        centres[b, n:] = t.phones[-1].centre_s
+        mask[b, :n] = True
+        cls_rows.append(classes[b] + [SILENCE] * (N - n))
+        rows[b, :n] = torch.tensor([targets.row(k) for k in keys[b]])
+        if sets[b] == "arpabet":
+            strength[b, :n] = torch.tensor(stress_strength(t.labels, classes[b]))
+    return cls_rows, rows, strength
+
+
+def _gestured(transcript: Transcript, classes, keys, coeffs: torch.Tensor, times, targets,
+              kin) -> torch.Tensor:
+    """The closure gestures (:mod:`.gestures`) over one utterance's blended ``coeffs (T, P)``."""
+    gs = closures(transcript, classes, keys)
+    if not gs or not kin.enabled:
+        return coeffs
+    tg = targets.coeffs.to(device="cpu", dtype=coeffs.dtype)[
+        torch.tensor([targets.row(g.key) for g in gs])]
+    new, _ = apply_gestures(coeffs, times.numpy(), gs, tg, kin,
+                            bridges(transcript, classes, gs, kin))
+    return new
 
 
 def _fps_text(fps: Fraction) -> str:
