@@ -122,3 +122,42 @@ def test_track_holds_the_bilabial_target_through_each_closure(rig):
     for k in ks:
         near = float((tr.coeffs[k] - target).norm())
         assert near < 0.5 * float((plain.coeffs[k] - target).norm())
+
+
+def test_stress_strength_scales_only_vowels():
+    from liptorch.speech.coarticulation import STRESS_STRENGTH, stress_strength
+
+    labels = ["B", "EH1", "D", "AH0", "IY2", "UW", "sp"]
+    classes = ["bilabial", "mid", "alveolar", "mid", "spread", "rounded", "silence"]
+    assert stress_strength(labels, classes) == [1.0, STRESS_STRENGTH["1"], 1.0,
+                                                STRESS_STRENGTH["0"], STRESS_STRENGTH["2"],
+                                                1.0, 1.0]
+    assert STRESS_STRENGTH["1"] > STRESS_STRENGTH["2"] > STRESS_STRENGTH["0"]
+
+
+def test_blend_strength_is_the_same_as_a_scaled_alpha():
+    from liptorch.speech.coarticulation import Dominance, blend
+
+    centres = torch.tensor([0.1, 0.2, 0.3], dtype=torch.float64)
+    classes = ["alveolar", "mid", "alveolar"]
+    targets = torch.tensor([[0.0], [1.0], [0.0]], dtype=torch.float64)
+    times = torch.linspace(0, 0.4, 41, dtype=torch.float64)
+    a = blend(centres, classes, targets, times, strength=torch.tensor([1.0, 0.5, 1.0]))
+    mid = Dominance(0.4 * 0.5, 18.0, 20.0)
+    b = blend(centres, classes, targets, times, CoarticulationSettings(dominance={"mid": mid}))
+    torch.testing.assert_close(a, b)
+    with pytest.raises(TranscriptError, match="strength"):
+        blend(centres, classes, targets, times, strength=torch.tensor([1.0, 0.0, 1.0]))
+
+
+def test_stressed_vowel_opens_wider_than_unstressed(rig):
+    from liptorch.speech.measure import lip_metrics
+
+    motion = rig["motion"]
+    gaps = {}
+    for stress in ("1", "0"):
+        t = transcript(("", 0.3), ("B", 0.07), (f"EH{stress}", 0.07), ("D", 0.06), ("", 0.3))
+        tr = utterance_track(t, motion, 100)
+        g = lip_metrics(motion.contours_from_coeffs(tr.coeffs), motion.axis[1])["gap_mm"]
+        gaps[stress] = float(g[tr.grid.nearest_frame(t.phones[2].centre_s)])
+    assert gaps["1"] > gaps["0"] + 0.3
