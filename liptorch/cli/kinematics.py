@@ -55,7 +55,7 @@ def run(a) -> None:
     transcript = read_transcript(a.textgrid) if a.textgrid else None
     report = None
     if a.frames is not None:
-        from ..media.framesfile import load_frames
+        from ..speaking.framesfile import load_frames
 
         frames = load_frames(a.frames)
         report = compare_frames(frames, token, transcript)

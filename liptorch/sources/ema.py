@@ -153,17 +153,12 @@ class EMAToken:
 
     def write_wav(self, path: str | os.PathLike) -> Path:
         """The audio as a 16-bit PCM WAV, written atomically."""
-        import soundfile
-
-        from ..io.outputs import atomic_path
+        from ..io.wav import write_wav
 
         if self.audio is None:
             raise ArticulographyError(f"{self.source}: expected an AUDIO channel to write a WAV, "
                                       f"found none")
-        with atomic_path(path) as tmp:
-            soundfile.write(str(tmp), np.clip(self.audio, -1.0, 1.0), int(self.audio_rate),
-                            subtype="PCM_16", format="WAV")
-        return Path(path)
+        return write_wav(path, self.audio, int(self.audio_rate))
 
 
 # --------------------------------------------------------------------------- dropouts
