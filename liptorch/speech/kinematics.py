@@ -14,7 +14,11 @@ aperture (:class:`liptorch.sources.ema.EMAToken`) on the token's own alignment, 
   liptorch's lips reach and leave the seal (:func:`seal_span`: the gap ≤
   :data:`SEAL_GAP_MM` = 0.5 mm) minus when the talker's aperture enters and leaves the lowest
   15 % of its local range (:func:`talker_span`); positive = liptorch later.  Threshold crossings
-  are interpolated linearly between samples.
+  are interpolated linearly between samples.  Beside them, each span against the phone's own
+  boundaries (``talker_vs_phone_ms``, ``liptorch_vs_phone_ms``: entry − start, exit − end):
+  where a talker's sensors leave the closure zone before the acoustic release (the lips
+  decompress and the jaw lowers while they still touch), a seal released at the burst is late
+  by that much.
 
 **liptorch's gap** (:func:`contact_line_gap_mm`): along the contact line over the middle third
 of the mouth, each lip's margin — per section, the upper lip's lowest vertex and the lower
@@ -188,6 +192,12 @@ class Closure:
         return 1000.0 * (self.liptorch[1] - self.talker[1])
 
 
+def _vs_phone(span, c: Closure) -> list[float] | None:
+    """[entry − phone start, exit − phone end] ms: where a closure lies against the acoustic
+    closure and release."""
+    return None if span is None else [1000.0 * (span[0] - c.start_s), 1000.0 * (span[1] - c.end_s)]
+
+
 def _speeds(x: np.ndarray, fps: float) -> dict[str, float]:
     v = np.diff(x) * fps
     return {"opening_mm_s": float(max(v.max(), 0.0)), "closing_mm_s": float(max(-v.min(), 0.0)),
@@ -243,7 +253,9 @@ def compare(frame_time, gap, talker_time, aperture, transcript: Transcript) -> d
         "fastest_ratio": lip_speed["fastest_mm_s"] / talk_speed["fastest_mm_s"]
         if talk_speed["fastest_mm_s"] > 0 else math.nan,
         "closures": [{**asdict(c), "onset_error_ms": c.onset_error_ms,
-                      "release_error_ms": c.release_error_ms} for c in closures],
+                      "release_error_ms": c.release_error_ms,
+                      "talker_vs_phone_ms": _vs_phone(c.talker, c),
+                      "liptorch_vs_phone_ms": _vs_phone(c.liptorch, c)} for c in closures],
         "mean_abs_error_ms": float(np.mean(errs)) if errs else None,
         "unsealed": [c.label for c in closures if c.liptorch is None],
     }
