@@ -161,3 +161,28 @@ def test_stressed_vowel_opens_wider_than_unstressed(rig):
         g = lip_metrics(motion.contours_from_coeffs(tr.coeffs), motion.axis[1])["gap_mm"]
         gaps[stress] = float(g[tr.grid.nearest_frame(t.phones[2].centre_s)])
     assert gaps["1"] > gaps["0"] + 0.3
+
+
+def test_rounding_starts_before_the_rounded_vowel(rig):
+    """Lip rounding (narrowing) anticipates /u/ across the consonants before it (Benguerel &
+    Cowan 1974; Perkell & Matthies 1992): at the acoustic onset of UW the mouth has narrowed
+    part of the way, and 100 ms before it already more than before IY."""
+    from liptorch.speech.measure import lip_metrics
+
+    motion = rig["motion"]
+    widths = {}
+    for v in ("UW1", "IY1"):
+        t = transcript(("", 0.3), ("AA1", 0.15), ("S", 0.08), ("T", 0.06), (v, 0.15),
+                       ("", 0.3))
+        tr = utterance_track(t, motion, 100)
+        w = lip_metrics(motion.contours_from_coeffs(tr.coeffs), motion.axis[1])["width_mm"]
+        onset = t.phones[4].start_s
+        widths[v] = {k: float(w[tr.grid.nearest_frame(onset - d)]) for k, d in
+                     (("before", 0.10), ("onset", 0.0), ("middle", -0.075))}
+    u, i = widths["UW1"], widths["IY1"]
+    assert u["middle"] < i["middle"] - 3.0                       # the rounded vowel is narrow
+    # narrowing 100 ms early, and more than half of the way at the onset (ICT identity 3:
+    # 2.3 mm and 0.65; probe: a rounded θ← of 40 s⁻¹ instead of 12 gives 0.6 mm and 0.38, fails)
+    assert u["before"] < i["before"] - 1.5
+    share = (i["onset"] - u["onset"]) / (i["middle"] - u["middle"])
+    assert share > 0.5
