@@ -239,10 +239,16 @@ def test_speak_closures_ramp_in_and_out(files):
     np.testing.assert_allclose(s, [0, 0.5 - 0.5 * np.cos(np.pi / 4), 0.5, 0.5 + 0.5 * np.cos(np.pi / 4),
                                    1, 1, 0.5 + 0.5 * np.cos(np.pi / 4), 0.5,
                                    0.5 - 0.5 * np.cos(np.pi / 4), 0], atol=1e-12)
+    from liptorch.speech.coarticulation import CoarticulationSettings
+    from liptorch.speech.gestures import ClosureKinematics
+
     tr = read_transcript(Path(__file__).parent / "data" / "speech" / "bob_may_fool.TextGrid")
     spk, mot = load_speaker(files / "speaker.pt"), load_motion(files / "motion.npz")
-    (snap,) = speak(spk, mot, [tr], SpeakSettings(seal_ramp_ms=0))
-    (ramp,) = speak(spk, mot, [tr], SpeakSettings())
+    # the seal ramp alone: without the closure gestures (liptorch.speech.gestures), which bring
+    # the unsealed lips near the seal already (snap ≤ 3.1 mm instead of 6.0 mm)
+    blend = CoarticulationSettings(closure=ClosureKinematics(enabled=False))
+    (snap,) = speak(spk, mot, [tr], SpeakSettings(seal_ramp_ms=0, coarticulation=blend))
+    (ramp,) = speak(spk, mot, [tr], SpeakSettings(coarticulation=blend))
     g0, g1 = _gap_mid(snap.lips, snap.frames), _gap_mid(ramp.lips, ramp.frames)
     assert (g1[ramp.seal] <= 0.5).all()
     np.testing.assert_allclose(g1[ramp.strength == 0], g0[ramp.strength == 0], atol=1e-4)
@@ -277,18 +283,24 @@ def test_speak_sealed_surfaces_do_not_cross(files, monkeypatch):
                          / "mfa_bob_mom_arpa_long.TextGrid")
     spk, mot = load_speaker(files / "speaker.pt"), load_motion(files / "motion.npz")
 
-    def worst():
-        (u,) = speak(spk, mot, [tr], SpeakSettings())
+    from liptorch.speech.coarticulation import CoarticulationSettings
+    from liptorch.speech.gestures import ClosureKinematics
+
+    blend = CoarticulationSettings(closure=ClosureKinematics(enabled=False))
+
+    def worst(coarticulation=None):
+        (u,) = speak(spk, mot, [tr], SpeakSettings(coarticulation=coarticulation))
         f = u.frames
         inter = overlap_interpolated_mm(f.lips, f.lip, f.lip_faces, f.axis, f.region, True)
         binned = overlap_binned_mm(f.lips, f.lip, f.axis, region=f.region, visible_only=True)
         assert u.seal.any()
         return float(inter.max()), float(np.nanmax(binned))
 
-    inter, binned = worst()
-    assert inter <= 0.01 and binned <= 1e-6, (inter, binned)
+    for c in (None, blend):  # with and without the closure gestures (liptorch.speech.gestures)
+        inter, binned = worst(c)
+        assert inter <= 0.01 and binned <= 1e-6, (inter, binned)
     vertices_only = animator_module.separate
     monkeypatch.setattr(animator_module, "separate", lambda *a, edges=None, **k: vertices_only(*a, **k))
-    probe = worst()[0]
+    probe = worst(blend)[0]  # the gestures hold the bilabial target, which crosses less
     monkeypatch.setattr(LipAnimator, "SEAL_CORNER_MARGIN", 0.0)
-    assert probe > 0.01 and worst()[0] > 0.01, probe
+    assert probe > 0.01 and worst(blend)[0] > 0.01, probe
