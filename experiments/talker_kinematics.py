@@ -18,7 +18,20 @@ with ``--textgrid`` beside it as ``NAME.TextGrid``):
 and prints one row per token: aperture r, the onset and release error of every bilabial closure
 (ms, liptorch − talker), their mean |error|, the aperture range ratio (5–95 %) and the fastest lip
 motion, liptorch vs talker (ratio), with the acceptance beside them (r ≥ 0.85, mean |error| ≤ 20
-ms, range 0.8–1.25×, fastest ≤ 1.3×).  The reports and plots are in ``--out``.
+ms, range 0.8–1.25×, fastest ≤ 1.3×).  Beside each token's row, the same speaker and
+alignment without the closure gestures (:mod:`liptorch.speech.gestures` disabled: the Cohen &
+Massaro blend alone, with the stress scaling).  The reports and plots are in ``--out``.
+
+Measured (identity 4242, 100 fps; one development token, the acceptance is checked on held-out
+talkers):
+
+=========================  ==========  ================  ================  =====  =============
+token                      aperture r  onset error, ms   release error,    range  fastest mm/s
+                                                         ms                ratio  (ratio)
+=========================  ==========  ================  ================  =====  =============
+F01, closure gestures      0.62        −18, +17, +17     +32, +65, +44     0.88   275/218 (1.26)
+F01, blend only            0.65        −13, +23, +20     +25, +60, +40     0.88   293/218 (1.35)
+=========================  ==========  ================  ================  =====  =============
 """
 from __future__ import annotations
 
@@ -51,6 +64,31 @@ def run_token(token: Path, spk: Path, motion: Path, out: Path, fps: str,
     extra = () if token.suffix.lower() == ".mat" else ("--textgrid", tg)
     cli("kinematics", frames, "--ema", token, *extra, "--report", report, "--plot",
         out / f"{name}.kinematics.png")
+    return json.loads(report.read_text())
+
+
+def blend_only(token: Path, spk: Path, motion: Path, out: Path, fps: str) -> dict:
+    """The same route without the closure gestures (``ClosureKinematics(enabled=False)``,
+    through the library: ``speak`` has no option for it), for the side-by-side row."""
+    from liptorch.fitting.speaker import load_speaker
+    from liptorch.motion.pca import load_motion
+    from liptorch.speaking.framesfile import save_frames
+    from liptorch.speaking.utterance import SpeakSettings, speak
+    from liptorch.speech.coarticulation import CoarticulationSettings
+    from liptorch.speech.gestures import ClosureKinematics
+    from liptorch.speech.transcripts import read_transcript
+
+    name = token.stem
+    tg = out / f"{name}.TextGrid" if token.suffix.lower() == ".mat" else token.with_suffix(
+        ".TextGrid")
+    settings = SpeakSettings(fps=fps, coarticulation=CoarticulationSettings(
+        closure=ClosureKinematics(enabled=False)))
+    (u,) = speak(load_speaker(spk), load_motion(motion), [read_transcript(tg)], settings)
+    frames = out / f"{name}.blend.npz"
+    save_frames(u.frames, frames)
+    report = out / f"{name}.blend.kinematics.json"
+    extra = () if token.suffix.lower() == ".mat" else ("--textgrid", tg)
+    cli("kinematics", frames, "--ema", token, *extra, "--report", report)
     return json.loads(report.read_text())
 
 
@@ -87,7 +125,10 @@ def main() -> None:
           "| range ratio | fastest, liptorch vs talker mm/s | r/timing/range/speed ok |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- |")
     for token in tokens:
-        print(row(token.stem, run_token(token.resolve(), spk, motion, out, a.fps)), flush=True)
+        token = token.resolve()
+        print(row(token.stem, run_token(token, spk, motion, out, a.fps)), flush=True)
+        print(row(f"{token.stem}, blend only", blend_only(token, spk, motion, out, a.fps)),
+              flush=True)
 
 
 if __name__ == "__main__":
