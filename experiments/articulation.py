@@ -70,7 +70,7 @@ sys.path.insert(0, str(ROOT))
 
 from liptorch.io.outputs import atomic_path  # noqa: E402
 from liptorch.speaking.framesfile import load_frames  # noqa: E402
-from liptorch.speech import read_transcript, visemes  # noqa: E402
+from liptorch.speech import read_transcript, viseme_classes as visemes  # noqa: E402
 from liptorch.speech.measure import (  # noqa: E402
     ArticulationCriteria, aperture_mm, evaluate_articulation, lip_metrics, middle_gap_mm,
     mouth_width_mm, overlap_binned_mm, overlap_interpolated_mm,

@@ -69,3 +69,18 @@ def test_submodules_still_import_from_a_lazy_package():
 
     assert writer.VideoWriter.__module__ == "liptorch.video.writer"
     assert probing.probe.__module__ == "liptorch.video.probing"
+
+
+@pytest.mark.parametrize("stage", STAGES + ["stimuli"])
+def test_no_export_shares_its_name_with_a_submodule(stage):
+    """A package export named like one of the package's submodules is replaced by the module as
+    soon as anything imports that submodule (the import system sets the attribute), so what
+    ``from liptorch.<stage> import name`` gives would depend on test order."""
+    import pkgutil
+
+    try:
+        pkg = importlib.import_module(f"liptorch.{stage}")
+    except ModuleNotFoundError:
+        pytest.skip(f"liptorch.{stage} is not a package here")
+    submodules = {m.name for m in pkgutil.iter_modules(pkg.__path__)}
+    assert not submodules & set(pkg.__all__), sorted(submodules & set(pkg.__all__))

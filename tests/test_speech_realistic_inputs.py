@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from liptorch.motion.arkit import arkit_seal_frames, load_arkit_csv
-from liptorch.speech import detect_phoneset, read_transcript, visemes
+from liptorch.speech import detect_phoneset, read_transcript, viseme_classes as visemes
 
 DATA = Path(__file__).parent / "data" / "speech"
 

@@ -9,7 +9,7 @@ aligned: a words and a phones tier).  Names load lazily.
 ::
 
     t = read_transcript("utt.TextGrid")                  # Transcript: phones, xmin, xmax
-    classes = visemes(t)                                 # phone set detected per file
+    classes = viseme_classes(t)                          # phone set detected per file
     grid = FrameGrid.for_duration(t.xmax, 25)            # T = ceil(xmax · fps) frames
     centres, classes = segments(t, classes)
     F = blend(centres, classes, targets, torch.from_numpy(grid.times()))  # (T, P)
@@ -21,10 +21,10 @@ _EXPORTS = {
     **dict.fromkeys(["ClosureRequests", "CoarticulationSettings", "Dominance", "blend", "dominance",
                      "requests", "segments"], ".coarticulation"),
     "TranscriptError": ".errors", "AlignmentError": ".errors", "AudioError": ".errors",
-    **dict.fromkeys(["AlignSettings", "Alignment", "align"], ".align"),
+    **dict.fromkeys(["AlignSettings", "Alignment", "align_recording"], ".align"),
     "read_recording": ".align_audio",
     "FrameGrid": ".grid", "frame_count": ".grid",
-    **dict.fromkeys(["CLASSES", "SILENCE", "VISEMES", "detect_phoneset", "visemes"], ".phonesets"),
+    **dict.fromkeys(["CLASSES", "SILENCE", "VISEMES", "detect_phoneset", "viseme_classes"], ".phonesets"),
     **dict.fromkeys(["Phone", "Transcript", "read_pho", "read_textgrid", "read_transcript"],
                     ".transcripts"),
     "VoiceSettings": ".voice", "synthesize_voice": ".voice",

@@ -264,5 +264,8 @@ def _lookup():
     return _decoder(BEAM).lookup_word
 
 
+# the speech package exports it under this name: ``liptorch.speech.align`` is this module
+align_recording = align
+
 __all__ = ["ALIGN_STEPS", "AlignSettings", "Alignment", "BEAM", "WIDE_BEAM", "align",
-           "load_extra"]
+           "align_recording", "load_extra"]

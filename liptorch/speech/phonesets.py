@@ -296,8 +296,8 @@ def check_mapping(mapping: Mapping[str, str] | None) -> None:
                                   f"{', '.join(CLASSES)}, found {k!r}: {v!r}")
 
 
-def visemes(transcript: Transcript, phoneset: str | None = None,
-            mapping: Mapping[str, str] | None = None) -> list[str]:
+def viseme_classes(transcript: Transcript, phoneset: str | None = None,
+                   mapping: Mapping[str, str] | None = None) -> list[str]:
     """The class of every phone of ``transcript`` (one of :data:`CLASSES`).
 
     ``phoneset`` None detects it; ``mapping`` ``{label: class}`` adds or overrides symbols.
@@ -331,3 +331,8 @@ def class_indices(classes: Sequence[str]) -> list[int]:
             raise TranscriptError(f"classes[{k}]: expected one of {', '.join(CLASSES)}, found "
                                   f"{c!r}") from None
     return out
+
+
+# the name this function had first; the speech package exports it as ``viseme_classes`` only,
+# since ``liptorch.speech.visemes`` is a module (an attribute of the package once imported)
+visemes = viseme_classes
