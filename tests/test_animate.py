@@ -105,11 +105,11 @@ def test_lips_meet_where_corrected(rig, backend, monkeypatch):
     after it (animation/separation.py) only moves vertices along the up axis, in frames with
     contact, by at most 2 mm (measured 1.51 mm on the rolled upper lip since it also keeps the
     lips apart along the triangles' edges, 1.14 mm at vertices only)."""
-    import liptorch.animation.animator as animator_module
+    import liptorch.animation.contact as contact_module
 
     an, co = rig["animator"], rig["coeffs"]
     final = an(co)
-    monkeypatch.setattr(animator_module, "separate", lambda verts, *a, **k: (
+    monkeypatch.setattr(contact_module, "separate", lambda verts, *a, **k: (
         verts, torch.zeros(verts.shape[0], dtype=torch.bool)))
     # the section correction alone: the margin step after the separation is off too (on lips not
     # separated it may move sections that the separated lips leave alone)
@@ -333,7 +333,7 @@ def test_no_vertical_overlap_in_any_slice(rig, backend, monkeypatch):
     only: 0.026 mm are left without it on the rolled lower lip; with the edge samples nothing is
     left on this rig, and the seed's control points left 0.05 / 0.06 mm on ICT 4242 / 3 pressed
     lips, measured with margin lines sorted by θ.)"""
-    import liptorch.animation.animator as animator_module
+    import liptorch.animation.contact as contact_module
 
     an, co = rig["animator"], torch.cat([rig["coeffs"], rig["rolled"]])
     res = an(co)
@@ -342,11 +342,11 @@ def test_no_vertical_overlap_in_any_slice(rig, backend, monkeypatch):
     pu, pl = margin_penetration(res.verts, an)  # the margin lines too (numpy oracle)
     assert np.maximum(pu.max(1), pl.max(1)).max() <= 1e-3
     assert float(res.penetration_after.max()) <= 1e-3
-    vertices_only = animator_module.separate  # probe: without the margin step (and without the
+    vertices_only = contact_module.separate  # probe: without the margin step (and without the
     monkeypatch.setattr(an, "MARGIN_PASSES", 0)  # edge samples, which part these margins alone)
-    monkeypatch.setattr(animator_module, "separate", lambda *a, edges=None, **k: vertices_only(*a, **k))
+    monkeypatch.setattr(contact_module, "separate", lambda *a, edges=None, **k: vertices_only(*a, **k))
     assert float(an(co).penetration_after.max()) > 1e-3
-    monkeypatch.setattr(animator_module, "separate", lambda verts, *a, **k: (
+    monkeypatch.setattr(contact_module, "separate", lambda verts, *a, **k: (
         verts, torch.zeros(verts.shape[0], dtype=torch.bool)))
     raw = an(co)
     assert slice_overlap_oracle(raw.verts, an, 1.0)[[1, 2, 3, 6]].max() > 0.1
@@ -417,10 +417,10 @@ def test_no_overlap_along_the_triangles(rig, backend, monkeypatch):
     """No upper-lip vertex lies below the lower lip's surface at the same lateral position (nor
     a lower-lip vertex above the upper surface), by the brute-force oracle: the separation's
     edge samples.  Probe: without them (vertices only) the pressed frames cross by > 0.05 mm."""
-    import liptorch.animation.animator as animator_module
+    import liptorch.animation.contact as contact_module
 
     an, co = rig["animator"], rig["coeffs"]
     assert surface_overlap_oracle(an(co).verts, an).max() <= 1e-6
-    vertices_only = animator_module.separate
-    monkeypatch.setattr(animator_module, "separate", lambda *a, edges=None, **k: vertices_only(*a, **k))
+    vertices_only = contact_module.separate
+    monkeypatch.setattr(contact_module, "separate", lambda *a, edges=None, **k: vertices_only(*a, **k))
     assert surface_overlap_oracle(an(co).verts, an).max() > 0.05

@@ -269,7 +269,7 @@ def test_speak_sealed_surfaces_do_not_cross(files, monkeypatch):
     separation's edge samples.  Probe: with a vertices-only separation the surfaces cross
     (0.029 mm; 0.041 mm with the corner sections sealed too; of the test sentences, "Bob's mom"
     is the one whose closures cross so with the learned control points)."""
-    import liptorch.animation.animator as animator_module
+    import liptorch.animation.contact as contact_module
     from pathlib import Path
 
     from liptorch.animation.animator import LipAnimator
@@ -299,8 +299,8 @@ def test_speak_sealed_surfaces_do_not_cross(files, monkeypatch):
     for c in (None, blend):  # with and without the closure gestures (liptorch.speech.gestures)
         inter, binned = worst(c)
         assert inter <= 0.01 and binned <= 1e-6, (inter, binned)
-    vertices_only = animator_module.separate
-    monkeypatch.setattr(animator_module, "separate", lambda *a, edges=None, **k: vertices_only(*a, **k))
+    vertices_only = contact_module.separate
+    monkeypatch.setattr(contact_module, "separate", lambda *a, edges=None, **k: vertices_only(*a, **k))
     probe = worst(blend)[0]  # the gestures hold the bilabial target, which crosses less
     monkeypatch.setattr(LipAnimator, "SEAL_CORNER_MARGIN", 0.0)
     assert probe > 0.01 and worst(blend)[0] > 0.01, probe

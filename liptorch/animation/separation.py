@@ -1,6 +1,6 @@
 """The last step of contact: lips that never overlap vertically, slice by slice across the mouth.
 
-The section correction (:meth:`LipAnimator._correct`) makes the lip *margins* meet at the pseudo
+The section correction (:meth:`.contact.LipContact._correct`) makes the lip *margins* meet at the pseudo
 inner contour, section by section, in (θ, z).  What a viewer (and a phonetician's measure) sees
 is different: in a thin vertical slice across the mouth (a band of the lateral coordinate
 x = (v − o)·(up × front)), the upper lip's lowest vertex must not lie below the lower lip's
