@@ -71,9 +71,10 @@ sys.path.insert(0, str(ROOT))
 from liptorch.io.outputs import atomic_path  # noqa: E402
 from liptorch.speaking.framesfile import load_frames  # noqa: E402
 from liptorch.speech import read_transcript, viseme_classes as visemes  # noqa: E402
+from liptorch.speech.articulation import ArticulationCriteria, evaluate_articulation  # noqa: E402
 from liptorch.speech.measure import (  # noqa: E402
-    ArticulationCriteria, aperture_mm, evaluate_articulation, lip_metrics, middle_gap_mm,
-    mouth_width_mm, overlap_binned_mm, overlap_interpolated_mm,
+    aperture_mm, lip_metrics, middle_gap_mm, mouth_width_mm, overlap_binned_mm,
+    overlap_interpolated_mm,
 )
 
 ICT = (ROOT / ".." / "shared" / "data" / "ict" / "ict_face_dev.npz").resolve()
@@ -142,7 +143,7 @@ def measure_textgrid(frames_path: Path, textgrid: Path, report: dict, wall: floa
                      cpu: float) -> dict:
     f = load_frames(frames_path)
     t = read_transcript(textgrid)
-    r = evaluate_articulation(t, f.lips, f.lip, f.region, f.lip_faces, f.axis, f.time, f.fps)
+    r = evaluate_articulation(t, f.lips, f.lip, f.lip_faces, f.axis, f.region, f.time, f.fps)
     every = dict(overlap_all_binned=float(np.nanmax(overlap_binned_mm(f.lips, f.lip, f.axis))),
                  overlap_all_interp=float(np.max(overlap_interpolated_mm(
                      f.lips, f.lip, f.lip_faces, f.axis))))

@@ -81,8 +81,8 @@ def main() -> None:
 
     def gap(u, t):
         k = int(round(t * a.fps))
-        return surface_gap_mm(u.lips, anim.region, anim.lip, anim.origin, anim.up, anim.front,
-                              [k])[0], k
+        return surface_gap_mm(u.lips, anim.lip, (anim.origin, anim.up, anim.front),
+                              region=anim.region, frames=[k])[0], k
 
     b_mid = 0.5 * (ba.phones[1].start_s + ba.phones[1].end_s)
     v_mid = 0.5 * (ba.phones[2].start_s + ba.phones[2].end_s)

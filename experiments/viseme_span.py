@@ -46,8 +46,9 @@ def closure_gaps(speaker, motion, transcript, fps):
     pen = None
     for name, seal in (("contact", None), ("sealed", torch.as_tensor(tr.requests.sealed))):
         lips, _, rep = run_animation(animator, coeffs, seal=seal)
-        gaps[name] = surface_gap_mm(lips, animator.region, animator.lip, animator.origin,
-                                    animator.up, animator.front, mids)
+        gaps[name] = surface_gap_mm(lips, animator.lip,
+                                    (animator.origin, animator.up, animator.front),
+                                    region=animator.region, frames=mids)
         if seal is not None:
             pen = rep["max_penetration_after_mm"]
     return tr.report["viseme_projection_mm"], kinds, raw, gaps, pen

@@ -14,9 +14,12 @@ import pytest
 
 from liptorch.errors import ConfigError, FrameInputError
 from liptorch.speech.errors import TranscriptError
+from liptorch.speech.articulation import (
+    ArticulationCriteria, evaluate_articulation, is_rounded_vowel,
+)
 from liptorch.speech.measure import (
-    ArticulationCriteria, aperture_mm, evaluate_articulation, is_rounded_vowel, lateral_height,
-    middle_gap_mm, mouth_width_mm, overlap_binned_mm, overlap_interpolated_mm,
+    aperture_mm, lateral_height, middle_gap_mm, mouth_width_mm, overlap_binned_mm,
+    overlap_interpolated_mm,
 )
 from liptorch.speech.transcripts import Phone, Transcript
 
@@ -285,7 +288,7 @@ GOOD = {53: (0.2, 1.0), 54: (0.2, 1.0), 52: (0.2, 1.0), 63: (5.0, 1.0), 81: (4.0
 
 def evaluate(values, T=190, phones=PHONES, **crit):
     lips, lip, region, faces, time = animation(values, T)
-    return evaluate_articulation(transcript(phones), lips, lip, region, faces, AXIS, time,
+    return evaluate_articulation(transcript(phones), lips, lip, faces, AXIS, region, time,
                                  Fraction(FPS), ArticulationCriteria(**crit) if crit else None)
 
 
@@ -346,10 +349,10 @@ def test_evaluation_of_what_a_transcript_lacks_is_none():
 def test_evaluation_errors():
     lips, lip, region, faces, time = animation({}, 190)
     with pytest.raises(FrameInputError) as e:
-        evaluate_articulation(transcript(), lips, lip, region, faces, AXIS, time[:-1], FPS)
+        evaluate_articulation(transcript(), lips, lip, faces, AXIS, region, time[:-1], FPS)
     assert "time" in one_line(e)
     with pytest.raises(TranscriptError) as e:
-        evaluate_articulation(transcript(), lips, lip, region, faces, AXIS, time, FPS,
+        evaluate_articulation(transcript(), lips, lip, faces, AXIS, region, time, FPS,
                               classes=["bilabial"])
     assert "classes" in one_line(e)
     with pytest.raises(ConfigError) as e:
@@ -378,3 +381,68 @@ def test_lateral_height_in_the_axis_frame():
     with pytest.raises(FrameInputError) as e:
         lateral_height(np.zeros((2, 3)), axis[:2])
     assert "axis" in one_line(e)
+
+
+# --------------------------------------------------------------------------- contact line
+
+def section_lips(upper, lower):
+    """Lips as sections of 3 samples (outer, margin, inner; the inner one not visible), the
+    margin heights given per section: ``upper`` / ``lower`` lists of (x, margin height).  The
+    upper list's first and last sections are the corners (labelled upper).  The inner samples
+    lie 2 mm beyond the margin (into the other lip): the measure must read the margins only."""
+    verts, lip, region, section = [], [], [], []
+    for label, secs in ((0, upper), (1, lower)):
+        sign = 1.0 if label == 0 else -1.0
+        for x, h in secs:
+            s = len(set(section))
+            for m, (dh, vis) in enumerate(((sign * 1.0, 0), (0.0, 0), (-sign * 2.0, 1))):
+                verts.append((x, h + dh, -float(m)))
+                lip.append(label)
+                region.append(vis)
+                section.append(s)
+    return np.array(verts), np.array(lip), np.array(region), np.array(section)
+
+
+def test_contact_line_gap_sees_slits_between_sections():
+    """Oracles by construction (corners at x = ±10: the middle two thirds are |x| ≤ 6.67)."""
+    from liptorch.speech.measure import contact_line_gap_mm
+
+    ux = np.arange(-10.0, 10.5, 2.0)                 # upper sections, corners included
+    lx = np.arange(-9.0, 9.5, 2.0)                   # lower sections between them
+    flat_u = [(x, 1.0) for x in ux]
+    flat_l = [(x, 1.0) for x in lx]
+    # margins on one level line: closed along the whole line
+    v, lip, reg, sec = section_lips(flat_u, flat_l)
+    assert contact_line_gap_mm(v, lip, AXIS, reg, sec) == pytest.approx([0.0], abs=1e-12)
+    # one lower margin 0.4 mm low at x = 1: the slit is 0.4 mm there
+    low = [(x, 0.6 if x == 1.0 else 1.0) for x in lx]
+    v, lip, reg, sec = section_lips(flat_u, low)
+    assert contact_line_gap_mm(v, lip, AXIS, reg, sec) == pytest.approx([0.4])
+    # the upper margin 0.3 mm high at x = 0 only: every lower margin touches the upper line's
+    # vertices' height, the middle-third vertex gap is 0, the contact line shows 0.3 mm
+    high = [(x, 1.3 if x == 0.0 else 1.0) for x in ux]
+    v, lip, reg, sec = section_lips(high, flat_l)
+    assert contact_line_gap_mm(v, lip, AXIS, reg, sec) == pytest.approx([0.3])
+    assert middle_gap_mm(v[reg == 0], lip[reg == 0], AXIS) == pytest.approx([0.0])
+    # a slit at x = 9 lies outside the middle two thirds (and inside it with middle=(0, 1)):
+    # the chord from x = 7 (gap 0) to 9 (gap 0.5) reaches 0.5 · (8.33 − 7) / 2 at 8.33
+    edge = [(x, 0.5 if x == 9.0 else 1.0) for x in lx]
+    v, lip, reg, sec = section_lips(flat_u, edge)
+    assert contact_line_gap_mm(v, lip, AXIS, reg, sec) == pytest.approx([0.0], abs=1e-12)
+    assert contact_line_gap_mm(v, lip, AXIS, reg, sec, middle=(0.0, 1.0)) == pytest.approx([0.5])
+    # batched == looped
+    both = np.stack([section_lips(flat_u, low)[0], section_lips(high, flat_l)[0]])
+    assert contact_line_gap_mm(both, lip, AXIS, reg, sec) == pytest.approx([0.4, 0.3])
+
+
+def test_contact_line_gap_refusals():
+    from liptorch.speech.measure import contact_line_gap_mm
+
+    v, lip, reg, sec = section_lips([(x, 1.0) for x in (-4.0, 0.0, 4.0)], [(-2.0, 1.0), (2.0, 1.0)])
+    with pytest.raises(FrameInputError, match="region: expected the") as e:
+        contact_line_gap_mm(v, lip, AXIS, None, sec)
+    one_line(e)
+    with pytest.raises(FrameInputError, match=r"section: expected shape \(15,\)"):
+        contact_line_gap_mm(v, lip, AXIS, reg, sec[:-1])
+    with pytest.raises(FrameInputError, match="middle: expected"):
+        contact_line_gap_mm(v, lip, AXIS, reg, sec, middle=(0.6, 0.4))

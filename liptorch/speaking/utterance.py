@@ -390,8 +390,8 @@ def _closure_rows(closures, settings: SpeakSettings, lips, animator, strength, w
         if settings.rest == "open" and r.kind == "silence":
             continue
         mid = on_a((r.first_frame + r.last_frame) // 2)
-        gap = surface_gap_mm(lips, animator.region, animator.lip, animator.origin, animator.up,
-                             animator.front, [mid])[0]
+        gap = surface_gap_mm(lips, animator.lip, (animator.origin, animator.up, animator.front),
+                             region=animator.region, frames=[mid])[0]
         rows.append({"kind": r.kind, "label": r.label, "start_s": r.start_s, "end_s": r.end_s,
                      "frames": [on_a(r.first_frame), on_a(r.last_frame)], "middle_frame": mid,
                      "strength": float(strength[mid]), "gap_mm": gap})

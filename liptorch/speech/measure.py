@@ -24,8 +24,14 @@ in the axis frame: height along ``up``, lateral coordinate along ``up × front``
 * two independent vertical overlap measures: :func:`overlap_binned_mm` (lateral bins of 0.25 mm,
   lower highest − upper lowest in each) and :func:`overlap_interpolated_mm` (every vertex of one
   lip against the other lip's surface at the same lateral position);
-* :func:`evaluate_articulation`: an animation against its transcript, criterion by criterion
-  (:class:`ArticulationCriteria`, :class:`ArticulationResult`).
+* :func:`contact_line_gap_mm`: the gap along the contact line (each lip's margin linear
+  between its sections) over the middle two thirds of the mouth: a slit between two sections'
+  samples shows here, not in :func:`middle_gap_mm`.
+
+An animation against its transcript, criterion by criterion, is :mod:`.articulation`.
+
+**Argument order**, the same in every frames-file measure: ``lips, lip[, faces], axis[,
+region[, section]]``, then options.
 
 Shapes: T frames, N_k points of contour k.  Contours are ``{outer_upper, inner_upper,
 inner_lower: (T, N_k, 3) or (N_k, 3)}`` (numpy arrays or tensors, mm), e.g. the output of
@@ -33,15 +39,10 @@ inner_lower: (T, N_k, 3) or (N_k, 3)}`` (numpy arrays or tensors, mm), e.g. the 
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
-
 import numpy as np
 
 from ..errors import FrameInputError
-from ..settings import check_bool, check_float
 from .errors import TranscriptError
-from .phonesets import SILENCE, detect_phoneset, normalise_ipa, strip_stress, visemes
-from .transcripts import Transcript
 
 #: the middle of the mouth: this part of the corner-to-corner line
 MIDDLE = (1.0 / 3.0, 2.0 / 3.0)
@@ -104,22 +105,22 @@ def lip_metrics(contours, up) -> dict[str, np.ndarray]:
     return {"gap_mm": lowest_upper - highest_lower, "width_mm": width}
 
 
-__all__ = ["MIDDLE", "OVERLAP_BIN_MM", "ArticulationCriteria", "ArticulationResult",
-           "PhoneMeasure", "aperture_mm", "evaluate_articulation", "is_rounded_vowel",
-           "lateral_height", "lip_metrics", "middle_gap_mm", "mouth_width_mm",
-           "overlap_binned_mm", "overlap_interpolated_mm", "surface_gap_mm"]
+__all__ = ["CONTACT_MIDDLE", "MIDDLE", "OVERLAP_BIN_MM", "aperture_mm", "contact_line_gap_mm",
+           "lateral_height", "lip_arrays", "lip_margins", "lip_metrics", "middle_gap_mm",
+           "mouth_width_mm", "overlap_binned_mm", "overlap_interpolated_mm", "surface_gap_mm"]
 
 
-def surface_gap_mm(lips, region, lip, origin, up, front, frames) -> list[float]:
+def surface_gap_mm(lips, lip, axis, region, frames) -> list[float]:
     """The gap of the animated lip *surface* (rather than of the contours): over the middle third
     of the mouth in θ about the axis, the upper lip's lowest visible vertex minus the lower lip's
     highest, mm along ``up``, at each of ``frames``.
 
-    lips: (T, V, 3) mm; region: (V,) 0 = visible lip; lip: (V,) 0 = upper lip; origin, up, front:
-    (3,) the speaker's cylinder axis and the direction toward the face.  ≤ 0: sealed or pressed.
+    lips: (T, V, 3) mm; lip: (V,) 0 = upper lip; axis: (3, 3) rows origin, up, front (the
+    speaker's cylinder axis and the direction toward the face; tensors or arrays); region: (V,)
+    0 = visible lip.  ≤ 0: sealed or pressed.
     """
     o, u, fr = (np.asarray(x.detach().cpu().numpy() if hasattr(x, "detach") else x,
-                           dtype=np.float64).reshape(3) for x in (origin, up, front))
+                           dtype=np.float64).reshape(3) for x in axis)
     vis = np.asarray(region).reshape(-1) == 0
     upper = np.asarray(lip).reshape(-1) == 0
     side = np.cross(u, fr)
@@ -171,7 +172,7 @@ def _lips_axis(lips, axis):
     return a, origin, up / np.linalg.norm(up), side / np.linalg.norm(side)
 
 
-def _lip_arrays(lips, lip, axis, region=None):
+def lip_arrays(lips, lip, axis, region=None):
     """float64 ``lips (T, V, 3)``, bool ``upper (V,)``, ``region (V,)`` or None, and the unit
     ``origin, up, side`` of ``axis``; one-line :class:`FrameInputError` s naming the argument."""
     a, origin, up, side = _lips_axis(lips, axis)
@@ -217,7 +218,7 @@ def middle_gap_mm(lips, lip, axis, region=None, visible_only: bool = False) -> n
 
     ``visible_only`` measures the visible lip vertices only (``region (V,)``, 0 = visible).
     """
-    a, upper, reg, o, up, side = _lip_arrays(lips, lip, axis, region)
+    a, upper, reg, o, up, side = lip_arrays(lips, lip, axis, region)
     sel = _visible(reg, visible_only, a.shape[1])
     rel = a - o
     lat, h = rel @ side, rel @ up
@@ -231,10 +232,65 @@ def middle_gap_mm(lips, lip, axis, region=None, visible_only: bool = False) -> n
     return np.where(mu, h, np.inf).min(axis=1) - np.where(ml, h, -np.inf).max(axis=1)
 
 
+#: the contact line's middle two thirds: this part of the lip margins' lateral extent
+CONTACT_MIDDLE = (1.0 / 6.0, 5.0 / 6.0)
+
+
+def lip_margins(lips, lip, axis, region, section) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each section's lip margin, the last visible vertex of its samples (``region`` 0,
+    ``section (V,)`` the section of each vertex, samples in vertex order from the outside in):
+    ``(lateral (T, S), height (T, S), upper (S,) bool)`` mm in the frame of ``axis``; the
+    corner sections (labelled upper in ``lip``) are in both lips' margin lines."""
+    a, upper, reg, o, up, side = lip_arrays(lips, lip, axis, region)
+    if reg is None:
+        raise FrameInputError("region: expected the (V,) labels (0 = visible lip), found None")
+    sec = np.asarray(section).reshape(-1)
+    if sec.shape != (a.shape[1],):
+        raise FrameInputError(f"section: expected shape ({a.shape[1]},), found "
+                              f"{np.asarray(section).shape}")
+    vis = np.flatnonzero(reg == 0)
+    ids, last = np.unique(sec[vis][::-1], return_index=True)  # the last visible vertex of each
+    margin = vis[::-1][last]
+    if len(ids) < 3:
+        raise FrameInputError(f"section: expected at least 3 sections with visible vertices, "
+                              f"found {len(ids)}")
+    rel = a[:, margin] - o
+    return rel @ side, rel @ up, upper[margin]
+
+
+def contact_line_gap_mm(lips, lip, axis, region, section,
+                        middle: tuple[float, float] = CONTACT_MIDDLE) -> np.ndarray:
+    """(T,) the gap along the contact line: each lip's margin line (its sections' margins,
+    :func:`lip_margins`, linear in the lateral coordinate between them; the two corner sections
+    in both lines) and over ``middle`` of the margins' lateral extent (default the middle two
+    thirds) the largest height of the upper margin line above the lower one, mm.  Unlike
+    :func:`middle_gap_mm` it sees a slit between two sections' samples: 0 only where the
+    margins meet along the whole span (< 0: the upper line lies below the lower one
+    everywhere there)."""
+    lo_s, hi_s = (float(m) for m in middle)
+    if not 0.0 <= lo_s < hi_s <= 1.0:
+        raise FrameInputError(f"middle: expected 0 ≤ start < stop ≤ 1, found {middle!r}")
+    lat, h, upper = lip_margins(lips, lip, axis, region, section)
+    corners = np.zeros_like(upper)
+    out = np.empty(lat.shape[0])
+    for t in range(lat.shape[0]):
+        x = lat[t]
+        corners[:] = False
+        corners[[int(np.argmin(x)), int(np.argmax(x))]] = True
+        iu, il = np.flatnonzero(upper), np.flatnonzero(~upper | corners)
+        a, b = x.min() + (x.max() - x.min()) * lo_s, x.min() + (x.max() - x.min()) * hi_s
+        # both lines are piecewise linear: the largest difference lies at a knot or an end
+        q = np.concatenate([[a, b], x[(x > a) & (x < b)]])
+        zu = np.interp(q, x[iu][np.argsort(x[iu])], h[t, iu][np.argsort(x[iu])])
+        zl = np.interp(q, x[il][np.argsort(x[il])], h[t, il][np.argsort(x[il])])
+        out[t] = float((zu - zl).max())
+    return out
+
+
 def mouth_width_mm(lips, lip, axis, region=None, visible_only: bool = False) -> np.ndarray:
     """(T,) corner to corner: the distance between the lip vertices of least and greatest
     lateral coordinate, mm."""
-    a, _, reg, o, _, side = _lip_arrays(lips, lip, axis, region)
+    a, _, reg, o, _, side = lip_arrays(lips, lip, axis, region)
     sel = np.flatnonzero(_visible(reg, visible_only, a.shape[1]))
     lat = (a[:, sel] - o) @ side
     t = np.arange(a.shape[0])
@@ -252,7 +308,7 @@ def overlap_binned_mm(lips, lip, axis, bin_mm: float = OVERLAP_BIN_MM, region=No
     if isinstance(bin_mm, bool) or not isinstance(bin_mm, (int, float)) or \
             not np.isfinite(bin_mm) or bin_mm <= 0:
         raise FrameInputError(f"bin_mm: expected a finite width > 0 mm, found {bin_mm!r}")
-    a, upper, reg, o, up, side = _lip_arrays(lips, lip, axis, region)
+    a, upper, reg, o, up, side = lip_arrays(lips, lip, axis, region)
     sel = _visible(reg, visible_only, a.shape[1])
     rel = a[:, sel] - o
     lat, h, up_sel = rel @ side, rel @ up, upper[sel]
@@ -348,7 +404,7 @@ def overlap_interpolated_mm(lips, lip, faces, axis, region=None,
     ≈ 0 where the lips touch, < 0 where they are apart everywhere (the shared corner sections
     count as the upper lip's: see :func:`_lip_edges`), > 0 where one crosses the other
     as seen from the front."""
-    a, upper, reg, o, up, side = _lip_arrays(lips, lip, axis, region)
+    a, upper, reg, o, up, side = lip_arrays(lips, lip, axis, region)
     sel = _visible(reg, visible_only, a.shape[1])
     e_up, e_low = _lip_edges(faces, upper, sel)
     rel = a - o
@@ -364,7 +420,7 @@ def aperture_mm(lips, lip, faces, axis, region=None, visible_only: bool = False)
     """(T,) lip aperture at the middle of the mouth: at the lateral centre of the lip vertices'
     extent, the upper lip surface's lowest height minus the lower lip surface's highest (linear
     on the triangles ``faces (F, 3)``), mm; ≤ 0 where the lips meet there."""
-    a, upper, reg, o, up, side = _lip_arrays(lips, lip, axis, region)
+    a, upper, reg, o, up, side = lip_arrays(lips, lip, axis, region)
     sel = _visible(reg, visible_only, a.shape[1])
     e_up, e_low = _lip_edges(faces, upper, sel)
     rel = a - o
@@ -373,222 +429,3 @@ def aperture_mm(lips, lip, faces, axis, region=None, visible_only: bool = False)
                     + np.where(sel, lat, -np.inf).max(axis=1))[:, None]
     return (_envelope(centre, lat, h, e_up, highest=False)
             - _envelope(centre, lat, h, e_low, highest=True))[:, 0]
-
-
-# =========================================================================================
-# A frames file against its transcript: issue 11's acceptance criteria
-# =========================================================================================
-
-@dataclass(frozen=True)
-class ArticulationCriteria:
-    """The thresholds of :func:`evaluate_articulation` (issue 11's acceptance; s and mm).
-
-    Closures: every /p b m/ of at least ``closure_min_s``, sealed when its middle frame's gap
-    is ≤ ``closure_gap_mm``; the criterion passes when ≥ ``closure_share`` of them are.  Open
-    vowels of at least ``open_min_s``: ≥ ``open_gap_mm`` apart at their middle, for
-    ≥ ``open_share`` of them.  The median mouth width at the middle of the rounded vowels
-    (vowels of at least ``width_min_s``) ≤ ``width_ratio_max`` × the open vowels'.  Every
-    silence (consecutive silence intervals joined) of at least ``silence_min_s``: gap at its
-    middle ≤ ``silence_gap_mm``.  No frame with a vertical overlap > ``overlap_max_mm`` by
-    either overlap measure (bins of ``overlap_bin_mm``; visible lip vertices only when
-    ``overlap_visible_only``: the folded inside of the corners overlaps itself as seen from the
-    front).  The animation lasts the transcript: ``T/fps`` in ``[xmax, xmax + 1/fps)``.
-    """
-
-    closure_min_s: float = 0.040
-    closure_gap_mm: float = 0.5
-    closure_share: float = 0.95
-    open_min_s: float = 0.080
-    open_gap_mm: float = 3.0
-    open_share: float = 0.90
-    width_min_s: float = 0.0
-    width_ratio_max: float = 0.92
-    silence_min_s: float = 0.400
-    silence_gap_mm: float = 0.5
-    overlap_max_mm: float = 0.1
-    overlap_bin_mm: float = OVERLAP_BIN_MM
-    overlap_visible_only: bool = True
-
-    def __post_init__(self):
-        name = type(self).__name__
-        for f in fields(self):
-            v = getattr(self, f.name)
-            if f.name == "overlap_visible_only":
-                object.__setattr__(self, f.name, check_bool(f"{name}.{f.name}", v))
-            elif f.name.endswith("_share"):
-                object.__setattr__(self, f.name, check_float(f"{name}.{f.name}", v, 0.0, 1.0))
-            elif f.name in ("overlap_bin_mm", "width_ratio_max"):
-                object.__setattr__(self, f.name, check_float(f"{name}.{f.name}", v, 0.0,
-                                                             lo_open=True))
-            else:
-                object.__setattr__(self, f.name, check_float(f"{name}.{f.name}", v, 0.0))
-
-
-@dataclass(frozen=True)
-class PhoneMeasure:
-    """One phone (or joined silence) measured at its middle frame: ``gap_mm`` (acceptance gap),
-    ``aperture_mm`` (at the mouth's centre), ``width_mm``, and ``ok`` against its criterion
-    (None for phones that only enter the width ratio)."""
-
-    label: str
-    start_s: float
-    end_s: float
-    line: int
-    frame: int
-    gap_mm: float
-    aperture_mm: float
-    width_mm: float
-    ok: bool | None
-
-
-@dataclass(frozen=True)
-class ArticulationResult:
-    """:func:`evaluate_articulation`'s result.  ``passes[criterion]`` is True / False, or None
-    where the transcript has nothing the criterion applies to; criteria: ``closures``,
-    ``open_vowels``, ``width_ratio``, ``silences``, ``overlap``, ``duration``."""
-
-    closures: tuple[PhoneMeasure, ...]
-    open_vowels: tuple[PhoneMeasure, ...]
-    rounded_vowels: tuple[PhoneMeasure, ...]
-    width_open_vowels: tuple[PhoneMeasure, ...]
-    silences: tuple[PhoneMeasure, ...]
-    width_ratio: float | None
-    overlap_binned_mm: float
-    overlap_interpolated_mm: float
-    duration_s: float
-    xmax_s: float
-    passes: dict[str, bool | None]
-    criteria: ArticulationCriteria
-
-    @property
-    def closure_seal_rate(self) -> float | None:
-        return _share(self.closures)
-
-    @property
-    def open_vowel_rate(self) -> float | None:
-        return _share(self.open_vowels)
-
-    @property
-    def all_pass(self) -> bool:
-        return all(v is not False for v in self.passes.values())
-
-
-def _share(items) -> float | None:
-    return None if not items else sum(bool(m.ok) for m in items) / len(items)
-
-
-#: ARPAbet / SAMPA glides of the rounded class (not vowels); IPA rounded vowels are told by
-#: their first symbol (a labialised consonant or a glide is not a vowel)
-_ROUNDED_GLIDES = {"arpabet": {"w", "wh"}, "sampa": {"w", "H"}}
-_IPA_ROUNDED_VOWELS = set("uʊoɔɒyøœɵʉʏɞ")
-
-
-def is_rounded_vowel(label: str, phoneset: str) -> bool:
-    """Whether a phone of the rounded class is a vowel (not /w/ nor a labialised consonant)."""
-    if phoneset == "arpabet":
-        return strip_stress(label) not in _ROUNDED_GLIDES["arpabet"]
-    if phoneset == "ipa":
-        return normalise_ipa(label)[0][:1] in _IPA_ROUNDED_VOWELS
-    return label.strip() not in _ROUNDED_GLIDES["sampa"] and not label.strip().endswith(
-        ("_w", "^w"))
-
-
-def _joined_silences(transcript: Transcript, classes) -> list[tuple[str, float, float, int]]:
-    out, i, ph = [], 0, transcript.phones
-    while i < len(ph):
-        if classes[i] != SILENCE:
-            i += 1
-            continue
-        j = i
-        while j + 1 < len(ph) and classes[j + 1] == SILENCE:
-            j += 1
-        out.append((" ".join(repr(p.label) for p in ph[i:j + 1]), ph[i].start_s, ph[j].end_s,
-                    ph[i].line))
-        i = j + 1
-    return out
-
-
-def evaluate_articulation(transcript: Transcript, lips, lip, region, faces, axis, time, fps,
-                          criteria: ArticulationCriteria | None = None, classes=None,
-                          phoneset: str | None = None) -> ArticulationResult:
-    """Measure an animation (a frames file's arrays) against its transcript.
-
-    ``lips (T, V, 3)`` mm, ``lip (V,)``, ``region (V,)``, ``faces (F, 3)`` (``lip_faces``),
-    ``axis (3, 3)``, ``time (T,)`` s of every frame, ``fps`` frames/s (a number or Fraction);
-    ``classes`` the viseme class of every phone (default :func:`~.phonesets.visemes`, the
-    phone set detected unless ``phoneset``).  A phone's middle frame is the frame whose time
-    is nearest the phone's centre.  See :class:`ArticulationCriteria` for the criteria.
-    """
-    crit = ArticulationCriteria() if criteria is None else criteria
-    if not isinstance(crit, ArticulationCriteria):
-        raise TranscriptError(f"criteria: expected an ArticulationCriteria, found "
-                              f"{type(crit).__name__}")
-    a, upper, reg, *_ = _lip_arrays(lips, lip, axis, region)
-    if reg is None:
-        raise FrameInputError("region: expected the (V,) labels (0 = visible lip), found None")
-    T = a.shape[0]
-    tt = np.asarray(time, dtype=np.float64).reshape(-1)
-    if tt.shape != (T,) or not np.isfinite(tt).all() or (T > 1 and not (np.diff(tt) > 0).all()):
-        raise FrameInputError(f"time: expected ({T},) increasing finite seconds, found shape "
-                              f"{tt.shape}")
-    rate = float(fps)
-    if not np.isfinite(rate) or rate <= 0:
-        raise FrameInputError(f"fps: expected a frame rate > 0, found {fps!r}")
-    if phoneset is None:
-        phoneset = detect_phoneset(transcript)
-    if classes is None:
-        classes = visemes(transcript, phoneset)
-    classes = list(classes)
-    if len(classes) != len(transcript.phones):
-        raise TranscriptError(f"classes: expected one class per phone "
-                              f"({len(transcript.phones)}), found {len(classes)}")
-
-    gap = middle_gap_mm(a, lip, axis)
-    width = mouth_width_mm(a, lip, axis)
-    ap = aperture_mm(a, lip, faces, axis)
-    vis = crit.overlap_visible_only
-    ob = overlap_binned_mm(a, lip, axis, crit.overlap_bin_mm, reg, vis)
-    oi = overlap_interpolated_mm(a, lip, faces, axis, reg, vis)
-
-    def at(label, start, end, line, ok):
-        k = int(np.argmin(np.abs(tt - 0.5 * (start + end))))
-        g = float(gap[k])
-        return PhoneMeasure(label, start, end, line, k, g, float(ap[k]), float(width[k]),
-                            ok(g) if ok else None)
-
-    closures, opens, rounded, width_opens = [], [], [], []
-    for p, c in zip(transcript.phones, classes):
-        d = p.duration_s
-        if c == "bilabial" and d >= crit.closure_min_s - 1e-9:
-            closures.append(at(p.label, p.start_s, p.end_s, p.line,
-                               lambda g: g <= crit.closure_gap_mm))
-        if c == "open" and d >= crit.open_min_s - 1e-9:
-            opens.append(at(p.label, p.start_s, p.end_s, p.line, lambda g: g >= crit.open_gap_mm))
-        if c == "open" and d >= crit.width_min_s - 1e-9:
-            width_opens.append(at(p.label, p.start_s, p.end_s, p.line, None))
-        if c == "rounded" and d >= crit.width_min_s - 1e-9 and is_rounded_vowel(p.label,
-                                                                                 phoneset):
-            rounded.append(at(p.label, p.start_s, p.end_s, p.line, None))
-    silences = [at(lab, s, e, line, lambda g: g <= crit.silence_gap_mm)
-                for lab, s, e, line in _joined_silences(transcript, classes)
-                if e - s >= crit.silence_min_s - 1e-9]
-    ratio = None
-    if rounded and width_opens:
-        ratio = float(np.median([m.width_mm for m in rounded])
-                      / np.median([m.width_mm for m in width_opens]))
-    ob_max = float(np.nanmax(ob)) if np.isfinite(ob).any() else float("nan")
-    oi_max = float(np.max(oi))
-    duration = T / rate
-    passes = {
-        "closures": None if not closures else _share(closures) >= crit.closure_share,
-        "open_vowels": None if not opens else _share(opens) >= crit.open_share,
-        "width_ratio": None if ratio is None else ratio <= crit.width_ratio_max,
-        "silences": None if not silences else all(m.ok for m in silences),
-        "overlap": bool(np.nan_to_num(ob_max, nan=-np.inf) <= crit.overlap_max_mm
-                        and oi_max <= crit.overlap_max_mm),
-        "duration": bool(transcript.xmax - 1e-9 <= duration < transcript.xmax + 1.0 / rate
-                         - 1e-9),
-    }
-    return ArticulationResult(tuple(closures), tuple(opens), tuple(rounded), tuple(width_opens),
-                              tuple(silences), ratio, ob_max, oi_max, duration,
-                              float(transcript.xmax), passes, crit)
