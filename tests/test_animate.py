@@ -424,3 +424,118 @@ def test_no_overlap_along_the_triangles(rig, backend, monkeypatch):
     vertices_only = contact_module.separate
     monkeypatch.setattr(contact_module, "separate", lambda *a, edges=None, **k: vertices_only(*a, **k))
     assert surface_overlap_oracle(an(co).verts, an).max() > 0.05
+
+
+def _contact_line_gap(verts, an) -> np.ndarray:
+    from liptorch.speech.measure import contact_line_gap_mm
+
+    axis = np.stack([an.origin.numpy(), an.up.numpy(), an.front.numpy()])
+    return contact_line_gap_mm(verts.detach().numpy(), an.lip.numpy(), axis, an.region.numpy(),
+                               an.section.numpy())
+
+
+def test_seal_presses_the_margins_together(rig):
+    """A requested closure presses each section onto the meeting line (``LipSeals._press``): the
+    gap along the contact line over the middle two thirds (each lip's margin linear between its
+    sections) shrinks from the section correction's (the lips' curves run on past their margins
+    and the slice separation parted them) to ≤ 0.1 mm, and penetration stays 0.  Measured on this
+    rig's two open frames: 0.34 / 0.37 mm without the press (probe: ``_press`` returning its input
+    fails here), 0.010 / 0.003 mm with it."""
+    an, co = rig["animator"], rig["coeffs"]
+    open_frames = [4, 5]
+    seal = torch.zeros(len(co), dtype=torch.bool)
+    seal[open_frames] = True
+    res = an(co, seal=seal)
+    gap = _contact_line_gap(res.verts, an)[open_frames]
+    assert (gap <= 0.1).all(), gap
+    assert float(res.penetration_after[open_frames].max()) <= 1e-9
+    pu, pl = margin_penetration(res.verts, an)
+    assert (np.maximum(pu.max(1), pl.max(1)) <= 0.1).all()
+
+
+def test_seal_gradcheck(rig):
+    """float64 gradcheck through a requested closure (section correction, press, separation)."""
+    an = rig["animator"]
+    co = rig["coeffs"][[4]].clone().requires_grad_(True)
+    seal = torch.ones(1, dtype=torch.bool)
+    assert torch.autograd.gradcheck(lambda x: an(x, seal=seal).verts[:, ::37], (co,), atol=1e-5,
+                                    rtol=1e-4, fast_mode=True)
+
+
+def _arkit_sweep(motion, frames: int = 61):
+    """JawOpen 0.15 held, MouthClose swept 0 → 0.15 over ``frames`` frames (a second at 60 fps)."""
+    from liptorch.motion.arkit import arkit_to_coeffs, arkit_to_ict
+
+    names = ["JawOpen", "MouthClose"]
+    w = np.zeros((frames, 2), np.float32)
+    w[:, 0] = 0.15
+    w[:, 1] = np.linspace(0.0, 0.15, frames)
+    ict = arkit_to_ict(w, names, motion.expression_names)
+    return w, names, arkit_to_coeffs(motion, torch.from_numpy(np.ascontiguousarray(ict))).float()
+
+
+def test_arkit_seal_strength():
+    """1 where ARKit calls the frame sealed, 0 up to the onset ratio and with the jaw shut, a
+    raised cosine between (continuous, rising with MouthClose)."""
+    from liptorch.motion.arkit import (SEAL_MIN_JAW, SEAL_ONSET_RATIO, SEAL_RATIO,
+                                       arkit_seal_frames, arkit_seal_strength)
+
+    close = np.linspace(0.0, 0.2, 401)
+    w = np.stack([np.full_like(close, 0.15), close], 1)
+    names = ["JawOpen", "MouthClose"]
+    s = arkit_seal_strength(w, names)
+    r = close / 0.15
+    assert (s[arkit_seal_frames(w, names)] == 1).all() and (s[r >= SEAL_RATIO] == 1).all()
+    assert (s[r <= SEAL_ONSET_RATIO] == 0).all()
+    assert (np.diff(s) >= 0).all() and np.abs(np.diff(s)).max() < 0.02  # continuous, rising
+    mid = np.argmin(np.abs(r - 0.5 * (SEAL_ONSET_RATIO + SEAL_RATIO)))
+    assert s[mid] == pytest.approx(0.5, abs=0.02)
+    shut = np.array([[SEAL_MIN_JAW * 0.5, SEAL_MIN_JAW * 0.5]])
+    assert arkit_seal_strength(shut, names).tolist() == [0.0]
+
+
+def test_arkit_sweep_closes_without_snaps(rig):
+    """Sweeping MouthClose to JawOpen closes the lips monotonically once the closure's strength
+    rises, with no frame step over 0.5 mm, and sealed (≤ 0.5 mm) at MouthClose = JawOpen.
+    Measured on this rig: largest step 3.1 mm with the frames switched to sealed where
+    MouthClose / JawOpen crosses 0.9 (the probe: ``run_animation`` with ``arkit_seal_frames``
+    fails the step test), 0.3 mm with the strength."""
+    from liptorch.animation.strength import run_with_strength
+    from liptorch.motion.arkit import arkit_seal_strength
+
+    an = rig["animator"]
+    w, names, coeffs = _arkit_sweep(rig["motion"])
+    s = arkit_seal_strength(w, names)
+    lips, _, rep = run_with_strength(an, coeffs, s)
+    gap = _mid_gap(torch.from_numpy(lips).double(), an)
+    steps = np.diff(gap)
+    assert np.abs(steps).max() <= 0.5, np.abs(steps).max()
+    closing = s[1:] > 0
+    assert (steps[closing] <= 0.02).all(), steps[closing].max()
+    assert gap[-1] <= 0.5
+    assert rep["partial_frames"] == int(((s > 0) & (s < 1)).sum()) > 5
+    assert rep["max_penetration_after_mm"] <= 0.1
+
+
+def test_run_with_strength_mixes_sealed_and_unsealed(rig):
+    """σ = 1 / 0 frames are the sealed / plain run's; a σ = 0.3 frame is 0.3·sealed + 0.7·plain;
+    a bool strength is the plain requested closure; bad strengths are refused in one line."""
+    from liptorch.animation.strength import run_with_strength
+
+    an, co = rig["animator"], rig["coeffs"]
+    co = co[[4, 4, 4]].float()
+    plain = run_animation(an, co)[0]
+    sealed = run_animation(an, co, seal=torch.ones(3, dtype=torch.bool))[0]
+    lips, _, rep = run_with_strength(an, co, np.array([0.0, 0.3, 1.0]))
+    np.testing.assert_allclose(lips[0], plain[0], atol=1e-5)
+    np.testing.assert_allclose(lips[2], sealed[2], atol=1e-5)
+    np.testing.assert_allclose(lips[1], 0.3 * sealed[1] + 0.7 * plain[1], atol=1e-4)
+    assert rep["frames"] == 3 and rep["sealed_frames"] == 1 and rep["partial_frames"] == 1
+    lips_b, _, rep_b = run_with_strength(an, co, np.array([False, False, True]))
+    np.testing.assert_allclose(lips_b[2], sealed[2], atol=1e-5)
+    assert rep_b["partial_frames"] == 0
+    with pytest.raises(ConfigError, match=r"strength: expected values in \[0, 1\]") as e:
+        run_with_strength(an, co, np.array([0.0, 1.5, 0.0]))
+    assert "\n" not in str(e.value)
+    with pytest.raises(ConfigError, match=r"strength: expected \(3,\)"):
+        run_with_strength(an, co, np.zeros(2))

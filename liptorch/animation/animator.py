@@ -181,6 +181,8 @@ class LipAnimator(LipContact, LipSeals, LipBackends, nn.Module):
                 pts = sub.p_o[f, sec].unsqueeze(1) + ab[..., :1] * a_axis + ab[..., 1:] * b_axis
                 M = self.config.samples
                 verts = verts.reshape(B, -1, M, 3).index_put((frames[f], sec), pts).reshape(B, -1, 3)
+            if seal is not None:
+                verts = self._press(verts, q, seal)
         return self._separate(AnimationResult(verts, flagged, corrected, pen_before, pen_after))
 
 

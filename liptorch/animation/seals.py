@@ -22,6 +22,9 @@ class LipSeals:
     #: a requested closure closes the gaps of the sections between this share of the mouth's
     #: width from each corner and the other corner's (the corners keep their own shape)
     SEAL_CORNER_MARGIN = 0.06
+    #: the level seal's blend: from this share of the width from a corner (weight 0) to this
+    #: one (weight 1, the level meeting height; :meth:`_level`)
+    SEAL_LEVEL = (0.06, 0.1)
 
     def _sealable(self, q: torch.Tensor):
         """q: (F, S, 2) margins → (F, Nu+2), (F, Nl+2) bool: the strip sections a seal closes.
@@ -52,22 +55,27 @@ class LipSeals:
         middle two thirds).  They are computed once, from the meeting line before correction,
         and stay the targets of those sections through every pass.
 
-        Over the middle third of the mouth (θ between 1/3 and 2/3 of the way from corner to
-        corner) the lips of a requested closure meet at one height, the mean meeting height
-        there; from 1/6 to 1/3 (and 2/3 to 5/6) a raised-cosine blend joins it to the meeting
-        heights toward the corners.  A sealed mouth then reads as sealed by any measure of the
-        middle (the upper lip's lowest point minus the lower lip's highest ≈ 0), not only
+        Over the mouth but its outer tenths (θ between ``SEAL_LEVEL[1]`` and 1 − that of the
+        way from corner to corner) the lips of a requested closure meet at one height, the mean
+        meeting height there; from ``SEAL_LEVEL[0]`` (the sealable sections' edge) a
+        raised-cosine blend joins it to the meeting heights toward the corners.  A sealed mouth
+        then reads as sealed by any measure of the middle (the upper lip's lowest point minus
+        the lower lip's highest ≈ 0, and the contact line over the middle two thirds), not only
         section by section (the free contact line sags by up to 0.5 mm across the middle on
-        ICT speakers, the tubercle of the upper lip).
+        ICT speakers, the tubercle of the upper lip).  The level must cover the middle two
+        thirds: on a sloping contact line the slice separation keeps the lips apart by the
+        slope times its window (:mod:`.separation`), a slit of 0.1-0.2 mm.
         """
         su, sl = self.strip_upper, self.strip_lower
         a, b = q[:, :1, 0], q[:, self.config.layout.corner_b:self.config.layout.corner_b + 1, 0]
         span = (b - a).abs().clamp_min(1e-9)
 
+        lo, hi = self.SEAL_LEVEL
+
         def weight(th):
             s = ((th - a) / span * torch.sign(b - a)).clamp(0, 1)
             d = torch.minimum(s, 1 - s)  # distance from the nearer corner, 0..0.5
-            t = ((d - 1 / 6) * 6).clamp(0, 1)  # 0 at 1/6 (and 5/6), 1 at 1/3 (and 2/3)
+            t = ((d - lo) / (hi - lo)).clamp(0, 1)  # 0 at lo (and 1 − lo), 1 at hi (and 1 − hi)
             return 0.5 - 0.5 * torch.cos(torch.pi * t)
 
         w_u, w_l = weight(q[:, su, 0]), weight(q[:, sl, 0])
@@ -83,6 +91,46 @@ class LipSeals:
         lvl_u = interp_monotone(tu, tl, lvl_l.unsqueeze(-1)).squeeze(-1)
         return lvl_u, lvl_l, has & (w_u > 0), has & (w_l > 0)
 
+
+    def _press(self, verts: torch.Tensor, q: torch.Tensor, seal: torch.Tensor) -> torch.Tensor:
+        """Sealed frames' sections pressed onto their meeting line: the whole margin, not only
+        its samples.  verts: (B, V, 3) after the section correction; q: (B, S, 2) the margins
+        before it; seal: (B,) bool → verts (B, V, 3).
+
+        The correction puts each section's *margin* (its curve's extreme along the section
+        plane's height axis) on the level meeting line, but a section's curve runs on past its
+        margin: inside the mouth the upper lip's samples dip below the meeting height and the
+        lower lip's rise above it (0.2-0.6 mm on ICT identity 4242), so the slice separation,
+        which is vertical, parts the lips by that overlap and lifts the margins off the line (a
+        slit of 0.6 mm at a /p/, 0.9 mm at rest, the teeth visible through it).  Here every
+        sealable section of a sealed frame (:meth:`_level`'s weight > 0) is pressed onto its
+        target height c: its margin to c exactly, the upper lip's other samples to at least c,
+        the lower lip's to at most c (moved along the up axis; pressed lips flatten against each
+        other).  Where the meeting line is level both lips' envelopes are c in every slice, so
+        the separation moves nothing and the margins, and the chords between them, stay on c."""
+        frames = seal.nonzero().squeeze(1)
+        if not len(frames):
+            return verts
+        qs = q[frames]
+        _, _, z_u, z_l = self._overlap(qs)
+        lvl_u, lvl_l, at_u, at_l = self._level(qs, z_u, z_l, torch.ones_like(qs[:, :1, 0], dtype=torch.bool))
+        S, M, mv = qs.shape[1], self.config.samples, self.config.visible_samples
+        dt = verts.dtype
+        c = torch.full((len(frames), S), float("nan"), dtype=dt, device=verts.device)
+        c[:, self.strip_lower] = torch.where(at_l, lvl_l, c[:, self.strip_lower])
+        c[:, self.strip_upper] = torch.where(at_u, lvl_u, c[:, self.strip_upper])
+        up = self.up.to(dt)
+        v = verts[frames].reshape(len(frames), S, M, 3)
+        h = (v - self.origin.to(dt)) @ up                                   # (F, S, M)
+        c = torch.where(torch.isnan(c), h[..., mv - 1], c)  # the others at their own margin
+        upper = (self.lip.reshape(S, M)[:, 0] == 0)[None, :, None]
+        margin = torch.arange(M, device=verts.device) == mv - 1
+        press = torch.where(upper, torch.maximum(h, c[..., None]), torch.minimum(h, c[..., None]))
+        press = torch.where(margin, c[..., None], press)
+        dh = press - h
+        out = verts.clone()
+        out[frames] = (v + dh[..., None] * up).reshape(len(frames), S * M, 3)
+        return out
 
     def check_seal(self, seal, coeffs: torch.Tensor) -> torch.Tensor | None:
         """None, or seal as a (T,) bool tensor on the coefficients' device."""
