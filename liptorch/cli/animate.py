@@ -32,6 +32,7 @@ def run(a) -> None:
     from tqdm import tqdm
 
     from ..animation.animator import LipAnimator, run_animation
+    from ..animation.strength import run_with_strength
     from ..errors import ConfigError
     from ..io.outputs import check_output_file, output_group, write_text_atomic
     from ..motion.arkit import arkit_sequence
@@ -70,9 +71,12 @@ def run(a) -> None:
     coeffs = torch.as_tensor(seq.coeffs, dtype=torch.float32)
     seal = None
     if seq.seal is not None and not a.no_seal and not a.no_contact:
-        seal = torch.as_tensor(seq.seal)
+        seal = seq.seal if seq.strength is None else seq.strength
     with tqdm(total=len(coeffs), unit="frame", desc="animate", disable=None) as bar:
-        lips, corrected, report = run_animation(animator, coeffs, progress=bar.update, seal=seal)
+        if seal is None:
+            lips, corrected, report = run_animation(animator, coeffs, progress=bar.update)
+        else:  # graded closures (ARKit: MouthClose rising toward JawOpen)
+            lips, corrected, report = run_with_strength(animator, coeffs, seal, progress=bar.update)
     ff = pack_frames(speaker, motion, lips, seq.coeffs, seq.fps, seq.time, corrected, texture=speaker.texture)
     with output_group():  # frames file and report appear together or not at all
         save_frames(ff, out)

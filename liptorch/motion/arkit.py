@@ -20,7 +20,7 @@ from .sequences import (
 log = logging.getLogger(__name__)
 
 __all__ = ["load_arkit_csv", "arkit_ict_names", "arkit_to_ict", "arkit_to_coeffs", "arkit_sequence",
-           "arkit_seal_frames", "arkit_neutral"]
+           "arkit_seal_frames", "arkit_seal_strength", "arkit_neutral"]
 
 #: ARKit's definition (Apple, ``mouthClose``): the lips are sealed when mouthClose ≈ jawOpen,
 #: mouthClose being the lip closure independent of the jaw.  A frame is taken as sealed when
@@ -28,6 +28,9 @@ __all__ = ["load_arkit_csv", "arkit_ict_names", "arkit_to_ict", "arkit_to_coeffs
 #: the lips are at rest, open or shut as the speaker's rest posture has them).
 SEAL_RATIO = 0.9
 SEAL_MIN_JAW = 0.03
+#: below SEAL_RATIO the closure's strength rises from 0 at this MouthClose / JawOpen ratio
+#: (the motion model's own lips) to 1 at SEAL_RATIO, a raised cosine (:func:`arkit_seal_strength`)
+SEAL_ONSET_RATIO = 0.45
 
 #: Frame rates a Live Link timecode (HH:MM:SS:FF.sub) may count frames at.
 _TIMECODE_RATES = (24, 25, 30, 48, 50, 60, 100, 120)
@@ -239,6 +242,23 @@ def arkit_seal_frames(weights: np.ndarray, names: Sequence[str]) -> np.ndarray:
     return (jaw > SEAL_MIN_JAW) & (close >= SEAL_RATIO * jaw)
 
 
+def arkit_seal_strength(weights: np.ndarray, names: Sequence[str]) -> np.ndarray:
+    """weights: (T, N) ARKit weights with column ``names`` → (T,) float64 in [0, 1], each frame's
+    closure strength: 1 on the frames :func:`arkit_seal_frames` calls sealed; below that, with
+    the jaw open by more than :data:`SEAL_MIN_JAW`, a raised cosine of r = MouthClose / JawOpen
+    from 0 at :data:`SEAL_ONSET_RATIO` (the lips the motion model gives, which close with r on
+    their own) to 1 at :data:`SEAL_RATIO`.  A sweep of MouthClose then closes the lips
+    continuously (animated with :func:`liptorch.animation.strength.run_with_strength`) instead
+    of snapping shut where r crosses SEAL_RATIO."""
+    sealed = arkit_seal_frames(weights, names)
+    names = [str(n) for n in names]
+    jaw = np.asarray(weights, np.float64)[:, names.index("JawOpen")]
+    close = np.asarray(weights, np.float64)[:, names.index("MouthClose")]
+    r = np.divide(close, jaw, out=np.zeros_like(jaw), where=jaw > SEAL_MIN_JAW)
+    t = np.clip((r - SEAL_ONSET_RATIO) / (SEAL_RATIO - SEAL_ONSET_RATIO), 0.0, 1.0)
+    return np.where(sealed, 1.0, np.where(jaw > SEAL_MIN_JAW, 0.5 - 0.5 * np.cos(np.pi * t), 0.0))
+
+
 def arkit_neutral(spec: str | os.PathLike, weights: np.ndarray, names: Sequence[str],
                   fps=60) -> np.ndarray:
     """The rest calibration to subtract from a capture (Live Link Face's own "calibrate" idea):
@@ -253,17 +273,20 @@ def arkit_neutral(spec: str | os.PathLike, weights: np.ndarray, names: Sequence[
 
 def arkit_sequence(motion, path: str | os.PathLike, fps=60, neutral=None) -> FrameSequence:
     """A Live Link Face CSV as a :class:`FrameSequence` of ``motion``'s coefficients, with the
-    frames ARKit calls sealed in ``seal`` (:func:`arkit_seal_frames`).
+    frames ARKit calls sealed in ``seal`` (:func:`arkit_seal_frames`) and each frame's closure
+    strength in ``strength`` (:func:`arkit_seal_strength`).
 
     neutral: None, ``"first"`` or a rest-calibration CSV (:func:`arkit_neutral`): subtracted
     from every frame (clamped at 0), so a real capture's resting values (0.05–0.3 on many mouth
     channels) do not add up into an open mouth."""
     weights, names, rate, time = load_arkit_csv(path, fps=fps)
     seal = arkit_seal_frames(weights, names)
+    strength = arkit_seal_strength(weights, names)
     if neutral is not None:
         rest = arkit_neutral(neutral, weights, names, fps=fps)
         weights = np.clip(weights - rest[None, :], 0.0, None).astype(np.float32)
         log.info("ARKit %s: rest calibration subtracted (%s)", path, neutral)
     ict = arkit_to_ict(weights, names, motion.expression_names)
     coeffs = arkit_to_coeffs(motion, torch.from_numpy(np.ascontiguousarray(ict)))
-    return FrameSequence(coeffs=coeffs.numpy().astype(np.float32), fps=rate, time=time, seal=seal)
+    return FrameSequence(coeffs=coeffs.numpy().astype(np.float32), fps=rate, time=time, seal=seal,
+                         strength=strength)

@@ -189,13 +189,16 @@ class FrameSequence:
 
     ``coeffs: (T, P) float32``, ``fps: Fraction`` frames per second, ``time: (T,) float64``
     seconds (strictly increasing); ``seal: (T,) bool`` or None, frames whose lips must meet (a
-    requested closure, e.g. an ARKit frame with mouthClose ≈ jawOpen).
+    requested closure, e.g. an ARKit frame with mouthClose ≈ jawOpen); ``strength: (T,)
+    float64`` in [0, 1] or None, a closure strength per frame (1 on the ``seal`` frames, rising
+    toward them; :func:`liptorch.animation.strength.run_with_strength`).
     """
 
     coeffs: np.ndarray
     fps: Fraction
     time: np.ndarray
     seal: np.ndarray | None = None
+    strength: np.ndarray | None = None
 
     @property
     def n_frames(self) -> int:
