@@ -497,9 +497,9 @@ def test_arkit_seal_strength():
 def test_arkit_sweep_closes_without_snaps(rig):
     """Sweeping MouthClose to JawOpen closes the lips monotonically once the closure's strength
     rises, with no frame step over 0.5 mm, and sealed (≤ 0.5 mm) at MouthClose = JawOpen.
-    Measured on this rig: largest step 3.1 mm with the frames switched to sealed where
+    Measured on this rig: largest step 0.80 mm with the frames switched to sealed where
     MouthClose / JawOpen crosses 0.9 (the probe: ``run_animation`` with ``arkit_seal_frames``
-    fails the step test), 0.3 mm with the strength."""
+    fails the step test), 0.18 mm with the strength."""
     from liptorch.animation.strength import run_with_strength
     from liptorch.motion.arkit import arkit_seal_strength
 
