@@ -21,7 +21,8 @@ from conftest import ict_cli_speaker
 from liptorch.cli import main
 from liptorch.errors import ConfigError
 
-BOB = Path(__file__).parent / "data" / "speech" / "bob_may_fool.TextGrid"
+SPEECH = Path(__file__).parent / "data" / "speech"
+BOB = SPEECH / "bob_may_fool.TextGrid"
 
 
 @pytest.fixture(scope="module")
@@ -176,3 +177,26 @@ def test_speak_json_reports_the_labiodentals(files, tmp_path):
     assert lab["label"] == "F" and lab["frames"][0] <= lab["middle_frame"] <= lab["frames"][1]
     assert 0 <= lab["under_mm"] <= 1 and lab["edge_distance_mm"] <= 1.0
     assert set(doc["incisor_edge"]) == {"height_mm", "front_mm", "vertex"}
+
+
+@pytest.mark.parametrize("fps", [60, 100])
+def test_no_twitch_at_labiodentals_and_viseme_changes(rig, fps):
+    """On realistic MFA TextGrids (an /f/ + /b/ + /m/ sentence, a long /b m/ one) at 60 and
+    100 fps, the gap at the middle of the mouth changes no faster than a talker's fastest lip
+    motion (250 mm/s) between any two frames of one closure strength: labiodental corrections,
+    contact switching and viseme changes (the frames where a seal ramps in or out are timed
+    upstream, by the seal ramp and the closure gestures).  The labiodental correction fades
+    over ``ramp_ms``: with 3 frames at 100 fps (``ramp_ms=0``) the lip left the incisors at
+    277 mm/s on this fixture's speaker (290 mm/s on ICT identity 4242; the probe: ``ramp_ms=0``
+    fails here at 100 fps)."""
+    from liptorch.speaking.utterance import SpeakSettings, speak_files
+    from liptorch.speech.measure import middle_gap_mm
+
+    grids = [SPEECH / "mfa_warm_coat_ipa_long_utf8bom.TextGrid", BOB]
+    for u in speak_files(rig["speaker"], rig["motion"], grids, settings=SpeakSettings(fps=fps)):
+        f = u.frames
+        speed = np.abs(np.diff(middle_gap_mm(f.lips, f.lip, f.axis))) * fps
+        same = u.strength[1:] == u.strength[:-1]
+        assert u.track.requests.labiodental.any()
+        assert speed[same].max() <= 250.0, (fps, speed[same].max(), int(np.argmax(
+            np.where(same, speed, 0))))

@@ -61,7 +61,10 @@ class LabiodentalSettings:
     incisor edge; ``tol_mm``: the iterations stop when the top is this close to that target;
     ``iterations``: animate-and-correct rounds (≥ 1); ``ridge``: weight of the coefficient change
     (in standard deviations) against the contour error (mm²); ``ramp_frames``: frames over which
-    the change fades in before and out after a run of requested frames (0: none);
+    the change fades in before and out after a run of requested frames (0: none); ``ramp_ms``:
+    with the frame rate given to :meth:`LabiodentalTuck.tuck`, the fade lasts at least this
+    long (3 frames were 30 ms at 100 fps: the lip left the incisors at 290 mm/s, faster than a
+    talker's lips move);
     ``hold_upper``: weight (against the lower lip's error) of keeping the upper lip's contour
     vertices where they are (0: the upper lip moves however the cheapest change moves it); ``static_mm``,
     ``midline_mm``, ``band_mm``: the edge search (module docstring).
@@ -73,6 +76,7 @@ class LabiodentalSettings:
     iterations: int = 4
     ridge: float = 0.1
     ramp_frames: int = 3
+    ramp_ms: float = 100.0
     hold_upper: float = 1.0
     static_mm: float = 0.05
     midline_mm: float = 5.0
@@ -87,6 +91,7 @@ class LabiodentalSettings:
         check_int("iterations", self.iterations, 1, 50)
         check_float("ridge", self.ridge, 0.0, 1e6, lo_open=True)
         check_int("ramp_frames", self.ramp_frames, 0, 1000)
+        check_float("ramp_ms", self.ramp_ms, 0.0, 1000.0)
         check_float("hold_upper", self.hold_upper, 0.0, 1e6)
         check_float("static_mm", self.static_mm, 0.0, 10.0, lo_open=True)
         check_float("midline_mm", self.midline_mm, 0.0, 50.0, lo_open=True)
@@ -226,14 +231,27 @@ class LabiodentalTuck:
         behind = self.edge.front - top[:, 1]
         return np.stack([under, behind, np.hypot(under, behind)], -1)
 
+    def ramp_frames(self, fps=None) -> int:
+        """The frames the change fades over on each side: ``ramp_frames``, and with ``fps`` at
+        least ⌈ramp_ms · fps / 1000⌉."""
+        n = self.settings.ramp_frames
+        if fps is None or self.settings.ramp_ms == 0:
+            return n
+        rate = float(fps)
+        if not math.isfinite(rate) or rate <= 0:
+            raise ConfigError(f"fps: expected a frame rate > 0, got {fps!r}")
+        return max(n, int(math.ceil(self.settings.ramp_ms * rate / 1000.0 - 1e-9)))
+
     def _lips(self, coeffs: torch.Tensor) -> np.ndarray:
         from .animator import run_animation
 
         return run_animation(self.animator, coeffs)[0]
 
-    def tuck(self, coeffs: torch.Tensor, frames) -> torch.Tensor:
-        """``coeffs: (T, P)`` float, ``frames: (T,)`` bool (the labiodental requests) → corrected
-        ``(T, P)`` coefficients (same dtype and device).  Unchanged without teeth or requests."""
+    def tuck(self, coeffs: torch.Tensor, frames, fps=None) -> torch.Tensor:
+        """``coeffs: (T, P)`` float, ``frames: (T,)`` bool (the labiodental requests), ``fps``
+        the frame rate or None → corrected ``(T, P)`` coefficients (same dtype and device).
+        Unchanged without teeth or requests.  The change fades in and out over
+        ``ramp_frames`` frames, or with ``fps`` over at least ``ramp_ms``."""
 
         if not isinstance(coeffs, torch.Tensor) or coeffs.dim() != 2 \
                 or coeffs.shape[1] != self.animator.n_components or not coeffs.is_floating_point():
@@ -263,7 +281,7 @@ class LabiodentalTuck:
             c = c + (err @ solve.T) * self._sigma
         delta = torch.zeros(coeffs.shape, dtype=torch.float64)
         delta[idx] = c - coeffs.detach().to(device="cpu", dtype=torch.float64)[idx]
-        delta = _ramp(delta, req, s.ramp_frames)
+        delta = _ramp(delta, req, self.ramp_frames(fps))
         log.info("labiodental: %d frames tucked under the incisor edge", len(idx))
         return (coeffs.detach().to(torch.float64).cpu() + delta).to(device=coeffs.device,
                                                                     dtype=coeffs.dtype)

@@ -149,7 +149,8 @@ def speak(speaker, motion, transcripts: Sequence, settings: SpeakSettings | None
         seals.append(np.asarray(req.sealed & ~req.rest if settings.rest == "open" else req.sealed,
                                 bool))
         c = tr.coeffs.detach().to(torch.float32).cpu()
-        coeffs.append(c if tuck is None else tuck.tuck(c, torch.as_tensor(req.labiodental)))
+        coeffs.append(c if tuck is None else tuck.tuck(c, torch.as_tensor(req.labiodental),
+                                                       fps=settings.fps))
     ramp = ramp_frames(settings.seal_ramp_ms, settings.fps)
     strengths = [ramp_strength(sl.astype(np.float64), ramp) for sl in seals]
     mixed, anim = _animate_with_strength(animator, coeffs, strengths, progress)
@@ -345,7 +346,7 @@ def speak_continuum(speaker, motion, steps: Sequence[tuple], settings: SpeakSett
         cf = c.coeffs.detach().to(torch.float32).cpu()
         labio = track_of[id(a)].requests.labiodental
         if tuck is not None and w < 1 and labio.any():  # A's /f v/ tucked with strength 1 − w
-            cf = cf + (1 - w) * (tuck.tuck(cf, torch.as_tensor(labio)) - cf)
+            cf = cf + (1 - w) * (tuck.tuck(cf, torch.as_tensor(labio), fps=settings.fps) - cf)
             c = replace(c, coeffs=cf)
         conts.append(c)
         coeffs.append(cf)
