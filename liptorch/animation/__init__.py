@@ -12,7 +12,7 @@ from ..exports import lazy_exports  # noqa: E402
 
 _EXPORTS = {
     "AnimationResult": ".animator", "LipAnimator": ".animator", "run_animation": ".animator",
-    "LabiodentalSettings": ".labiodental",
+    "LabiodentalSettings": ".labiodental", "run_with_strength": ".strength",
 }
 
 __all__ = sorted(_EXPORTS)
