@@ -12,19 +12,29 @@ JACOBIANS = ("analytic", "autograd")
 PRIORS = ("fixed", "learned")
 ANCHORS = ("mean", "start")
 
+
 @dataclass
 class FitSettings:
     optimizer: str = "autograd"
     w_curve: float = 0.0
-    w_smooth: float = 0.002
+    # The defaults fit the visible side (C1–C3, M) to the scan with the smoothness across sections
+    # alone and leave the hidden half (C5–C7) at the start, as the seed's per-section fit does: on
+    # ICT faces the learned pulls cost accuracy (chosen on 14 development faces, identity modes
+    # 0–39, experiments/fit_vs_nelder_mead.py; docs/fit-accuracy.md): w_learned 0.002 moved the
+    # visible lip up to 0.004 mm further from the truth than Nelder–Mead, and the hidden half moved
+    # by w_smooth_hidden and w_conditional put the inside up to 0.02 mm further from it on some faces
+    # (0.04 mm nearer on average).  The old defaults: w_smooth_hidden 0.002, w_learned 0.002,
+    # w_conditional 0.0001, hidden_anchor "mean".
+    w_smooth: float = 0.002  # neighbouring sections alike: the visible side (C1–C3, M) ...
+    w_smooth_hidden: float = 0.0  # ... and the hidden half (C5–C7)
     w_prior: float = 0.0002
     # "fixed": the isotropic pull w_prior Σ|D(p − p⁰)|² toward the thickness-corrected defaults;
     # "learned": the visible control points' marginal Mahalanobis pull (w_learned) and the hidden
     # half's conditional Gaussian given them (w_conditional), liptorch/data/lip_prior_v2.npz: the
     # hidden control points follow the visible ones only as far as their learned correlation says
     prior: str = "learned"
-    w_learned: float = 0.002
-    w_conditional: float = 0.0001
+    w_learned: float = 0.0
+    w_conditional: float = 0.0
     # where the hidden half's conditional is anchored: "mean", μ_h + B (v − μ_v); "start", h⁰ + B (v − v⁰)
     hidden_anchor: str = "mean"
     # hold the hidden half: w_hidden Σ_s mean_m |D_s N(t⁰_m) (c − c⁰)|², the start curve's hidden
@@ -40,7 +50,7 @@ class FitSettings:
         self.jacobian = check_choice("jacobian", self.jacobian, JACOBIANS)
         self.prior = check_choice("prior", self.prior, PRIORS)
         self.hidden_anchor = check_choice("hidden_anchor", self.hidden_anchor, ANCHORS)
-        for k in ("w_curve", "w_smooth", "w_prior", "w_learned", "w_conditional", "w_hidden"):  # relative to the data term (weight 1)
+        for k in ("w_curve", "w_smooth", "w_smooth_hidden", "w_prior", "w_learned", "w_conditional", "w_hidden"):  # relative to the data term (weight 1)
             setattr(self, k, check_float(k, getattr(self, k), 0.0, 1000.0))
         self.lm_iters = check_int("lm_iters", self.lm_iters, 0, 10000)  # 0: the linear start only
         self.lbfgs_iters = check_int("lbfgs_iters", self.lbfgs_iters, 0, 10000)

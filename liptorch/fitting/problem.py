@@ -96,9 +96,9 @@ def objective(params: torch.Tensor, prob: SectionProblem, s: FitSettings) -> tor
     if s.w_curve:
         e = e + s.w_curve * (curve_distance(params, prob) ** 2).mean(-1).sum()
     D = prob.scale.repeat(1, curves.N_FREE)  # (C, 14) = (d, h, …, d, h)
-    if s.w_smooth:
-        diff = coords(params - params[prob.next]) * D
-        e = e + s.w_smooth * (diff * diff).sum()
+    if s.w_smooth or s.w_smooth_hidden:
+        diff = coords(params - params[prob.next]) * smooth_scale(prob, s)
+        e = e + (diff * diff).sum()
     if s.w_hidden and prob.hidden_basis is not None:
         e = e + (hidden_rows(params, prob, s) ** 2).sum()
     if prob.prior_A is not None:
@@ -107,6 +107,14 @@ def objective(params: torch.Tensor, prob: SectionProblem, s: FitSettings) -> tor
         dp = coords(params - prob.start) * D
         e = e + s.w_prior * (dp * dp).sum()
     return e
+
+
+def smooth_scale(prob: SectionProblem, s: FitSettings) -> torch.Tensor:
+    """(C, 14): √w · D per control coordinate of the smoothness term, w = w_smooth on the visible
+    side (C1–C3, M) and w_smooth_hidden on the hidden half (C5–C7)."""
+    w = prob.scale.new_full((curves.N_COORDS,), s.w_smooth ** 0.5)
+    w[list(curves.HIDDEN)] = s.w_smooth_hidden ** 0.5
+    return prob.scale.repeat(1, curves.N_FREE) * w
 
 
 def hidden_rows(params: torch.Tensor, prob: SectionProblem, s: FitSettings) -> torch.Tensor:
@@ -201,13 +209,12 @@ def build_problem(targets: Targets, p_o, e_d, e_h, depth, height, start: torch.T
 
 def regular_rows(params: torch.Tensor, prob: SectionProblem, s: FitSettings) -> torch.Tensor:
     """(C, rows) mm residual rows of the prior and (block-Jacobi) smoothness terms."""
-    D = prob.scale.repeat(1, curves.N_FREE)
     rows = [prior_rows(params, prob, s)]
     if s.w_hidden and prob.hidden_basis is not None:
         rows.append(hidden_rows(params, prob, s))
-    if s.w_smooth:
+    if s.w_smooth or s.w_smooth_hidden:
         nb = 0.5 * (params[prob.next] + params[prob.prev]).detach()
-        rows.append((2 * s.w_smooth) ** 0.5 * coords(params - nb) * D)
+        rows.append(2 ** 0.5 * coords(params - nb) * smooth_scale(prob, s))
     return torch.cat(rows, -1)
 
 

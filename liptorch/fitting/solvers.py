@@ -8,7 +8,7 @@ import torch
 from ..geometry import curves
 from .fitsettings import FitSettings
 from .problem import (SectionProblem, coords, hidden_jacobian, linear_start, objective, regular_rows,
-                      seed_jacobian, seed_residual, tile)
+                      seed_jacobian, seed_residual, smooth_scale, tile)
 
 
 def optimize_autograd(prob: SectionProblem, s: FitSettings) -> torch.Tensor:
@@ -49,7 +49,7 @@ def levenberg_marquardt(prob: SectionProblem, x: torch.Tensor, s: FitSettings) -
     prior_J = prob.prior_A if prob.prior_A is not None else torch.diag_embed(s.w_prior ** 0.5 * D)
     reg_J = torch.cat([prior_J]
                       + ([hidden_jacobian(prob, s)] if s.w_hidden and prob.hidden_basis is not None else [])
-                      + ([torch.diag_embed((2 * s.w_smooth) ** 0.5 * D)] if s.w_smooth else []),
+                      + ([torch.diag_embed(2 ** 0.5 * smooth_scale(prob, s))] if s.w_smooth or s.w_smooth_hidden else []),
                       1)  # (C, rows of regular_rows, 6), in its order
 
     def rows(p):
