@@ -165,15 +165,16 @@ def test_fit_moves_the_hidden_half_only_as_the_prior_says(ict_faces):
 
 
 def test_the_conditional_brings_the_inside_closer_to_the_truth(ict_faces):
-    """Behaviour: over the fixture faces, the adapted hidden lip (default settings) is on average
-    more than 0.019 mm closer to the true ICT face than the thickness stage's (measured 0.026:
-    the hidden half moves as the visible fit says about it).  Probed: without the conditional
-    term (w_conditional = 0, the hidden half held by the smoothness term alone) the gain is
-    0.013 mm."""
+    """Behaviour of the opt-in conditional (the defaults before issue 20 item 3: w_conditional
+    0.0001, the smoothness on the hidden half too): over the fixture faces, the adapted hidden lip
+    is on average more than 0.019 mm closer to the true ICT face than the thickness stage's
+    (measured 0.026: the hidden half moves as the visible fit says about it).  Probed: without the
+    conditional term (w_conditional = 0, the hidden half held by the smoothness term alone) the
+    gain is 0.013 mm, and with the defaults (the hidden half at the start) 0.008."""
     cfg = LipConfig(control_prior="learned")
     gain = []
     for contours, scan, true in ict_faces:
-        _, m = _fit(contours, scan, cfg)
+        _, m = _fit(contours, scan, cfg, w_conditional=0.0001, w_smooth_hidden=0.002, w_learned=0.002)
         gain.append(_hidden_error(m, contours, true, "thickness") - _hidden_error(m, contours, true, "adapted"))
     assert float(np.mean(gain)) > 0.019, gain
 
