@@ -9,21 +9,27 @@ Objective (mm²), summed over covered sections s::
 
     E = Σ_s mean_m |C_s(t_sm) − T_sm|²                       seed objective (fixed correspondences)
       + w_curve Σ_s mean_m dist(T_sm, C_s)²                   point-to-curve term
-      + w_smooth Σ_(s,s') |D (p_s − p_s')|²                   neighbouring sections (same lip)
+      + Σ_(s,s') |W (p_s − p_s')|²                             neighbouring sections (same lip)
       + w_prior Σ_s |D (p_s − p⁰_s)|²                          keep an inside of the mouth (prior "fixed")
 
 where t_sm = τ_s · m / (M_v − 1) are the model's visible samples (τ the lip margin), T_sm the
-targets, D = diag(d, h, …, d, h) turns normalised coordinates into mm, and p⁰ the
-thickness-corrected defaults.  The scan only constrains the visible part; the prior and the
-smoothness term are what keep the inside of the mouth anatomically shaped.
+targets, D = diag(d, h, …, d, h) turns normalised coordinates into mm, W = D · diag(√w_smooth on
+the visible side, √w_smooth_hidden on the hidden half), and p⁰ the thickness-corrected
+defaults.  The scan only constrains the visible part.
 
 With ``prior="learned"`` (the learned lip prior, :func:`liptorch.geometry.prior.prior_conditional`)
 the last term is the learned Gaussian split in two: the visible side v (C1–C3 and the margin
 point M) is pulled toward the thickness start by its marginal Mahalanobis distance,
 w_learned (v − v⁰)ᵀ Σ_vv⁻¹ (v − v⁰), and the hidden half h (C5–C7, acting past the lip margin
 only) toward its conditional mean given v, w_conditional |Lᵀ(h − μ_h − B (v − μ_v))|² with
-Λ_h|v = L Lᵀ: the scan moves the visible points, and the inside follows them exactly as far as
-the learned correlation says (the data term never sees h, so nothing else moves it).
+Λ_h|v = L Lᵀ (``hidden_anchor="start"``: toward h⁰ + B (v − v⁰) instead): the scan moves the
+visible points, and the inside follows them exactly as far as the learned correlation says.
+
+The defaults (issue 20 item 3) set w_learned = w_conditional = w_smooth_hidden = 0: the visible
+side is fitted to the scan with the smoothness across sections alone and the hidden half stays
+at the start, whose inside the learned control prior (``LipConfig.control_prior``) shapes, as the
+seed's per-section fit leaves it; on ICT faces that is at least as accurate as Nelder–Mead on
+every face, inside and out, where the learned pulls were not (docs/fit-accuracy.md).
 
 Solver: the sample parameters t_sm = τ·m/(M_v − 1) are fixed, so the seed residual is linear in
 the control points: one batched least-squares solve (normal equations, 4 × 4 per coordinate and

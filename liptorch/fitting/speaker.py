@@ -158,9 +158,27 @@ def load_speaker(path: str | os.PathLike) -> Speaker:
     file, :func:`liptorch.geometry.contours.contours_from_dict`), the config (:class:`LipConfig`).  Any
     problem is a one-line :class:`SpeakerFileError`.
     """
-    from ..geometry.contours import FORMAT as CONTOUR_FORMAT, contours_from_dict
-    from ..errors import LiptorchError
+    path = Path(path)
+    doc, version = _read_document(path)
+    if doc.get("units", "mm") != "mm":
+        raise _fail(path, f"units: expected 'mm', got {doc.get('units')!r:.40}")
+    for key in ("axis", "contours", "texture", "params", "start_params", "config"):
+        if key not in doc:
+            raise SpeakerFileError(f"speaker: expected key '{key}' in {path.name}, got a file without it")
+    for key in ("axis", "contours", "texture", "config"):
+        if not isinstance(doc[key], dict):
+            raise _fail(path, f"{key}: expected a dict, got {type(doc[key]).__name__}")
+    contours = _read_contours(path, doc)
+    config, model = _read_config(path, doc)
+    params, start = _read_params(path, doc, config, model, version)
+    report = doc.get("report", {})
+    if not isinstance(report, dict):
+        raise _fail(path, f"report: expected a dict, got {type(report).__name__}")
+    return Speaker(contours, config, params, start, report, _read_texture_image(path, doc))
 
+
+def _read_document(path: Path) -> tuple[dict, int]:
+    """The checked file loaded (format and version checked) → (doc, version)."""
     path = Path(path)
     if not path.exists():
         raise SpeakerFileError(f"speaker: file not found: {path}")
@@ -184,14 +202,14 @@ def load_speaker(path: str | os.PathLike) -> Speaker:
         shown = version if isinstance(version, (int, str, float, type(None))) else type(version).__name__
         raise SpeakerFileError(f"speaker: expected version {' or '.join(map(str, READ_VERSIONS))}, got {shown!r}"
                                + (" (written by a newer liptorch: upgrade)" if newer else ""))
-    if doc.get("units", "mm") != "mm":
-        raise _fail(path, f"units: expected 'mm', got {doc.get('units')!r:.40}")
-    for key in ("axis", "contours", "texture", "params", "start_params", "config"):
-        if key not in doc:
-            raise SpeakerFileError(f"speaker: expected key '{key}' in {path.name}, got a file without it")
-    for key in ("axis", "contours", "texture", "config"):
-        if not isinstance(doc[key], dict):
-            raise _fail(path, f"{key}: expected a dict, got {type(doc[key]).__name__}")
+    return doc, version
+
+
+def _read_contours(path: Path, doc: dict) -> Contours:
+    """The speaker's axis, contours and texture map, checked as a contour file is."""
+    from ..geometry.contours import FORMAT as CONTOUR_FORMAT, contours_from_dict
+    from ..errors import LiptorchError
+
     ax = doc["axis"]
     for k in ("origin", "direction", "front"):
         if k not in ax:
@@ -219,6 +237,13 @@ def load_speaker(path: str | os.PathLike) -> Speaker:
     except LiptorchError as exc:
         raise _fail(path, f"contours: {exc}") from None
     contours = Contours(*(polys[k] for k in KEYS), frame=checked.frame, texture=TextureMap((lo, hi), (zlo, zhi)))
+    return contours
+
+
+def _read_config(path: Path, doc: dict) -> tuple[LipConfig, LipModel]:
+    """The speaker's LipConfig (plain values only) and a model made with it."""
+    from ..errors import LiptorchError
+
     names = {f.name for f in fields(LipConfig)}
     cfg = {}
     for k, v in doc["config"].items():
@@ -241,6 +266,11 @@ def load_speaker(path: str | os.PathLike) -> Speaker:
         raise _fail(path, f"config: {exc}") from None
     except (TypeError, ValueError, RuntimeError, IndexError, ZeroDivisionError, OverflowError) as exc:
         raise _fail(path, f"config: not a valid LipConfig ({type(exc).__name__}: {' '.join(str(exc).split())[:100]})") from None
+    return config, model
+
+
+def _read_params(path: Path, doc: dict, config: LipConfig, model: LipModel, version: int):
+    """The fitted and start control parameters (S, 15), version 1 upgraded to the same curves."""
     S = config.layout.n_sections
     K = curves.N_PARAMS if version == 2 else curves.LEGACY_N_PARAMS
     if "params" in doc and isinstance(doc["params"], torch.Tensor) and tuple(doc["params"].shape) != (S, K):
@@ -261,9 +291,11 @@ def load_speaker(path: str | os.PathLike) -> Speaker:
     params, start = curves.upgrade(params), curves.upgrade(start)  # version 1: the same curves
     if tuple(model.params.shape) != (S, curves.N_PARAMS):
         raise _fail(path, f"config: gives params of shape {tuple(model.params.shape)}, expected ({S}, {curves.N_PARAMS})")
-    report = doc.get("report", {})
-    if not isinstance(report, dict):
-        raise _fail(path, f"report: expected a dict, got {type(report).__name__}")
+    return params, start
+
+
+def _read_texture_image(path: Path, doc: dict):
+    """The optional (H, W, 3) uint8 texture image as numpy, or None."""
     image = doc.get("texture_image")
     if image is not None:
         if not isinstance(image, torch.Tensor) or image.dtype != torch.uint8 or image.dim() != 3 \
@@ -272,7 +304,7 @@ def load_speaker(path: str | os.PathLike) -> Speaker:
             raise _fail(path, f"texture_image: expected a (H, W, 3) uint8 image of at most {MAX_TEXTURE_SIDE} pixels "
                               f"a side, got {got}")
         image = image.numpy()
-    return Speaker(contours, config, params, start, report, image)
+    return image
 
 
 def _plain_value(v) -> bool:
