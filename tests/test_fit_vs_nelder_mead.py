@@ -59,3 +59,32 @@ def test_autograd_fit_is_as_accurate_as_nelder_mead(funnel_face, nelder_mead):
     nm_vis, nm_ins = nelder_mead
     assert vis <= nm_vis + TOLERANCE_MM, (vis, nm_vis)
     assert ins <= nm_ins + TOLERANCE_MM, (ins, nm_ins)
+
+
+def test_shrunk_hidden_shift_follows_the_evidence():
+    """solvers.shrunk_hidden_shift: threshold 0 moves the hidden half by the full conditional shift
+    B (v − v⁰); a shift whose Mahalanobis size m² is below the threshold leaves the start; between,
+    the shift is scaled by 1 − k / m² (per section)."""
+    from liptorch.fitting.problem import SectionProblem
+    from liptorch.fitting.solvers import shrunk_hidden_shift
+    from liptorch.geometry import curves
+
+    g = torch.Generator().manual_seed(0)
+    C = 3
+    start = torch.rand(C, curves.N_PARAMS, generator=g, dtype=torch.float64)
+    gain = torch.randn(C, 6, 8, generator=g, dtype=torch.float64)
+    prob = SectionProblem(torch.zeros(C, 8, 2, dtype=torch.float64), torch.ones(C, 2, dtype=torch.float64), start,
+                          torch.arange(C), torch.arange(C), cond_gain=gain,
+                          cond_precision=torch.eye(6, dtype=torch.float64).expand(C, 6, 6))
+    x = start.clone()
+    x[:, :8] += 0.1 * torch.randn(C, 8, generator=g, dtype=torch.float64)
+    shift = (gain @ (x[:, :8] - start[:, :8]).unsqueeze(-1)).squeeze(-1)
+    m2 = (shift * shift).sum(-1)
+    full = shrunk_hidden_shift(prob, x, FitSettings(shift_threshold=0.0))
+    torch.testing.assert_close(full[:, 8:14], start[:, 8:14] + shift)
+    torch.testing.assert_close(full[:, :8], x[:, :8])  # the visible side is the fit's
+    k = float(m2.median())
+    mid = shrunk_hidden_shift(prob, x, FitSettings(shift_threshold=k))
+    want = start[:, 8:14] + (1 - k / m2).clamp_min(0).unsqueeze(-1) * shift
+    torch.testing.assert_close(mid[:, 8:14], want)
+    assert bool((mid[m2 <= k, 8:14] == start[m2 <= k, 8:14]).all())

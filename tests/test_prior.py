@@ -145,7 +145,7 @@ def test_the_inside_bound_is_tight_enough(ict_faces):
 
 def test_fit_moves_the_hidden_half_only_as_the_prior_says(ict_faces):
     """On a fixture face the scan moves the visible side and, with a strong conditional term
-    (w_conditional = 1; the default 0.0001 balances it against the smoothness across sections),
+    (w_conditional = 1, hidden_shift "hold": the conditional term, not the default shrunk shift),
     the hidden half follows the learned conditional mean given it: the fitted C5–C7 equal
     μ_h + B (v − μ_v) to 0.03 (normalised).  Probed: without the conditional term
     (w_conditional = 0) the hidden half stays near the start, 0.21 from the conditional mean."""
@@ -154,7 +154,7 @@ def test_fit_moves_the_hidden_half_only_as_the_prior_says(ict_faces):
 
     cfg = LipConfig(control_prior="learned")
     contours, scan, _ = ict_faces[1]
-    fit, _ = _fit(contours, scan, cfg, w_conditional=1.0)
+    fit, _ = _fit(contours, scan, cfg, w_conditional=1.0, hidden_shift="hold")
     idx = torch.as_tensor(np.flatnonzero(fit.targets.valid))
     cond = {k: v[idx] for k, v in prior_conditional(cfg.layout).items()}
     v, h = list(VISIBLE), list(HIDDEN)
@@ -174,7 +174,8 @@ def test_the_conditional_brings_the_inside_closer_to_the_truth(ict_faces):
     cfg = LipConfig(control_prior="learned")
     gain = []
     for contours, scan, true in ict_faces:
-        _, m = _fit(contours, scan, cfg, w_conditional=0.0001, w_smooth_hidden=0.002, w_learned=0.002)
+        _, m = _fit(contours, scan, cfg, w_conditional=0.0001, w_smooth_hidden=0.002, w_learned=0.002,
+                    hidden_shift="hold")
         gain.append(_hidden_error(m, contours, true, "thickness") - _hidden_error(m, contours, true, "adapted"))
     assert float(np.mean(gain)) > 0.019, gain
 
@@ -191,3 +192,17 @@ def test_learned_mean_curves_do_not_fold():
     t = torch.linspace(0, 1, 200, dtype=torch.float64).expand(len(p), -1)
     pts = curves.curve_points(p, t).numpy()
     assert [s for s in range(len(p)) if _self_intersects(pts[s])] == []
+
+
+def test_the_shrunk_shift_brings_the_inside_closer_to_the_truth(ict_faces):
+    """The default hidden_shift "shrunk" (the hidden half moved by the learned conditional's shift
+    B (v − v⁰), shrunk toward the start where it is small): over the fixture faces the adapted
+    hidden lip is on average more than 0.02 mm closer to the true ICT face than the thickness
+    stage's (measured 0.031; the conditional term before issue 20: 0.026).  Probed: hidden_shift
+    "hold" (the hidden half left at the start) gains 0.008 mm."""
+    cfg = LipConfig(control_prior="learned")
+    gain = []
+    for contours, scan, true in ict_faces:
+        _, m = _fit(contours, scan, cfg)
+        gain.append(_hidden_error(m, contours, true, "thickness") - _hidden_error(m, contours, true, "adapted"))
+    assert float(np.mean(gain)) > 0.02, gain

@@ -136,6 +136,7 @@ def _fit(scan: trimesh.Trimesh, contours: Contours, config: LipConfig, settings:
 
         cond = {k: v[torch.as_tensor(idx)] for k, v in prior_conditional(config.layout).items()}
         prob.prior_A, prob.prior_c = learned_prior_rows(cond, prob.start, settings)
+        prob.cond_gain, prob.cond_precision = cond["gain"].to(prob.start.dtype), cond["hidden_precision"].to(prob.start.dtype)
     if settings.w_hidden:
         t_s = curves.extreme_t(prob.start)
         t_h = curves.sample_t(t_s, config.samples, mv)[:, mv:]  # the start curve's hidden samples

@@ -11,6 +11,7 @@ OPTIMIZERS = ("autograd", "nelder-mead")
 JACOBIANS = ("analytic", "autograd")
 PRIORS = ("fixed", "learned")
 ANCHORS = ("mean", "start")
+SHIFTS = ("hold", "shrunk")
 
 
 @dataclass
@@ -37,6 +38,10 @@ class FitSettings:
     w_conditional: float = 0.0
     # where the hidden half's conditional is anchored: "mean", μ_h + B (v − μ_v); "start", h⁰ + B (v − v⁰)
     hidden_anchor: str = "mean"
+    # "hold": the hidden half as the fit leaves it; "shrunk": moved by the learned conditional's shift
+    # given the fitted visible side, shrunk toward the start where the shift is small (solvers.shrunk_hidden_shift)
+    hidden_shift: str = "shrunk"
+    shift_threshold: float = 10.0
     # hold the hidden half: w_hidden Σ_s mean_m |D_s N(t⁰_m) (c − c⁰)|², the start curve's hidden
     # samples (t⁰_m beyond its extreme point) kept in place unless the visible evidence pays for moving them
     w_hidden: float = 0.0
@@ -50,7 +55,8 @@ class FitSettings:
         self.jacobian = check_choice("jacobian", self.jacobian, JACOBIANS)
         self.prior = check_choice("prior", self.prior, PRIORS)
         self.hidden_anchor = check_choice("hidden_anchor", self.hidden_anchor, ANCHORS)
-        for k in ("w_curve", "w_smooth", "w_smooth_hidden", "w_prior", "w_learned", "w_conditional", "w_hidden"):  # relative to the data term (weight 1)
+        self.hidden_shift = check_choice("hidden_shift", self.hidden_shift, SHIFTS)
+        for k in ("w_curve", "w_smooth", "w_smooth_hidden", "w_prior", "w_learned", "w_conditional", "w_hidden", "shift_threshold"):  # relative to the data term (weight 1)
             setattr(self, k, check_float(k, getattr(self, k), 0.0, 1000.0))
         self.lm_iters = check_int("lm_iters", self.lm_iters, 0, 10000)  # 0: the linear start only
         self.lbfgs_iters = check_int("lbfgs_iters", self.lbfgs_iters, 0, 10000)

@@ -36,6 +36,8 @@ class SectionProblem:
     prior_A: torch.Tensor | None = None
     prior_c: torch.Tensor | None = None
     hidden_basis: torch.Tensor | None = None
+    cond_gain: torch.Tensor | None = None  # (C, 6, 8) the learned conditional's gain B (hidden_shift "shrunk")
+    cond_precision: torch.Tensor | None = None  # (C, 6, 6) its precision Λ_h|v
 
 
 def seed_residual(params: torch.Tensor, prob: SectionProblem, t_star: torch.Tensor | None = None) -> torch.Tensor:

@@ -29,7 +29,23 @@ def optimize_autograd(prob: SectionProblem, s: FitSettings) -> torch.Tensor:
     x = torch.where(best[:, None], x[C:], x[:C])
     if s.w_curve and s.lbfgs_iters:
         x = lbfgs_polish(prob, x, s)
+    if s.hidden_shift == "shrunk" and prob.cond_gain is not None:
+        x = shrunk_hidden_shift(prob, x, s)
     return x
+
+
+def shrunk_hidden_shift(prob: SectionProblem, x: torch.Tensor, s: FitSettings) -> torch.Tensor:
+    """The hidden half moved by the learned conditional's shift B (v − v⁰), shrunk toward the
+    start (positive-part James–Stein): h = h⁰ + g · B (v − v⁰), g = max(0, 1 − k / m²) with m² the
+    shift's Mahalanobis size under the conditional precision, k = ``shift_threshold``: a shift no
+    larger than the conditional's own spread is a guess and leaves the start; a large one is kept."""
+    v, h = list(curves.VISIBLE), list(curves.HIDDEN)
+    shift = (prob.cond_gain @ (x[:, v] - prob.start[:, v]).unsqueeze(-1)).squeeze(-1)  # (C, 6)
+    m2 = (shift.unsqueeze(-2) @ prob.cond_precision @ shift.unsqueeze(-1)).reshape(-1)
+    g = (1 - s.shift_threshold / m2.clamp_min(1e-12)).clamp_min(0)
+    out = x.clone()
+    out[:, h] = prob.start[:, h] + g.unsqueeze(-1) * shift
+    return out
 
 
 def levenberg_marquardt(prob: SectionProblem, x: torch.Tensor, s: FitSettings) -> torch.Tensor:
