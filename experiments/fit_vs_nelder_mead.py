@@ -3,6 +3,7 @@
     .venv/bin/python experiments/fit_vs_nelder_mead.py [--faces 14] [--seed 0]
         [--identity-modes 40:50] [--families] [--tolerance 0.001] [--no-before] [--w-learned W]
         [--w-smooth W] [--w-smooth-hidden W] [--w-conditional W] [--hidden-anchor start|mean]
+        [--hidden-shift hold|shrunk] [--shift-threshold K]
 
 Faces: experiments/fit_accuracy.py's ICT faces (``ict_faces``: virtual mouth scans with 0.1 mm range
 noise; ``--families`` cycles issue 12's seven expression families per identity, ``--identity-modes
@@ -39,7 +40,7 @@ from liptorch.geometry.model import LipConfig  # noqa: E402
 
 
 #: the defaults before issue 20 item 3 (the learned pulls on the visible side and the hidden half)
-BEFORE = dict(w_smooth_hidden=0.002, w_learned=0.002, w_conditional=0.0001, hidden_anchor="mean")
+BEFORE = dict(w_smooth_hidden=0.002, w_learned=0.002, w_conditional=0.0001, hidden_anchor="mean", hidden_shift="hold")
 
 
 def _cells(r: dict, stage: str) -> tuple[float, float]:
@@ -104,6 +105,8 @@ def main(argv=None) -> int:
     for k in ("w_learned", "w_smooth", "w_smooth_hidden", "w_conditional"):
         ap.add_argument("--" + k.replace("_", "-"), type=float, default=None, help=f"FitSettings.{k} of 'after'")
     ap.add_argument("--hidden-anchor", choices=("start", "mean"), default=None, help="FitSettings.hidden_anchor")
+    ap.add_argument("--hidden-shift", choices=("hold", "shrunk"), default=None, help="FitSettings.hidden_shift")
+    ap.add_argument("--shift-threshold", type=float, default=None, help="FitSettings.shift_threshold")
     args = ap.parse_args(argv)
     modes = tuple(int(v) for v in args.identity_modes.split(":")) if args.identity_modes else None
     if not DATA.resolve().exists():
@@ -111,14 +114,16 @@ def main(argv=None) -> int:
         return 1
     warnings.filterwarnings("ignore", category=RuntimeWarning)
     ours = FitSettings(**{k: v for k, v in vars(args).items()
-                          if k in ("w_learned", "w_smooth", "w_smooth_hidden", "w_conditional", "hidden_anchor")
+                          if k in ("w_learned", "w_smooth", "w_smooth_hidden", "w_conditional", "hidden_anchor",
+                                   "hidden_shift", "shift_threshold")
                           and v is not None})
     fits = ({} if args.no_before else {"before": FitSettings(**BEFORE)}) | {"after": ours}
     print(f"fit_vs_nelder_mead: {args.faces} ICT faces, seed {args.seed}, identity modes {modes or 'all'}, "
           f"families {args.families}; load average " + " ".join(f"{x:.2f}" for x in os.getloadavg()))
     for k, fs in fits.items():
         print(f"  {k}: w_smooth {fs.w_smooth:g} w_smooth_hidden {fs.w_smooth_hidden:g} w_learned {fs.w_learned:g} "
-              f"w_conditional {fs.w_conditional:g} hidden_anchor {fs.hidden_anchor}")
+              f"w_conditional {fs.w_conditional:g} hidden_anchor {fs.hidden_anchor} hidden_shift {fs.hidden_shift} "
+              f"shift_threshold {fs.shift_threshold:g}")
     print(f"  {'face':<44} {'thickness':^13} | " + " | ".join(f"{k + ' vis in t':^22}" for k in ["nelder-mead", *fits])
           + " | " + " | ".join(f"{k + ' − NM':^15}" for k in fits))
     t0 = time.perf_counter()

@@ -145,7 +145,7 @@ def test_the_inside_bound_is_tight_enough(ict_faces):
 
 def test_fit_moves_the_hidden_half_only_as_the_prior_says(ict_faces):
     """On a fixture face the scan moves the visible side and, with a strong conditional term
-    (w_conditional = 1, hidden_shift "hold": the conditional term, not the default shrunk shift),
+    (w_conditional = 1, hidden_shift "hold": the conditional term itself),
     the hidden half follows the learned conditional mean given it: the fitted C5–C7 equal
     μ_h + B (v − μ_v) to 0.03 (normalised).  Probed: without the conditional term
     (w_conditional = 0) the hidden half stays near the start, 0.21 from the conditional mean."""
@@ -195,14 +195,14 @@ def test_learned_mean_curves_do_not_fold():
 
 
 def test_the_shrunk_shift_brings_the_inside_closer_to_the_truth(ict_faces):
-    """The default hidden_shift "shrunk" (the hidden half moved by the learned conditional's shift
-    B (v − v⁰), shrunk toward the start where it is small): over the fixture faces the adapted
+    """hidden_shift "shrunk" (the hidden half moved by the learned conditional's shift B (v − v⁰),
+    shrunk toward the start where it is small; opt-in): over the fixture faces the adapted
     hidden lip is on average more than 0.02 mm closer to the true ICT face than the thickness
     stage's (measured 0.031; the conditional term before issue 20: 0.026).  Probed: hidden_shift
-    "hold" (the hidden half left at the start) gains 0.008 mm."""
+    "hold" (the default: the hidden half left at the start) gains 0.008 mm."""
     cfg = LipConfig(control_prior="learned")
     gain = []
     for contours, scan, true in ict_faces:
-        _, m = _fit(contours, scan, cfg)
+        _, m = _fit(contours, scan, cfg, hidden_shift="shrunk")
         gain.append(_hidden_error(m, contours, true, "thickness") - _hidden_error(m, contours, true, "adapted"))
     assert float(np.mean(gain)) > 0.02, gain

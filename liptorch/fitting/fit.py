@@ -26,10 +26,15 @@ only) toward its conditional mean given v, w_conditional |Lᵀ(h − μ_h − B 
 visible points, and the inside follows them exactly as far as the learned correlation says.
 
 The defaults (issue 20 item 3) set w_learned = w_conditional = w_smooth_hidden = 0: the visible
-side is fitted to the scan with the smoothness across sections alone and the hidden half stays
-at the start, whose inside the learned control prior (``LipConfig.control_prior``) shapes, as the
-seed's per-section fit leaves it; on ICT faces that is at least as accurate as Nelder–Mead on
-every face, inside and out, where the learned pulls were not (docs/fit-accuracy.md).
+side is fitted to the scan with the smoothness across sections alone (no pull toward the prior,
+which an identity it never saw does not follow) and the hidden half stays at the start, whose
+shape the learned control prior (``LipConfig.control_prior``) gives, as the seed's per-section fit
+leaves it; on held-out ICT faces that is at least as accurate as Nelder–Mead on every face, inside
+and out, where the learned pulls were not (docs/fit-accuracy.md).  ``hidden_shift="shrunk"``
+moves the hidden half after the fit by the learned conditional's shift given the fitted visible
+side, shrunk toward the start where that shift is small (positive-part James–Stein,
+:func:`liptorch.fitting.solvers.shrunk_hidden_shift`): nearer the truth on average (much nearer on
+the synthetic speakers), but not on every held-out face.
 
 Solver: the sample parameters t_sm = τ·m/(M_v − 1) are fixed, so the seed residual is linear in
 the control points: one batched least-squares solve (normal equations, 4 × 4 per coordinate and

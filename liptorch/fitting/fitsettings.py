@@ -19,13 +19,12 @@ class FitSettings:
     optimizer: str = "autograd"
     w_curve: float = 0.0
     # The defaults fit the visible side (C1–C3, M) to the scan with the smoothness across sections
-    # alone and leave the hidden half (C5–C7) at the start, as the seed's per-section fit does: on
-    # ICT faces the learned pulls cost accuracy (chosen on 14 development faces, identity modes
-    # 0–39, experiments/fit_vs_nelder_mead.py; docs/fit-accuracy.md): w_learned 0.002 moved the
-    # visible lip up to 0.004 mm further from the truth than Nelder–Mead, and the hidden half moved
-    # by w_smooth_hidden and w_conditional put the inside up to 0.02 mm further from it on some faces
-    # (0.04 mm nearer on average).  The old defaults: w_smooth_hidden 0.002, w_learned 0.002,
-    # w_conditional 0.0001, hidden_anchor "mean".
+    # alone and leave the hidden half (C5–C7) at the start, as the seed's per-section fit does;
+    # measured with experiments/fit_vs_nelder_mead.py (docs/fit-accuracy.md): w_learned 0.002 put the
+    # visible lip up to 0.006 mm further from the truth than Nelder–Mead on held-out ICT faces, and any
+    # move of the hidden half (w_smooth_hidden, w_conditional, hidden_shift "shrunk") put the inside up
+    # to 0.035–0.048 mm further from it on some of them (nearer on average).  The old defaults:
+    # w_smooth_hidden 0.002, w_learned 0.002, w_conditional 0.0001.
     w_smooth: float = 0.002  # neighbouring sections alike: the visible side (C1–C3, M) ...
     w_smooth_hidden: float = 0.0  # ... and the hidden half (C5–C7)
     w_prior: float = 0.0002
@@ -38,9 +37,10 @@ class FitSettings:
     w_conditional: float = 0.0
     # where the hidden half's conditional is anchored: "mean", μ_h + B (v − μ_v); "start", h⁰ + B (v − v⁰)
     hidden_anchor: str = "mean"
-    # "hold": the hidden half as the fit leaves it; "shrunk": moved by the learned conditional's shift
-    # given the fitted visible side, shrunk toward the start where the shift is small (solvers.shrunk_hidden_shift)
-    hidden_shift: str = "shrunk"
+    # "hold": the hidden half as the fit leaves it; "shrunk": then moved by the learned conditional's
+    # shift B (v − v⁰) given the fitted visible side, scaled by max(0, 1 − shift_threshold / m²), m² its
+    # Mahalanobis size (solvers.shrunk_hidden_shift; prior "learned" only; it replaces the fitted hidden half)
+    hidden_shift: str = "hold"
     shift_threshold: float = 10.0
     # hold the hidden half: w_hidden Σ_s mean_m |D_s N(t⁰_m) (c − c⁰)|², the start curve's hidden
     # samples (t⁰_m beyond its extreme point) kept in place unless the visible evidence pays for moving them
