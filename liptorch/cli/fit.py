@@ -15,7 +15,7 @@ def add_parser(sub) -> None:
     p.add_argument("--depth-mm", type=float, default=12.0)
     p.add_argument("--prior", choices=("learned", "atr", "seed"), default="learned",
                    help="what the lips are where the scan cannot see: 'learned' (the default: the learned lip "
-                        "prior's mean control points and its conditional pull on the inside of the mouth) or "
+                        "prior's mean control points shape the inside of the mouth, which the fit leaves there) or "
                         "'atr' (the ATR method's fixed MRI-drawn profile and an isotropic pull toward it; "
                         "'seed' is the old spelling)")
     p.add_argument("--texture", help="the scan's cylindrical texture image (PNG), kept in the speaker file")
