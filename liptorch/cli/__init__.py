@@ -45,11 +45,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-v", "--verbose", action="count", default=0, help="more log output (-vv for debug)")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    from . import (align, animate, demo, export, fit, ict, kinematics, lips, motion, postures, render, scan,
-                   speak, stimuli, synth)
+    from . import (align, animate, demo, export, fit, ict, kinematics, lips, motion, postures, register, render,
+                   scan, speak, stimuli, synth)
 
     # one module per command, in pipeline order
-    for mod in (lips, synth, scan, ict, demo, fit, export, postures, motion, animate, align, speak, render,
+    for mod in (lips, synth, scan, ict, register, demo, fit, export, postures, motion, animate, align, speak, render,
                 stimuli, kinematics):
         mod.add_parser(sub)
     return p
