@@ -49,7 +49,9 @@ class RegisterSettings:
     coefficients and pose; stiffness: the non-rigid Laplacian weights, one solve each;
     max_dist_mm: final rejection distance; max_yaw_deg / max_pitch_deg / max_roll_deg: the pose
     range accepted; min_coverage: share of the face's core the scan must cover; max_core_rms_mm:
-    largest RMS distance of the core to the scan."""
+    largest RMS distance of the core to the scan; max_identity_sq: largest mean square of the
+    identity weights (N(0, 1) for a face of the model: about 1); max_offset_rms_mm: largest RMS
+    non-rigid offset (a face the model can reach needs little)."""
 
     lip_weight: float = 4.0
     outer_iterations: int = 12
@@ -61,6 +63,8 @@ class RegisterSettings:
     max_roll_deg: float = 25.0
     min_coverage: float = 0.3
     max_core_rms_mm: float = 1.5
+    max_identity_sq: float = 4.0
+    max_offset_rms_mm: float = 1.5
 
     def __post_init__(self):
         self.outer_iterations = check_int("outer_iterations", self.outer_iterations, 1, 50)
@@ -198,7 +202,8 @@ def register_scan(scan: ScanCloud, template: FaceTemplate, settings: RegisterSet
     report.update({"iterations": {"outer": int(s.outer_iterations), "non_rigid": len(s.stiffness)},
                    "pairs_last_coefficient_solve": n_pairs,
                    "offset_max_mm": float(np.linalg.norm(offsets, axis=1).max() * pose.scale),
-                   "offset_rms_mm": float(np.sqrt((offsets ** 2).sum(1).mean()) * pose.scale)})
+                   "offset_rms_mm": float(np.sqrt((offsets ** 2).sum(1).mean()) * pose.scale),
+                   "identity_mean_square": float(np.mean(coeffs[:t.n_identity] ** 2))})
     _check_face(report, s)
     report["time_s"] = round(time.perf_counter() - t0, 3)
     return Registration(template=t, pose=pose, coeffs=coeffs, offsets=offsets, report=report)
@@ -231,9 +236,12 @@ def _check_pose(pose: Pose, s: RegisterSettings) -> None:
 
 def _check_face(report: dict, s: RegisterSettings) -> None:
     cov, rms = report["core_coverage"], report["core_rms_mm"]
-    nose = report["regions"]["nose"]["coverage"]
-    if cov < s.min_coverage or rms > s.max_core_rms_mm:
+    w2, off = report["identity_mean_square"], report["offset_rms_mm"]
+    if cov < s.min_coverage or rms > s.max_core_rms_mm or w2 > s.max_identity_sq \
+            or off > s.max_offset_rms_mm:
         raise ScanError(f"scan: expected a face, got a surface the face model fits on "
-                        f"{100 * cov:.0f}% of its core (at least {100 * s.min_coverage:.0f}%), "
-                        f"{100 * nose:.0f}% of its nose, RMS {rms:.2f} mm (at most "
-                        f"{s.max_core_rms_mm:g}): not a face, the back of a head, or a pose out of range?")
+                        f"{100 * cov:.0f}% of its core (at least {100 * s.min_coverage:.0f}%), RMS "
+                        f"{rms:.2f} mm (at most {s.max_core_rms_mm:g}), with identity weights of mean "
+                        f"square {w2:.1f} (at most {s.max_identity_sq:g}) and non-rigid offsets of "
+                        f"RMS {off:.1f} mm (at most {s.max_offset_rms_mm:g}): not a face, the back "
+                        f"of a head, or a pose out of range?")
