@@ -5,9 +5,9 @@ USC ICT-FaceKit, MIT licence: its ``LICENSE`` is copied beside the files)::
 
     .venv/bin/python experiments/make_ict_light.py --npz ../shared/data/ict/ict_face_dev.npz
 
-What is kept: the regions ``face``, ``mouth_socket``, ``gums_tongue`` and ``teeth`` (every
-vertex; ``head_neck`` and the unnamed eye sockets are dropped: registration fits the face
-region, the renderer shows face, mouth and teeth), all 50 identity modes and all 53 expression
+What is kept: the regions ``face``, ``mouth_socket``, ``gums_tongue`` and ``teeth`` and the
+unnamed eye sockets (as a region ``eye_sockets``; every vertex; ``head_neck``, the back of the
+head, is dropped: registration fits the face region, the renderer shows face, mouth and teeth), all 50 identity modes and all 53 expression
 blendshapes (registration fits eyes and brows too).  Vertices are renumbered region by region in
 their original order (``source_vertex_ids`` keeps the original numbers); triangles whose three
 vertices are kept; the 68 landmarks (all in the face region).  Neutral positions float32,
@@ -64,7 +64,12 @@ def write_npz(path: Path, arrays: dict) -> Path:
 
 def build(model: ICTModel) -> dict[str, dict]:
     """The arrays of the four files."""
-    ids = np.concatenate([model.region_vertices(n) for n in KEEP])
+    named = np.zeros(model.n_vertices, dtype=bool)
+    for n in model.regions:
+        named[model.region_vertices(n)] = True
+    eyes = np.flatnonzero(~named)  # the unnamed eye sockets: kept as a region of their own
+    parts = [model.region_vertices(n) for n in KEEP] + [eyes]
+    ids = np.concatenate(parts)
     remap = np.full(model.n_vertices, -1, dtype=np.int64)
     remap[ids] = np.arange(len(ids))
     faces = model.faces[(remap[model.faces] >= 0).all(1)]
@@ -72,17 +77,16 @@ def build(model: ICTModel) -> dict[str, dict]:
     if (lm < 0).any():
         raise SystemExit("a landmark lies outside the kept regions")
     regions, start = [], 0
-    for n in KEEP:
-        size = len(model.region_vertices(n))
-        regions.append((start, start + size))
-        start += size
+    for part in parts:
+        regions.append((start, start + len(part)))
+        start += len(part)
     n_id = model.n_identity
     half = (n_id + 1) // 2
     idm = to_float16(model.identity_modes[:, ids])
     return {
         "base": {"faces": remap[faces].astype(np.int32), "neutral": model.neutral[ids].astype(np.float32),
                  "landmarks68": lm.astype(np.int32), "regions": np.array(regions, dtype=np.int32),
-                 "region_names": np.array(KEEP), "identity_names": np.array(model.identity_names),
+                 "region_names": np.array(KEEP + ("eye_sockets",)), "identity_names": np.array(model.identity_names),
                  "expression_names": np.array(model.expression_names), "units": np.array("cm"),
                  "source_vertex_ids": ids.astype(np.int32)},
         "identity_a": {"identity_modes": idm[:half]},

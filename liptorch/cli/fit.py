@@ -8,7 +8,9 @@ import json
 def add_parser(sub) -> None:
     p = sub.add_parser("fit", help="fit the lip model to a scan (speaker adaptation)")
     p.add_argument("--scan", required=True, help="scan mesh (.ply/.obj) or range image (.npz)")
-    p.add_argument("--scan-units", default="mm", choices=("mm", "cm", "m"), help="units of a mesh scan")
+    p.add_argument("--scan-units", default=None, choices=("mm", "cm", "m"),
+                   help="units of a mesh scan (default: the contour file's 'units', e.g. those of "
+                        "`liptorch register`, which writes in the scan's units)")
     p.add_argument("--contours", required=True, help="liptorch-contours/1 JSON of the scan")
     p.add_argument("-o", "--output", required=True, help="speaker file (.pt)")
     p.add_argument("--optimizer", choices=("autograd", "nelder-mead"), default="autograd")
@@ -59,7 +61,16 @@ def run(a) -> None:
     config = LipConfig(depth_mm=a.depth_mm, control_prior="learned" if a.prior == "learned" else "seed")
     settings = FitSettings(optimizer=a.optimizer, prior="learned" if a.prior == "learned" else "fixed")
     contours = load_contours(a.contours)
-    scan = load_scan(a.scan, a.scan_units)
+    scan_units = a.scan_units
+    if scan_units is None:  # the contour file is in the scan's units (`liptorch register` writes it so)
+        from pathlib import Path
+
+        try:
+            scan_units = json.loads(Path(a.contours).read_text()).get("units", "mm")
+        except (OSError, ValueError, AttributeError):
+            scan_units = "mm"  # load_contours above has read it; anything odd there was refused
+        scan_units = scan_units if scan_units in ("mm", "cm", "m") else "mm"
+    scan = load_scan(a.scan, scan_units)
     texture = load_texture(a.texture) if a.texture else None
     from tqdm import tqdm
 

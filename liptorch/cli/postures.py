@@ -19,12 +19,16 @@ DEFAULT_VISEME_WEIGHT_SHARE = 0.5
 
 def add_parser(sub) -> None:
     s = sub.add_parser("postures", help="write face postures of an ICT speaker (postures.npz)")
-    src = s.add_mutually_exclusive_group(required=True)
-    src.add_argument("--ict-npz", help="packed ICT Face Model npz (e.g. ict_face_dev.npz)")
+    src = s.add_mutually_exclusive_group()
+    src.add_argument("--ict-npz", help="packed ICT Face Model npz (e.g. ict_face_dev.npz; default "
+                                       "with --identity-file: the model shipped with liptorch)")
     src.add_argument("--facekit", help="ICT-FaceKit checkout (FaceXModel/*.obj)")
     s.add_argument("--identity-seed", "--seed", dest="identity_seed", type=int, default=None,
                    help="which ICT identity, as for `liptorch ict --identity-seed` (0 or none: the "
                         "neutral identity; --seed is the old spelling)")
+    s.add_argument("--identity-file", metavar="IDENTITY.json",
+                   help="a registered talker (`liptorch register`'s identity.json): its identity and "
+                        "face, in its scan's frame (instead of --seed)")
     s.add_argument("--count", type=int, default=200, help="number of postures (posture 0 is neutral)")
     s.add_argument("--rng-seed", type=int, default=None,
                    help="seed of the random expression mixes (default: from --identity-seed)")
@@ -43,7 +47,6 @@ def run(a) -> None:
     from tqdm import tqdm
 
     from ..errors import ConfigError
-    from ..sources.ict import ICTModel
     from ..io.outputs import check_output_file
     from ..io.postureset import MAX_POSTURE_WEIGHT, MAX_POSTURES_BYTES, save_postures
     from ..geometry.contour_smoothing import ContourSmoothing
@@ -66,8 +69,20 @@ def run(a) -> None:
         if not (math.isfinite(a.viseme_weight) and 0 < a.viseme_weight <= MAX_POSTURE_WEIGHT):
             raise ConfigError(f"--viseme-weight: expected a weight in (0, "
                               f"{MAX_POSTURE_WEIGHT:g}], got {a.viseme_weight:g}")
+    if a.identity_file is None and a.ict_npz is None and a.facekit is None:
+        raise ConfigError("postures: expected one of --ict-npz PATH or --facekit DIR (or "
+                          "--identity-file IDENTITY.json)")
+    if a.identity_file is not None and a.identity_seed is not None:
+        raise ConfigError(f"--identity-seed: expected no identity seed with --identity-file, got {a.identity_seed}")
     t0 = time.perf_counter()
-    model = ICTModel.from_npz(a.ict_npz) if a.ict_npz else ICTModel.from_facekit(a.facekit)
+    from .register import load_model
+
+    model = load_model(a.ict_npz, a.facekit)
+    ident = None
+    if a.identity_file is not None:
+        from ..registration.files import read_identity
+
+        ident = read_identity(a.identity_file, model)
     limit = MAX_POSTURES_BYTES // (12 * model.n_vertices)
     if table is not None:
         limit -= len(table.target_keys()) - 1
@@ -78,7 +93,13 @@ def run(a) -> None:
     # progress bars only on a terminal (disable=None), so piped stderr keeps one-line errors
     with tqdm(total=a.count, unit="posture", desc="postures", leave=False, disable=None) as bar:
         ps = ict_postures(model, a.identity_seed, a.count, rng_seed=a.rng_seed, progress=bar.update,
-                          smoothing=ContourSmoothing(enabled=not a.raw_contours))
+                          smoothing=ContourSmoothing(enabled=not a.raw_contours),
+                          identity_weights=None if ident is None else ident.identity,
+                          offsets_mm=None if ident is None else ident.offsets)
+    if ident is not None:
+        from ..registration.files import posed_postures
+
+        ps = posed_postures(ps, ident.pose)
     n_random = ps.n_postures
     if table is not None:
         from ..speech.visemes import append_visemes, viseme_postures
@@ -94,6 +115,6 @@ def run(a) -> None:
         visemes = (f" + {ps.n_postures - n_random} viseme postures of weight "
                    f"{float(ps.weights[-1]):g}")
     print(f"wrote {path}: {n_random} postures{visemes} of {ps.n_vertices} vertices "
-          f"(identity seed {a.identity_seed}, {int(active[1:].min()) if n_random > 1 else 0}-"
+          f"({'identity ' + str(a.identity_file) if ident is not None else f'identity seed {a.identity_seed}'}, {int(active[1:].min()) if n_random > 1 else 0}-"
           f"{int(active.max())} expressions each), {size_mb:.1f} MB, "
           f"{time.perf_counter() - t0:.1f} s")

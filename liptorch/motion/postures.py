@@ -85,7 +85,8 @@ def posture_weights(expression_names, count: int, rng: np.random.Generator) -> n
 
 
 def ict_postures(model, seed: int | None, count: int, rng_seed: int | None = None,
-                 chunk: int = 32, progress=None, smoothing=None) -> PostureSet:
+                 chunk: int = 32, progress=None, smoothing=None, identity_weights=None,
+                 offsets_mm=None) -> PostureSet:
     """``count`` postures of one ICT speaker.
 
     ``model``: a :class:`liptorch.sources.ict.ICTModel`; ``seed``: the identity, as for
@@ -100,6 +101,10 @@ def ict_postures(model, seed: int | None, count: int, rng_seed: int | None = Non
     are appended after the model's vertices of every posture (and of ``neutral`` and
     ``expression_modes``) and the outer paths index them, so the motion model, the animator and
     the composition all use the smooth contour; off, the paths are the edge paths.
+
+    ``identity_weights: (I,)`` (optional) replaces the seed's identity and ``offsets_mm: (V, 3)``
+    (optional) is added to the neutral face: a registered talker
+    (:func:`liptorch.registration.files.read_identity`).
     """
     from ..geometry.contour_smoothing import ContourSmoothing
 
@@ -118,12 +123,14 @@ def ict_postures(model, seed: int | None, count: int, rng_seed: int | None = Non
     if isinstance(chunk, bool) or not isinstance(chunk, numbers.Integral) or chunk < 1:
         raise ConfigError(f"chunk: expected an integer >= 1, got {chunk!r}")
     count = int(count)
-    identity = model.identity_weights(seed)
+    identity = model.identity_weights(seed) if identity_weights is None else identity_weights
     weights = posture_weights(model.expression_names, count, _posture_rng(seed, rng_seed))
     n_v = model.n_vertices
     # posed exactly like ICTModel.faces_from_weights (neutral + identity + expressions, float64,
     # cm -> mm), with the identity offset computed once instead of once per chunk
     neutral = model.face(identity)  # (V, 3) float64 mm
+    if offsets_mm is not None:
+        neutral = neutral + np.asarray(offsets_mm, dtype=np.float64).reshape(n_v, 3)
     modes_mm = model.expression_modes.reshape(model.n_expressions, -1).astype(np.float64) * 10.0
     verts = np.empty((count, n_v, 3), dtype=np.float32)
     for start in range(0, count, chunk):

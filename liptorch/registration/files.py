@@ -31,7 +31,7 @@ from .rigid import Pose
 log = logging.getLogger(__name__)
 
 __all__ = ["IDENTITY_FORMAT", "RegisteredIdentity", "identity_document", "read_identity",
-           "write_registration", "OUTPUT_NAMES"]
+           "write_registration", "OUTPUT_NAMES", "posed_postures"]
 
 IDENTITY_FORMAT = "liptorch-identity/1"
 OUTPUT_NAMES = ("face.ply", "contours.json", "identity.json", "register.json")
@@ -135,3 +135,21 @@ def read_identity(path: str | os.PathLike, model) -> RegisteredIdentity:
     offsets[start:stop] = off
     return RegisteredIdentity(identity=ident, expression=expr, pose=Pose(rot, t, scale),
                               offsets=offsets, units=units)
+
+
+def posed_postures(ps, pose: Pose):
+    """A posture set (:class:`~liptorch.io.postureset.PostureSet`, model frame mm) moved into the
+    scan's frame (mm) by ``pose``: vertices and the neutral face as points, expression deltas
+    and the axis directions rotated and scaled."""
+    from dataclasses import replace
+
+    def pts(a):
+        return None if a is None else pose.apply(np.asarray(a, dtype=np.float64)).astype(np.float32)
+
+    def vecs(a):
+        return None if a is None else (pose.scale * (np.asarray(a, dtype=np.float64) @ pose.R.T)
+                                       ).astype(np.float32)
+
+    axis = np.stack([pose.apply(ps.axis[0]), pose.rotate(ps.axis[1]), pose.rotate(ps.axis[2])])
+    return replace(ps, verts=pts(ps.verts), neutral=pts(ps.neutral),
+                   expression_modes=vecs(ps.expression_modes), axis=axis.astype(np.float64))

@@ -2,8 +2,8 @@
 
 A compact build of the packed ICT Face Model Light (USC ICT-FaceKit, MIT licence: the
 ``LICENSE`` beside the files), made by ``experiments/make_ict_light.py`` from
-``ict_face_dev.npz``: the ``face``, ``mouth_socket``, ``gums_tongue`` and ``teeth`` regions
-(18 844 vertices), all 50 identity modes and 53 expression blendshapes as float16 deltas, in
+``ict_face_dev.npz``: the ``face``, ``mouth_socket``, ``gums_tongue``, ``teeth`` and
+``eye_sockets`` regions (19 612 vertices), all 50 identity modes and 53 expression blendshapes as float16 deltas, in
 four files under the repository's 2 MB limit (4.8 MB together).  The default model of
 ``liptorch register`` and ``postures --identity-file``, and the face of ``liptorch demo``.
 """
