@@ -1,9 +1,12 @@
-"""The built-in demo: the synthetic speaker says a sentence (what ``make demo`` runs).
+"""The built-in demo: a human face says a sentence (what ``make demo`` runs).
 
-1. the synthetic speaker (seed 0) is written and virtually laser-scanned;
+1. the speaker: the ICT Face Model Light shipped with liptorch (identity ``seed``, 0 the generic
+   face; :mod:`liptorch.sources.ict.packaged`), or with ``synthetic`` the synthetic speaker of
+   :mod:`liptorch.sources.synth` (the barrel-shaped head), written and virtually laser-scanned;
 2. its lip model is fitted to the scan (speaker adaptation) → ``speaker.pt``, ``fit.png``,
    ``lips.ply`` (the adapted lips, with their labels);
-3. a motion PCA of the synthetic speaker's postures → ``motion.npz``;
+3. a motion PCA of the speaker's postures (ICT: random mouth expressions plus one posture per
+   viseme, as ``postures --visemes``; synthetic: its own postures) → ``motion.npz``;
 4. :func:`liptorch.speaking.utterance.speak` on a transcript: the shipped
    ``liptorch/data/demo.TextGrid`` (:data:`DEMO_TEXTGRID`, "Pop may move five wooden boats", an
    MFA-style ARPAbet words + phones TextGrid) or ``textgrid``: viseme targets of the synthetic
@@ -77,6 +80,8 @@ class DemoSettings:
     components: int = 10
     size: tuple[int, int] = (640, 480)
     render: bool = True
+    #: the synthetic speaker instead of the shipped ICT face
+    synthetic: bool = False
     #: (width, height) of each mouth close-up of the contact sheet
     sheet_tile: tuple[int, int] = (320, 240)
 
@@ -107,6 +112,7 @@ class DemoSettings:
                 raise ConfigError(f"{name}: expected an even width and height, got {w} × {h}")
             setattr(self, name, (w, h))
         self.render = check_bool("render", self.render)
+        self.synthetic = check_bool("synthetic", self.synthetic)
 
 
 def _check_audio(path: Path) -> dict:
@@ -128,20 +134,11 @@ def _check_audio(path: Path) -> dict:
 def run_demo(s: DemoSettings) -> Iterator[str]:
     """Run the demo; yields one summary line per stage."""
     from .animation.animator import LipAnimator
-    from .fitting.fit import fit_speaker
-    from .fitting.plot import plot_fit
-    from .fitting.scanio import load_scan
-    from .fitting.speaker import Speaker, save_speaker
-    from .geometry.contours import contours_from_dict
-    from .geometry.model import LipConfig, lip_mesh_arrays
-    from .io.meshes import write_lip_mesh
     from .io.outputs import write_text_atomic
     from .speaking.framesfile import save_frames
     from .io.wav import write_wav
     from .speaking.utterance import SpeakSettings, speak
     from .speech.voice import VoiceSettings, synthesize_voice
-    from .motion.pca import fit_motion, save_motion
-    from .sources.synth import SpeakerParams, make_speaker, synth_postures, write_speaker
     from .speech.transcripts import read_transcript
 
     out = Path(s.output)
@@ -152,35 +149,8 @@ def run_demo(s: DemoSettings) -> Iterator[str]:
     work.mkdir(parents=True, exist_ok=True)
     t_all = time.perf_counter()
 
-    t0 = time.perf_counter()
-    params = SpeakerParams.from_seed(s.seed)
-    speaker = make_speaker(params)
-    paths = write_speaker(speaker, work)
-    scan = load_scan(paths["scan"])
-    contours = contours_from_dict(speaker.contours)
-    yield (f"synthetic speaker {s.seed}: mouth {params.mouth_width_mm:.1f} mm wide, scan {len(scan.vertices)} "
-           f"points → {work} ({time.perf_counter() - t0:.1f} s)")
-
-    t0 = time.perf_counter()
-    config = LipConfig()
-    fit = fit_speaker(scan, contours, config)
-    texture = speaker.texture
-    sp = Speaker(contours, config, fit.params, fit.start, fit.report, texture)
-    save_speaker(work / "speaker.pt", sp)
-    plot_fit(work / "fit.png", fit, fit.geometry, config.layout.x().numpy(), config.layout.kind().numpy())
-    lips = sp.model()(contours, "adapted")
-    write_lip_mesh(work / "lips.ply", lip_mesh_arrays(lips))
-    rep = fit.report
-    yield (f"fit: {rep['covered_sections']}/{rep['sections']} sections, median residual "
-           f"{rep['residual_rms_mm_median']:.3f} mm (thickness only {rep['residual_rms_mm_thickness_median']:.3f} mm), "
-           f"targets {rep['targets_s']:.2f} s + optimisation {rep['optimize_s']:.2f} s → {work / 'lips.ply'}: "
-           f"{lips.verts.shape[-2]} vertices, {len(lips.faces)} triangles")
-
-    t0 = time.perf_counter()
-    motion = fit_motion(synth_postures(s.seed, s.postures), s.components)
-    save_motion(motion, work / "motion.npz")
-    yield (f"motion: {s.components} components explain {100 * float(motion.cumulative_ratio()[-1]):.1f} % of "
-           f"{s.postures} postures → {work / 'motion.npz'} ({time.perf_counter() - t0:.1f} s)")
+    stages = _synthetic_speaker(s, work) if s.synthetic else _ict_speaker(s, work)
+    sp, motion = yield from stages
 
     t0 = time.perf_counter()
     animator = LipAnimator.from_speaker(sp, motion)
@@ -220,6 +190,90 @@ def run_demo(s: DemoSettings) -> Iterator[str]:
     yield (f"render: {out} and {prof} ({res.frames} frames, {res.duration_s:.2f} s with audio, "
            f"{res.render_fps:.0f} fps) and {sheet} ({len(picks)} close-ups) ({time.perf_counter() - t0:.1f} s)")
     yield f"done in {time.perf_counter() - t_all:.1f} s"
+
+
+def _fit_stage(scan, contours, texture, work: Path):
+    """Fit the lip model to the scan → (speaker, summary line); writes speaker.pt, fit.png, lips.ply."""
+    from .fitting.fit import fit_speaker
+    from .fitting.plot import plot_fit
+    from .fitting.speaker import Speaker, save_speaker
+    from .geometry.model import LipConfig, lip_mesh_arrays
+    from .io.meshes import write_lip_mesh
+
+    config = LipConfig()
+    fit = fit_speaker(scan, contours, config)
+    sp = Speaker(contours, config, fit.params, fit.start, fit.report, texture)
+    save_speaker(work / "speaker.pt", sp)
+    plot_fit(work / "fit.png", fit, fit.geometry, config.layout.x().numpy(), config.layout.kind().numpy())
+    lips = sp.model()(contours, "adapted")
+    write_lip_mesh(work / "lips.ply", lip_mesh_arrays(lips))
+    rep = fit.report
+    return sp, (f"fit: {rep['covered_sections']}/{rep['sections']} sections, median residual "
+                f"{rep['residual_rms_mm_median']:.3f} mm (thickness only "
+                f"{rep['residual_rms_mm_thickness_median']:.3f} mm), targets {rep['targets_s']:.2f} s + "
+                f"optimisation {rep['optimize_s']:.2f} s → {work / 'lips.ply'}: "
+                f"{lips.verts.shape[-2]} vertices, {len(lips.faces)} triangles")
+
+
+def _synthetic_speaker(s: DemoSettings, work: Path):
+    """Stages 1-3 with the synthetic speaker; yields summary lines, returns (speaker, motion)."""
+    from .fitting.scanio import load_scan
+    from .geometry.contours import contours_from_dict
+    from .motion.pca import fit_motion, save_motion
+    from .sources.synth import SpeakerParams, make_speaker, synth_postures, write_speaker
+
+    t0 = time.perf_counter()
+    params = SpeakerParams.from_seed(s.seed)
+    speaker = make_speaker(params)
+    paths = write_speaker(speaker, work)
+    scan = load_scan(paths["scan"])
+    contours = contours_from_dict(speaker.contours)
+    yield (f"synthetic speaker {s.seed}: mouth {params.mouth_width_mm:.1f} mm wide, scan {len(scan.vertices)} "
+           f"points → {work} ({time.perf_counter() - t0:.1f} s)")
+    sp, line = _fit_stage(scan, contours, speaker.texture, work)
+    yield line
+    t0 = time.perf_counter()
+    motion = fit_motion(synth_postures(s.seed, s.postures), s.components)
+    save_motion(motion, work / "motion.npz")
+    yield (f"motion: {s.components} components explain {100 * float(motion.cumulative_ratio()[-1]):.1f} % of "
+           f"{s.postures} postures → {work / 'motion.npz'} ({time.perf_counter() - t0:.1f} s)")
+    return sp, motion
+
+
+def _ict_speaker(s: DemoSettings, work: Path):
+    """Stages 1-3 with the shipped ICT face (identity ``s.seed``); yields summary lines, returns
+    (speaker, motion)."""
+    from .geometry.contours import contours_from_dict
+    from .motion.pca import fit_motion, save_motion
+    from .motion.postures import ict_postures
+    from .sources.ict import write_ict
+    from .sources.ict.faces import mouth_scan_settings
+    from .sources.ict.packaged import load_packaged
+    from .sources.scanner import scan_mesh
+    from .speech.visemes import append_visemes, as_table, viseme_postures
+
+    t0 = time.perf_counter()
+    model = load_packaged()
+    paths = write_ict(model, work / "ict", seed=s.seed)
+    doc = json.loads(paths["contours"].read_text())
+    import trimesh
+
+    scan = scan_mesh(trimesh.load(paths["face"], process=False), mouth_scan_settings(doc))
+    contours = contours_from_dict(doc)
+    yield (f"ICT face (identity {s.seed}, the shipped ICT Face Model Light): mouth "
+           f"{float(contours.outer_upper[-1, 0] - contours.outer_upper[0, 0]):.1f} mm wide, scan "
+           f"{len(scan.vertices)} points → {work / 'ict'} ({time.perf_counter() - t0:.1f} s)")
+    sp, line = _fit_stage(scan, contours, None, work)
+    yield line
+    t0 = time.perf_counter()
+    ps = ict_postures(model, s.seed, s.postures)
+    ps = append_visemes(ps, viseme_postures(ps, as_table(None)), 0.5 * s.postures)
+    motion = fit_motion(ps, s.components)
+    save_motion(motion, work / "motion.npz")
+    yield (f"motion: {s.components} components explain {100 * float(motion.cumulative_ratio()[-1]):.1f} % of "
+           f"{ps.n_postures} postures ({s.postures} + visemes) → {work / 'motion.npz'} "
+           f"({time.perf_counter() - t0:.1f} s)")
+    return sp, motion
 
 
 def sheet_picks(transcript, classes, grid, max_tiles: int = SHEET_MAX) -> list[tuple[int, str, str]]:

@@ -166,3 +166,31 @@ def test_register_cli_writes_what_fit_and_postures_read(tmp_path, model):
     _cap((100, 100, 100), np.random.default_rng(2)).export(tmp_path / "sphere.ply")
     assert main(["register", str(tmp_path / "sphere.ply"), "-o", str(tmp_path / "sph")]) != 0
     assert not (tmp_path / "sph").exists() or not any((tmp_path / "sph").iterdir())
+
+
+@pytest.mark.slow
+def test_postures_and_fit_run_on_the_registered_talker(tmp_path, model):
+    """register → fit (the scan's units read from contours.json) → postures --identity-file: the
+    posture set lives in the scan's frame: its neutral face plus the registered expression is
+    face.ply (scan units → mm), and fit's residual on the scan is small."""
+    from liptorch.cli import main
+    from liptorch.io.postureset import load_postures
+    from liptorch.registration.synthetic import posed_ict_scan
+
+    held = posed_ict_scan(model, np.random.default_rng(5), units="cm")
+    held.mesh.export(tmp_path / "scan.ply")
+    reg = tmp_path / "reg"
+    assert main(["register", str(tmp_path / "scan.ply"), "-o", str(reg)]) == 0
+    assert main(["fit", "--scan", str(tmp_path / "scan.ply"), "--contours", str(reg / "contours.json"),
+                 "--report", str(tmp_path / "fit.json"), "-o", str(tmp_path / "speaker.pt")]) == 0
+    assert json.loads((tmp_path / "fit.json").read_text())["residual_rms_mm_median"] < 0.3
+    assert main(["postures", "--identity-file", str(reg / "identity.json"), "--count", "4",
+                 "-o", str(tmp_path / "postures.npz")]) == 0
+    ps = load_postures(tmp_path / "postures.npz")
+    e = np.asarray(json.loads((reg / "identity.json").read_text())["expression"])
+    face = np.asarray(trimesh.load(reg / "face.ply", process=False).vertices) * UNITS["cm"]
+    posed = ps.neutral[:model.n_vertices] + np.tensordot(e, ps.expression_modes[:, :model.n_vertices], 1)
+    np.testing.assert_allclose(posed, face, atol=0.02)
+    # the axis is the contour file's
+    doc = json.loads((reg / "contours.json").read_text())
+    np.testing.assert_allclose(ps.axis[1], doc["axis"]["direction"], atol=1e-6)

@@ -1,4 +1,5 @@
-"""``liptorch demo``: the built-in synthetic speaker says a sentence, end to end.
+"""``liptorch demo``: a human face (the shipped ICT Face Model Light) says a sentence, end to end;
+``--synthetic``: the synthetic speaker instead.
 
 Without ``--textgrid`` it speaks the shipped ``liptorch/data/demo.TextGrid`` ("Pop may move five
 wooden boats") with its synthesised voice; ``--textgrid FILE`` speaks another transcript
@@ -10,7 +11,7 @@ from ._common import check_seed
 
 
 def add_parser(sub) -> None:
-    s = sub.add_parser("demo", help="the built-in synthetic speaker says a sentence, end to end")
+    s = sub.add_parser("demo", help="a human face (the shipped ICT face) says a sentence, end to end")
     s.add_argument("-o", "--output", default="renders/demo.mp4")
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--textgrid", help="transcript to speak (TextGrid or .pho; default: the shipped "
@@ -19,6 +20,8 @@ def add_parser(sub) -> None:
     s.add_argument("--audio", metavar="WAV", help="the transcript's recording (default: the "
                                                   "synthesised voice of the transcript)")
     s.add_argument("--fps", default="30", help="frame rate of the animation (default 30)")
+    s.add_argument("--synthetic", action="store_true",
+                   help="the synthetic speaker (its barrel-shaped head) instead of the ICT face")
     s.set_defaults(func=run)
 
 
@@ -38,7 +41,7 @@ def run(a) -> None:
     fps = parse_fps(a.fps, "--fps")
     try:
         settings = DemoSettings(output=out, seed=a.seed, textgrid=a.textgrid, tier=a.tier,
-                                audio=a.audio, fps=fps)
+                                audio=a.audio, fps=fps, synthetic=a.synthetic)
     except ConfigError as exc:  # name the option, not the settings field
         msg = str(exc)
         for field in ("textgrid", "tier", "audio"):

@@ -38,7 +38,7 @@ __all__ = ["RegisterSettings", "Registration", "register_scan", "REGION_NAMES"]
 
 REGION_NAMES = ("lips", "nose", "eyes", "rest")
 #: expression prior relative to the identity prior
-EXPRESSION_PRIOR = 4.0
+EXPRESSION_PRIOR = 30.0
 #: data weight of a given landmark (point-to-point, per axis)
 LANDMARK_WEIGHT = 2.0
 
@@ -54,7 +54,8 @@ class RegisterSettings:
     non-rigid offset (a face the model can reach needs little)."""
 
     lip_weight: float = 4.0
-    outer_iterations: int = 12
+    outer_iterations: int = 8
+    rigid_iterations: int = 6
     prior: tuple = (300.0, 1.0)
     stiffness: tuple = (20.0, 6.0, 2.0)
     max_dist_mm: float = 2.5
@@ -68,6 +69,7 @@ class RegisterSettings:
 
     def __post_init__(self):
         self.outer_iterations = check_int("outer_iterations", self.outer_iterations, 1, 50)
+        self.rigid_iterations = check_int("rigid_iterations", self.rigid_iterations, 1, 50)
 
 
 @dataclass
@@ -114,6 +116,14 @@ def _region_labels(t: FaceTemplate) -> np.ndarray:
     return lab
 
 
+def _mouth_area(t: FaceTemplate, radius_mm: float = 32.0) -> np.ndarray:
+    """(F,) bool: face-region vertices within ``radius_mm`` of the mouth's centre or below it
+    (lips, chin, jaw: what expressions move most)."""
+    full = t.model.neutral.astype(np.float64) * 10.0
+    centre = full[t.model.landmarks68[48:68]].mean(0)
+    return (np.linalg.norm(t.neutral - centre, axis=1) < radius_mm) | (t.neutral[:, 1] < centre[1])
+
+
 def _rigid_sample(t: FaceTemplate, labels: np.ndarray, step: int = 5) -> np.ndarray:
     """Local vertex ids for the pose: every ``step``-th core vertex and every lip vertex."""
     core = np.flatnonzero(labels >= 0)
@@ -138,7 +148,8 @@ def _pose_candidates(scan, t, sample, weights, landmarks, coeffs):
         cands.insert(0, _landmark_pose(t, coeffs, landmarks))
     best = None
     for pose in cands:
-        pose, _ = icp(scan, x[sample], nx[sample], weights[sample], pose, iterations=20)
+        pose, _ = icp(scan, x[sample], nx[sample], weights[sample], pose, iterations=20,
+                      scale_range=(0.85, 1.18))
         ok, target, d, _ = correspondences(scan, pose.apply(x[sample]), pose.rotate(nx[sample]), 4.0)
         cost = float(np.mean(np.where(ok, np.minimum(d, 4.0), 4.0) ** 2))
         if best is None or cost < best[0]:
@@ -180,11 +191,16 @@ def register_scan(scan: ScanCloud, template: FaceTemplate, settings: RegisterSet
     pose = _pose_candidates(scan, t, sample, weights, landmarks, coeffs)
     if progress:
         progress("pose")
-    taus = np.geomspace(6.0, s.max_dist_mm, s.outer_iterations)
-    priors = np.geomspace(s.prior[0], s.prior[1], s.outer_iterations)
     pairs = _landmark_pairs(t, landmarks)
+    # first the parts of the face that expressions barely move (forehead, eyes, nose, cheeks):
+    # they fix the pose and identity; then everything, the lips weighted most
+    upper = np.where(_mouth_area(t), 0.0, 1.0)
     n_pairs = 0
-    for tau, prior in zip(taus, priors):
+    for tau, prior in zip(np.geomspace(10.0, 3.0, s.rigid_iterations),
+                          np.geomspace(s.prior[0], 10.0, s.rigid_iterations)):
+        pose, coeffs, n_pairs = _fit_step(scan, t, pose, coeffs, upper, tau, pairs, prior)
+    for tau, prior in zip(np.geomspace(5.0, s.max_dist_mm, s.outer_iterations),
+                          np.geomspace(10.0, s.prior[1], s.outer_iterations)):
         pose, coeffs, n_pairs = _fit_step(scan, t, pose, coeffs, weights, tau, pairs, prior)
     if progress:
         progress("coefficients")
