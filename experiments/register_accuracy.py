@@ -34,6 +34,7 @@ SHARED = ROOT.parent / "shared" / "data"
 
 
 def ict_faces(n: int, seed: int) -> list[dict]:
+    from liptorch.errors import ScanError
     from liptorch.registration.pipeline import register_file
     from liptorch.registration.synthetic import contour_distances, posed_ict_scan
     from liptorch.sources.ict import ICTModel
@@ -49,7 +50,13 @@ def ict_faces(n: int, seed: int) -> list[dict]:
             path = Path(tmp) / f"face{k}.ply"
             held.mesh.export(path)
             t0 = time.perf_counter()
-            res = register_file(path, model)
+            try:
+                res = register_file(path, model)
+            except ScanError as exc:  # a held-out face refused counts as a failure
+                print(f"face {k}: REFUSED ({exc})", flush=True)
+                rows.append({"face": k, "units": held.units, "found_units": None, "mean": np.inf,
+                             "p95": np.inf, "max": np.inf, "time": time.perf_counter() - t0})
+                continue
             dt = time.perf_counter() - t0
             from liptorch.geometry.contours import UNITS
 

@@ -151,7 +151,8 @@ def _pose_candidates(scan, t, sample, weights, landmarks, coeffs):
         pose, _ = icp(scan, x[sample], nx[sample], weights[sample], pose, iterations=20,
                       scale_range=(0.85, 1.18))
         ok, target, d, _ = correspondences(scan, pose.apply(x[sample]), pose.rotate(nx[sample]), 4.0)
-        cost = float(np.mean(np.where(ok, np.minimum(d, 4.0), 4.0) ** 2))
+        w = weights[sample]
+        cost = float(np.sum(w * np.where(ok, np.minimum(d, 4.0), 4.0) ** 2) / np.sum(w))
         if best is None or cost < best[0]:
             best = (cost, pose)
     return best[1]
@@ -188,13 +189,13 @@ def register_scan(scan: ScanCloud, template: FaceTemplate, settings: RegisterSet
     sel_all = np.arange(len(t.ids))
     coeffs = np.zeros(t.n_coeffs)
     scan.orient_outward(np.array([0.0, 0.0, 1.0]))
-    pose = _pose_candidates(scan, t, sample, weights, landmarks, coeffs)
+    # the pose from the parts of the face that expressions barely move (forehead, eyes, nose,
+    # cheeks), then the identity from them too; then everything, the lips weighted most
+    upper = np.where(_mouth_area(t), 0.0, 1.0)
+    pose = _pose_candidates(scan, t, sample, upper, landmarks, coeffs)
     if progress:
         progress("pose")
     pairs = _landmark_pairs(t, landmarks)
-    # first the parts of the face that expressions barely move (forehead, eyes, nose, cheeks):
-    # they fix the pose and identity; then everything, the lips weighted most
-    upper = np.where(_mouth_area(t), 0.0, 1.0)
     n_pairs = 0
     for tau, prior in zip(np.geomspace(10.0, 3.0, s.rigid_iterations),
                           np.geomspace(s.prior[0], 10.0, s.rigid_iterations)):

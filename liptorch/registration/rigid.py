@@ -19,6 +19,10 @@ from .scan import ScanCloud
 
 log = logging.getLogger(__name__)
 
+#: nose-tip candidates per rotation of the coarse search, and their least spacing (mm)
+ANCHORS = 3
+ANCHOR_SPACING_MM = 25.0
+
 __all__ = ["Pose", "rotation", "angles_deg", "umeyama", "correspondences", "coarse_poses", "icp"]
 
 
@@ -123,10 +127,19 @@ def coarse_poses(scan: ScanCloud, x: np.ndarray, nx: np.ndarray, nose: np.ndarra
             cand = np.flatnonzero(facing & ~scan.boundary)
             if not len(cand):
                 continue
-            tip = scan.points[cand[np.argmax(scan.points[cand] @ fwd)]]
-            pose = Pose(R=R, t=tip - R @ nose, scale=1.0)
-            c = _cost(scan, pose.apply(x), pose.rotate(nx), trunc=8.0)
-            out.append((c, pose))
+            # the nose tip is the most forward point, unless a pursed mouth or a chin is: the
+            # most forward points at least ANCHOR_SPACING_MM apart are all tried
+            pts = scan.points[cand]
+            depth = pts @ fwd
+            for _ in range(ANCHORS):
+                if not len(pts):
+                    break
+                tip = pts[np.argmax(depth)]
+                pose = Pose(R=R, t=tip - R @ nose, scale=1.0)
+                c = _cost(scan, pose.apply(x), pose.rotate(nx), trunc=8.0)
+                out.append((c, pose))
+                far = np.linalg.norm(pts - tip, axis=1) > ANCHOR_SPACING_MM
+                pts, depth = pts[far], depth[far]
     out.sort(key=lambda cp: cp[0])
     return out[:keep]
 
