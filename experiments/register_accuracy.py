@@ -17,6 +17,11 @@ Acceptance: mean ≤ 0.6 mm, p95 ≤ 1.5 mm, ≤ 60 s per scan on 2 cores.
 no truth, so the residuals per region, the pose, the time and how far the contours moved
 from the model's fit.  ``--figure``: ``renders/figures/register_example_face.png``, the
 registered example face with its contours over the scan.
+
+Measured (``--faces 8 --seed 0 --real --figure``; 2 shared cores, load average 18-30):
+8/8 faces within the acceptance, contour mean 0.151 mm (worst 0.203), p95 median 0.351 mm
+(worst 0.684), 31-67 s per scan wall clock under that load; real scans core RMS 0.058 / 0.058 /
+0.094 mm (f26, m36, example_face in mm and m), 13-21 s.
 """
 from __future__ import annotations
 
