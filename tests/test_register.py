@@ -194,3 +194,22 @@ def test_postures_and_fit_run_on_the_registered_talker(tmp_path, model):
     # the axis is the contour file's
     doc = json.loads((reg / "contours.json").read_text())
     np.testing.assert_allclose(ps.axis[1], doc["axis"]["direction"], atol=1e-6)
+
+
+@pytest.mark.slow
+def test_registration_with_a_51_point_landmark_file(tmp_path, model):
+    """--landmarks: the 51-point iBUG subset of the true face as .txt (scan units) is used (the
+    report lists it) and the contours stay within the acceptance."""
+    from liptorch.registration.pipeline import register_file
+    from liptorch.registration.synthetic import contour_distances, posed_ict_scan
+
+    held = posed_ict_scan(model, np.random.default_rng(11), units="m")
+    held.mesh.export(tmp_path / "scan.ply")
+    full = model.faces_from_weights(model.expression_vector(held.expressions)[None], held.identity)[0]
+    lm = held.pose.apply(full[model.landmarks68[17:]]) / UNITS["m"]
+    np.savetxt(tmp_path / "lm.txt", lm)
+    res = register_file(tmp_path / "scan.ply", model, landmarks_path=tmp_path / "lm.txt")
+    assert res.report["landmarks_used"] == list(range(17, 68))
+    found = {k: np.asarray(res.contours[k]) * UNITS["m"] for k in held.truth}
+    d = contour_distances(found, held.truth)
+    assert d.mean() < 0.6 and np.percentile(d, 95) < 1.5, (d.mean(), np.percentile(d, 95))

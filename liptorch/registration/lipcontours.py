@@ -26,12 +26,10 @@ __all__ = ["registered_contours", "contours_document", "PROJECT_MM"]
 PROJECT_MM = 1.5
 
 
-def registered_contours(reg: Registration, scan: ScanCloud | None = None, texture=None) -> dict:
+def registered_contours(reg: Registration, scan: ScanCloud | None = None) -> dict:
     """``{"axis": {...}, key: (N, 3) mm, "report": {...}}`` in the scan's frame (mm); with
     ``scan`` the points are projected onto it where it has surface; ``report`` says how many
     and how far the final contours moved from the model's fit (mm)."""
-    if texture is not None:
-        raise ValueError("texture: the colour-edge refinement is not available")
     model = reg.template.model
     doc = ict_contours(model, reg.face_model_frame())
     ax = doc["axis"]

@@ -53,18 +53,18 @@ def read_scan(path: str | os.PathLike, units: str = "auto") -> tuple[trimesh.Tri
     return mesh, units
 
 
-def register_file(scan_path, model, units: str = "auto", landmarks_path=None, texture=None,
+def register_file(scan_path, model, units: str = "auto", landmarks_path=None,
                   settings: RegisterSettings | None = None, progress=None) -> RegisterOutcome:
     """Register ``model`` (an ICTModel) to the scan file; ``landmarks_path`` an optional
-    landmark file (:func:`~.landmarks.read_landmarks`, in the scan's units); ``texture`` an
-    optional :class:`~.texture.ScanTexture`; ``progress(stage)`` after each stage."""
+    landmark file (:func:`~.landmarks.read_landmarks`, in the scan's units); ``progress(stage)``
+    after each stage."""
     t0 = time.perf_counter()
     mesh, units = read_scan(scan_path, units)
     landmarks = read_landmarks(landmarks_path, UNITS[units]) if landmarks_path else None
     scan = ScanCloud.from_mesh(mesh)
     template = FaceTemplate.from_model(model)
     reg = register_scan(scan, template, settings, landmarks, progress)
-    contours = registered_contours(reg, scan, texture)
+    contours = registered_contours(reg, scan)
     if progress:
         progress("contours")
     doc = contours_document(contours, units)
