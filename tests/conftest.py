@@ -38,7 +38,7 @@ def ict_animation_rig(seed: int, postures: int = 40, components: int = 12) -> di
     """An ICT identity fitted to its virtual scan, and the motion PCA of its postures: model,
     identity weights w, contours, fit, motion."""
     from liptorch.geometry.contours import contours_from_dict
-    from liptorch.fitting.fit import fit_speaker
+    from liptorch.fitting.fit import FitSettings, fit_speaker
     from liptorch.sources.ict import ICTModel, face_mesh, ict_contours
     from liptorch.sources.ict.faces import mouth_scan_settings
     from liptorch.motion.pca import fit_motion
@@ -50,7 +50,10 @@ def ict_animation_rig(seed: int, postures: int = 40, components: int = 12) -> di
     verts = model.face(w, {})
     doc = ict_contours(model, verts)
     contours = contours_from_dict(doc)
-    fit = fit_speaker(scan_mesh(face_mesh(model, verts), mouth_scan_settings(doc)), contours)
+    # the fit these rigs' probes were measured on (FitSettings' defaults before issue 20 item 3,
+    # which moved the hidden half): the animation tests keep their lips whatever the fit defaults
+    legacy = FitSettings(w_learned=0.002, w_conditional=0.0001, w_smooth_hidden=0.002)
+    fit = fit_speaker(scan_mesh(face_mesh(model, verts), mouth_scan_settings(doc)), contours, settings=legacy)
     motion = fit_motion(ict_postures(model, seed, postures), components)
     return {"model": model, "w": w, "contours": contours, "fit": fit, "motion": motion}
 
