@@ -143,8 +143,9 @@ def main() -> None:
         # object-store traffic and the driver's time per row, one run on a warm runtime
         import ray
 
-        from liptorch.media.ray_engine import RaySettings, RayStats, run_ray
-        from liptorch.media.stimuli import StimuliSettings, VideoSettings, _Run
+        from liptorch.stimuli import StimuliSettings, VideoSettings
+        from liptorch.stimuli.ray import RaySettings, RayStats, run_ray
+        from liptorch.stimuli.run import Run
 
         w, h = (int(x) for x in a.size.split("x"))
         ray.init(num_cpus=a.workers, include_dashboard=False, log_to_driver=False,
@@ -152,8 +153,8 @@ def main() -> None:
         try:
             for _ in range(2):  # the first run starts the workers (imports, GL): not timed
                 shutil.rmtree(work / "out", ignore_errors=True)
-                run = _Run(manifest, work / "out",
-                           StimuliSettings(video=VideoSettings(width=w, height=h)))
+                run = Run(manifest, work / "out",
+                          StimuliSettings(video=VideoSettings(width=w, height=h)))
                 stats = RayStats()
                 t0 = time.perf_counter()
                 run_ray(run, RaySettings(workers=a.workers), stats=stats)

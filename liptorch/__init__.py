@@ -20,8 +20,8 @@ name                what                                       defined in
 ``load_motion``     read a motion model file                   :mod:`liptorch.motion.pca`
 ``LipAnimator``     per-frame lips from motion coefficients    :mod:`liptorch.animation.animator`
 ``speak``           transcripts -> per-frame lips              :mod:`liptorch.speaking.utterance`
-``render_video``    a frames file -> a stimulus video          :mod:`liptorch.media.stimulus`
-``make_stimuli``    a manifest -> a stimulus set               :mod:`liptorch.media.stimuli`
+``render_video``    a frames file -> a stimulus video          :mod:`liptorch.stimuli.one_video`
+``make_stimuli``    a manifest -> a stimulus set               :mod:`liptorch.stimuli.make`
 ``LiptorchError``   the base of every error liptorch raises    :mod:`liptorch.errors`
 ==================  =========================================  ========================================
 """
@@ -30,7 +30,6 @@ from .exports import lazy_exports
 __version__ = "0.1.0"
 
 # public name -> the module that defines it: the one table to update when a module moves
-# (render_video and make_stimuli move with the stimulus-set stage to liptorch.stimuli)
 _API = {
     "LipConfig": "liptorch.geometry.model",
     "LipModel": "liptorch.geometry.model",
@@ -44,8 +43,8 @@ _API = {
     "load_motion": "liptorch.motion.pca",
     "LipAnimator": "liptorch.animation.animator",
     "speak": "liptorch.speaking.utterance",
-    "render_video": "liptorch.media.stimulus",
-    "make_stimuli": "liptorch.media.stimuli",
+    "render_video": "liptorch.stimuli.one_video",
+    "make_stimuli": "liptorch.stimuli.make",
     "LiptorchError": "liptorch.errors",
 }
 

@@ -177,7 +177,7 @@ def run_demo(s: DemoSettings) -> Iterator[str]:
         yield f"done in {time.perf_counter() - t_all:.1f} s (rendering skipped)"
         return
 
-    from .media.stimulus import VideoSettings, render_video
+    from .stimuli.one_video import VideoSettings, render_video
 
     w, h = s.size
     t0 = time.perf_counter()
@@ -299,7 +299,7 @@ def contact_sheet(ff, path: Path, picks, columns: int = 4, tile: tuple[int, int]
 
     from .io.outputs import atomic_path
     from .speaking.framesfile import subset_frames
-    from .media.stimulus import VideoSettings, render_video
+    from .stimuli.one_video import VideoSettings, render_video
 
     if not picks:
         raise ConfigError("picks: expected at least one frame for the contact sheet, got none")

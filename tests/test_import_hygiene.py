@@ -29,15 +29,8 @@ ROOT = Path(__file__).resolve().parents[1] / "liptorch"
 #: being moved to liptorch.stimuli, and liptorch/animation).  Each entry is (importing module,
 #: imported module, name) for private names and a frozenset of modules for a cycle.  The lead
 #: empties these at merge; nothing may be added.
-ALLOWED_PRIVATE: set[tuple[str, str, str]] = {
-    # anyload's stimulus-set split (issue 19) makes these public in a shared run module
-    ("liptorch.media.ray_engine", "liptorch.media.stimuli", name)
-    for name in ("_Job", "_Run", "_RowCache", "_exc_text", "_render_row")
-}
-ALLOWED_CYCLES: set[frozenset[str]] = {
-    # the same split: both engines import a run module instead of each other
-    frozenset({"liptorch.media.ray_engine", "liptorch.media.stimuli"}),
-}
+ALLOWED_PRIVATE: set[tuple[str, str, str]] = set()
+ALLOWED_CYCLES: set[frozenset[str]] = set()
 
 
 def _module_name(path: Path, root: Path) -> str:

@@ -201,7 +201,7 @@ CW, CH = 200, 150  # the composed-face golden
 
 
 def _mouth_settings(comp) -> RenderSettings:
-    """What :func:`liptorch.media.stimuli.render_video` uses for ``framing="mouth"``, front camera."""
+    """What :func:`liptorch.stimuli.one_video.render_video` uses for ``framing="mouth"``, front camera."""
     center, radius = comp.framing("mouth")
     return RenderSettings(width=CW, height=CH, camera="front", target_center=center, target_radius=radius)
 
@@ -216,7 +216,7 @@ def test_golden_composed_mouth(gl, synth_frames, tmp_path):
     from PIL import Image
 
     from liptorch.render.compose import Colors, Composer
-    from liptorch.media.stimuli import VideoSettings, render_video
+    from liptorch.stimuli.one_video import VideoSettings, render_video
 
     render_video(synth_frames, None, VideoSettings(width=CW, height=CH, framing="mouth", png_dir=tmp_path / "png"))
     img = np.asarray(Image.open(tmp_path / "png" / "frame_000000.png").convert("RGB"))

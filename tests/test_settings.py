@@ -15,7 +15,8 @@ from liptorch.fitting.fit import FitSettings
 from liptorch.geometry.model import LipConfig
 from liptorch.render.renderer import RenderSettings
 from liptorch.sources.scanner import ScanSettings
-from liptorch.media.stimuli import StimuliSettings, VideoSettings
+from liptorch.stimuli.one_video import VideoSettings
+from liptorch.stimuli.run import StimuliSettings
 from liptorch.speech.voice import VoiceSettings
 from liptorch.sources.synth import Articulation, SpeakerParams
 from liptorch.fitting.targets import TargetSettings

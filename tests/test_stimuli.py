@@ -120,7 +120,7 @@ def test_cli_render_mov_resampled_and_negative_offset(data, tmp_path):
 
 
 def test_output_frame_map():
-    from liptorch.media.stimuli import output_frame_map
+    from liptorch.stimuli.one_video import output_frame_map
 
     t = np.arange(6) / 25
     np.testing.assert_array_equal(output_frame_map(t, Fraction(25), Fraction(25)), np.arange(6))
@@ -136,7 +136,7 @@ def test_output_frame_map():
 
 
 def test_render_error_names_the_frame_and_leaves_nothing(data, tmp_path, capsys):
-    from liptorch.media.stimuli import VideoSettings, render_video
+    from liptorch.stimuli.one_video import VideoSettings, render_video
 
     ff = data["ff"]
     lips = ff.lips.copy()
@@ -258,7 +258,8 @@ def test_stimuli_manifest_bad_rows_fail_alone_and_rerun_skips(data, tmp_path, ca
 
 
 def test_stopped_run_resumes(data, tmp_path, monkeypatch):
-    import liptorch.media.stimuli as stimulus
+    import liptorch.stimuli as stimulus
+    import liptorch.stimuli.run as stimuli_run
 
     d = data["dir"]
     rows = [(f"r{i}", "frames.npz", "", "", "", "a.wav", "av", "") for i in range(3)]
@@ -266,7 +267,7 @@ def test_stopped_run_resumes(data, tmp_path, monkeypatch):
                                     for n, f, _, _, _, a, c, cam in rows])
     out = tmp_path / "out"
     settings = stimulus.StimuliSettings(video=stimulus.VideoSettings(width=160, height=120))
-    real = stimulus.render_video
+    real = stimuli_run.render_video
     calls = []
 
     def stop_on_third(ff, path, vs, progress=None):
@@ -275,14 +276,15 @@ def test_stopped_run_resumes(data, tmp_path, monkeypatch):
             raise KeyboardInterrupt
         return real(ff, path, vs, progress)
 
-    monkeypatch.setattr(stimulus, "render_video", stop_on_third)
+    monkeypatch.setattr(stimuli_run, "render_video", stop_on_third)
     with pytest.raises(KeyboardInterrupt):
         stimulus.make_stimuli(manifest, out, settings)
-    idx = read_index(out)
-    assert list(idx) == ["r0", "r1"] and all(r["status"] == "ok" for r in idx.values())
+    idx = read_index(out)  # every row has a status: the one interrupted is not-run
+    assert {n: r["status"] for n, r in idx.items()} == {"r0": "ok", "r1": "ok", "r2": "not-run"}
+    assert idx["r2"]["error"] == "interrupted before this row finished"
     assert not (out / "r2.mp4").exists()
     _no_temp_files(out)
-    monkeypatch.setattr(stimulus, "render_video", real)
+    monkeypatch.setattr(stimuli_run, "render_video", real)
     res = stimulus.make_stimuli(manifest, out, settings)
     assert res.skipped == ["r0", "r1"] and res.made == ["r2"] and not res.failed
     assert list(read_index(out)) == ["r0", "r1", "r2"]
@@ -292,14 +294,15 @@ def test_stopped_run_resumes(data, tmp_path, monkeypatch):
 def test_interrupt_between_stimulus_and_index(data, tmp_path, monkeypatch, where):
     """Ctrl-C after a row's .mp4 is renamed into place but before the index lists it (the race
     CI's SIGINT test hit): the folder and the index agree afterwards, and a resume makes the row."""
-    import liptorch.media.stimuli as stimulus
+    import liptorch.stimuli as stimulus
+    import liptorch.stimuli.run as stimuli_run
 
     d = data["dir"]
     manifest = _manifest(tmp_path, [(f"r{i}", str(d / "frames.npz"), "", "", "", str(d / "a.wav"),
                                      "av", "") for i in range(3)])
     out = tmp_path / "out"
     settings = stimulus.StimuliSettings(video=stimulus.VideoSettings(width=160, height=120))
-    real_render, real_index = stimulus.render_video, stimulus._write_index
+    real_render, real_index = stimuli_run.render_video, stimuli_run.write_index
     calls = []
 
     def render(ff, path, vs, progress=None):
@@ -310,21 +313,25 @@ def test_interrupt_between_stimulus_and_index(data, tmp_path, monkeypatch, where
         return res
 
     def write_index(path, rows):
-        if len(calls) == 2 and where == "inside the index write" and len(rows) == 2:
+        if (len(calls) == 2 and where == "inside the index write"
+                and sum(r.status == "ok" for r in rows) == 2):
             calls.append("stop")
             raise KeyboardInterrupt
         return real_index(path, rows)
 
-    monkeypatch.setattr(stimulus, "render_video", render)
-    monkeypatch.setattr(stimulus, "_write_index", write_index)
+    monkeypatch.setattr(stimuli_run, "render_video", render)
+    monkeypatch.setattr(stimuli_run, "write_index", write_index)
     with pytest.raises(KeyboardInterrupt):
         stimulus.make_stimuli(manifest, out, settings)
     kept = ["r0"] if where == "after the rename" else ["r0", "r1"]  # r1 finished: it stays
     idx = read_index(out)
-    assert list(idx) == kept and all(idx[n]["sha256"] == _sha(out / f"{n}.mp4") for n in kept)
+    assert [n for n, r in idx.items() if r["status"] == "ok"] == kept
+    assert all(idx[n]["sha256"] == _sha(out / f"{n}.mp4") for n in kept)
+    assert list(idx) == ["r0", "r1", "r2"]  # the rest are not-run
+    assert all(r["status"] == "not-run" for n, r in idx.items() if n not in kept)
     assert sorted(p.name for p in out.glob("*.mp4")) == [f"{n}.mp4" for n in kept]
     _no_temp_files(out)
-    monkeypatch.setattr(stimulus, "render_video", real_render)
-    monkeypatch.setattr(stimulus, "_write_index", real_index)
+    monkeypatch.setattr(stimuli_run, "render_video", real_render)
+    monkeypatch.setattr(stimuli_run, "write_index", real_index)
     res = stimulus.make_stimuli(manifest, out, settings)
     assert res.skipped == kept and res.made == ["r1", "r2"][len(kept) - 1:] and not res.failed

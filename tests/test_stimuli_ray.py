@@ -1,4 +1,4 @@
-"""``liptorch stimuli --engine ray`` (liptorch.media.ray_engine) on a local Ray runtime with 2
+"""``liptorch stimuli --engine ray`` (liptorch.stimuli.ray) on a local Ray runtime with 2
 CPUs: the same videos and index as the serial engine, resume across the engines, bad rows that
 fail alone, a worker killed with SIGKILL mid-row (retried; or, with no retries left, its row
 fails alone), Ctrl-C in the driver, the CUDA→EGL device mapping, and the error without Ray.
@@ -206,22 +206,23 @@ def test_ray_equals_serial_and_resumes_across_engines(data, scratch, tmp_path, c
 def test_worker_reads_no_driver_path(data, tmp_path):
     """The task body renders from the bytes it is given: the driver's input files are deleted
     before it runs (no shared filesystem needed)."""
-    from liptorch.media import ray_engine
-    from liptorch.media.stimuli import StimuliSettings, VideoSettings, _Run
+    from liptorch.stimuli import StimuliSettings, VideoSettings
+    from liptorch.stimuli import ray_worker
+    from liptorch.stimuli.run import Run
 
     copy = tmp_path / "inputs"
     copy.mkdir()
     for f in ("speaker.pt", "motion.npz", "coeffs.npz", "a.wav"):
         shutil.copy(data / f, copy / f)
     manifest = write_manifest(copy / "m.csv", [ROWS[5]])  # fly: speaker + motion + coeffs + audio
-    run = _Run(manifest, tmp_path / "out", StimuliSettings(video=VideoSettings(width=64,
+    run = Run(manifest, tmp_path / "out", StimuliSettings(video=VideoSettings(width=64,
                                                                                height=48)))
-    spec, files = ray_engine.task_spec(run.prepare(run.rows[0]), run.s)
+    spec, files = ray_worker.task_spec(run.prepare(run.rows[0]), run.s)
     assert sorted(p.name for p in files) == ["a.wav", "coeffs.npz", "motion.npz", "speaker.pt"]
     blobs = [p.read_bytes() for p in files]
     assert str(copy) not in repr(spec)
     shutil.rmtree(copy)
-    out = ray_engine.render_task(spec, *blobs)
+    out = ray_worker.render_task(spec, *blobs)
     assert out["status"] == "ok", out
     video = tmp_path / "fly.mp4"
     video.write_bytes(out["video"])
@@ -229,8 +230,7 @@ def test_worker_reads_no_driver_path(data, tmp_path):
 
 
 def test_killed_worker_is_retried(data, scratch, tmp_path):
-    from liptorch.media.ray_engine import RaySettings
-    from liptorch.media.stimuli import StimuliSettings, VideoSettings, make_stimuli
+    from liptorch.stimuli import RaySettings, StimuliSettings, VideoSettings, make_stimuli
 
     manifest = write_manifest(tmp_path / "m.csv", [
         ("long", str(data / "long.npz"), "", "", "", "", "video-only", "profile"),
@@ -281,8 +281,9 @@ def test_interrupt_cancels_and_keeps_the_index_consistent(data, scratch, tmp_pat
     the index lists it): the running tasks are cancelled (their workers killed), index.csv
     agrees with the folder, and a re-run makes the rest and sweeps the killed worker's folder.
     Probe: without ray.cancel in the engine the cancels are missing and huge's result is a video."""
-    import liptorch.media.stimuli as stimuli
-    from liptorch.media.ray_engine import RaySettings
+    import liptorch.stimuli as stimuli
+    import liptorch.stimuli.run as stimuli_run
+    from liptorch.stimuli import RaySettings
 
     rows = [("short", str(data / "frames.npz"), "", "", "", "", "video-only", "profile"),
             ("huge", str(data / "huge.npz"), "", "", "", "", "video-only", "profile"),
@@ -290,7 +291,7 @@ def test_interrupt_cancels_and_keeps_the_index_consistent(data, scratch, tmp_pat
     manifest = write_manifest(tmp_path / "m.csv", rows)  # short and huge run, long waits
     out = tmp_path / "out"
     settings = stimuli.StimuliSettings(video=stimuli.VideoSettings(width=64, height=48))
-    real_index = stimuli._write_index
+    real_index = stimuli_run.write_index
 
     def on_row(entry, what):
         if where == "after a row":
@@ -311,12 +312,12 @@ def test_interrupt_cancels_and_keeps_the_index_consistent(data, scratch, tmp_pat
         cancelled.append(ref)
         return real_cancel(ref, *a, **k)
 
-    monkeypatch.setattr(stimuli, "_write_index", write_index)
+    monkeypatch.setattr(stimuli_run, "write_index", write_index)
     monkeypatch.setattr(ray, "cancel", cancel)
     with pytest.raises(KeyboardInterrupt):
         stimuli.make_stimuli(manifest, out, settings, on_row=on_row, engine="ray",
                              ray=RaySettings(workers=2))
-    monkeypatch.setattr(stimuli, "_write_index", real_index)
+    monkeypatch.setattr(stimuli_run, "write_index", real_index)
     monkeypatch.setattr(ray, "cancel", real_cancel)
     assert bool(cut) == (where == "inside the index write")
     # the running row (huge) was cancelled, its worker killed: its result is no video
@@ -336,7 +337,7 @@ def test_interrupt_cancels_and_keeps_the_index_consistent(data, scratch, tmp_pat
 
 def test_egl_device_for_cuda():
     from liptorch.errors import RenderError
-    from liptorch.media.ray_engine import egl_device_for_cuda
+    from liptorch.stimuli.egl import egl_device_for_cuda
 
     # EGL's order is not CUDA's: Mesa's software device first, then the GPUs in another order
     devices = [None, 1, 0, 2]

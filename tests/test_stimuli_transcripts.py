@@ -300,7 +300,7 @@ def test_old_manifest_resumes_unchanged(tmp_path):
     manifest's rows keep their inputs checksum (so nothing is re-made), and so do the same rows
     under a header with the transcript columns left empty.  The inputs are arbitrary bytes: a
     row that were re-made would fail on them."""
-    from liptorch.media.stimuli import StimuliSettings, VideoSettings, make_stimuli
+    from liptorch.stimuli import StimuliSettings, VideoSettings, make_stimuli
 
     (tmp_path / "frames.npz").write_bytes(b"old frames bytes\n")
     (tmp_path / "a.wav").write_bytes(b"old wav bytes\n")
@@ -335,7 +335,7 @@ def test_manifest_header_errors(tmp_path):
     """Transcript columns after the eight, in any order, once each; anything else is the
     run's one error naming the header."""
     from liptorch.errors import ConfigError
-    from liptorch.media.stimuli import read_manifest
+    from liptorch.stimuli.manifest import read_manifest
 
     ok = _write_manifest(tmp_path / "ok.csv", [["r", "f.npz", "", "", "", "", "video-only", "",
                                                 "x.TextGrid", "phones"]],
@@ -372,8 +372,9 @@ def test_speak_settings_are_in_the_inputs_checksum(files, tmp_path, monkeypatch)
     the frames file it is given (the skip logic is what is tested here, not the video)."""
     import json
 
-    import liptorch.media.stimuli as stimuli
-    from liptorch.media.stimulus import VideoResult
+    import liptorch.stimuli as stimuli
+    import liptorch.stimuli.run as stimuli_run
+    from liptorch.stimuli.one_video import VideoResult
     from liptorch.speaking.utterance import SpeakSettings
 
     given = []
@@ -384,7 +385,7 @@ def test_speak_settings_are_in_the_inputs_checksum(files, tmp_path, monkeypatch)
         return VideoResult(path, ff.n_frames, ff.fps, ff.n_frames / float(ff.fps), None,
                            ff.n_frames, 0.0, 0.0, [])
 
-    monkeypatch.setattr(stimuli, "render_video", fake_render)
+    monkeypatch.setattr(stimuli_run, "render_video", fake_render)
     manifest = _write_manifest(files / "one.csv", [_row("r", "ba.TextGrid",
                                                         condition="video-only")])
     table = tmp_path / "visemes.json"

@@ -1,7 +1,7 @@
 """``liptorch render``: a frames file (``liptorch-frames/1``) to a stimulus video.
 
 ``--fps`` other than the file's rate resamples the animation by nearest time (frames repeated or
-dropped, never interpolated; see :mod:`liptorch.media.stimuli`).  ``.mov`` output carries PCM audio,
+dropped, never interpolated; see :mod:`liptorch.stimuli.one_video`).  ``.mov`` output carries PCM audio,
 ``.mp4`` AAC.  A render error stops the video and names the frame; nothing is left at the
 output path (atomic output).
 """
@@ -55,7 +55,7 @@ def run(a) -> None:
     from ..io.outputs import check_output_dir, check_output_file, write_text_atomic
     from ..io.rates import parse_fps
     from ..video.audio import MAX_AUDIO_OFFSET_MS
-    from ..media.stimulus import VideoSettings, output_frame_map, render_video
+    from ..stimuli.one_video import VideoSettings, output_frame_map, render_video
 
     if a.output is None and a.png_dir is None:
         raise ConfigError("output: expected -o out.mp4 / out.mov or --png-dir DIR, got neither")

@@ -1,18 +1,24 @@
 """``liptorch stimuli``: every row of a manifest CSV to a stimulus video (see
-:mod:`liptorch.media.stimuli` for the manifest columns, the conditions and ``index.csv``).
+:mod:`liptorch.stimuli.manifest` for the manifest columns, the conditions and ``index.csv``).
 
 Rows may give a transcript (a TextGrid or ``.pho``) instead of coeffs, and blend two
 transcripts into a visual continuum step (the ``transcript``, ``tier`` and ``blend`` columns);
 ``--speech-fps``, ``--rest``, ``--visemes`` and ``--synth-seed`` are ``liptorch speak``'s
 options for those rows.
 
-``--engine ray`` renders the rows as Ray tasks (:mod:`liptorch.media.ray_engine`): on the cluster
+``--engine ray`` renders the rows as Ray tasks (:mod:`liptorch.stimuli.ray`): on the cluster
 at ``--ray-address HOST:PORT`` (``ray start --head`` there), or on a local Ray runtime with
 ``--workers`` CPUs; the same videos, index.csv and resume as the serial engine (the default).
 One progress bar counts the videos, with the frames rendered so far beside it.
 
 Failed rows are printed (one line each, on stdout) and recorded in index.csv; the other rows are still
 made; the exit status is 2 when any row failed.  A re-run skips the rows already made.
+
+Stopped at any point (Ctrl-C, SIGTERM; exit 130/143), or with its Ray cluster lost (exit 2, one
+line: ``error: the Ray cluster at HOST:PORT was lost (head raylet died); 1 made, 3 failed, 2 not
+run; run again to resume``), the command leaves ``index.csv`` in the output folder listing every
+manifest row (``ok``, ``error`` or ``not-run``) and exactly the finished videos in the folder,
+even when the signal lands before the run began (:mod:`liptorch.stimuli.run`).
 """
 from __future__ import annotations
 
@@ -59,13 +65,26 @@ def add_parser(sub) -> None:
 
 
 def run(a) -> None:
+    from ..io.outputs import Terminated
+    from ..stimuli.index import write_start_index
+
+    started = []
+    try:
+        _make(a, started)
+    except (KeyboardInterrupt, Terminated):  # stopped before the run began: index.csv all the same
+        if not started:
+            write_start_index(a.manifest, a.output)
+        raise
+
+
+def _make(a, started: list) -> None:
     from tqdm import tqdm
 
     from ..io.outputs import check_output_dir
     from ..io.rates import parse_fps
     from ..errors import ConfigError, LiptorchError
-    from ..media.stimuli import StimuliSettings, VideoSettings, make_stimuli, read_manifest
     from ..speaking.utterance import SpeakSettings
+    from ..stimuli import StimuliSettings, VideoSettings, make_stimuli, read_manifest
     from ._common import check_seed
 
     check_output_dir(a.output, arg="-o/--output")
@@ -76,25 +95,7 @@ def run(a) -> None:
         raise ConfigError(f"--visemes: expected an existing JSON file, got {a.visemes!r}")
     speak = SpeakSettings(fps=parse_fps(a.speech_fps, "--speech-fps"), rest=a.rest,
                           visemes=a.visemes, synth_seed=check_seed("--synth-seed", a.synth_seed))
-    ray = None
-    if a.engine == "ray":
-        from ..media.ray_engine import RaySettings
-
-        try:
-            ray = RaySettings(address=a.ray_address, workers=a.workers,
-                              max_retries=a.max_retries, gpus_per_row=a.gpus_per_row)
-        except ConfigError as exc:  # name the option, not the field
-            field, _, rest = str(exc).partition(":")
-            raise ConfigError(f"--{'ray-address' if field == 'address' else field.replace('_', '-')}:"
-                              f"{rest}") from None
-    else:
-        for flag, value, default in (("--ray-address", a.ray_address, None),
-                                     ("--workers", a.workers, None),
-                                     ("--max-retries", a.max_retries, 2),
-                                     ("--gpus-per-row", a.gpus_per_row, 0.0)):
-            if value != default:
-                raise ConfigError(f"{flag}: expected it with --engine ray, got {flag} {value} "
-                                  f"with --engine {a.engine}")
+    ray = _ray_settings(a)
     n_rows = len(read_manifest(a.manifest))
     bar = _SetBar(tqdm(total=n_rows, desc="stimuli", unit="video", disable=None))
 
@@ -105,13 +106,14 @@ def run(a) -> None:
         elif what == "skipped":
             tqdm.write(f"skipped {entry.name}: done ({entry.file}, sha256 {entry.sha256[:12]})")
         else:
-            tqdm.write(f"made {entry.file}: {entry.frames} frames at {entry.fps} fps, "
+            tqdm.write(f"made {entry.file}: {entry.frame_count} frames at {entry.fps} fps, "
                        f"{entry.duration_s} s, {entry.condition}")
 
     try:
         res = make_stimuli(a.manifest, a.output, StimuliSettings(video=video, speak=speak,
                                                                   dictionary=a.dictionary),
-                           on_row=on_row, progress_factory=bar.frames, engine=a.engine, ray=ray)
+                           on_row=on_row, progress_factory=bar.frames, engine=a.engine, ray=ray,
+                           on_start=started.append)
     finally:
         bar.close()
     print(f"{res.index_path}: {len(res.made)} made, {len(res.skipped)} skipped, "
@@ -120,6 +122,31 @@ def run(a) -> None:
         raise LiptorchError(f"stimuli: {len(res.failed)} of {len(res.rows)} rows failed "
                             f"({', '.join(n or '(no name)' for n in res.failed)}); see "
                             f"{res.index_path}")
+
+
+def _ray_settings(a):
+    """``--engine ray``'s RaySettings (None for the serial engine, whose Ray options are
+    refused); a bad value names its option."""
+    from ..errors import ConfigError
+
+    if a.engine == "ray":
+        from ..stimuli.ray import RaySettings
+
+        try:
+            return RaySettings(address=a.ray_address, workers=a.workers,
+                               max_retries=a.max_retries, gpus_per_row=a.gpus_per_row)
+        except ConfigError as exc:  # name the option, not the field
+            field, _, rest = str(exc).partition(":")
+            raise ConfigError(f"--{'ray-address' if field == 'address' else field.replace('_', '-')}:"
+                              f"{rest}") from None
+    for flag, value, default in (("--ray-address", a.ray_address, None),
+                                 ("--workers", a.workers, None),
+                                 ("--max-retries", a.max_retries, 2),
+                                 ("--gpus-per-row", a.gpus_per_row, 0.0)):
+        if value != default:
+            raise ConfigError(f"{flag}: expected it with --engine ray, got {flag} {value} "
+                              f"with --engine {a.engine}")
+    return None
 
 
 class _SetBar:

@@ -1,4 +1,18 @@
-"""One stimulus video: a frames file rendered and encoded (camera, fps, audio, conditions)."""
+"""One stimulus video: a frames file rendered and encoded (camera, fps, audio, conditions):
+:func:`render_video`, the step every row of a stimulus set goes through
+(:mod:`liptorch.stimuli`), and ``liptorch render``.
+
+Timing
+------
+Video frame ``j`` is shown at ``j / fps`` s (:mod:`liptorch.video.writer`).  With the file's own rate
+(``VideoSettings.fps`` None) video frame ``j`` is animation frame ``j``.  With another rate the
+animation is **resampled by nearest time**: video frame ``j`` (at ``t_j = j / fps`` after the
+first frame) shows the animation frame ``k`` whose ``time[k] − time[0]`` is nearest to ``t_j``
+(the earlier one on a tie), for ``j = 0 .. round(T · fps / fps_file) − 1`` (the same duration;
+frames are repeated or dropped, never interpolated, so every shown mouth is a real model
+frame).  The audio's sample 0 plays at ``audio_offset_ms`` after video frame 0 (positive: the
+audio lags), exactly as :class:`liptorch.video.writer.VideoWriter` lays it out.
+"""
 from __future__ import annotations
 
 import logging
@@ -165,26 +179,8 @@ def _replace_png_dir(tmp_dir: Path, target: Path, n: int) -> list[Path]:
     return paths
 
 
-def render_video(frames_file: FramesFile | str | os.PathLike, out_path: str | os.PathLike | None,
-                 settings: VideoSettings | None = None,
-                 progress: Callable[[int], None] | None = None) -> VideoResult:
-    """Render a frames file to ``out_path`` (``.mp4`` H.264 + AAC, or ``.mov`` H.264 + PCM).
-
-    ``frames_file``: a :class:`~liptorch.speaking.framesfile.FramesFile` or its path.  ``out_path`` may be
-    None when ``settings.png_dir`` is set (PNGs only).  ``progress(n)`` is called after every
-    ``n`` frames.  A :class:`RenderError` (naming the frame) stops the video: nothing appears at
-    ``out_path`` (atomic output) and a PNG sequence is not touched either.
-    """
-    import shutil
-    import tempfile
-
-    from ..render.compose import Composer
-    from ..render.renderer import FaceRenderer, RenderSettings
-    from ..video.writer import VideoWriter
-
-    s = settings if settings is not None else VideoSettings()
-    if not isinstance(s, VideoSettings):
-        raise ConfigError(f"settings: expected a VideoSettings, got {type(s).__name__}")
+def _check_outputs(s: VideoSettings, out_path) -> None:
+    """The settings and output paths of :func:`render_video` (ConfigError naming them)."""
     if out_path is None and s.png_dir is None:
         raise ConfigError("out_path: expected a .mp4/.mov path (or settings.png_dir), got None")
     if s.width % 2 or s.height % 2:
@@ -196,31 +192,84 @@ def render_video(frames_file: FramesFile | str | os.PathLike, out_path: str | os
         check_output_dir(s.png_dir, arg="png_dir")
         if out_path is not None and Path(s.png_dir).resolve() == Path(out_path).resolve():
             raise ConfigError(f"png_dir: expected another path than the video, got {s.png_dir}")
-    ff = _as_frames(frames_file)
-    fps_out = s.fps if s.fps is not None else ff.fps
+
+
+def _video_frames(s: VideoSettings, ff: FramesFile, fps_out: Fraction) -> np.ndarray:
+    """The animation frame of every video frame (the static frame throughout for
+    ``static_frame``), checked against :data:`MAX_FRAMES`."""
     frame_map = output_frame_map(ff.time, ff.fps, fps_out)
     if s.static_frame is not None:
         if s.static_frame >= ff.n_frames:
             raise ConfigError(f"static_frame: expected a frame in 0..{ff.n_frames - 1}, "
                               f"got {s.static_frame}")
         frame_map = np.full(len(frame_map), s.static_frame, dtype=np.int64)
-    resampled = s.static_frame is not None or fps_out != ff.fps
+    n = len(frame_map)
+    if n > MAX_FRAMES:
+        raise ConfigError(f"fps: {fps_out} fps makes {n} video frames of the {ff.n_frames} "
+                          f"animation frames, more than the limit of {MAX_FRAMES}")
+    return frame_map
+
+
+def render_video(frames_file: FramesFile | str | os.PathLike, out_path: str | os.PathLike | None,
+                 settings: VideoSettings | None = None,
+                 progress: Callable[[int], None] | None = None) -> VideoResult:
+    """Render a frames file to ``out_path`` (``.mp4`` H.264 + AAC, or ``.mov`` H.264 + PCM).
+
+    ``frames_file``: a :class:`~liptorch.speaking.framesfile.FramesFile` or its path.  ``out_path`` may be
+    None when ``settings.png_dir`` is set (PNGs only).  ``progress(n)`` is called after every
+    ``n`` frames.  A :class:`RenderError` (naming the frame) stops the video: nothing appears at
+    ``out_path`` (atomic output) and a PNG sequence is not touched either.
+    """
+    from ..render.compose import Composer
+    from ..render.renderer import RenderSettings
+
+    s = settings if settings is not None else VideoSettings()
+    if not isinstance(s, VideoSettings):
+        raise ConfigError(f"settings: expected a VideoSettings, got {type(s).__name__}")
+    _check_outputs(s, out_path)
+    ff = _as_frames(frames_file)
+    fps_out = s.fps if s.fps is not None else ff.fps
+    frame_map = _video_frames(s, ff, fps_out)
     composer = Composer(ff)
     center, radius = composer.framing(s.framing)
     rs = RenderSettings(width=s.width, height=s.height, camera=s.camera, target_center=center,
                         target_radius=radius, antialias=s.antialias,
                         elevation_deg=s.elevation_deg)
     n = len(frame_map)
-    if n > MAX_FRAMES:
-        raise ConfigError(f"fps: {fps_out} fps makes {n} video frames of the {ff.n_frames} "
-                          f"animation frames, more than the limit of {MAX_FRAMES}")
     duration = float(Fraction(n) / fps_out)
     if s.audio is not None and out_path is not None and s.audio_offset_ms / 1000.0 >= duration:
         raise ConfigError(f"audio_offset_ms: {s.audio_offset_ms:g} ms starts the audio at or "
                           f"after the end of the {duration:.3f} s video")
+    t0 = time.perf_counter()
+    resampled = s.static_frame is not None or fps_out != ff.fps
+    pngs = _render_frames(composer, rs, s, frame_map, out_path, fps_out, duration, resampled,
+                          progress)
+    dt = time.perf_counter() - t0
+    result = VideoResult(path=None if out_path is None else Path(out_path), frames=n, fps=fps_out,
+                         duration_s=float(Fraction(n) / fps_out),
+                         audio_offset_ms=None if s.audio is None or out_path is None
+                         else float(s.audio_offset_ms),
+                         source_frames=ff.n_frames, render_s=dt, render_fps=n / max(dt, 1e-9),
+                         png_paths=pngs)
+    log.info("rendered %d frames (%s fps) in %.2f s (%.1f frames/s) to %s", n, fps_out, dt,
+             result.render_fps, out_path if out_path is not None else s.png_dir)
+    return result
+
+
+def _render_frames(composer, rs, s: VideoSettings, frame_map: np.ndarray, out_path,
+                   fps_out: Fraction, duration: float, resampled: bool,
+                   progress: Callable[[int], None] | None) -> list[Path]:
+    """Render every video frame of ``frame_map`` into the video writer (and the PNG sequence);
+    returns the PNG paths (empty without ``png_dir``)."""
+    import shutil
+    import tempfile
+
     from PIL import Image
 
-    t0 = time.perf_counter()
+    from ..render.renderer import FaceRenderer
+    from ..video.writer import VideoWriter
+
+    n = len(frame_map)
     with ExitStack() as stack:
         png_tmp = None
         if s.png_dir is not None:  # a hidden temporary folder (fileio's), removed on any failure
@@ -256,14 +305,4 @@ def render_video(frames_file: FramesFile | str | os.PathLike, out_path: str | os
                 progress(1)
         if writer is not None:
             writer.close()  # the video is in place before the PNGs replace an older sequence
-        pngs = _replace_png_dir(png_tmp, Path(s.png_dir), n) if png_tmp is not None else []
-    dt = time.perf_counter() - t0
-    result = VideoResult(path=None if out_path is None else Path(out_path), frames=n, fps=fps_out,
-                         duration_s=float(Fraction(n) / fps_out),
-                         audio_offset_ms=None if s.audio is None or out_path is None
-                         else float(s.audio_offset_ms),
-                         source_frames=ff.n_frames, render_s=dt, render_fps=n / max(dt, 1e-9),
-                         png_paths=pngs)
-    log.info("rendered %d frames (%s fps) in %.2f s (%.1f frames/s) to %s", n, fps_out, dt,
-             result.render_fps, out_path if out_path is not None else s.png_dir)
-    return result
+        return _replace_png_dir(png_tmp, Path(s.png_dir), n) if png_tmp is not None else []
