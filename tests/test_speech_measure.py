@@ -135,11 +135,30 @@ def test_gap_and_width_in_any_axis_frame():
     moved, ax = rotated(lips, AXIS, seed=3)
     for L, A in ((lips, AXIS), (moved, ax)):
         assert middle_gap_mm(L, lip, A) == pytest.approx([2.5], abs=1e-9)
-        # the extreme lateral vertices: (-22, 0.3, 0) and (22, 0, 0) (or (22, 0, -1): same x)
+        # each corner section holds two vertices of the same lateral coordinate: left
+        # (-22, 0.3, 0) = vertex 0 and (-22, 0, -1) = 1, right (22, 0, 0) and (22, 0, -1); the
+        # tie rule (the lowest index within 1e-9 mm of the extreme) takes the depth-0 ones,
+        # whatever the rotation's last bits
         w = mouth_width_mm(L, lip, A)
-        assert w[0] in (pytest.approx(np.hypot(44.0, 0.3)),
-                        pytest.approx(np.sqrt(44 ** 2 + 0.09 + 1)))
+        assert w[0] == pytest.approx(np.hypot(44.0, 0.3), abs=1e-9)
         assert aperture_mm(L, lip, faces, A) == pytest.approx([2.5], abs=1e-9)
+
+
+def test_width_ties_go_to_the_lowest_index():
+    """The tie rule itself: vertices within 1e-9 mm of the extreme lateral coordinate tie and
+    the lowest index wins; one 1e-6 mm beyond the others wins alone (probe: argmin/argmax in
+    place of the rule picks the vertex whose rounding happens to be least)."""
+    from liptorch.speech.measure import first_within
+
+    lips, lip, _, _ = template(gap=2.5)
+    lips[1, 0] -= 5e-10  # vertex 1 (-20, 0, -1) a hair beyond vertex 0 (-20, 0, 0): still a tie
+    lips[0, 1] = 0.3
+    assert mouth_width_mm(lips, lip, AXIS) == pytest.approx([np.hypot(40.0, 0.3)], abs=1e-8)
+    lips[1, 0] -= 1e-6  # now clearly the extreme: it is the left corner (depth -1)
+    expected = np.sqrt((40.0 + 1e-6 + 5e-10) ** 2 + 1.0)
+    assert mouth_width_mm(lips, lip, AXIS) == pytest.approx([expected], abs=1e-8)
+    vals = np.array([[3.0, 1.0, 1.0 + 1e-12, 2.0], [1.0 + 1e-12, 5.0, 1.0, 1.0]])
+    assert first_within(vals, vals.min(axis=1)).tolist() == [1, 0]
 
 
 def test_width_follows_the_corners():

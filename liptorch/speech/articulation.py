@@ -16,8 +16,8 @@ import numpy as np
 from ..errors import FrameInputError
 from ..settings import check_bool, check_float
 from .errors import TranscriptError
-from .measure import (OVERLAP_BIN_MM, aperture_mm, lip_arrays, middle_gap_mm, mouth_width_mm,
-                      overlap_binned_mm, overlap_interpolated_mm)
+from .measure import (OVERLAP_BIN_MM, aperture_mm, first_within, lip_arrays, middle_gap_mm,
+                      mouth_width_mm, overlap_binned_mm, overlap_interpolated_mm)
 from .phonesets import SILENCE, detect_phoneset, normalise_ipa, strip_stress, visemes
 from .transcripts import Transcript
 
@@ -202,7 +202,8 @@ def evaluate_articulation(transcript: Transcript, lips, lip, faces, axis, region
     oi = overlap_interpolated_mm(a, lip, faces, axis, reg, vis)
 
     def at(label, start, end, line, ok):
-        k = int(np.argmin(np.abs(tt - 0.5 * (start + end))))
+        dist = np.abs(tt - 0.5 * (start + end))[None, :]  # the nearest frame; the earlier on a tie
+        k = int(first_within(dist, dist.min(axis=1))[0])
         g = float(gap[k])
         return PhoneMeasure(label, start, end, line, k, g, float(ap[k]), float(width[k]),
                             ok(g) if ok else None)

@@ -287,14 +287,31 @@ def contact_line_gap_mm(lips, lip, axis, region, section,
     return out
 
 
+#: lateral coordinates (mm) or times (s) this close to an extreme count as tied with it
+TIE_TOLERANCE = 1e-9
+
+
+def first_within(values: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """``(T,)`` per row of ``values (T, M)`` the lowest column whose value is within
+    :data:`TIE_TOLERANCE` of ``target (T,)`` (each row's extreme): the tie rule of the
+    measures, so that which of two equal extremes wins never depends on the last bit of a
+    rotation's rounding (which differs between CPUs and BLAS builds)."""
+    return np.argmax(np.abs(values - target[:, None]) <= TIE_TOLERANCE, axis=1)
+
+
 def mouth_width_mm(lips, lip, axis, region=None, visible_only: bool = False) -> np.ndarray:
     """(T,) corner to corner: the distance between the lip vertices of least and greatest
-    lateral coordinate, mm."""
+    lateral coordinate, mm.
+
+    Ties (a corner section holds several vertices of the same lateral coordinate): on each
+    side the vertex of the **lowest index** among those within :data:`TIE_TOLERANCE` (1e-9 mm)
+    of the extreme is the corner (:func:`first_within`), on every CPU."""
     a, _, reg, o, _, side = lip_arrays(lips, lip, axis, region)
     sel = np.flatnonzero(_visible(reg, visible_only, a.shape[1]))
     lat = (a[:, sel] - o) @ side
     t = np.arange(a.shape[0])
-    left, right = sel[lat.argmin(axis=1)], sel[lat.argmax(axis=1)]
+    left = sel[first_within(lat, lat.min(axis=1))]
+    right = sel[first_within(lat, lat.max(axis=1))]
     return np.linalg.norm(a[t, right] - a[t, left], axis=-1)
 
 
