@@ -587,8 +587,7 @@ def test_animate_sigterm_leaves_no_output(rig, tmp_path):
         t0 = time.monotonic()
         while "read " not in log.read_text() and time.monotonic() - t0 < 60:
             assert proc.poll() is None, log.read_text()
-            time.sleep(0.02)
-        time.sleep(0.3)
+            time.sleep(0.02)  # a poll of the log, not a wait for time: SIGTERM once it was read
         proc.send_signal(signal.SIGTERM)
         proc.wait(timeout=60)
     lines = [ln for ln in log.read_text().splitlines() if not ln.startswith("INFO ")]
@@ -597,27 +596,99 @@ def test_animate_sigterm_leaves_no_output(rig, tmp_path):
     assert list(o.iterdir()) == []
 
 
+def _spawn_logged(args, cwd, log_path: Path):
+    """``liptorch -v ARGS`` with stderr into ``log_path`` (read while it runs)."""
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    with open(log_path, "w") as err:
+        return subprocess.Popen([sys.executable, "-m", "liptorch.cli", "-v", *map(str, args)],
+                                cwd=cwd, env=env, stdout=subprocess.DEVNULL, stderr=err)
+
+
+def _wait_for_line(log_path: Path, text: str, proc, timeout=240.0) -> None:
+    """Until the product reports ``text`` (an INFO line of ``liptorch -v``): an event, polled,
+    never a guess of how long something takes."""
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        if text in log_path.read_text():
+            return
+        if proc.poll() is not None:
+            pytest.fail(f"finished before {text!r}: {log_path.read_text()[-2000:]}")
+        time.sleep(0.01)
+    proc.kill()
+    pytest.fail(f"{text!r} never reported: {log_path.read_text()[-2000:]}")
+
+
+#: where SIGINT is sent: right after the product reports these points (the run docstring of
+#: liptorch.stimuli.run lists them); the signal then lands anywhere shortly after
+SIGINT_POINTS = ["started: ", "row a: rendering", "row a: made, index rewritten",
+                 "row b: rendering", "row c: made, index rewritten"]
+
+
 def test_stimuli_sigint_keeps_the_index_consistent(rig, tmp_path, gl):
+    """SIGINT at five reported points of a run (all five runs at once): exit 130, one line, and
+    index.csv exists, lists every manifest row once (ok or not-run) and exactly the videos in
+    the folder with their sha256; no temporary is left; a re-run makes the rest.  Probe: with
+    the index written through atomic_path (which refuses to complete once a signal was noted)
+    the runs signalled before the first row is indexed leave no index.csv."""
     import csv
     import hashlib
 
     f = str(rig["dir"] / "frames.npz")
+    names = list("abcdefgh")
     m = _manifest(tmp_path / "m.csv", [[n, f, "", "", "", "", "video-only", ""]
-                                       for n in "abcdefgh"])  # enough rows to be caught mid-set
+                                       for n in names])  # enough rows to be caught mid-set
+    runs = []
+    for k, point in enumerate(SIGINT_POINTS):
+        o = tmp_path / f"o{k}"
+        log = tmp_path / f"err{k}.txt"
+        runs.append((point, o, log, _spawn_logged(["stimuli", m, "-o", o, "--size", "32x24",
+                                                   "--fps", "1000"], tmp_path, log)))
+    for point, o, log, proc in runs:
+        _wait_for_line(log, point, proc)
+        proc.send_signal(signal.SIGINT)
+    for point, o, log, proc in runs:
+        proc.wait(timeout=120)
+        text = log.read_text()
+        lines = [ln for ln in text.splitlines() if not ln.startswith("INFO ")]
+        assert proc.returncode == 130, (point, text[-2000:])
+        assert len(lines) == 1 and lines[0].startswith("error: interrupted"), (point, lines)
+        with open(o / "index.csv", newline="") as fh:
+            idx = list(csv.DictReader(fh))
+        assert [r["name"] for r in idx] == names, point
+        assert all(r["status"] in ("ok", "not-run") for r in idx), (point, idx)
+        ok = [r for r in idx if r["status"] == "ok"]
+        for r in ok:  # every row the index calls made is there, with the recorded bytes
+            assert hashlib.sha256((o / r["file"]).read_bytes()).hexdigest() == r["sha256"]
+        assert sorted(p.name for p in o.glob("*.mp4")) == sorted(r["file"] for r in ok), point
+        assert not [p.name for p in o.iterdir() if ".tmp-" in p.name], point
+        if point.endswith("made, index rewritten"):  # the row reported made stays made
+            assert point.split()[1].rstrip(":") in {r["name"] for r in ok}, (point, idx)
+    point, o, log, _ = runs[3]  # a re-run resumes: the made rows are skipped, the rest made
+    again = _spawn(["stimuli", m, "-o", o, "--size", "32x24", "--fps", "1000"], tmp_path)
+    out, err = again.communicate(timeout=600)
+    assert again.returncode == 0, err
+    with open(o / "index.csv", newline="") as fh:
+        assert [r["status"] for r in csv.DictReader(fh)] == ["ok"] * len(names)
+
+
+def test_stimuli_sigint_before_the_run_began_writes_the_index(rig, tmp_path, monkeypatch):
+    """An interrupt that lands before the run has written its first index (here: in its
+    constructor) still leaves index.csv: every row not-run, the old index's ok rows kept.
+    Probe: without the CLI's fallback (write_start_index) there is no index.csv."""
+    import csv
+
+    import liptorch.stimuli.make as make
+
+    f = str(rig["dir"] / "frames.npz")
+    m = _manifest(tmp_path / "m.csv", [[n, f, "", "", "", "", "video-only", ""] for n in "ab"])
     o = tmp_path / "o"
-    o.mkdir()
-    proc = _spawn(["stimuli", m, "-o", o, "--size", "32x24", "--fps", "1000"], tmp_path)
-    t0 = time.monotonic()  # wait until the first row is made and the second under way
-    while not (o / "a.mp4").exists() and time.monotonic() - t0 < 120:
-        assert proc.poll() is None, proc.communicate()
-        time.sleep(0.02)
-    _wait_for_temp(o, proc)
-    proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 130 and len(err.splitlines()) == 1 and "Traceback" not in err, err
+
+    def interrupted(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(make, "Run", interrupted)
+    assert main(["stimuli", str(m), "-o", str(o), "--size", "32x24"]) == 130
     with open(o / "index.csv", newline="") as fh:
         idx = list(csv.DictReader(fh))
-    assert idx and all(r["status"] == "ok" for r in idx)
-    for r in idx:  # every row the index calls made is there, with the recorded bytes
-        assert hashlib.sha256((o / r["file"]).read_bytes()).hexdigest() == r["sha256"]
-    assert sorted(p.name for p in o.glob("*.mp4")) == sorted(r["file"] for r in idx)
+    assert [(r["name"], r["status"]) for r in idx] == [("a", "not-run"), ("b", "not-run")]
+    assert sorted(p.name for p in o.iterdir()) == ["index.csv"]
