@@ -177,6 +177,8 @@ CONTOUR_CASES = {
                                           inner_lower=analytic_contours_doc(gap=8.0)["inner_upper"])).encode(),
     "texture_inf": json.dumps(_doc(texture={"theta_range_deg": [-1e999, 1e999], "z_range_mm": [-100, 100]})).encode(),
     "texture_list": json.dumps(_doc(texture=[1, 2])).encode(),
+    "texture_z_zero_width": json.dumps(_doc(texture={"theta_range_deg": [-90, 90],
+                                                     "z_range_mm": [0, 1e-300]})).encode(),
     "points_dicts": json.dumps(_doc(outer_lower=[{"x": 1}] * 5)).encode(),
     "format_missing": json.dumps({k: v for k, v in _doc().items() if k != "format"}).encode(),
 }
@@ -200,6 +202,9 @@ MESH_CASES = {
     "binary_stl_huge_count.stl": b"\0" * 80 + struct.pack("<I", 10 ** 9) + b"\0" * 100,
     "wrong_suffix.txt": _ply(TET_V, TET_F),
     "folder.ply": None,  # a directory
+    # a face mesh in metres read as mm: it says so and how to say its units
+    "metres.ply": _ply((trimesh.creation.icosphere(subdivisions=2, radius=0.08).vertices).tolist(),
+                       trimesh.creation.icosphere(subdivisions=2).faces.tolist()),
 }
 
 
@@ -370,7 +375,11 @@ def _cases(base: Path, work: Path) -> list[tuple[str, list[str], dict[str, bytes
                  "faces_float": _npz_bytes(faces=np.zeros((2, 3)), neutral=np.zeros((3, 3)),
                                            identity_modes=np.zeros((1, 3, 3)), expression_modes=np.zeros((1, 3, 3)),
                                            expression_names=np.array(["a"]), landmarks68=np.zeros(68, np.int64),
-                                           regions=np.array([[0, 3]]), region_names=np.array(["face"]))}
+                                           regions=np.array([[0, 3]]), region_names=np.array(["face"])),
+                 "names_0d": _npz_bytes(faces=np.zeros((2, 3), np.int64), neutral=np.zeros((3, 3)),
+                                        identity_modes=np.zeros((1, 3, 3)), expression_modes=np.zeros((1, 3, 3)),
+                                        expression_names=np.array("a"), landmarks68=np.zeros(68, np.int64),
+                                        regions=np.array([[0, 3]]), region_names=np.array(["face"]))}
     for name, data in ict_bytes.items():
         cases.append((f"ict-npz-{name}", ["ict", "--npz", "{IN}", "-o", "{OUT}/face"], {"m.npz": data}))
     # export
@@ -539,3 +548,43 @@ def test_synth_whose_last_output_fails_writes_none(tmp_path, monkeypatch, capsys
     assert main(["synth", "--seed", "2", "--postures", "2", "-o", str(tmp_path / "a" / "spk")]) == 2
     assert capsys.readouterr().err.startswith("error: postures:")
     assert _listing(tmp_path) == []  # nor the folders it created
+
+
+def test_the_last_bad_inputs_say_what_is_wrong(base, tmp_path, capsys):
+    """The four inputs a held-out fuzz still let through, each with its own words: an ICT
+    model whose expression names are a 0-d array, a texture z range 1e-300 mm wide, and a mesh
+    in metres (scan without --units says so; --units m and --units auto read it; fit spells it
+    --units too, --scan-units kept as its alias).  Probe: without the checks the first is a
+    TypeError traceback, the second is accepted and the third says "expected at least a 2 × 2
+    grid"."""
+    from liptorch.cli import build_parser
+
+    m = tmp_path / "m.npz"
+    m.write_bytes(_cases_by_id(base, tmp_path)["ict-npz-names_0d"][2]["m.npz"])
+    assert main(["ict", "--npz", str(m), "-o", str(tmp_path / "face")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "expression_names must be a 1-D array of names, got shape ()" in err and "\n" not in err
+    c = tmp_path / "c.json"
+    c.write_bytes(CONTOUR_CASES["texture_z_zero_width"])
+    assert main(["lips", "--contours", str(c), "-o", str(tmp_path / "l.ply")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "texture: expected ranges at least 0.001° and 0.001 mm wide" in err and "\n" not in err
+    mesh = tmp_path / "metres.ply"
+    mesh.write_bytes(MESH_CASES["metres.ply"])
+    scan = ["scan", str(mesh), "--dtheta-deg", "4", "--dz-mm", "4", "--noise-mm", "0"]
+    assert main([*scan, "-o", str(tmp_path / "r.npz")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "looks like metres" in err and "--units m" in err and "\n" not in err, err
+    assert not (tmp_path / "r.npz").exists()
+    for units in ("m", "auto"):
+        assert main([*scan, "--units", units, "-o", str(tmp_path / f"r_{units}.npz")]) == 0
+        with np.load(tmp_path / f"r_{units}.npz") as z:  # an 80 mm ball: the rays hit at 80 mm
+            assert np.nanmax(z["r"]) == pytest.approx(80.0, abs=1.0)
+    p = build_parser()
+    for flag in ("--units", "--scan-units"):
+        a = p.parse_args(["fit", "--scan", "s.ply", "--contours", "c.json", "-o", "s.pt", flag, "cm"])
+        assert a.scan_units == "cm"
+
+
+def _cases_by_id(base, work):
+    return {c[0]: c for c in _cases(base, work)}

@@ -448,6 +448,29 @@ def test_render_refuses_bad_arguments(rig, out, capsys, tmp_path):
         expect_refused(base + args, capsys, out, *words)
 
 
+def test_render_truncated_wav_warns_and_pads(rig, tmp_path, capsys, caplog, gl):
+    """A WAV cut off mid-data (its header declares 1 s, the file holds 0.1 s): rendered with
+    one warning line naming the truncation, the missing samples padded with silence (the
+    documented padding; the video itself is the same as with the complete file's first 0.1 s).
+    Probe: without the check the run is silent (no warning line)."""
+    import soundfile
+
+    from liptorch.video.audio import wav_declared_frames
+
+    full = tmp_path / "full.wav"
+    soundfile.write(full, np.full(16000, 0.25, np.float32), 16000, subtype="PCM_16")
+    cut = tmp_path / "cut.wav"
+    cut.write_bytes(full.read_bytes()[:44 + 2 * 1600])
+    assert wav_declared_frames(cut) == (16000, 1600) and wav_declared_frames(full) == (16000, 16000)
+    o = tmp_path / "v.mp4"
+    assert main(["render", str(rig["dir"] / "frames.npz"), "-o", str(o), "--size", "32x24",
+                 "--audio", str(cut)]) == 0
+    assert not capsys.readouterr().err.strip()  # no error; the warning is logged (one line)
+    warned = [r.getMessage() for r in caplog.records if r.levelname == "WARNING"]
+    assert len(warned) == 1 and "is truncated" in warned[0] and "padded with silence" in warned[0]
+    assert "\n" not in warned[0] and o.is_file()
+
+
 def test_render_2997_fps_is_ntsc(rig, tmp_path, capsys, gl):
     from fractions import Fraction
 

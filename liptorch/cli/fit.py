@@ -8,9 +8,11 @@ import json
 def add_parser(sub) -> None:
     p = sub.add_parser("fit", help="fit the lip model to a scan (speaker adaptation)")
     p.add_argument("--scan", required=True, help="scan mesh (.ply/.obj) or range image (.npz)")
-    p.add_argument("--scan-units", default=None, choices=("mm", "cm", "m"),
+    p.add_argument("--units", "--scan-units", dest="scan_units", default=None,
+                   choices=("auto", "mm", "cm", "m"),
                    help="units of a mesh scan (default: the contour file's 'units', e.g. those of "
-                        "`liptorch register`, which writes in the scan's units)")
+                        "`liptorch register`, which writes in the scan's units; auto: from the "
+                        "mesh's extent; --scan-units is the old spelling)")
     p.add_argument("--contours", required=True, help="liptorch-contours/1 JSON of the scan")
     p.add_argument("-o", "--output", required=True, help="speaker file (.pt)")
     p.add_argument("--optimizer", choices=("autograd", "nelder-mead"), default="autograd")
@@ -70,7 +72,7 @@ def run(a) -> None:
         except (OSError, ValueError, AttributeError):
             scan_units = "mm"  # load_contours above has read it; anything odd there was refused
         scan_units = scan_units if scan_units in ("mm", "cm", "m") else "mm"
-    scan = load_scan(a.scan, scan_units)
+    scan = load_scan(a.scan, scan_units, refuse_metres=a.scan_units is None and scan_units == "mm")
     texture = load_texture(a.texture) if a.texture else None
     from tqdm import tqdm
 

@@ -20,6 +20,8 @@ def add_parser(sub) -> None:
     s.add_argument("--noise-mm", type=float, default=0.1)
     s.add_argument("--rng-seed", "--seed", dest="rng_seed", type=int, default=0,
                    help="seed of the range noise (--seed is the old spelling)")
+    s.add_argument("--units", default=None, choices=("auto", "mm", "cm", "m"),
+                   help="units of the mesh's numbers (default mm; auto: from its extent)")
     s.set_defaults(func=run)
 
 
@@ -42,7 +44,7 @@ def run(a) -> None:
     check_number("--dz-mm", a.dz_mm, 0.0, 1000.0, lo_open=True)
     check_number("--noise-mm", a.noise_mm, 0.0, MAX_NOISE_MM)
     check_seed("--rng-seed", a.rng_seed)
-    mesh = read_mesh(a.mesh, "mesh")
+    mesh = read_mesh(a.mesh, "mesh", a.units or "mm", refuse_metres=a.units is None)
     settings = ScanSettings(axis_origin=a.axis_origin, axis_direction=a.axis_direction, front=a.front,
                             dtheta_deg=a.dtheta_deg, dz_mm=a.dz_mm, noise_mm=a.noise_mm, seed=a.rng_seed)
     t0 = time.perf_counter()

@@ -17,6 +17,7 @@ Material and texture files an OBJ names are never opened (the file is parsed fro
 from __future__ import annotations
 
 import io
+import logging
 import os
 import re
 import struct
@@ -29,6 +30,8 @@ import trimesh
 from ..geometry.contours import UNITS
 from ..errors import ScanError
 from ..io.text import read_bytes
+
+log = logging.getLogger(__name__)
 
 MESH_SUFFIXES = (".ply", ".obj", ".stl", ".off")
 #: Largest mesh file read (bytes).
@@ -46,16 +49,37 @@ _PLY_SIZES = {"char": 1, "uchar": 1, "int8": 1, "uint8": 1, "short": 2, "ushort"
               "int": 4, "uint": 4, "int32": 4, "uint32": 4, "float": 4, "float32": 4, "double": 8, "float64": 8}
 
 
-def load_scan(path: str | os.PathLike, units: str = "mm") -> trimesh.Trimesh:
+#: what ``--units`` of the commands that read a mesh accepts (``auto``: :func:`guess_units`)
+MESH_UNITS = ("auto", "mm", "cm", "m")
+
+#: below this largest bounding-box extent (in the file's numbers) a face or mouth mesh is in
+#: metres, below :data:`CM_BELOW` in centimetres (a face is 100–300 mm across, a mouth 40–80)
+M_BELOW, CM_BELOW = 1.5, 35.0
+
+
+def guess_units(verts: np.ndarray) -> str:
+    """``m``, ``cm`` or ``mm``: the units a face or mouth mesh's vertices ``(V, 3)`` are in,
+    from the largest extent of their bounding box (:data:`M_BELOW`, :data:`CM_BELOW`)."""
+    extent = float(np.ptp(np.asarray(verts, dtype=np.float64), axis=0).max()) if len(verts) else 0.0
+    return "m" if extent < M_BELOW else "cm" if extent < CM_BELOW else "mm"
+
+
+def _check_units(units) -> None:
+    if not isinstance(units, str) or units not in MESH_UNITS:
+        raise ScanError(f"units: expected one of {', '.join(MESH_UNITS)}, got {units!r}")
+
+
+def load_scan(path: str | os.PathLike, units: str = "mm",
+              refuse_metres: bool = False) -> trimesh.Trimesh:
     """A scan as a triangle mesh in mm.
 
     ``.ply``/``.obj``/``.stl``/``.off``: read with :func:`read_mesh` (``units`` says what the
-    file's numbers are); ``.npz``: a range image with ``r`` (Nθ, Nz), ``theta``, ``z``, ``axis``
-    (its own ``units``), triangulated with cuts at depth jumps.
+    file's numbers are, ``auto`` guesses; ``refuse_metres`` as there); ``.npz``: a range image
+    with ``r`` (Nθ, Nz), ``theta``, ``z``, ``axis`` (its own ``units``), triangulated with cuts
+    at depth jumps.
     """
     path = Path(path)
-    if not isinstance(units, str) or units not in UNITS:
-        raise ScanError(f"units: expected one of {sorted(UNITS)}, got {units!r}")
+    _check_units(units)
     if path.suffix.lower() == ".npz":
         from ..io.rangeimage import load_range_image
 
@@ -64,19 +88,22 @@ def load_scan(path: str | os.PathLike, units: str = "mm") -> trimesh.Trimesh:
         mesh = load_range_image(path).to_mesh()
         check_mesh_arrays(np.asarray(mesh.vertices), np.asarray(mesh.faces), f"scan {path.name}")
     else:
-        mesh = read_mesh(path, "scan", units)
+        mesh = read_mesh(path, "scan", units, refuse_metres)
     return mesh
 
 
-def read_mesh(path: str | os.PathLike, what: str = "mesh", units: str = "mm") -> trimesh.Trimesh:
+def read_mesh(path: str | os.PathLike, what: str = "mesh", units: str = "mm",
+              refuse_metres: bool = False) -> trimesh.Trimesh:
     """Read and check a triangle mesh file (see the module docstring) → Trimesh in mm.
 
-    ``what`` names the file in messages (``scan``, ``mesh``).
+    ``what`` names the file in messages (``scan``, ``mesh``).  ``units``: ``mm``, ``cm``, ``m``
+    or ``auto`` (:func:`guess_units`, logged).  ``refuse_metres`` (the CLI, when ``--units``
+    was not given): a mesh read as mm that looks like metres is a ScanError saying so and
+    how to say its units, instead of a mesh a thousand times too small.
     """
     path = Path(path)
     label = f"{what} {path}"
-    if not isinstance(units, str) or units not in UNITS:
-        raise ScanError(f"units: expected one of {sorted(UNITS)}, got {units!r}")
+    _check_units(units)
     suffix = path.suffix.lower()
     if suffix not in MESH_SUFFIXES:
         raise ScanError(f"{label}: expected a mesh file ending in {' '.join(MESH_SUFFIXES)}, got {path.name!r}")
@@ -110,6 +137,16 @@ def read_mesh(path: str | os.PathLike, what: str = "mesh", units: str = "mm") ->
         faces = np.asarray(mesh.faces)
     except (ValueError, TypeError) as exc:
         raise ScanError(f"{label}: expected numeric vertices and faces ({exc})") from None
+    if units == "auto" or refuse_metres:
+        with np.errstate(all="ignore"):
+            guess = guess_units(verts) if np.isfinite(verts).all() and len(verts) else "mm"
+        if units == "auto":
+            units = guess
+            log.info("%s: read as %s (its extent; --units says otherwise)", label, units)
+        elif units == "mm" and guess == "m":
+            extent = float(np.ptp(verts, axis=0).max())
+            raise ScanError(f"{label}: looks like metres ({extent:.3g} across, a face is 100-300 "
+                            f"mm): say --units m (or --units auto), got --units mm (the default)")
     with np.errstate(all="ignore"):  # overflow to inf is reported by the check
         verts = verts * UNITS[units]
         check_mesh_arrays(verts, faces, label)

@@ -43,6 +43,8 @@ INSIDE_TOL_MM = 0.5
 MIN_WIDTH_MM, MAX_WIDTH_MM = 10.0, 150.0
 #: Largest |coordinate| (mm, after ``units``) of a contour point or the axis origin: 100 m.
 MAX_COORD_MM = 1.0e5
+#: Narrowest texture range (° for θ, mm for z): a narrower one maps the image onto nothing.
+MIN_TEXTURE_SPAN = 1e-3
 #: Largest contour file (bytes) and polyline (points).
 MAX_FILE_BYTES = 16 << 20
 MAX_POINTS = 100_000
@@ -221,6 +223,10 @@ def contours_from_dict(doc: dict, source: str = "contours") -> Contours:
         lo, hi = math.radians(lo_deg), math.radians(hi_deg)
         if not (hi > lo and zhi > zlo):
             raise ContourError(f"texture: expected increasing ranges, got θ {tex['theta_range_deg']}, z {tex['z_range_mm']}")
+        if hi_deg - lo_deg < MIN_TEXTURE_SPAN or zhi - zlo < MIN_TEXTURE_SPAN:  # 1e-300 wide: no image
+            raise ContourError(f"texture: expected ranges at least {MIN_TEXTURE_SPAN:g}° and "
+                               f"{MIN_TEXTURE_SPAN:g} mm wide, got θ {tex['theta_range_deg']}, "
+                               f"z {tex['z_range_mm']}")
         texture = TextureMap((lo, hi), (zlo, zhi))
     else:
         zc = float(np.mean([frame.to_cyl(t(polys[k]))[:, 2].mean() for k in KEYS[:2]]))

@@ -2,6 +2,7 @@
 and decoding a written file's audio track back (timing rules: :mod:`liptorch.video.writer`)."""
 from __future__ import annotations
 
+import logging
 import math
 import os
 from pathlib import Path
@@ -11,9 +12,11 @@ import numpy as np
 
 from ..errors import ConfigError, RenderError
 
+log = logging.getLogger(__name__)
+
 __all__ = ["AAC_FRAME_SAMPLES", "AAC_PRIMING_SAMPLES", "AAC_RATES", "AUDIO_RATES_HZ",
            "MAX_AUDIO_OFFSET_MS", "PRIMING_SAMPLES", "check_rate", "load_audio", "read_audio",
-           "resample_audio"]
+           "resample_audio", "wav_declared_frames"]
 
 
 #: Priming (encoder delay) samples of FFmpeg's AAC encoder (and of most AAC-LC encoders).
@@ -49,10 +52,58 @@ def check_rate(rate: Any, what: str) -> int:
     return int(rate)
 
 
+def wav_declared_frames(path: Path) -> tuple[int, int] | None:
+    """``(declared, present)`` sample frames of a RIFF/WAVE file's ``data`` chunk: what its
+    header claims and what the file holds; None for another format or an unreadable header."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(12)
+            if len(head) < 12 or head[:4] not in (b"RIFF", b"RIFX") or head[8:12] != b"WAVE":
+                return None
+            order = "little" if head[:4] == b"RIFF" else "big"
+            size = Path(path).stat().st_size
+            align = None
+            while True:
+                ch = f.read(8)
+                if len(ch) < 8:
+                    return None
+                cid, n = ch[:4], int.from_bytes(ch[4:], order)
+                if cid == b"fmt ":
+                    fmt = f.read(n + (n & 1))
+                    align = int.from_bytes(fmt[12:14], order)
+                elif cid == b"data":
+                    if not align:
+                        return None
+                    return n // align, max(0, size - f.tell()) // align
+                else:
+                    f.seek(n + (n & 1), 1)
+    except OSError:
+        return None
+
+
+def _pad_truncated(path: Path, data: np.ndarray, budget: int | None, rate: int) -> np.ndarray:
+    """``data`` padded with silence to what a truncated WAV's header declares (at most
+    ``budget`` frames when given), with a warning; unchanged for a complete file."""
+    sizes = wav_declared_frames(path)
+    if sizes is None or sizes[0] <= sizes[1]:
+        return data
+    declared, present = sizes
+    want = declared if budget is None else min(declared, budget)
+    log.warning("audio: %s is truncated: its header declares %d samples (%.3f s), the file holds "
+                "%d; the missing %.3f s are padded with silence", path, declared,
+                declared / rate, present, (declared - present) / rate)
+    if want <= len(data):
+        return data
+    return np.concatenate([data, np.zeros((want - len(data), data.shape[1]), data.dtype)])
+
+
 def load_audio(audio: Any, max_seconds: float | None = None) -> tuple[np.ndarray, int]:
     """(N, C) float32 samples in [-1, 1] and the rate, from a WAV path or (samples, rate).
 
-    With ``max_seconds`` only that much of a sound file is read (the rest would be trimmed)."""
+    With ``max_seconds`` only that much of a sound file is read (the rest would be trimmed).
+    A WAV **truncated** mid-data (its header declares more samples than the file holds) is
+    read with a warning, and the missing samples are **padded with silence** up to the length
+    the header declares, so the track keeps its declared duration."""
     if isinstance(audio, (str, os.PathLike)):
         import soundfile
 
@@ -70,6 +121,8 @@ def load_audio(audio: Any, max_seconds: float | None = None) -> tuple[np.ndarray
                 frames = max(1, min(int(math.ceil(max_seconds * rate)) + 1, max(info.frames, 1)))
             data, rate2 = soundfile.read(str(path), frames=frames, dtype="float32",
                                          always_2d=True)
+            data = _pad_truncated(path, data, None if max_seconds is None else
+                                  int(math.ceil(max_seconds * rate)) + 1, rate)
         except (RuntimeError, ValueError, TypeError, OSError, EOFError,
                 soundfile.LibsndfileError) as exc:
             raise ConfigError(f"audio: could not read {str(path)!r}: "

@@ -138,6 +138,10 @@ class ICTModel:
                 if k in data.files and data.dtype(k).kind not in kind:
                     raise ScanError(f"ICT model file {path}: {k} must have dtype kind {kind!r}, "
                                     f"got {data.dtype(k)}")
+            for k in ("expression_names", "region_names", "identity_names"):
+                if k in data.files and data[k].ndim != 1:
+                    raise ScanError(f"ICT model file {path}: {k} must be a 1-D array of names, "
+                                    f"got shape {data[k].shape}")
             for k in ("neutral", "identity_modes", "expression_modes"):
                 if not np.isfinite(data[k]).all():
                     raise ScanError(f"ICT model file {path}: {k} must be finite, got NaN/inf")
