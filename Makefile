@@ -4,6 +4,8 @@
 #                     liptorch itself (editable, no dependencies), then the native kernel
 #   make demo         the built-in synthetic speaker end to end (installs first if needed)
 #   make test         the import layers (lint-imports), then the test suite (what CI runs, via .ci/run)
+#   make test-stress  the suite under load: two CPU hogs keep both cores busy, random order
+#                     (pytest-randomly), three seeds, one run after another
 #   make test-latest  .venv-latest with the newest release of every dependency, and the suite there
 #   make lock         regenerate requirements.lock from pyproject.toml (run test-latest first)
 PYTHON ?= python3
@@ -20,7 +22,7 @@ FIND_LINKS := $(if $(wildcard /opt/wheels),--find-links /opt/wheels)
 STAMP  := $(VENV)/.installed
 PIP    := $(PY) -m pip --disable-pip-version-check
 
-.PHONY: install demo test test-latest lock clean
+.PHONY: install demo test test-stress test-latest lock clean
 
 $(STAMP): requirements.lock pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -37,7 +39,23 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(VENV)/bin/lint-imports  # the stages import downward only (pyproject.toml)
-	$(PY) -m pytest -q -n 2 --dist loadgroup tests  # loadgroup: one Ray runtime (test_stimuli_ray)
+	$(PY) -m pytest -q -n 2 --dist loadgroup -p no:randomly tests  # loadgroup: one Ray runtime (test_stimuli_ray); fixed order: a failure reruns as it was
+
+# The suite under load and in random order: two busy-looping processes (started here, killed by
+# pid when the target ends, however it ends) keep both cores busy while the whole suite runs once
+# per seed, in the order pytest-randomly draws from it.  A failure names its seed: rerun it with
+# make test-stress STRESS_SEEDS=N.  STRESS_TESTS narrows it (e.g. to the stimuli modules).
+STRESS_SEEDS ?= 1 2 3
+STRESS_TESTS ?= tests
+test-stress: $(STAMP)
+	$(VENV)/bin/lint-imports
+	@hogs=""; for i in 1 2; do $(PY) -c "while True: pass" & hogs="$$hogs $$!"; done; \
+	trap 'kill $$hogs 2>/dev/null' EXIT INT TERM; echo "test-stress: CPU hogs $$hogs"; \
+	for seed in $(STRESS_SEEDS); do \
+	  echo "test-stress: seed $$seed"; \
+	  $(PY) -m pytest -q -n 2 --dist loadgroup -p randomly -p no:cacheprovider \
+	      --randomly-seed=$$seed $(STRESS_TESTS) || { echo "test-stress: seed $$seed failed"; exit 1; }; \
+	done; echo "test-stress: $(words $(STRESS_SEEDS)) seeds passed"
 
 # The newest release of every dependency (torch stays the CPU build), the whole suite there.
 test-latest:
