@@ -209,7 +209,9 @@ def run_ray(run: Run, settings: RaySettings | None,
         _Driver(ray, run, rs, on_row, progress_factory, stats).drive(jobs)
     finally:
         if started:
+            log.info("disconnecting from Ray")
             ray.shutdown()
+            log.info("disconnected from Ray")
 
 
 class _Driver:
