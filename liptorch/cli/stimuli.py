@@ -114,6 +114,10 @@ def _make(a, started: list) -> None:
                                                                   dictionary=a.dictionary),
                            on_row=on_row, progress_factory=bar.frames, engine=a.engine, ray=ray,
                            on_start=started.append)
+    except LiptorchError as exc:
+        bar.close()
+        _exit_if_cluster_lost(exc)
+        raise
     finally:
         bar.close()
     print(f"{res.index_path}: {len(res.made)} made, {len(res.skipped)} skipped, "
@@ -122,6 +126,22 @@ def _make(a, started: list) -> None:
         raise LiptorchError(f"stimuli: {len(res.failed)} of {len(res.rows)} rows failed "
                             f"({', '.join(n or '(no name)' for n in res.failed)}); see "
                             f"{res.index_path}")
+
+
+def _exit_if_cluster_lost(exc) -> None:
+    """A lost Ray cluster: print the one line and end the process now, with status 2.  Ray's
+    own teardown of a driver whose raylet died (``ray.shutdown``, also run at exit) ends the
+    process with status 1 and prints more lines after ours; index.csv is already written."""
+    import os
+    import sys
+
+    from ..stimuli.ray import ClusterLostError
+
+    if isinstance(exc, ClusterLostError):
+        print(f"error: {exc}", file=sys.stderr)
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(2)
 
 
 def _ray_settings(a):

@@ -205,13 +205,17 @@ def run_ray(run: Run, settings: RaySettings | None,
             kw["num_cpus"] = rs.workers or os.cpu_count() or 1
         ray.init(address=rs.address, **kw)
         started = True
+    driver = _Driver(ray, run, rs, on_row, progress_factory, stats)
     try:
-        _Driver(ray, run, rs, on_row, progress_factory, stats).drive(jobs)
+        driver.drive(jobs)
     finally:
-        if started:
-            log.info("disconnecting from Ray")
+        if started and not driver.lost:
             ray.shutdown()
-            log.info("disconnected from Ray")
+        elif driver.lost:  # Ray's disconnect from a dead raylet ends the process (exit 1)
+            import atexit
+
+            atexit.unregister(ray.shutdown)
+            log.info("left the lost Ray runtime connected (ray.shutdown would end the process)")
 
 
 class _Driver:
