@@ -41,6 +41,13 @@ Faults
   an unreadable frames file) is not retried: the worker returns the one-line reason and the row
   fails alone as in the serial engine.  Other exceptions are bugs: they stop the run, as in the
   serial engine.
+* A **lost cluster** (a task ends with ``LocalRayletDiedError``: the raylet of the driver's node
+  died, on a one-node cluster the head's; or the GCS reports the driver's node dead, or no node
+  alive, checked every few seconds while no row finishes) stops the run at once: the running
+  and waiting rows are cancelled and left ``not-run`` in index.csv (not failed as "worker
+  died"), and :class:`ClusterLostError` says in one line what happened and how many rows were
+  made, failed and not run.  Ray's connection is then left as it is: its teardown after a dead
+  raylet ends the process (``liptorch stimuli`` prints the line and exits 2 itself).
 * Ctrl-C (KeyboardInterrupt, or :class:`liptorch.io.outputs.Terminated`) in the driver cancels
   the remaining tasks (``ray.cancel(force=True)``: a running row's worker process is killed, since
   an interrupt inside a worker can land in the middle of an import and leave that process broken
