@@ -93,6 +93,12 @@ def _wait_for(log: Path, pattern: str, proc, timeout: float) -> re.Match:
     pytest.fail(f"{pattern!r} never reported: {log.read_text()[-3000:]}")
 
 
+#: the head's patience on a loaded 2-core machine: its raylet may take long to register, and its
+#: heartbeats may lag (these settings are the test cluster's own, read when it starts)
+_HEAD_ENV = dict(_env(), RAY_raylet_start_wait_time_s="300",
+                 RAY_health_check_failure_threshold="60")
+
+
 @pytest.fixture
 def head():
     """A Ray head on 127.0.0.1:PORT (2 CPUs) in a private folder: (address, folder)."""
@@ -103,7 +109,7 @@ def head():
         r = subprocess.run([str(ray_bin), "start", "--head", "--node-ip-address", "127.0.0.1",
                             "--port", str(port), "--num-cpus", "2", "--include-dashboard",
                             "false", "--temp-dir", folder, "--disable-usage-stats"],
-                           env=_env(), capture_output=True, text=True, timeout=400)
+                           env=_HEAD_ENV, capture_output=True, text=True, timeout=600)
         assert r.returncode == 0, r.stderr[-3000:]
         yield f"127.0.0.1:{port}", folder
     finally:
