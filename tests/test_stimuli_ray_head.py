@@ -147,7 +147,7 @@ def test_head_raylet_killed_mid_run(head, rows_data, tmp_path):
                                  "ray", "--ray-address", address, "--workers", "2"],
                                 cwd=tmp_path, env=_env(), stdout=so, stderr=err)
     try:
-        _wait_for(log, r"row \w: made, index rewritten", proc, timeout=400)
+        _wait_for(log, r"row \w: made, index rewritten", proc, timeout=1200)  # workers start
         raylets = _head_pids(folder, "raylet/raylet ")
         assert len(raylets) == 1, raylets
         os.kill(raylets[0], signal.SIGKILL)
