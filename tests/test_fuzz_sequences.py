@@ -701,6 +701,7 @@ def test_stimuli_sigint_before_the_run_began_writes_the_index(rig, tmp_path, mon
     import csv
 
     import liptorch.stimuli.make as make
+    from liptorch.io.outputs import note_signal
 
     f = str(rig["dir"] / "frames.npz")
     m = _manifest(tmp_path / "m.csv", [[n, f, "", "", "", "", "video-only", ""] for n in "ab"])
@@ -710,7 +711,10 @@ def test_stimuli_sigint_before_the_run_began_writes_the_index(rig, tmp_path, mon
         raise KeyboardInterrupt
 
     monkeypatch.setattr(make, "Run", interrupted)
-    assert main(["stimuli", str(m), "-o", str(o), "--size", "32x24"]) == 130
+    try:
+        assert main(["stimuli", str(m), "-o", str(o), "--size", "32x24"]) == 130
+    finally:  # main() notes the signal for its process; this process goes on with other tests
+        note_signal(None)
     with open(o / "index.csv", newline="") as fh:
         idx = list(csv.DictReader(fh))
     assert [(r["name"], r["status"]) for r in idx] == [("a", "not-run"), ("b", "not-run")]
