@@ -144,10 +144,12 @@ BAD = [
     (VideoSettings, "elevation_deg", -90.0, "expected a finite number in [-89, 89]"),
     (StimuliSettings, "video", {"width": 64}, "expected a VideoSettings, got dict"),
     (StimuliSettings, "speak", {"fps": 60}, "expected a SpeakSettings, got dict"),
+    (StimuliSettings, "dictionary", 5, "expected a CMUdict file path or None, got int"),
     # DemoSettings
     (DemoSettings, "output", 5, "expected a video path, got int"),
     (DemoSettings, "output", "demo.avi", "expected a .mp4 or .mov path, got 'demo.avi'"),
     (DemoSettings, "seed", -1, "expected an integer in [0, "),
+    (DemoSettings, "synthetic", "yes", "expected True or False, got 'yes'"),
     (DemoSettings, "textgrid", "no/such.TextGrid", "expected an existing TextGrid or .pho file, got"),
     (DemoSettings, "textgrid", 3, "expected None or a path to TextGrid or .pho file, got int"),
     (DemoSettings, "tier", "", "expected None or a tier name, got ''"),
@@ -236,13 +238,13 @@ def test_own_control_points_need_the_seed_prior():
     """Own upper/lower params are refused with the learned prior (it would ignore them without a
     word), taken with control_prior='seed'."""
     own = (-0.2, 0.4, 0.1, 1.3, 0.8, 0.8)
-    with pytest.raises(ConfigError, match=r"^upper_params: expected the seed's values with control_prior='learned'"):
+    with pytest.raises(ConfigError, match=r"^upper_params: expected the ATR method's values with control_prior='learned'"):
         LipConfig(upper_params=own)
     c = LipConfig(upper_params=own, control_prior="seed")
     assert c.upper_params == own
     c.lower_params = own  # a seed-prior config takes them after construction too
     assert c.lower_params == own
-    with pytest.raises(ConfigError, match=r"^lower_params: expected the seed's values"):
+    with pytest.raises(ConfigError, match=r"^lower_params: expected the ATR method's values"):
         LipConfig(lower_params=own)
     with pytest.raises(ConfigError, match="upper_params"):
         c.control_prior = "learned"  # checked on a copy: c keeps "seed"

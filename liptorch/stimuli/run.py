@@ -75,6 +75,9 @@ class StimuliSettings:
             self.speak = SpeakSettings()
         if not isinstance(self.speak, SpeakSettings):
             raise ConfigError(f"speak: expected a SpeakSettings, got {type(self.speak).__name__}")
+        if self.dictionary is not None and not isinstance(self.dictionary, (str, os.PathLike)):
+            raise ConfigError(f"dictionary: expected a CMUdict file path or None, got "
+                              f"{type(self.dictionary).__name__}")
 
 
 @dataclass
