@@ -11,6 +11,7 @@ from liptorch.motion.sequences import ARKIT_NAMES
 from liptorch.speaking.framesfile import load_frames
 
 from conftest import ict_cli_speaker
+from helpers.measure import gap_mid
 
 
 @pytest.fixture(scope="module")
@@ -62,18 +63,6 @@ def test_animate_arkit(files):
     np.testing.assert_allclose(ff.time[1] - ff.time[0], 1 / 60, atol=1e-9)
 
 
-def _gap_mid(lips, ff) -> np.ndarray:
-    """Independent measure from frames.npz alone: over the middle third of the mouth (ICT axis,
-    y up, x across), the upper lip's lowest visible vertex minus the lower lip's highest, mm."""
-    vis = ff.region == 0
-    upper = ff.lip == 0
-    x = lips[..., 0]
-    lo, hi = x[0, vis].min(), x[0, vis].max()
-    mid = (x > lo + (hi - lo) / 3) & (x < hi - (hi - lo) / 3) & vis
-    return np.array([lips[f, mid[f] & upper, 1].min() - lips[f, mid[f] & ~upper, 1].max()
-                     for f in range(len(lips))])
-
-
 def test_animate_arkit_seals_closures_with_rest_calibration(files):
     """A capture with ARKit closures (MouthClose ≈ JawOpen) and a real capture's resting values:
     the closure frames come out sealed, the open ones open; --arkit-neutral first subtracts the
@@ -101,7 +90,7 @@ def test_animate_arkit_seals_closures_with_rest_calibration(files):
     assert main(["animate", str(files / "speaker.pt"), str(files / "motion.npz"), "--arkit", str(csv),
                  "--arkit-neutral", "first", "-o", str(out), "--report", str(rep)]) == 0
     ff = load_frames(out)
-    gap = _gap_mid(ff.lips, ff)
+    gap = gap_mid(ff.lips, ff)
     r = json.loads(rep.read_text())
     assert r["sealed_frames"] == int(shut.sum()) and r["backend"] in ("native+torch", "torch")
     assert (gap[shut] <= 0.5).all(), gap[shut]
@@ -110,7 +99,7 @@ def test_animate_arkit_seals_closures_with_rest_calibration(files):
     assert (gap[openish] > 2.0).all(), gap[openish]
     assert main(["animate", str(files / "speaker.pt"), str(files / "motion.npz"), "--arkit", str(csv),
                  "--arkit-neutral", "first", "--no-seal", "-o", str(files / "noseal.npz")]) == 0
-    raw = _gap_mid(load_frames(files / "noseal.npz").lips, ff)
+    raw = gap_mid(load_frames(files / "noseal.npz").lips, ff)
     assert raw[shut].max() > gap[shut].max() + 0.2  # the seal did the closing, not the PCA alone
 
 
@@ -176,7 +165,7 @@ def test_speak_textgrid_seals_bilabials(files, tmp_path, capsys):
     assert doc["phoneset"] == "arpabet" and doc["phones"] == len(tr.phones)
     labials = [c for c in doc["closures"] if c["kind"] == "bilabial"]
     assert len(labials) == sum(p.label.rstrip("012").upper() in ("P", "B", "M") for p in tr.phones)
-    gap = _gap_mid(ff.lips, ff)
+    gap = gap_mid(ff.lips, ff)
     for c in doc["closures"]:
         assert gap[c["middle_frame"]] <= 0.5 and c["gap_mm"] <= 0.5, c
     assert doc["max_penetration_mm"] <= 0.1
@@ -249,7 +238,7 @@ def test_speak_closures_ramp_in_and_out(files):
     blend = CoarticulationSettings(closure=ClosureKinematics(enabled=False))
     (snap,) = speak(spk, mot, [tr], SpeakSettings(seal_ramp_ms=0, coarticulation=blend))
     (ramp,) = speak(spk, mot, [tr], SpeakSettings(coarticulation=blend))
-    g0, g1 = _gap_mid(snap.lips, snap.frames), _gap_mid(ramp.lips, ramp.frames)
+    g0, g1 = gap_mid(snap.lips, snap.frames), gap_mid(ramp.lips, ramp.frames)
     assert (g1[ramp.seal] <= 0.5).all()
     np.testing.assert_allclose(g1[ramp.strength == 0], g0[ramp.strength == 0], atol=1e-4)
     edges = np.nonzero(ramp.seal[1:] != ramp.seal[:-1])[0]  # frame i → i + 1 enters or leaves a seal

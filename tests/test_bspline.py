@@ -5,6 +5,8 @@ from scipy.interpolate import BSpline
 
 from liptorch.geometry import bspline, curves
 
+from helpers.curves import self_intersects
+
 
 def test_basis_matches_de_boor_and_scipy():
     rng = np.random.default_rng(0)
@@ -54,7 +56,7 @@ def test_default_profiles_reach_lip_height_and_do_not_self_intersect():
         b = curves.curve_points(params, t[None])[0, 1]
         assert abs(b.item() - 1.0) < 2e-3
         pts = curves.curve_points(params, torch.linspace(0, 1, 200, dtype=torch.float64)).numpy()
-        assert not _self_intersects(pts)
+        assert not self_intersects(pts)
 
 
 def test_solve_middle_height_hits_target():
@@ -65,22 +67,6 @@ def test_solve_middle_height_hits_target():
     t = curves.legacy_extreme_t(out)
     b = (bspline.basis(t) * curves.atr_control_polygon(out)[..., 1]).sum(-1)
     torch.testing.assert_close(b, torch.ones(3, dtype=torch.float64), atol=1e-9, rtol=0)
-
-
-def _self_intersects(pts: np.ndarray) -> bool:
-    segs = np.stack([pts[:-1], pts[1:]], 1)
-    for i in range(len(segs)):
-        for j in range(i + 2, len(segs)):
-            if _cross(segs[i], segs[j]):
-                return True
-    return False
-
-
-def _cross(s1, s2) -> bool:
-    def orient(a, b, c):
-        return np.sign((b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]))
-    return (orient(s1[0], s1[1], s2[0]) != orient(s1[0], s1[1], s2[1])
-            and orient(s2[0], s2[1], s1[0]) != orient(s2[0], s2[1], s1[1]))
 
 
 def test_span_polynomials_match_de_boor():

@@ -14,44 +14,11 @@ import math
 import numpy as np
 import pytest
 
-from conftest import require_ict, rewrite_npz
+from conftest import rewrite_npz
+from helpers.ict_frames import CLOSED, JAW, OPEN, build_ict_frames
 from liptorch.errors import FrameInputError
 
 W, H = 160, 120
-JAW = (0.0, 0.15, 0.35, 0.5, 0.25, 0.0)  # jawOpen per frame: closed, opening, open, closing
-OPEN, CLOSED = 3, 0
-
-
-def build_ict_frames(jaw=JAW, fps=25, identity=3, postures=30, components=8, smooth=True):
-    """A small FramesFile of an ICT speaker (no texture) and the pieces it was made from;
-    ``smooth=False``: the outer contours along mesh edges (the face cut along whole triangles)."""
-    import torch
-
-    from liptorch.geometry.contour_smoothing import ContourSmoothing
-
-    from liptorch.geometry.contours import contours_from_dict
-    from liptorch.motion.arkit import arkit_to_coeffs
-    from liptorch.speaking.framesfile import build_frames
-    from liptorch.sources.ict import ICTModel, ict_contours
-    from liptorch.geometry.model import LipConfig, default_params
-    from liptorch.motion.pca import fit_motion
-    from liptorch.motion.postures import ict_postures
-    from liptorch.fitting.speaker import Speaker
-
-    model = ICTModel.from_npz(require_ict())
-    smoothing = ContourSmoothing(enabled=smooth)
-    ps = ict_postures(model, identity, postures, smoothing=smoothing)
-    motion = fit_motion(ps, components)
-    contours = contours_from_dict(ict_contours(model, ps.neutral.astype(np.float64), smoothing))
-    cfg = LipConfig()
-    speaker = Speaker(contours, cfg, default_params(cfg), default_params(cfg), {})
-    w = torch.zeros(len(jaw), len(motion.expression_names))
-    w[:, motion.expression_names.index("jawOpen")] = torch.tensor(jaw)
-    coeffs = arkit_to_coeffs(motion, w).float()
-    ff = build_frames(speaker, motion, coeffs, fps)
-    return {"ff": ff, "model": model, "motion": motion, "speaker": speaker, "coeffs": coeffs}
-
-
 @pytest.fixture(scope="module")
 def ict():
     return build_ict_frames()
@@ -419,7 +386,7 @@ def test_golden_mouth_framing_smooth_border(gl, ict, ict_raw):
     must the smooth cut with the shading step at the seam: the lips' rim lit with its own
     normals (1 238 pixels, up to 50 levels, all along the lips' border), and every part lit
     with its own triangles' normals, the face's split triangles too (2 606, up to 51)."""
-    from test_render import UPDATE, compare_golden, image_mismatch, load_golden
+    from helpers.golden import UPDATE, compare_golden, image_mismatch, load_golden
 
     img = _mouth_frames(ict["ff"])
     compare_golden("compose_ict_mouth", img)

@@ -18,7 +18,7 @@ from liptorch.motion.arkit import (
 )
 from liptorch.sources.ict import ICT_EXPRESSION_NAMES
 from liptorch.motion.pca import fit_motion
-from test_postures import one_line_error, toy_postures
+from helpers.postures import one_line_error, toy_postures
 
 P = 4
 

@@ -29,62 +29,13 @@ import pytest
 from liptorch.cli import main
 from liptorch.motion.sequences import ARKIT_NAMES
 
-from conftest import ROOT, analytic_contours_doc, require_ict
+from conftest import ROOT, require_ict
+from helpers.fuzz_rig import FPS, P, T, npz_arrays as _arrays, rewrite, rig, write_npz as _npz  # noqa: F401  (rig: the module fixture)
 
-T, P, FPS = 6, 4, 25
 SENTINEL = b"an older output that must survive\n"
 
 
 # ------------------------------------------------------------------------------------ inputs
-
-@pytest.fixture(scope="module")
-def rig(tmp_path_factory):
-    import soundfile
-    import torch
-
-    from liptorch.geometry.contours import contours_from_dict
-    from liptorch.motion.arkit import arkit_to_coeffs
-    from liptorch.speaking.framesfile import build_frames, save_frames
-    from liptorch.sources.ict import ICTModel, ict_contours
-    from liptorch.geometry.model import LipConfig, default_params
-    from liptorch.motion.pca import fit_motion, save_motion
-    from liptorch.io.postureset import save_postures
-    from liptorch.motion.postures import ict_postures
-    from liptorch.fitting.speaker import Speaker, save_speaker
-    from liptorch.video.testsignal import synthetic_audio
-
-    d = tmp_path_factory.mktemp("fuzz")
-    model = ICTModel.from_npz(require_ict())
-    ps = ict_postures(model, 3, 12)
-    save_postures(ps, d / "postures.npz")
-    motion = fit_motion(ps, P)
-    save_motion(motion, d / "motion.npz")
-    cfg = LipConfig()
-    speaker = Speaker(contours_from_dict(ict_contours(model, ps.neutral.astype(np.float64))), cfg,
-                      default_params(cfg), default_params(cfg), {})
-    save_speaker(d / "speaker.pt", speaker)
-    synthetic = Speaker(contours_from_dict(analytic_contours_doc()), cfg, default_params(cfg),
-                        default_params(cfg), {})
-    save_speaker(d / "synthetic.pt", synthetic)
-    w = torch.zeros(T, len(motion.expression_names))
-    w[:, motion.expression_names.index("jawOpen")] = torch.linspace(0, 0.4, T)
-    coeffs = arkit_to_coeffs(motion, w).float().numpy()
-    np.savez(d / "seq.npz", coeffs=coeffs, fps=np.array(FPS))
-    save_frames(build_frames(speaker, motion, coeffs, FPS), d / "frames.npz")
-    soundfile.write(d / "a.wav", synthetic_audio([(0.02, 0.08)], T / FPS, 16000), 16000)
-    return {"dir": d, "coeffs": coeffs, "sd": motion.explained_variance.double().sqrt().numpy()}
-
-
-def _npz(path, **arrays):
-    with open(path, "wb") as f:
-        np.savez(f, **arrays)
-    return path
-
-
-def _arrays(path):
-    with np.load(path) as z:
-        return {k: z[k] for k in z.files}
-
 
 def _header_only(shape, dtype="<f4") -> bytes:
     buf = io.BytesIO()
@@ -122,13 +73,6 @@ def broken_npz(good: Path, out: Path, how: str, key: str) -> Path:
     else:  # pragma: no cover
         raise ValueError(how)
     return out
-
-
-def rewrite(good: Path, out: Path, **changes) -> Path:
-    a = _arrays(good)
-    for k, v in changes.items():
-        a[k] = v(a[k]) if callable(v) else v
-    return _npz(out, **a)
 
 
 def coeff_csv(path: Path, time, coeffs, encoding="utf-8", bom=False) -> Path:

@@ -13,7 +13,7 @@ from liptorch.motion.sequences import TIME_FPS_TOL, load_coeffs
 from liptorch.io.postureset import MOUTH_WIDTH_MM, check_mouth_width
 
 from conftest import require_ict
-from test_fuzz_sequences import rig, rewrite  # noqa: F401  (the module fixture)
+from helpers.fuzz_rig import rig, rewrite  # noqa: F401  (the module fixture)
 
 
 @pytest.mark.parametrize("off, ok", [(0.5 * TIME_FPS_TOL, True), (2 * TIME_FPS_TOL, False)])

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from test_compose import build_ict_frames
+from helpers.ict_frames import build_ict_frames
 
 
 @pytest.fixture(scope="module")

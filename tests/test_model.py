@@ -147,8 +147,8 @@ def test_section_curves_do_not_self_intersect(contours):
     for s in range(62):
         rel = V[s] - g.p_o[0, s]
         pts = torch.stack([(rel * g.e_d[0, s]).sum(-1), (rel * g.e_h[0, s]).sum(-1)], -1).numpy()
-        from test_bspline import _self_intersects
-        assert not _self_intersects(pts), s
+        from helpers.curves import self_intersects
+        assert not self_intersects(pts), s
 
 
 def test_uv_continuous_at_inner_contour(contours):

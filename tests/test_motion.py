@@ -12,7 +12,7 @@ from liptorch.cli import main
 from liptorch.errors import ConfigError, FrameInputError
 from liptorch.motion.pca import MOTION_FORMAT, MotionModel, fit_motion, load_motion, save_motion
 from liptorch.io.postureset import PATH_KEYS, save_postures
-from test_postures import one_line_error, toy_postures
+from helpers.postures import one_line_error, toy_postures
 
 N = 12
 

@@ -186,12 +186,12 @@ def test_learned_mean_curves_do_not_fold():
     Probed: the prior rebuilt without learn_lip_prior.py's bend penalty (BEND = 0, one training
     identity) folds 58 of the 62 sections."""
     from liptorch.geometry import curves
-    from test_bspline import _self_intersects
+    from helpers.curves import self_intersects
 
     p = curves.solve_middle_height(prior_params(LipConfig().layout))
     t = torch.linspace(0, 1, 200, dtype=torch.float64).expand(len(p), -1)
     pts = curves.curve_points(p, t).numpy()
-    assert [s for s in range(len(p)) if _self_intersects(pts[s])] == []
+    assert [s for s in range(len(p)) if self_intersects(pts[s])] == []
 
 
 def test_the_shrunk_shift_brings_the_inside_closer_to_the_truth(ict_faces):

@@ -15,7 +15,7 @@ import pytest
 from liptorch.cli import main
 from liptorch.errors import RenderError
 
-from test_compose import JAW, OPEN, build_ict_frames
+from helpers.ict_frames import JAW, OPEN, build_ict_frames
 
 from conftest import read_index, write_manifest
 

@@ -59,7 +59,7 @@ def data(tmp_path_factory, gl):
     from liptorch.speaking.framesfile import save_frames
     from liptorch.video.testsignal import synthetic_audio
     from liptorch.motion.pca import save_motion
-    from test_compose import build_ict_frames
+    from helpers.ict_frames import build_ict_frames
 
     d = tmp_path_factory.mktemp("stim-ray")
     ict = build_ict_frames()

@@ -21,8 +21,8 @@ import pytest
 
 from liptorch.cli import main
 
-from test_animate_cli import _gap_mid
-from test_compose import build_ict_frames
+from helpers.ict_frames import build_ict_frames
+from helpers.measure import gap_mid
 
 from conftest import read_index, write_manifest
 
@@ -63,7 +63,7 @@ def files(tmp_path_factory, rig):
 
 
 def _step_gaps(utts, frame):
-    return [float(_gap_mid(u.lips, u.frames)[frame]) for u in utts]
+    return [float(gap_mid(u.lips, u.frames)[frame]) for u in utts]
 
 
 # ---- the continuum itself (no rendering) -----------------------------------------------------
