@@ -3,7 +3,10 @@
 #   make install      .venv with exactly the versions in requirements.lock (hash-checked), then
 #                     liptorch itself (editable, no dependencies), then the native kernel
 #   make demo         the built-in synthetic speaker end to end (installs first if needed)
-#   make test         the import layers (lint-imports), then the test suite (what CI runs, via .ci/run)
+#   make test         the import layers (lint-imports), the docs (strict), then the whole test suite
+#                     (what CI runs, via .ci/run)
+#   make test-fast    the suite without the pipeline tests (-m "not slow"): under a minute on 2 cores
+#   make docs         the MkDocs site (docs/, mkdocs.yml) built with --strict into build/site
 #   make test-latest  .venv-latest with the newest release of every dependency, and the suite there
 #   make lock         regenerate requirements.lock from pyproject.toml (run test-latest first)
 PYTHON ?= python3
@@ -20,7 +23,7 @@ FIND_LINKS := $(if $(wildcard /opt/wheels),--find-links /opt/wheels)
 STAMP  := $(VENV)/.installed
 PIP    := $(PY) -m pip --disable-pip-version-check
 
-.PHONY: install demo test test-latest lock clean
+.PHONY: install demo docs test test-fast test-latest lock clean
 
 $(STAMP): requirements.lock pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -35,9 +38,19 @@ install: $(STAMP)
 demo: $(STAMP)
 	$(VENV)/bin/liptorch demo -o renders/demo.mp4
 
-test: $(STAMP)
+# --strict: a broken link or anchor, a page outside the nav, an API reference (::: name) that does
+# not resolve fails the build.  The API pages are read from the source (griffe), not imported.
+SITE ?= build/site
+docs: $(STAMP)
+	NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs build --strict --quiet --site-dir $(SITE)
+
+test: $(STAMP) docs
 	$(VENV)/bin/lint-imports  # the stages import downward only (pyproject.toml)
 	$(PY) -m pytest -q -n 2 --dist loadgroup tests  # loadgroup: one Ray runtime (test_stimuli_ray)
+
+# Everything but the pipeline tests (@pytest.mark.slow: whole commands and pipelines end to end).
+test-fast: $(STAMP)
+	$(PY) -m pytest -q -n 2 --dist loadgroup -m "not slow" tests
 
 # The newest release of every dependency (torch stays the CPU build), the whole suite there.
 test-latest:

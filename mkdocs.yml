@@ -68,6 +68,7 @@ plugins:
             separate_signature: true
             show_signature_annotations: false
             merge_init_into_class: true
+            show_if_no_docstring: true
 
 nav:
   - Home: index.md
@@ -99,5 +100,8 @@ nav:
       - speech: reference/speech.md
       - animation: reference/animation.md
       - media: reference/media.md
+      - render: reference/render.md
+      - video: reference/video.md
+      - speaking: reference/speaking.md
       - demo: reference/demo.md
       - cli: reference/cli.md

@@ -153,6 +153,7 @@ def test_readme_fits_on_a_screen():
     used = {n.attr for n in ast.walk(ast.parse(python))
             if isinstance(n, ast.Attribute) and isinstance(n.value, ast.Name) and n.value.id == "liptorch"}
     assert used and used <= set(PUBLIC_API), f"README uses non-public names: {used - set(PUBLIC_API)}"
+    assert not missing_api(python), f"README uses names liptorch lacks: {missing_api(python)}"
 
 
 def test_api_reference_identifiers_exist():
@@ -184,10 +185,6 @@ def test_runnable_blocks_run_as_printed(page, tmp_path):
 @pytest.mark.slow
 def test_readme_quickstarts_run_as_printed(tmp_path):
     bash, python = readme_blocks()
-    missing = missing_api(python)
-    if missing:
-        pytest.skip(f"README's Python quickstart needs the public API (import liptorch) that "
-                    f"this tree lacks: {', '.join(missing)}")
     cwd = workdir(tmp_path)
     run_block(bash, cwd, "README command-line quickstart")
     script = cwd / "quickstart.py"
