@@ -152,6 +152,7 @@ def test_animator_equals_generate_adapted(rig, backend):
     torch.testing.assert_close(res.verts, ref, atol=1e-8, rtol=0)
 
 
+@pytest.mark.slow
 def test_batched_equals_frame_by_frame_and_chunked(rig, backend):
     an, co = rig["animator"], rig["coeffs"]
     batch = an(co)
@@ -162,6 +163,7 @@ def test_batched_equals_frame_by_frame_and_chunked(rig, backend):
     torch.testing.assert_close(small(co).corrected, batch.corrected)
 
 
+@pytest.mark.slow
 def test_boxes_never_miss_an_overlap(rig, backend):
     """Property test: over random frames, every section whose margin lies inside the other lip
     (numpy oracle on the uncorrected lips) is in a flagged (upper group, lower group) pair."""
@@ -253,6 +255,7 @@ def _mid_gap(verts, an) -> np.ndarray:
     return np.array(out)
 
 
+@pytest.mark.slow
 def test_requested_seal_closes_open_lips(rig):
     """A requested closure (``seal``) rebuilds both lips to meet across the mouth: open frames
     become sealed (gap ≤ 0.5 mm over the middle third, measured independently), no penetration
@@ -323,6 +326,7 @@ def slice_overlap_oracle(verts, an, width: float) -> np.ndarray:
     return worst
 
 
+@pytest.mark.slow
 def test_no_vertical_overlap_in_any_slice(rig, backend, monkeypatch):
     """After contact correction the lips never overlap in a vertical slice up to 1 mm wide
     (checked by the numpy oracle at 0.25, 0.5 and 1 mm and 8 slice offsets), also on lips driven
@@ -352,6 +356,7 @@ def test_no_vertical_overlap_in_any_slice(rig, backend, monkeypatch):
     assert slice_overlap_oracle(raw.verts, an, 1.0)[[1, 2, 3, 6]].max() > 0.1
 
 
+@pytest.mark.slow
 def test_separation_gradcheck_and_batching():
     """float64 gradcheck of the separation, and a batch equals its frames one by one."""
     from liptorch.animation.separation import separate
@@ -413,6 +418,7 @@ def surface_overlap_oracle(verts, an) -> np.ndarray:
     return worst
 
 
+@pytest.mark.slow
 def test_no_overlap_along_the_triangles(rig, backend, monkeypatch):
     """No upper-lip vertex lies below the lower lip's surface at the same lateral position (nor
     a lower-lip vertex above the upper surface), by the brute-force oracle: the separation's

@@ -13,6 +13,10 @@ from liptorch.speaking.framesfile import load_frames
 from conftest import ict_cli_speaker
 from helpers.measure import gap_mid
 
+#: every test runs the command line on the ICT route (ict, scan, fit, postures, motion, then
+#: animate or speak): pipelines, left out of make test-fast
+pytestmark = pytest.mark.slow
+
 
 @pytest.fixture(scope="module")
 def files(tmp_path_factory):

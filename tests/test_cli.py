@@ -11,6 +11,7 @@ from liptorch.io.meshes import read_lip_ply
 from conftest import require_ict
 
 
+@pytest.mark.slow
 def test_lips_ply_and_obj(tmp_path, contours_doc, capsys):
     c = tmp_path / "c.json"
     c.write_text(json.dumps(contours_doc))
@@ -38,6 +39,7 @@ def test_lips_refuses_bad_input_with_one_line(tmp_path, contours_doc, capsys):
     assert main(["lips", "--contours", str(c), "-o", str(tmp_path / "x.stl")]) == 2
 
 
+@pytest.mark.slow
 def test_synth_scan_and_fit_chain(tmp_path):
     out = tmp_path / "spk"
     assert main(["synth", "--seed", "2", "-o", str(out)]) == 0

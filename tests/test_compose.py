@@ -266,6 +266,7 @@ def test_sparse_paths_are_joined_along_edges_and_bad_ones_reported(ict_raw):
         Composer(dataclasses.replace(ff, paths=bad))
 
 
+@pytest.mark.slow
 def test_synthetic_speaker_with_texture(gl):
     """The synthetic speaker: contours every third mesh column, the whole mouth (lips, cavity)
     inside the outer contour, a texture, no region names -> densified seam, pouch, UVs."""
@@ -307,6 +308,7 @@ def test_synthetic_speaker_with_texture(gl):
 
 # ---- rendering -------------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_render_mouth_changes_and_no_gaps(gl, ict):
     from scipy.ndimage import binary_fill_holes
 
@@ -377,6 +379,7 @@ def _mouth_frames(ff, shading="shared"):
         return np.concatenate([r.render(comp.frame_verts(k), frame=k) for k in (CLOSED, OPEN)], 1)
 
 
+@pytest.mark.slow
 def test_golden_mouth_framing_smooth_border(gl, ict, ict_raw):
     """The fixture's ICT identity 3 composed with the smooth contour cut, closed and open, against
     tests/golden/compose_ict_mouth.png (the comparison of tests/test_render.py).  Probe: the same

@@ -40,6 +40,7 @@ def _dist_to_curve(q, ctrl):
     return torch.linalg.vector_norm(project_on_polyline(q, dense)[0] - q, dim=-1)
 
 
+@pytest.mark.slow
 def test_basis_partition_of_unity_and_scipy():
     from scipy.interpolate import BSpline
 

@@ -29,6 +29,7 @@ def _v2_params(n: int, seed: int, taus=(0.3, 0.5, 0.62, 0.8)) -> torch.Tensor:
     return torch.cat([x, tau[:, None]], -1)
 
 
+@pytest.mark.slow
 def test_legacy_params_reproduce_the_seed_curve_exactly():
     """Old (..., 6) params, upgraded, are the seed's five-point curve: points against scipy's
     BSpline on the seed's knots (float64, within 1e-14), tangents off the margin within 1e-12, and

@@ -119,6 +119,7 @@ def test_shipped_textgrid_is_an_mfa_style_sentence():
     assert any(fnmatch.fnmatch(rel, g) for g in globs), (rel, globs)
 
 
+@pytest.mark.slow
 def test_demo_video_lasts_the_textgrid_with_its_voice(demo):
     out, lines = demo
     assert lines[-1].startswith("done in")
@@ -164,6 +165,7 @@ def middle_frame(a: float, b: float) -> int:
     return math.floor(0.5 * (a + b) * FPS + 0.5)  # the frame nearest the phone's middle
 
 
+@pytest.mark.slow
 def test_demo_bilabials_sealed_and_open_vowels_open(demo):
     out, _ = demo
     work = out.parent / "demo"
@@ -191,6 +193,7 @@ def test_demo_bilabials_sealed_and_open_vowels_open(demo):
     assert rep["audio"]["synthesised"] and rep["audio"]["duration_s"] == pytest.approx(XMAX)
 
 
+@pytest.mark.slow
 def test_demo_contact_sheet_and_files(demo):
     from PIL import Image
 
@@ -335,6 +338,7 @@ def test_voice_refuses_what_it_cannot_voice(tmp_path):
 
 # --------------------------------------------------------------------------- other transcripts, the CLI
 
+@pytest.mark.slow
 def test_demo_speaks_another_textgrid_with_its_recording(tmp_path):
     """``textgrid`` + ``audio``: that transcript is spoken and the recording is used as it is
     (no audio.wav is synthesised); the report names both."""

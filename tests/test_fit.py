@@ -58,6 +58,7 @@ def test_adapted_ict_face_accuracy(ict_case, ict_fit):
     assert ict_fit.report["uncovered_sections"] == []
 
 
+@pytest.mark.slow
 def test_autograd_never_worse_than_nelder_mead(ict_case, ict_fit):
     t = ict_fit.targets
     g = {k: torch.as_tensor(v) for k, v in ict_fit.geometry.items()}
@@ -149,6 +150,7 @@ def _check_fit_plot(path):
     assert count(img[: H // 2], green) < 50  # no control polygon in the residual panel
 
 
+@pytest.mark.slow
 def test_cli_fit_export_end_to_end(tmp_path, ict_case, capsys):
     ict_case["scan"].export(tmp_path / "scan.ply")
     (tmp_path / "c.json").write_text(json.dumps(ict_case["doc"]))
@@ -175,6 +177,7 @@ def test_cli_fit_export_end_to_end(tmp_path, ict_case, capsys):
     assert not (tmp_path / "x.ply").exists()
 
 
+@pytest.mark.slow
 def test_cli_fit_prior_choice(tmp_path, ict_case, capsys):
     """``fit --prior``: the learned prior by default, the seed's profile on request; the speaker
     file keeps the choice, and the two fits differ inside the mouth, not on the visible lip."""
