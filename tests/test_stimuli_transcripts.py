@@ -68,6 +68,7 @@ def _step_gaps(utts, frame):
 
 # ---- the continuum itself (no rendering) -----------------------------------------------------
 
+@pytest.mark.slow
 def test_continuum_ba_da_opens_monotonically(rig):
     """/ba/ → /da/ in 5 steps: the aperture at /b/'s middle (measured on the lips alone) goes
     from sealed to the /da/ opening, rising at every step; w = 0 is exactly `speak` of /ba/;
@@ -100,6 +101,7 @@ def test_continuum_ba_da_opens_monotonically(rig):
     assert min(_step_gaps(steps, vowel)) > 3.0
 
 
+@pytest.mark.slow
 def test_continuum_da_ba_closes_on_the_partners_bilabial(rig):
     """/da/ → /ba/ (A has no bilabial, B has): B's /b/ request lands on A's /d/ (warped), with
     strength w, so the lips there close step by step and are sealed at w = 1."""
@@ -120,6 +122,7 @@ def test_continuum_da_ba_closes_on_the_partners_bilabial(rig):
     assert [len(u.lips) for u in steps] == [math.ceil(0.8 * 60)] * 3
 
 
+@pytest.mark.slow
 def test_continuum_time_base(rig):
     """B is put on A's time phone by phone (/d/'s start onto /b/'s, /d/'s end onto /b/'s),
     or linearly when the non-silence phone counts differ."""
@@ -182,6 +185,7 @@ def _row(name, transcript="", audio="ba.wav", condition="av", tier="", blend="",
     return [name, frames, spk, mot, coeffs, audio, condition, "", transcript, tier, blend]
 
 
+@pytest.mark.slow
 def test_mcgurk_and_continuum_manifest(files, gl, tmp_path, capsys, monkeypatch):
     """One manifest: /ba/ from its TextGrid with its own audio and dubbed with /ga/'s WAV (the
     video has /ga/'s audio and lasts the /ba/ TextGrid), a /ba/→/da/ continuum, and bad rows
@@ -352,6 +356,7 @@ def test_manifest_header_errors(tmp_path):
             read_manifest(bad)
 
 
+@pytest.mark.slow
 def test_cli_speech_options_refused(files, tmp_path, capsys):
     """The transcript rows' options are checked before any row: one line, nothing written."""
     manifest = _write_manifest(tmp_path / "m.csv", [_row("r", "ba.TextGrid")])
@@ -366,6 +371,7 @@ def test_cli_speech_options_refused(files, tmp_path, capsys):
         assert not out.exists()
 
 
+@pytest.mark.slow
 def test_speak_settings_are_in_the_inputs_checksum(files, tmp_path, monkeypatch):
     """A transcript row is made again when a speak setting changes (frame rate, rest, viseme
     table) and skipped when nothing does.  The encoder is replaced by a stand-in that records

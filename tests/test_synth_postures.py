@@ -189,6 +189,7 @@ def test_postures_cover_the_space():
     assert protrusion.max() > 3.0 and jaw.max() > 5.0 and (jaw >= 0).all()
 
 
+@pytest.mark.slow
 def test_motion_reconstructs_syllable_track(params):
     ps = synth_postures(0, 40)
     model = fit_motion(ps, 8)
