@@ -76,6 +76,7 @@ nav:
   - Tutorials:
       - The command line: tutorials/cli.md
       - From a transcript to a stimulus: tutorials/transcript.md
+      - Aligning a recording: align.md
       - Stimulus sets: tutorials/stimulus-sets.md
       - Stimulus sets on a Ray cluster: tutorials/ray.md
       - A real face, the ICT Face Model: tutorials/ict.md
@@ -86,6 +87,7 @@ nav:
       - File formats: formats.md
       - Input limits and errors: limits.md
       - Architecture: architecture.md
+      - Package layout and the Python API: package-layout.md
       - Benchmarks: benchmarks.md
       - Known limits: known-limits.md
       - Writing the docs: contributing-docs.md

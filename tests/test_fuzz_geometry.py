@@ -457,6 +457,7 @@ def _cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+@pytest.mark.slow
 def test_signals_mid_run_leave_no_finished_file(base, tmp_path):
     """fit (Nelder–Mead, many seconds: signalled once it has worked 3.5 s of CPU) and scan (signalled
     while it writes its output), each under SIGINT, SIGTERM and SIGKILL, all six at once: no output
