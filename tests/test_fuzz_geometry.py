@@ -390,6 +390,7 @@ def table(base, tmp_path_factory):
     return {c[0]: c for c in _cases(base, work)}, work
 
 
+@pytest.mark.slow
 def test_malformed_inputs_are_one_line_errors(table, tmp_path, capsys):
     cases, work = table
     failures = []

@@ -354,6 +354,7 @@ def test_render_refuses_bad_frames(rig, out, capsys, tmp_path, how):
                     rig["dir"] / "a.wav"], capsys, out, str(bad), *words)
 
 
+@pytest.mark.slow
 def test_render_refuses_bad_arguments(rig, out, capsys, tmp_path):
     f = rig["dir"] / "frames.npz"
     wavs = {
@@ -438,6 +439,7 @@ def test_stimuli_refused_runs(rig, out, capsys, tmp_path):
     expect_refused(["stimuli", m, "-o", idx], capsys, idx, "index.csv")
 
 
+@pytest.mark.slow
 def test_stimuli_bad_rows_fail_alone(rig, tmp_path, capsys, gl):
     """A 300-character name (too long for the file system) and a name whose .mp4 is a directory
     fail alone, with their reasons in index.csv; the rows after them are made, a 250-character
@@ -487,6 +489,7 @@ def _wait_for_temp(folder: Path, proc, timeout=60.0) -> None:
     pytest.fail("no temporary appeared")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sig, code", [(signal.SIGTERM, 143), (signal.SIGINT, 130),
                                        (signal.SIGKILL, -9)])
 def test_render_signals_leave_no_finished_file(rig, tmp_path, gl, sig, code):
@@ -512,6 +515,7 @@ def test_render_signals_leave_no_finished_file(rig, tmp_path, gl, sig, code):
         assert list(o.iterdir()) == []
 
 
+@pytest.mark.slow
 def test_animate_sigterm_leaves_no_output(rig, tmp_path):
     """SIGTERM while animating (the PyTorch path frame by frame, so it takes a while): 143, one
     line, no frames file and no temporary."""
@@ -541,6 +545,7 @@ def test_animate_sigterm_leaves_no_output(rig, tmp_path):
     assert list(o.iterdir()) == []
 
 
+@pytest.mark.slow
 def test_stimuli_sigint_keeps_the_index_consistent(rig, tmp_path, gl):
     import csv
     import hashlib

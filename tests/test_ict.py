@@ -308,6 +308,7 @@ def test_from_facekit_with_template(model, tmp_path):
         ICTModel.from_facekit(tmp_path / "nothing")
 
 
+@pytest.mark.slow
 def test_facekit_checkout_through_the_cli_and_packed(model, tmp_path, capsys):
     """`liptorch ict --facekit DIR --pack X.npz` and `postures --facekit DIR`: a checkout is usable
     as it is, and its packed npz loads back to the same model (and the same face)."""

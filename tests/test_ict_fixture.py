@@ -108,6 +108,7 @@ def _write_obj(path, verts, faces):
         np.savetxt(fh, faces + 1, fmt="f %d %d %d")
 
 
+@pytest.mark.slow
 def test_facekit_checkout_gives_the_same_crop(mk, model, tmp_path, capsys):
     fx = tmp_path / "kit" / "FaceXModel"
     fx.mkdir(parents=True)

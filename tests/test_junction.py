@@ -98,6 +98,7 @@ def test_edge_slide_bounds_keep_the_order_on_a_shared_edge():
     np.testing.assert_allclose(hi, [0.45, 0.55, 0.98, 0.98])
 
 
+@pytest.mark.slow
 def test_outer_contour_never_runs_back_in_any_frame(ict):
     from liptorch.render.compose import Composer
     from liptorch.render.junction import junction_gap, theta_reversal
@@ -197,6 +198,7 @@ def test_render_part_refuses_bad_normal_inputs():
             FaceRenderer([RenderPart(faces=f, n_verts=3, **kw)])
 
 
+@pytest.mark.slow
 def test_no_shading_step_across_the_junction_in_any_frame(ict):
     """The lips' rim and the face's boundary are lit with one normal (the face's) in every
     frame; the geometric crease (each part's own normals) is what the renderer's shared normals

@@ -23,6 +23,9 @@ from liptorch.errors import ConfigError
 
 SPEECH = Path(__file__).parent / "data" / "speech"
 BOB = SPEECH / "bob_may_fool.TextGrid"
+#: every test speaks through the ICT route of the command line (ict, scan, fit, postures, motion):
+#: pipelines, left out of make test-fast
+pytestmark = pytest.mark.slow
 
 
 @pytest.fixture(scope="module")

@@ -80,6 +80,7 @@ def test_end_points_on_outer_contour_and_at_depth(contours, stage):
     torch.testing.assert_close(cyl0[:, 1:], cyl1[:, 1:], atol=1e-6, rtol=0)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("source", REAL)
 def test_thickness_reaches_inner_contour_real(source):
     test_thickness_reaches_inner_contour(_real_contours(source))
@@ -186,6 +187,7 @@ def test_float32_and_leading_dims(contours):
     assert m(two, "thickness").verts.shape == (2, 3, 992, 3)
 
 
+@pytest.mark.slow
 def test_gradcheck_contours_to_vertices():
     cfg = LipConfig(n_upper=4, n_lower=3, samples=6, visible_samples=3, resample=16)
     c = contours_from_dict(analytic_contours_doc(n=9))
@@ -198,6 +200,7 @@ def test_gradcheck_contours_to_vertices():
     assert torch.autograd.gradcheck(f, tuple(tensors), atol=1e-5, rtol=1e-4)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("control_prior", ["seed", "learned"])
 def test_gradcheck_params(control_prior):
     # seed: the (S, 6) five-point params through the upgrade; learned: (S, 15), the margin knot τ

@@ -73,6 +73,7 @@ def _onset_s(path, thresh=0.1):
 
 # ---- liptorch render -------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_cli_render_audio_offset_and_pngs(data, tmp_path, capsys):
     from liptorch.video.probing import probe
 
@@ -101,6 +102,7 @@ def test_cli_render_audio_offset_and_pngs(data, tmp_path, capsys):
     assert np.abs(png - vid).mean() < 6
 
 
+@pytest.mark.slow
 def test_cli_render_mov_resampled_and_negative_offset(data, tmp_path):
     from liptorch.video.probing import probe
 
@@ -135,6 +137,7 @@ def test_output_frame_map():
     assert len(m) == 300 and np.abs(np.arange(300) / 30 - ntsc[m]).max() <= 0.5 / 30
 
 
+@pytest.mark.slow
 def test_render_error_names_the_frame_and_leaves_nothing(data, tmp_path, capsys):
     from liptorch.media.stimuli import VideoSettings, render_video
 
@@ -182,6 +185,7 @@ def _manifest(folder, rows=ROWS, name="manifest.csv"):
     return write_manifest(folder / name, rows)
 
 
+@pytest.mark.slow
 def test_stimuli_manifest_bad_rows_fail_alone_and_rerun_skips(data, tmp_path, capsys):
     import socket
 
@@ -257,6 +261,7 @@ def test_stimuli_manifest_bad_rows_fail_alone_and_rerun_skips(data, tmp_path, ca
     assert idx["av"]["sha256"] == _sha(out / "av.mp4")
 
 
+@pytest.mark.slow
 def test_stopped_run_resumes(data, tmp_path, monkeypatch):
     import liptorch.media.stimuli as stimulus
 
@@ -288,6 +293,7 @@ def test_stopped_run_resumes(data, tmp_path, monkeypatch):
     assert list(read_index(out)) == ["r0", "r1", "r2"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("where", ["after the rename", "inside the index write"])
 def test_interrupt_between_stimulus_and_index(data, tmp_path, monkeypatch, where):
     """Ctrl-C after a row's .mp4 is renamed into place but before the index lists it (the race

@@ -157,6 +157,7 @@ ROWS = [
 GOOD = ["av", "lead40", "silent", "still", "mcgurk", "fly"]
 
 
+@pytest.mark.slow
 def test_ray_equals_serial_and_resumes_across_engines(data, scratch, tmp_path, capsys):
     import socket
 
@@ -203,6 +204,7 @@ def test_ray_equals_serial_and_resumes_across_engines(data, scratch, tmp_path, c
         assert {n: (out / f"{n}.mp4").stat().st_mtime_ns for n in GOOD} == stamps
 
 
+@pytest.mark.slow
 def test_worker_reads_no_driver_path(data, tmp_path):
     """The task body renders from the bytes it is given: the driver's input files are deleted
     before it runs (no shared filesystem needed)."""
@@ -228,6 +230,7 @@ def test_worker_reads_no_driver_path(data, tmp_path):
     assert len(_frames(video)) == out["result"].frames == 6
 
 
+@pytest.mark.slow
 def test_killed_worker_is_retried(data, scratch, tmp_path):
     from liptorch.media.ray_engine import RaySettings
     from liptorch.media.stimuli import StimuliSettings, VideoSettings, make_stimuli
@@ -250,6 +253,7 @@ def test_killed_worker_is_retried(data, scratch, tmp_path):
     assert idx["long"]["frames"] == str(LONG) and len(_frames(tmp_path / "out/long.mp4")) == LONG
 
 
+@pytest.mark.slow
 def test_retries_exhausted_fail_the_row_alone(data, scratch, tmp_path, capsys):
     manifest = write_manifest(tmp_path / "m.csv", [
         ("long", str(data / "long.npz"), "", "", "", "", "video-only", "profile"),
@@ -274,6 +278,7 @@ def test_retries_exhausted_fail_the_row_alone(data, scratch, tmp_path, capsys):
     assert idx["long"]["error"].startswith("manifest line 2: worker died (1 attempt)")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("where", ["after a row", "inside the index write"])
 def test_interrupt_cancels_and_keeps_the_index_consistent(data, scratch, tmp_path, monkeypatch,
                                                           where):
