@@ -180,6 +180,7 @@ def test_the_conditional_brings_the_inside_closer_to_the_truth(ict_faces):
     assert float(np.mean(gain)) > 0.019, gain
 
 
+@pytest.mark.slow
 def test_learned_mean_curves_do_not_fold():
     """The packaged prior's mean curves (margin solved, as the thickness stage makes them) never
     cross themselves in any section: the hidden half returns to P_b without looping over the lip.

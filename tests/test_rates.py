@@ -46,6 +46,7 @@ def test_name_and_error_class():
         parse_fps(0.001, "frames file x: fps", FrameInputError)
 
 
+@pytest.mark.slow
 def test_one_snapping_rule_for_given_and_inferred_rates():
     """parse_fps (a rate as given) and fps_from_rate (a rate inferred from time stamps) snap by
     the same rule: within SNAP_REL of a standard rate, else to the millisecond."""
