@@ -157,6 +157,7 @@ def _mouth_settings(comp) -> RenderSettings:
     return RenderSettings(width=CW, height=CH, camera="front", target_center=center, target_radius=radius)
 
 
+@pytest.mark.slow
 def test_golden_composed_mouth(gl, synth_frames, tmp_path):
     """The synthetic speaker's face with its lips stitched in, mouth framing (the stimulus
     path: render_video's PNG output), against tests/golden/compose_mouth.png; and the probes: a
@@ -431,6 +432,7 @@ def _run_py(code: str, env_extra: dict) -> subprocess.CompletedProcess:
                           capture_output=True, text=True, timeout=60)
 
 
+@pytest.mark.slow
 def test_backend_already_imported_with_other_platform():
     """OpenGL imported by someone else under another platform: whether EGL still works is judged
     by making a context (PyOpenGL 4 serves GLX and EGL from one class and it works; PyOpenGL 3.1's
@@ -470,6 +472,7 @@ def test_backend_reports_renderer(gl):
                              or "swrast" in info.renderer.lower())
 
 
+@pytest.mark.slow
 def test_backend_missing_gives_install_hint():
     res = _run_py("""
         import sys
@@ -488,6 +491,7 @@ def test_backend_missing_gives_install_hint():
     assert "\n" not in out
 
 
+@pytest.mark.slow
 def test_backend_fallback_failures_each_give_their_reason(tmp_path):
     """Every candidate fails in its child probe: one line, each backend with its own reason, no
     RecursionError (PyOpenGL 4 cannot be re-imported in one process; the probes are children)."""
@@ -511,6 +515,7 @@ def test_backend_fallback_failures_each_give_their_reason(tmp_path):
     assert "libegl1" in out and "libosmesa6" in out
 
 
+@pytest.mark.slow
 def test_render_to_video(gl, tmp_path):
     from liptorch.video.probing import probe
     from liptorch.video.writer import VideoWriter
