@@ -218,6 +218,7 @@ def test_unavailable_kernel_falls_back(ict_rig, tmp_path, monkeypatch, caplog):
         native.reset()
 
 
+@pytest.mark.slow
 def test_build_into_cache_is_atomic(tmp_path):
     """A fresh cache directory gets exactly one finished library and no temporary files, also
     when two processes build at once."""
@@ -278,6 +279,7 @@ print("clean")
 '''
 
 
+@pytest.mark.slow
 def test_kernel_memory_safe_under_asan(tmp_path):
     """The kernel built with AddressSanitizer and UBSan, on three layouts (tiny, default, large),
     both dtypes, contact on and off: no memory error, no undefined behaviour, same results."""
