@@ -77,6 +77,8 @@ nav:
       - The command line: tutorials/cli.md
       - From a transcript to a stimulus: tutorials/transcript.md
       - Aligning a recording: align.md
+      - Your own talker: own-talker.md
+      - Lip kinematics against articulography: kinematics.md
       - Stimulus sets: tutorials/stimulus-sets.md
       - Stimulus sets on a Ray cluster: tutorials/ray.md
       - A real face, the ICT Face Model: tutorials/ict.md
@@ -88,7 +90,9 @@ nav:
       - Input limits and errors: limits.md
       - Architecture: architecture.md
       - Package layout and the Python API: package-layout.md
+      - Closures, seals and the contact line: seals.md
       - Benchmarks: benchmarks.md
+      - Fit accuracy against Nelder–Mead: fit-accuracy.md
       - Known limits: known-limits.md
       - Writing the docs: contributing-docs.md
   - Reference:

@@ -12,7 +12,7 @@ import soundfile
 from liptorch.cli import main
 
 from conftest import read_index, write_manifest
-from test_compose import build_ict_frames
+from helpers.ict_frames import build_ict_frames
 
 TOKEN = Path(__file__).parent / "data" / "align" / "bob_espeak.wav"
 TEXT = "Bob will fetch the map from the boat, and we may buy five fish."
