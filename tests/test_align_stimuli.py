@@ -39,6 +39,7 @@ def folder(tmp_path_factory):
     return d
 
 
+@pytest.mark.slow
 def test_text_rows_align_once_and_fail_alone(folder, gl, capsys, monkeypatch):
     import liptorch.speech.align as align_mod
 

@@ -64,6 +64,7 @@ def _random_coeffs(motion, T, scale=1.0, seed=0, dtype=torch.float64):
     return (torch.randn(T, P, generator=gen, dtype=torch.float64) * sd * scale).to(dtype)
 
 
+@pytest.mark.slow
 def test_native_equals_torch_ict_float64(ict_rig):
     """Random ICT frames, many in contact: same vertices (1e-9 mm), flags, corrected sections and
     penetrations as the PyTorch reference."""
@@ -76,6 +77,7 @@ def test_native_equals_torch_ict_float64(ict_rig):
     _assert_same(ref, nat)
 
 
+@pytest.mark.slow
 def test_native_equals_torch_synthetic_and_other_layout(synth_rig):
     """The synthetic speaker (other contour sizes), with the default layout and with a
     non-default one (sections, samples, resampling, smoothing, iterations, passes, tolerance).
@@ -96,6 +98,7 @@ def test_native_equals_torch_synthetic_and_other_layout(synth_rig):
         _assert_same(ref, nat)
 
 
+@pytest.mark.slow
 def test_native_float32_close_to_torch(ict_rig):
     """float32 in, float32 out; the kernel computes in float64, so its float32 output is the
     float64 result on the same (float32) coefficients, rounded once: bit for bit.  The PyTorch
@@ -119,6 +122,7 @@ def test_native_float32_close_to_torch(ict_rig):
     assert float((ref.penetration_after.double() - exact.penetration_after).abs().max()) < 0.05
 
 
+@pytest.mark.slow
 def test_native_threads_chunks_and_frames_agree(ict_rig):
     """1 or 2 threads, any chunk size, frame by frame: the same numbers, bit for bit."""
     require_native()
@@ -326,6 +330,7 @@ def test_concurrent_calls(ict_rig):
             assert torch.equal(a, b)
 
 
+@pytest.mark.slow
 def test_rig_follows_config_and_buffer_changes(synth_rig):
     """The native rig is rebuilt when anything it was built from changes: a config field changed
     after a native call (smooth_passes, turn_iters, smooth_max_shift_mm), the contact settings,
