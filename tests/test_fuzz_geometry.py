@@ -399,6 +399,7 @@ def table(base, tmp_path_factory):
     return {c[0]: c for c in _cases(base, work)}, work
 
 
+@pytest.mark.slow
 def test_malformed_inputs_are_one_line_errors(table, tmp_path, capsys):
     cases, work = table
     failures = []
@@ -466,6 +467,7 @@ def _cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+@pytest.mark.slow
 def test_signals_mid_run_leave_no_finished_file(base, tmp_path):
     """fit (Nelder–Mead, many seconds: signalled once it has worked 3.5 s of CPU) and scan (signalled
     while it writes its output), each under SIGINT, SIGTERM and SIGKILL, all six at once: no output

@@ -29,62 +29,13 @@ import pytest
 from liptorch.cli import main
 from liptorch.motion.sequences import ARKIT_NAMES
 
-from conftest import ROOT, analytic_contours_doc, require_ict
+from conftest import ROOT, require_ict
+from helpers.fuzz_rig import FPS, P, T, npz_arrays as _arrays, rewrite, rig, write_npz as _npz  # noqa: F401  (rig: the module fixture)
 
-T, P, FPS = 6, 4, 25
 SENTINEL = b"an older output that must survive\n"
 
 
 # ------------------------------------------------------------------------------------ inputs
-
-@pytest.fixture(scope="module")
-def rig(tmp_path_factory):
-    import soundfile
-    import torch
-
-    from liptorch.geometry.contours import contours_from_dict
-    from liptorch.motion.arkit import arkit_to_coeffs
-    from liptorch.speaking.framesfile import build_frames, save_frames
-    from liptorch.sources.ict import ICTModel, ict_contours
-    from liptorch.geometry.model import LipConfig, default_params
-    from liptorch.motion.pca import fit_motion, save_motion
-    from liptorch.io.postureset import save_postures
-    from liptorch.motion.postures import ict_postures
-    from liptorch.fitting.speaker import Speaker, save_speaker
-    from liptorch.video.testsignal import synthetic_audio
-
-    d = tmp_path_factory.mktemp("fuzz")
-    model = ICTModel.from_npz(require_ict())
-    ps = ict_postures(model, 3, 12)
-    save_postures(ps, d / "postures.npz")
-    motion = fit_motion(ps, P)
-    save_motion(motion, d / "motion.npz")
-    cfg = LipConfig()
-    speaker = Speaker(contours_from_dict(ict_contours(model, ps.neutral.astype(np.float64))), cfg,
-                      default_params(cfg), default_params(cfg), {})
-    save_speaker(d / "speaker.pt", speaker)
-    synthetic = Speaker(contours_from_dict(analytic_contours_doc()), cfg, default_params(cfg),
-                        default_params(cfg), {})
-    save_speaker(d / "synthetic.pt", synthetic)
-    w = torch.zeros(T, len(motion.expression_names))
-    w[:, motion.expression_names.index("jawOpen")] = torch.linspace(0, 0.4, T)
-    coeffs = arkit_to_coeffs(motion, w).float().numpy()
-    np.savez(d / "seq.npz", coeffs=coeffs, fps=np.array(FPS))
-    save_frames(build_frames(speaker, motion, coeffs, FPS), d / "frames.npz")
-    soundfile.write(d / "a.wav", synthetic_audio([(0.02, 0.08)], T / FPS, 16000), 16000)
-    return {"dir": d, "coeffs": coeffs, "sd": motion.explained_variance.double().sqrt().numpy()}
-
-
-def _npz(path, **arrays):
-    with open(path, "wb") as f:
-        np.savez(f, **arrays)
-    return path
-
-
-def _arrays(path):
-    with np.load(path) as z:
-        return {k: z[k] for k in z.files}
-
 
 def _header_only(shape, dtype="<f4") -> bytes:
     buf = io.BytesIO()
@@ -122,13 +73,6 @@ def broken_npz(good: Path, out: Path, how: str, key: str) -> Path:
     else:  # pragma: no cover
         raise ValueError(how)
     return out
-
-
-def rewrite(good: Path, out: Path, **changes) -> Path:
-    a = _arrays(good)
-    for k, v in changes.items():
-        a[k] = v(a[k]) if callable(v) else v
-    return _npz(out, **a)
 
 
 def coeff_csv(path: Path, time, coeffs, encoding="utf-8", bom=False) -> Path:
@@ -410,6 +354,7 @@ def test_render_refuses_bad_frames(rig, out, capsys, tmp_path, how):
                     rig["dir"] / "a.wav"], capsys, out, str(bad), *words)
 
 
+@pytest.mark.slow
 def test_render_refuses_bad_arguments(rig, out, capsys, tmp_path):
     f = rig["dir"] / "frames.npz"
     wavs = {
@@ -517,6 +462,7 @@ def test_stimuli_refused_runs(rig, out, capsys, tmp_path):
     expect_refused(["stimuli", m, "-o", idx], capsys, idx, "index.csv")
 
 
+@pytest.mark.slow
 def test_stimuli_bad_rows_fail_alone(rig, tmp_path, capsys, gl):
     """A 300-character name (too long for the file system) and a name whose .mp4 is a directory
     fail alone, with their reasons in index.csv; the rows after them are made, a 250-character
@@ -566,6 +512,7 @@ def _wait_for_temp(folder: Path, proc, timeout=60.0) -> None:
     pytest.fail("no temporary appeared")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sig, code", [(signal.SIGTERM, 143), (signal.SIGINT, 130),
                                        (signal.SIGKILL, -9)])
 def test_render_signals_leave_no_finished_file(rig, tmp_path, gl, sig, code):
@@ -591,6 +538,7 @@ def test_render_signals_leave_no_finished_file(rig, tmp_path, gl, sig, code):
         assert list(o.iterdir()) == []
 
 
+@pytest.mark.slow
 def test_animate_sigterm_leaves_no_output(rig, tmp_path):
     """SIGTERM while animating (the PyTorch path frame by frame, so it takes a while): 143, one
     line, no frames file and no temporary."""
@@ -647,6 +595,7 @@ SIGINT_POINTS = ["started: ", "row a: rendering", "row a: made, index rewritten"
                  "row b: rendering", "row c: made, index rewritten"]
 
 
+@pytest.mark.slow
 def test_stimuli_sigint_keeps_the_index_consistent(rig, tmp_path, gl):
     """SIGINT at five reported points of a run (all five runs at once): exit 130, one line, and
     index.csv exists, lists every manifest row once (ok or not-run) and exactly the videos in

@@ -20,10 +20,10 @@ from liptorch.errors import ConfigError, RenderError
 from liptorch.render.lighting import vertex_normals
 from liptorch.render.renderer import FaceRenderer, RenderPart, RenderSettings, select_backend
 
-GOLDEN = Path(__file__).resolve().parent / "golden"
+from helpers.golden import UPDATE, compare_golden, image_mismatch, load_golden
+
 ROOT = Path(__file__).resolve().parents[1]
 W, H = 160, 120
-UPDATE = os.environ.get("LIPTORCH_UPDATE_GOLDEN") == "1"
 
 
 # ---- a small deterministic scene: a vertex-coloured icosphere and a textured box -------------
@@ -89,55 +89,6 @@ def settings(camera="front", **kw) -> RenderSettings:
                 target_radius=62.0, background=(0.2, 0.2, 0.25))
     base.update(kw)
     return RenderSettings(**base)
-
-
-# The renders are bit-identical run to run (Mesa llvmpipe; the renderer lights the vertices in
-# numpy).  A pixel "differs" when a channel is off by more than PIXEL_TOL levels (rounding drift in
-# another Mesa's interpolation); an image matches its golden when at most MAX_DIFFERING pixels
-# differ (an edge pixel's coverage flipping on another rasteriser) and none by more than MAX_ABS.
-# The probes below (the sphere moved 2 mm along x, y or z, a colour inverted; a lip vertex moved
-# 0.5 mm, a colour inverted in the composed face) must all fail this comparison from every camera,
-# so the tolerance cannot silently loosen: the weakest probe, the sphere moved 2 mm along the
-# profile camera's axis, changes 39 pixels by more than 2 levels; a lip vertex moved 0.5 mm
-# toward the camera changes 15, along the axis 9.  The old mean ≤ 2 / p99 ≤ 30 test let the
-# 2 mm moves pass (mean ≤ 1.25, p99 ≤ 20).
-PIXEL_TOL = 2
-MAX_DIFFERING = 4
-MAX_ABS = 64
-
-
-def image_mismatch(ref: np.ndarray, img: np.ndarray) -> str | None:
-    """None if ``img`` matches the golden ``ref`` (both (H, W, 3) uint8), else why not."""
-    if ref.shape != img.shape:
-        return f"shape {img.shape}, golden {ref.shape}"
-    diff = np.abs(ref.astype(np.int16) - img.astype(np.int16)).max(axis=2)
-    n, worst = int((diff > PIXEL_TOL).sum()), int(diff.max())
-    if n > MAX_DIFFERING or worst > MAX_ABS:
-        return (f"{n} pixels differ by more than {PIXEL_TOL} levels (at most {MAX_DIFFERING} may), "
-                f"the largest difference is {worst} (at most {MAX_ABS})")
-    return None
-
-
-def load_golden(name: str) -> np.ndarray:
-    from PIL import Image
-
-    path = GOLDEN / f"{name}.png"
-    if not path.exists():
-        pytest.fail(f"golden image {path} is missing; create it with LIPTORCH_UPDATE_GOLDEN=1")
-    return np.asarray(Image.open(path).convert("RGB"))
-
-
-def compare_golden(name: str, img: np.ndarray) -> None:
-    from PIL import Image
-
-    from liptorch.io.outputs import atomic_path
-
-    if UPDATE:
-        with atomic_path(GOLDEN / f"{name}.png") as tmp:
-            Image.fromarray(img).save(tmp, format="PNG")
-        return
-    why = image_mismatch(load_golden(name), img)
-    assert why is None, f"{name}: {why}"
 
 
 # ---- tests -------------------------------------------------------------------------------------
@@ -206,6 +157,7 @@ def _mouth_settings(comp) -> RenderSettings:
     return RenderSettings(width=CW, height=CH, camera="front", target_center=center, target_radius=radius)
 
 
+@pytest.mark.slow
 def test_golden_composed_mouth(gl, synth_frames, tmp_path):
     """The synthetic speaker's face with its lips stitched in, mouth framing (the stimulus
     path: render_video's PNG output), against tests/golden/compose_mouth.png; and the probes: a
@@ -480,6 +432,7 @@ def _run_py(code: str, env_extra: dict) -> subprocess.CompletedProcess:
                           capture_output=True, text=True, timeout=60)
 
 
+@pytest.mark.slow
 def test_backend_already_imported_with_other_platform():
     """OpenGL imported by someone else under another platform: whether EGL still works is judged
     by making a context (PyOpenGL 4 serves GLX and EGL from one class and it works; PyOpenGL 3.1's
@@ -519,6 +472,7 @@ def test_backend_reports_renderer(gl):
                              or "swrast" in info.renderer.lower())
 
 
+@pytest.mark.slow
 def test_backend_missing_gives_install_hint():
     res = _run_py("""
         import sys
@@ -537,6 +491,7 @@ def test_backend_missing_gives_install_hint():
     assert "\n" not in out
 
 
+@pytest.mark.slow
 def test_backend_fallback_failures_each_give_their_reason(tmp_path):
     """Every candidate fails in its child probe: one line, each backend with its own reason, no
     RecursionError (PyOpenGL 4 cannot be re-imported in one process; the probes are children)."""
@@ -560,6 +515,7 @@ def test_backend_fallback_failures_each_give_their_reason(tmp_path):
     assert "libegl1" in out and "libosmesa6" in out
 
 
+@pytest.mark.slow
 def test_render_to_video(gl, tmp_path):
     from liptorch.video.probing import probe
     from liptorch.video.writer import VideoWriter
