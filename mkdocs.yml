@@ -91,6 +91,7 @@ nav:
       - Architecture: architecture.md
       - Package layout and the Python API: package-layout.md
       - Closures, seals and the contact line: seals.md
+      - Stimulus sets after faults: stimulus-sets-and-faults.md
       - Benchmarks: benchmarks.md
       - Fit accuracy against Nelder–Mead: fit-accuracy.md
       - Known limits: known-limits.md
@@ -102,10 +103,11 @@ nav:
       - geometry: reference/geometry.md
       - sources: reference/sources.md
       - fitting: reference/fitting.md
+      - registration: reference/registration.md
       - motion: reference/motion.md
       - speech: reference/speech.md
       - animation: reference/animation.md
-      - media: reference/media.md
+      - stimuli: reference/stimuli.md
       - render: reference/render.md
       - video: reference/video.md
       - speaking: reference/speaking.md
