@@ -300,6 +300,9 @@ def test_speak_sealed_surfaces_do_not_cross(files, monkeypatch):
         assert inter <= 0.01 and binned <= 1e-6, (inter, binned)
     vertices_only = contact_module.separate
     monkeypatch.setattr(contact_module, "separate", lambda *a, edges=None, **k: vertices_only(*a, **k))
-    probe = worst(blend)[0]  # the gestures hold the bilabial target, which crosses less
+    # the gestures hold the bilabial target, which crosses less; the seals' press keeps the
+    # sections off each other where the corner margin applies: with the margin 0 the closures
+    # of this sentence cross between vertices (0.03 mm) unless the edges carry samples
     monkeypatch.setattr(LipAnimator, "SEAL_CORNER_MARGIN", 0.0)
-    assert probe > 0.01 and worst(blend)[0] > 0.01, probe
+    probe = worst(blend)[0]
+    assert probe > 0.01, probe

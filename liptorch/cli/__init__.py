@@ -55,6 +55,23 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def run() -> None:
+    """The ``liptorch`` command (and ``python -m liptorch.cli``): exit with :func:`main`'s status.
+
+    A SIGINT/SIGTERM whose Python handler runs only after :func:`main` has restored the old
+    handlers (a signal that arrived while the interrupted step was cleaning up) would otherwise
+    end the process as killed by the signal (status -2) after the one-line message; once main
+    has returned, its status stands.
+    """
+    try:
+        code = main()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, signal.SIG_IGN)
+    except KeyboardInterrupt:
+        code = 130
+    sys.exit(code)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run one command; return the exit status (0, 2 for an error, 130 for SIGINT, 143 for SIGTERM).
 

@@ -1,6 +1,4 @@
 """``python -m liptorch.cli``: the same as the ``liptorch`` command."""
-import sys
+from . import run
 
-from . import main
-
-sys.exit(main())
+run()
