@@ -4,9 +4,9 @@
 Importing this package builds the kernel when no cached build is there (a log line says so), so
 that no forward pays for a compiler run; ``LIPTORCH_NATIVE=0`` skips it.
 """
-from . import native as _native
+from .native import build_if_missing
 
-_native.build_if_missing()
+build_if_missing()
 
 from ..exports import lazy_exports  # noqa: E402
 
